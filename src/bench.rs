@@ -1,0 +1,150 @@
+//! `rockflow bench`: MLUPS of every backend × precision × collision × rheology at several grid
+//! sizes, beside a plain copy measured in the same run, so each figure also reads as a
+//! fraction of this machine's memory bandwidth.
+
+use crate::backend::create_solver;
+use crate::case::{BackendChoice, Case, Precision};
+use crate::fluid::{BoundaryKind, CollisionKind};
+use crate::scene::Scene;
+use rayon::prelude::*;
+use std::fmt::Write;
+use std::time::Instant;
+
+/// A channel (walls in y, force along x): Newtonian, or Bingham with a plug in the middle.
+pub fn bench_case(n: usize, precision: Precision, collision: CollisionKind, bingham: bool) -> Case {
+    let mut c = Case::default();
+    c.domain.nx = n;
+    c.domain.ny = n;
+    c.boundary.y = BoundaryKind::Wall;
+    c.fluid.viscosity = 0.1;
+    c.fluid.body_force = [1e-6 * (256.0 / n as f64).powi(2), 0.0];
+    if bingham {
+        // Plug half-width a quarter of the half-channel: τ0 = G·H/8.
+        c.fluid.yield_stress = c.fluid.body_force[0] * n as f64 / 8.0;
+        c.fluid.regularization = Some(1e5);
+    }
+    c.run.precision = precision;
+    c.run.collision = collision;
+    c
+}
+
+/// CPU copy bandwidth (bytes read + written per second) over `bytes` of f32.
+pub fn cpu_copy_bandwidth(bytes: usize, seconds: f64) -> f64 {
+    let n = bytes / 4;
+    let src = vec![1.0f32; n];
+    let mut dst = vec![0.0f32; n];
+    let chunk = 1 << 16;
+    let mut reps = 0usize;
+    let t = Instant::now();
+    while t.elapsed().as_secs_f64() < seconds || reps < 3 {
+        dst.par_chunks_mut(chunk)
+            .zip(src.par_chunks(chunk))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+        reps += 1;
+    }
+    std::hint::black_box(&dst);
+    2.0 * (n * 4) as f64 * reps as f64 / t.elapsed().as_secs_f64()
+}
+
+/// GPU copy bandwidth with the copy kernel, or None without an adapter.
+pub fn gpu_copy_bandwidth(seconds: f64) -> Option<(f64, String)> {
+    let ctx = crate::gpu::context::GpuContext::new(true, Precision::F32).ok()?;
+    Some((
+        crate::gpu::solver::copy_bandwidth(&ctx, seconds),
+        ctx.describe(),
+    ))
+}
+
+/// Steps a case for at least `seconds` (after a warm-up) and returns MLUPS and the adapter.
+pub fn measure(case: &Case, backend: BackendChoice, seconds: f64) -> anyhow::Result<(f64, String)> {
+    let scene = Scene::build(case, std::path::Path::new("<bench>"))?;
+    let mut solver = create_solver(&scene, backend, case.run.precision)?;
+    solver.advance(3)?;
+    solver.check(10.0)?;
+    let cells = scene.geometry.cells() as f64;
+    let mut batch = ((2e7 / cells) as u64).clamp(1, 200);
+    let mut steps = 0u64;
+    let t = Instant::now();
+    while t.elapsed().as_secs_f64() < seconds || steps < 2 {
+        solver.advance(batch)?;
+        solver.check(10.0)?; // forces completion on the GPU
+        steps += batch;
+        batch = (batch * 2).min(1000);
+    }
+    let mlups = cells * steps as f64 / t.elapsed().as_secs_f64() / 1e6;
+    Ok((mlups, solver.adapter()))
+}
+
+/// Runs the whole matrix and returns a Markdown table.
+pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::Result<String> {
+    let mut out = String::new();
+    let cpu_bw = cpu_copy_bandwidth(256 << 20, seconds.min(1.0));
+    let gpu = if backends.iter().any(|b| b == "gpu") {
+        gpu_copy_bandwidth(seconds.min(1.0))
+    } else {
+        None
+    };
+    let _ = writeln!(
+        out,
+        "CPU: {} rayon threads, copy bandwidth {:.1} GB/s (read + write)",
+        rayon::current_num_threads(),
+        cpu_bw / 1e9
+    );
+    if let Some((bw, name)) = &gpu {
+        let _ = writeln!(
+            out,
+            "GPU: {name}, copy bandwidth {:.1} GB/s (read + write)",
+            bw / 1e9
+        );
+    }
+    let _ = writeln!(out);
+    let _ = writeln!(out, "| backend | grid | precision | collision | fluid | MLUPS | B/cell/step | GB/s | % of copy |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+    for b in backends {
+        let (choice, bw) = match b.as_str() {
+            "cpu" => (BackendChoice::Cpu, cpu_bw),
+            "gpu" => match &gpu {
+                Some((bw, _)) => (BackendChoice::Gpu, *bw),
+                None => {
+                    eprintln!("bench: no GPU adapter, skipping gpu");
+                    continue;
+                }
+            },
+            other => anyhow::bail!("unknown backend `{other}` (use cpu or gpu)"),
+        };
+        for &n in sizes {
+            for precision in [Precision::F32, Precision::F64] {
+                for collision in [CollisionKind::Mrt, CollisionKind::Bgk] {
+                    for bingham in [false, true] {
+                        let case = bench_case(n, precision, collision, bingham);
+                        let (mlups, _) = match measure(&case, choice, seconds) {
+                            Ok(r) => r,
+                            Err(e) => {
+                                eprintln!("bench: {b} {n}² {precision:?}: {e:#}");
+                                continue;
+                            }
+                        };
+                        let bytes = 2.0
+                            * 9.0
+                            * if precision == Precision::F32 {
+                                4.0
+                            } else {
+                                8.0
+                            };
+                        let gbs = mlups * 1e6 * bytes / 1e9;
+                        let line = format!(
+                            "| {b} | {n}² | {} | {} | {} | {mlups:.1} | {bytes:.0} | {gbs:.1} | {:.0}% |",
+                            format!("{precision:?}").to_lowercase(),
+                            format!("{collision:?}").to_lowercase(),
+                            if bingham { "bingham" } else { "newtonian" },
+                            100.0 * gbs * 1e9 / bw
+                        );
+                        eprintln!("{line}");
+                        let _ = writeln!(out, "{line}");
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}

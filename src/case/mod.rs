@@ -1,0 +1,252 @@
+//! Case files: the TOML schema (every field documented, with defaults), loading with `--set`
+//! overrides, and validation with errors that name the file, the field and the allowed range.
+//! The key reference for users is `docs/case-format.md`.
+
+mod overrides;
+mod validate;
+
+pub use overrides::apply_override;
+pub use validate::{derived_parameters, DerivedParameters};
+
+use crate::fluid::{BoundaryKind, CollisionKind};
+use crate::units::UnitSystem;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A malformed or unusable case. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum CaseError {
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    #[error("{file}: `{field}` = {value}: {reason}")]
+    Invalid {
+        file: PathBuf,
+        field: String,
+        value: String,
+        reason: String,
+    },
+    #[error("--set {arg}: {reason}")]
+    Override { arg: String, reason: String },
+}
+
+/// A whole case.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Case {
+    pub domain: Domain,
+    pub boundary: Boundary,
+    pub fluid: Fluid,
+    pub initial: Initial,
+    pub run: Run,
+    pub obstacles: Vec<Obstacle>,
+}
+
+/// `[domain]`: grid size and unit system.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Domain {
+    /// "lattice" or "si".
+    pub units: UnitSystem,
+    /// Cells along x.
+    pub nx: usize,
+    /// Cells along y.
+    pub ny: usize,
+    /// Cell size (m); must be 1 in lattice units.
+    pub dx: f64,
+    /// Time step (s); must be 1 in lattice units.
+    pub dt: f64,
+}
+
+impl Default for Domain {
+    fn default() -> Self {
+        Self {
+            units: UnitSystem::Lattice,
+            nx: 64,
+            ny: 64,
+            dx: 1.0,
+            dt: 1.0,
+        }
+    }
+}
+
+/// `[boundary]`: treatment of the x and y sides.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Boundary {
+    pub x: BoundaryKind,
+    pub y: BoundaryKind,
+}
+
+impl Default for Boundary {
+    fn default() -> Self {
+        Self {
+            x: BoundaryKind::Periodic,
+            y: BoundaryKind::Periodic,
+        }
+    }
+}
+
+/// `[fluid]`: the mortar (Papanastasiou–Bingham; Newtonian when yield_stress = 0).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fluid {
+    /// Density (kg/m³ in SI; the lattice density ρ0 in lattice units).
+    pub density: f64,
+    /// Plastic kinematic viscosity ν_p (m²/s in SI).
+    pub viscosity: f64,
+    /// Yield stress τ0 (Pa in SI); 0 = Newtonian.
+    pub yield_stress: f64,
+    /// Papanastasiou regularisation m (s in SI); default 1e8 time steps, the paper's value.
+    pub regularization: Option<f64>,
+    /// Body acceleration on the fluid [ax, ay] (m/s² in SI): gravity or a pressure gradient
+    /// G = ρ·a.
+    pub body_force: [f64; 2],
+    /// MRT rate of the energy moment e.
+    pub s_e: f64,
+    /// MRT rate of the energy-square moment ε.
+    pub s_eps: f64,
+    /// MRT rate of the heat-flux moments q.
+    pub s_q: f64,
+}
+
+impl Default for Fluid {
+    fn default() -> Self {
+        Self {
+            density: 1.0,
+            viscosity: 1.0 / 6.0,
+            yield_stress: 0.0,
+            regularization: None,
+            body_force: [0.0, 0.0],
+            s_e: 1.1,
+            s_eps: 1.0,
+            s_q: 1.2,
+        }
+    }
+}
+
+/// `[initial]`: the starting flow.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Initial {
+    /// "uniform" or "taylor_green".
+    pub kind: InitialKind,
+    /// Uniform velocity [ux, uy] (m/s in SI).
+    pub velocity: [f64; 2],
+    /// Taylor–Green amplitude u0 (m/s in SI).
+    pub amplitude: f64,
+}
+
+impl Default for Initial {
+    fn default() -> Self {
+        Self {
+            kind: InitialKind::Uniform,
+            velocity: [0.0, 0.0],
+            amplitude: 0.0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialKind {
+    Uniform,
+    TaylorGreen,
+}
+
+/// Which backend runs the case.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendChoice {
+    /// A hardware GPU when one exists, else the CPU.
+    Auto,
+    /// wgpu; software Vulkan (lavapipe) where no GPU exists.
+    Gpu,
+    /// The rayon CPU path.
+    Cpu,
+}
+
+/// Floating-point precision of the distributions.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    F32,
+    F64,
+}
+
+/// `[run]`: how long and how to run, and what to write.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Run {
+    /// Time steps.
+    pub steps: u64,
+    pub backend: BackendChoice,
+    pub precision: Precision,
+    /// "mrt" (default) or "bgk".
+    pub collision: CollisionKind,
+    /// Write PNG frames every N steps (0 = only at the end).
+    pub frames_every: u64,
+    /// Write VTK fields every N steps (0 = only final.vti).
+    pub fields_every: u64,
+    /// Run the stability guard every N steps.
+    pub check_every: u64,
+    /// Stop when |u|/c_s exceeds this.
+    pub max_mach: f64,
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Self {
+            steps: 1000,
+            backend: BackendChoice::Auto,
+            precision: Precision::F32,
+            collision: CollisionKind::Mrt,
+            frames_every: 0,
+            fields_every: 0,
+            check_every: 100,
+            max_mach: 0.5,
+        }
+    }
+}
+
+/// `[[obstacles]]`: fixed solid shapes (case length units, origin at the lower-left corner of
+/// the domain). A cell whose centre lies inside a shape is solid.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "shape", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Obstacle {
+    Circle { x: f64, y: f64, radius: f64 },
+    Rectangle { x0: f64, y0: f64, x1: f64, y1: f64 },
+}
+
+impl Case {
+    /// Reads a case file, applies `--set key=value` overrides, deserialises and validates it.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CaseError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path, overrides)
+    }
+
+    /// Parses case text; `path` is only used in messages.
+    pub fn from_toml_str(text: &str, path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| CaseError::Parse {
+            file: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        for arg in overrides {
+            apply_override(&mut table, arg)?;
+        }
+        let case: Case = Case::deserialize(table).map_err(|e| CaseError::Parse {
+            file: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        validate::validate(&case, path)?;
+        Ok(case)
+    }
+}

@@ -1,0 +1,88 @@
+//! `--set key=value`: override any case field by dotted path, value written in TOML
+//! (`fluid.body_force=[1e-6,0]`, `obstacles.0.radius=4`, `run.backend=cpu`).
+
+use super::CaseError;
+use toml::{Table, Value};
+
+/// Applies one `path=value` override to a parsed case table.
+pub fn apply_override(table: &mut Table, arg: &str) -> Result<(), CaseError> {
+    let err = |reason: String| CaseError::Override {
+        arg: arg.to_string(),
+        reason,
+    };
+    let (path, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| err("expected key=value, e.g. fluid.yield_stress=2e-6".into()))?;
+    let keys: Vec<&str> = path.trim().split('.').collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err(err(format!("empty component in key path `{path}`")));
+    }
+    let value = parse_value(raw.trim());
+    let (last, parents) = keys.split_last().expect("split gives one key");
+    let mut root = Value::Table(std::mem::take(table));
+    let result = set_path(&mut root, parents, last, value).map_err(err);
+    if let Value::Table(t) = root {
+        *table = t;
+    }
+    result
+}
+
+fn set_path(root: &mut Value, parents: &[&str], last: &str, value: Value) -> Result<(), String> {
+    let mut node = root;
+    for key in parents {
+        node = descend(node, key)?;
+    }
+    set(node, last, value)
+}
+
+fn parse_value(raw: &str) -> Value {
+    match format!("v = {raw}").parse::<Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| Value::String(raw.into())),
+        // Bare words such as `cpu` are taken as strings.
+        Err(_) => Value::String(raw.to_string()),
+    }
+}
+
+fn descend<'a>(node: &'a mut Value, key: &str) -> Result<&'a mut Value, String> {
+    match node {
+        Value::Table(t) => Ok(t
+            .entry(key.to_string())
+            .or_insert_with(|| Value::Table(Table::new()))),
+        Value::Array(a) => {
+            let idx: usize = key
+                .parse()
+                .map_err(|_| format!("`{key}` is not an array index"))?;
+            let len = a.len();
+            if idx == len {
+                a.push(Value::Table(Table::new()));
+            }
+            a.get_mut(idx)
+                .ok_or_else(|| format!("index {idx} is out of range (the array has {len})"))
+        }
+        _ => Err(format!(
+            "`{key}` is inside a value that is not a table or array"
+        )),
+    }
+}
+
+fn set(node: &mut Value, key: &str, value: Value) -> Result<(), String> {
+    match node {
+        Value::Table(t) => {
+            t.insert(key.to_string(), value);
+            Ok(())
+        }
+        Value::Array(a) => {
+            let idx: usize = key
+                .parse()
+                .map_err(|_| format!("`{key}` is not an array index"))?;
+            let len = a.len();
+            match idx {
+                i if i < len => a[i] = value,
+                i if i == len => a.push(value),
+                _ => return Err(format!("index {idx} is out of range (the array has {len})")),
+            }
+            Ok(())
+        }
+        _ => Err(format!("cannot set `{key}` inside a plain value")),
+    }
+}

@@ -1,0 +1,353 @@
+//! Validation of a parsed case and the derived lattice parameters printed by `check` and `run`.
+
+use super::{Case, CaseError, InitialKind, Obstacle};
+use crate::fluid::{BoundaryKind, CollisionKind, FluidModel};
+use crate::units::{UnitSystem, Units};
+use std::path::Path;
+
+/// Shear relaxation rates at or above this cannot run stably (τ within 0.0025 of 1/2).
+pub const MAX_SHEAR_RATE_RELAXATION: f64 = 1.99;
+/// Rates above this are accepted with a warning.
+pub const WARN_SHEAR_RATE_RELAXATION: f64 = 1.9;
+/// Largest grid accepted on any backend (cells); beyond this even the CPU state exceeds memory.
+pub const MAX_CELLS: usize = 1 << 30;
+/// The paper's Papanastasiou parameter, in lattice time units, used when none is given.
+pub const DEFAULT_REGULARIZATION_LATTICE: f64 = 1e8;
+
+/// Lattice parameters derived from a case, with warnings about their safety.
+#[derive(Clone, Debug)]
+pub struct DerivedParameters {
+    pub units: Units,
+    pub model: FluidModel,
+    /// τ of the plastic viscosity.
+    pub tau: f64,
+    /// s_ν of the plastic viscosity (the largest s_ν the run sees).
+    pub s_nu_max: f64,
+    /// s_ν at the zero-shear apparent viscosity (Bingham), else equal to s_nu_max.
+    pub s_nu_min: f64,
+    /// Estimated largest lattice speed, when one can be estimated.
+    pub max_speed_estimate: Option<f64>,
+    /// That speed over c_s.
+    pub max_mach_estimate: Option<f64>,
+    pub warnings: Vec<String>,
+}
+
+impl DerivedParameters {
+    /// Human-readable summary, one parameter per line.
+    pub fn report(&self) -> String {
+        let m = &self.model;
+        let mut s = String::new();
+        s += &format!(
+            "  lattice: ν_p = {:.4e}, τ = {:.4}, s_ν = {:.4}",
+            m.plastic_viscosity, self.tau, self.s_nu_max
+        );
+        if m.is_bingham() {
+            s += &format!(
+                "\n  Bingham: τ0 = {:.4e}, m = {:.4e}, ν_app ∈ [{:.4e}, {:.4e}], s_ν ∈ [{:.4e}, {:.4}]",
+                m.yield_stress,
+                m.regularization,
+                m.plastic_viscosity,
+                m.max_apparent_viscosity(),
+                self.s_nu_min,
+                self.s_nu_max
+            );
+        }
+        s += &format!(
+            "\n  body force (lattice): [{:.4e}, {:.4e}]",
+            m.body_force[0], m.body_force[1]
+        );
+        match (self.max_speed_estimate, self.max_mach_estimate) {
+            (Some(u), Some(ma)) => s += &format!("\n  max speed estimate {u:.4e} lu, Mach {ma:.4}"),
+            _ => s += "\n  max speed estimate: n/a (no walls bound the forced flow)",
+        }
+        s
+    }
+}
+
+fn invalid(
+    file: &Path,
+    field: impl Into<String>,
+    value: impl ToString,
+    reason: impl Into<String>,
+) -> CaseError {
+    CaseError::Invalid {
+        file: file.to_path_buf(),
+        field: field.into(),
+        value: value.to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// Lattice units and model of a case (assumes the scalar checks of `validate` passed).
+pub fn derived_parameters(case: &Case) -> DerivedParameters {
+    let d = &case.domain;
+    let f = &case.fluid;
+    let units = match d.units {
+        UnitSystem::Lattice => Units::lattice(),
+        UnitSystem::Si => Units::si(d.dx, d.dt, f.density),
+    };
+    let regularization = f
+        .regularization
+        .map(|m| units.time(m))
+        .unwrap_or(DEFAULT_REGULARIZATION_LATTICE);
+    let model = FluidModel {
+        collision: case.run.collision,
+        density: units.density(f.density),
+        plastic_viscosity: units.kinematic_viscosity(f.viscosity),
+        yield_stress: units.stress(f.yield_stress),
+        regularization,
+        body_force: [
+            units.acceleration(f.body_force[0]),
+            units.acceleration(f.body_force[1]),
+        ],
+        s_e: f.s_e,
+        s_eps: f.s_eps,
+        s_q: f.s_q,
+    };
+    let tau = model.tau_plastic();
+    let s_nu_max = 1.0 / tau;
+    let s_nu_min = 1.0 / (3.0 * model.max_apparent_viscosity() + 0.5);
+    let mut warnings = Vec::new();
+
+    let initial_speed = match case.initial.kind {
+        InitialKind::Uniform => {
+            units.velocity(case.initial.velocity[0].hypot(case.initial.velocity[1]))
+        }
+        InitialKind::TaylorGreen => units.velocity(case.initial.amplitude.abs()),
+    };
+    // Plane Poiseuille bound a H²/(8ν_p) for the force component along each wall pair.
+    let b = &case.boundary;
+    let mut forced = Some(0.0f64);
+    for (axis, a) in model.body_force.iter().enumerate() {
+        if *a == 0.0 {
+            continue;
+        }
+        let (across, across_len, along) = if axis == 0 {
+            (b.y, d.ny, b.x)
+        } else {
+            (b.x, d.nx, b.y)
+        };
+        forced = match (forced, across, along) {
+            (Some(u), BoundaryKind::Wall, _) => {
+                Some(u.max(a.abs() * (across_len as f64).powi(2) / (8.0 * model.plastic_viscosity)))
+            }
+            // Forcing into a wall builds hydrostatic pressure, not flow.
+            (Some(u), BoundaryKind::Periodic, BoundaryKind::Wall) => Some(u),
+            _ => None,
+        };
+    }
+    let max_speed_estimate = forced.map(|u| u.max(initial_speed));
+    let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
+    if let Some(ma) = max_mach_estimate {
+        if ma > 0.3 {
+            warnings.push(format!(
+                "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
+            ));
+        } else if ma > 0.1 {
+            warnings.push(format!(
+                "estimated Mach {ma:.3} > 0.1: compressibility error ~Ma² = {:.1e}",
+                ma * ma
+            ));
+        }
+    } else if case.obstacles.is_empty() {
+        warnings.push(
+            "the body force acts along a periodic direction with no walls across it: the flow accelerates without bound"
+                .into(),
+        );
+    }
+    if s_nu_max > WARN_SHEAR_RATE_RELAXATION {
+        warnings.push(format!(
+            "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
+        ));
+    }
+    if case.run.collision == CollisionKind::Bgk && model.is_bingham() && s_nu_min < 1e-3 {
+        warnings.push(format!(
+            "BGK with an unyielded s_ν = {s_nu_min:.2e}: bounce-back walls slip at large τ; MRT is more accurate"
+        ));
+    }
+    DerivedParameters {
+        units,
+        model,
+        tau,
+        s_nu_max,
+        s_nu_min,
+        max_speed_estimate,
+        max_mach_estimate,
+        warnings,
+    }
+}
+
+fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(file, field, v, "must be a finite number > 0"))
+    }
+}
+
+fn finite(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(file, field, v, "must be finite"))
+    }
+}
+
+/// Checks every field against its allowed range; the first violation is returned.
+pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
+    let d = &case.domain;
+    if d.nx == 0 {
+        return Err(invalid(file, "domain.nx", d.nx, "must be ≥ 1"));
+    }
+    if d.ny == 0 {
+        return Err(invalid(file, "domain.ny", d.ny, "must be ≥ 1"));
+    }
+    if d.nx.saturating_mul(d.ny) > MAX_CELLS {
+        return Err(invalid(
+            file,
+            "domain.nx × domain.ny",
+            d.nx as u128 * d.ny as u128,
+            format!("grid too large: at most {MAX_CELLS} cells"),
+        ));
+    }
+    positive(file, "domain.dx", d.dx)?;
+    positive(file, "domain.dt", d.dt)?;
+    if d.units == UnitSystem::Lattice && (d.dx != 1.0 || d.dt != 1.0) {
+        return Err(invalid(
+            file,
+            if d.dx != 1.0 {
+                "domain.dx"
+            } else {
+                "domain.dt"
+            },
+            if d.dx != 1.0 { d.dx } else { d.dt },
+            "must be 1 in lattice units (set domain.units = \"si\" to give physical dx, dt)",
+        ));
+    }
+    let f = &case.fluid;
+    positive(file, "fluid.density", f.density)?;
+    positive(file, "fluid.viscosity", f.viscosity)?;
+    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
+        return Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be finite and ≥ 0",
+        ));
+    }
+    if let Some(m) = f.regularization {
+        positive(file, "fluid.regularization", m)?;
+    }
+    finite(file, "fluid.body_force[0]", f.body_force[0])?;
+    finite(file, "fluid.body_force[1]", f.body_force[1])?;
+    for (name, s) in [
+        ("fluid.s_e", f.s_e),
+        ("fluid.s_eps", f.s_eps),
+        ("fluid.s_q", f.s_q),
+    ] {
+        if !(s.is_finite() && s > 0.0 && s < 2.0) {
+            return Err(invalid(
+                file,
+                name,
+                s,
+                "relaxation rates must lie in (0, 2)",
+            ));
+        }
+    }
+    let r = &case.run;
+    if r.check_every == 0 {
+        return Err(invalid(file, "run.check_every", 0, "must be ≥ 1"));
+    }
+    if !(r.max_mach.is_finite() && r.max_mach > 0.0 && r.max_mach <= 2.0) {
+        return Err(invalid(
+            file,
+            "run.max_mach",
+            r.max_mach,
+            "must lie in (0, 2]",
+        ));
+    }
+    let i = &case.initial;
+    finite(file, "initial.velocity[0]", i.velocity[0])?;
+    finite(file, "initial.velocity[1]", i.velocity[1])?;
+    finite(file, "initial.amplitude", i.amplitude)?;
+    if i.kind == InitialKind::TaylorGreen
+        && (case.boundary.x != BoundaryKind::Periodic || case.boundary.y != BoundaryKind::Periodic)
+    {
+        return Err(invalid(
+            file,
+            "initial.kind",
+            "\"taylor_green\"",
+            "the Taylor–Green vortex needs boundary.x = boundary.y = \"periodic\"",
+        ));
+    }
+
+    let derived = derived_parameters(case);
+    let u = &derived.units;
+    if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
+        let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
+        return Err(invalid(
+            file,
+            "fluid.viscosity",
+            f.viscosity,
+            format!(
+                "gives τ = {:.5} (s_ν = {:.4}), too close to 1/2 to run stably; need ν ≥ {:.4e} {} \
+                 (lattice ν ≥ {nu_min_lattice:.4e}): raise the viscosity, refine dx or enlarge dt",
+                derived.tau,
+                derived.s_nu_max,
+                u.to_case_kinematic_viscosity(nu_min_lattice),
+                u.unit_name("viscosity")
+            ),
+        ));
+    }
+    let (lx, ly) = (u.to_case_length(d.nx as f64), u.to_case_length(d.ny as f64));
+    let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
+    for (k, ob) in case.obstacles.iter().enumerate() {
+        let field = |name: &str| format!("obstacles[{k}].{name}");
+        let range = |len: f64| {
+            format!(
+                "outside the domain: allowed [0, {len}] {}",
+                u.unit_name("length")
+            )
+        };
+        match *ob {
+            Obstacle::Circle { x, y, radius } => {
+                positive(file, &field("radius"), radius)?;
+                if !inside(x, 0.0, lx) {
+                    return Err(invalid(file, field("x"), x, range(lx)));
+                }
+                if !inside(y, 0.0, ly) {
+                    return Err(invalid(file, field("y"), y, range(ly)));
+                }
+            }
+            Obstacle::Rectangle { x0, y0, x1, y1 } => {
+                for (name, v, len) in [
+                    ("x0", x0, lx),
+                    ("x1", x1, lx),
+                    ("y0", y0, ly),
+                    ("y1", y1, ly),
+                ] {
+                    if !inside(v, 0.0, len) {
+                        return Err(invalid(file, field(name), v, range(len)));
+                    }
+                }
+                if x1 <= x0 {
+                    return Err(invalid(
+                        file,
+                        field("x1"),
+                        x1,
+                        format!("must be > x0 = {x0}"),
+                    ));
+                }
+                if y1 <= y0 {
+                    return Err(invalid(
+                        file,
+                        field("y1"),
+                        y1,
+                        format!("must be > y0 = {y0}"),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,157 @@
+//! Papanastasiou-regularised Bingham viscosity (paper Eqs 3–5), solved locally and implicitly.
+//!
+//! The strain rate is read from the non-equilibrium second moments, but those moments were
+//! produced by the relaxation rate s_ν that the strain rate is supposed to set. Rather than lag
+//! the viscosity by a step (which needs a stored field and oscillates when the viscosity jumps by
+//! orders of magnitude at the yield surface), we solve the local consistency condition
+//!
+//!   |γ̇| = s_ν(|γ̇|) · A,   A = (3/ρ) sqrt(p'xx²/4 + p'xy²),   s_ν = 1 / (3 ν_app + 1/2),
+//!
+//! where p' are the non-equilibrium moments including the Guo half-force correction. With
+//! z = m|γ̇| this reads φ(z) = a z + b (1 − e^{−z}) − c = 0, a = 3ν_p + ½, b = 3τ0 m/ρ, c = mA:
+//! φ is increasing and concave, so Newton's method started at the lower bound
+//! z₀ = max(c/(a+b), (c−b)/a) climbs monotonically to the unique root. The deviatoric part of
+//! the strain rate is used (the trace, relaxed by s_e, is the bulk mode of a nearly incompressible
+//! fluid and carries no shear), so simple shear u_x = Γy gives |γ̇| = Γ exactly.
+
+use crate::real::Real;
+
+/// Most Newton iterations of the local yield solve; shared with the WGSL generator. Far from
+/// the yield surface 2–4 iterations converge; at the yield surface (c ≈ b) Newton climbs about
+/// one unit of z per step up to z ≈ ln(b/a), so the cap covers b/a up to ~1e12.
+pub const NEWTON_MAX_ITERATIONS: usize = 40;
+
+/// Relative step size at which the solve stops, in units of the precision's epsilon.
+pub const NEWTON_TOLERANCE_EPS: f64 = 8.0;
+
+/// Below this z, (1 − e^{−z})/z is evaluated by its series to avoid cancellation.
+pub const SERIES_THRESHOLD: f64 = 1e-2;
+
+/// Constants of the yield solve, precomputed once per run.
+#[derive(Clone, Copy, Debug)]
+pub struct BinghamCoefficients<T> {
+    /// a = 3 ν_p + 1/2.
+    pub a: T,
+    /// 3 τ0 m (divided by the local density in the solve).
+    pub b_times_rho: T,
+    /// Regularisation parameter m (lattice time units).
+    pub m: T,
+}
+
+impl<T: Real> BinghamCoefficients<T> {
+    pub fn new(plastic_viscosity: f64, yield_stress: f64, regularization: f64) -> Self {
+        Self {
+            a: T::lit(3.0 * plastic_viscosity + 0.5),
+            b_times_rho: T::lit(3.0 * yield_stress * regularization),
+            m: T::lit(regularization),
+        }
+    }
+}
+
+/// (1 − e^{−z}) / z, finite and accurate down to z = 0 (limit 1).
+#[inline(always)]
+pub fn one_minus_exp_over_z<T: Real>(z: T) -> T {
+    if z < T::lit(SERIES_THRESHOLD) {
+        T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0)))
+    } else {
+        (T::one() - (-z).exp()) / z
+    }
+}
+
+/// Solves for z = m|γ̇| given c = m A and b = 3τ0 m/ρ.
+#[inline(always)]
+pub fn solve_z<T: Real>(a: T, b: T, c: T) -> T {
+    let mut z = (c / (a + b)).max((c - b) / a);
+    let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
+    for _ in 0..NEWTON_MAX_ITERATIONS {
+        // 1 − e^{−z} as z·g(z): no cancellation at small shear.
+        let phi = a * z + b * z * one_minus_exp_over_z(z) - c;
+        let step = phi / (a + b * (-z).exp());
+        z = z - step;
+        if step.abs() <= tol * z {
+            break;
+        }
+    }
+    z
+}
+
+/// Local shear relaxation rate s_ν from the corrected non-equilibrium moments p'xx, p'xy.
+/// Returns (s_ν, |γ̇|).
+#[inline(always)]
+pub fn relaxation_rate<T: Real>(
+    rho: T,
+    pxx_neq: T,
+    pxy_neq: T,
+    k: &BinghamCoefficients<T>,
+) -> (T, T) {
+    let inv_rho = T::one() / rho;
+    let amp = T::lit(3.0) * inv_rho * (T::lit(0.25) * pxx_neq * pxx_neq + pxy_neq * pxy_neq).sqrt();
+    let b = k.b_times_rho * inv_rho;
+    let z = solve_z(k.a, b, k.m * amp);
+    let s = T::one() / (k.a + b * one_minus_exp_over_z(z));
+    (s, z / k.m)
+}
+
+/// Apparent kinematic viscosity ν_app = ν_p + τ0 (1 − e^{−m γ̇}) / (ρ γ̇) (paper Eq 4 divided by
+/// ρ), with its exact limit ν_p + τ0 m / ρ at zero shear.
+pub fn apparent_viscosity(
+    plastic_viscosity: f64,
+    yield_stress: f64,
+    regularization: f64,
+    rho: f64,
+    shear_rate: f64,
+) -> f64 {
+    plastic_viscosity
+        + yield_stress * regularization * one_minus_exp_over_z(regularization * shear_rate) / rho
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Newton from the lower bound must reach round-off in NEWTON_ITERATIONS for any shear.
+    #[test]
+    fn newton_converges_over_the_whole_range() {
+        for &a in &[0.5001, 0.8, 1.7, 30.0] {
+            for &b in &[1e-3, 1.0, 600.0, 3e5] {
+                for p in -8..=8 {
+                    let c = b * 10f64.powi(p);
+                    let z = solve_z(a, b, c);
+                    let resid = a * z + b * z * one_minus_exp_over_z(z) - c;
+                    assert!(
+                        resid.abs() <= 1e-13 * c,
+                        "a={a} b={b} c={c}: z={z} residual {resid}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Simple shear check: the solved s_ν reproduces the strain rate that produced the moments.
+    #[test]
+    fn solve_is_self_consistent() {
+        let (nu_p, tau0, m, rho) = (0.1, 1e-4, 1e4, 1.0);
+        let k = BinghamCoefficients::<f64>::new(nu_p, tau0, m);
+        for &gamma in &[1e-7, 1e-5, 1e-4, 1e-3, 1e-2] {
+            let nu = apparent_viscosity(nu_p, tau0, m, rho, gamma);
+            let s = 1.0 / (3.0 * nu + 0.5);
+            // p'xy = −ρ γ̇ /(3 s) for simple shear (Chapman–Enskog, c_s² = 1/3).
+            let pxy = -rho * gamma / (3.0 * s);
+            let (s_solved, g_solved) = relaxation_rate(rho, 0.0, pxy, &k);
+            assert!(
+                (s_solved - s).abs() < 1e-12 * s,
+                "{gamma}: {s_solved} vs {s}"
+            );
+            assert!((g_solved - gamma).abs() < 1e-10 * gamma);
+        }
+    }
+
+    #[test]
+    fn zero_shear_limit_is_finite() {
+        let k = BinghamCoefficients::<f32>::new(0.4, 2e-6, 1e8);
+        let (s, g) = relaxation_rate(1.0f32, 0.0, 0.0, &k);
+        let expect = 1.0 / (3.0 * (0.4 + 2e-6 * 1e8) + 0.5);
+        assert!((s as f64 - expect).abs() < 1e-6 * expect);
+        assert_eq!(g, 0.0);
+    }
+}

@@ -1,0 +1,173 @@
+//! Fields read back from a post-collision distribution state: density, velocity, shear rate,
+//! apparent viscosity and the yielded map for outputs, total mass, and the stability guard.
+//! Both backends hand their state to these functions, so outputs are computed one way only.
+
+use super::bingham::{apparent_viscosity, relaxation_rate, BinghamCoefficients};
+use super::cpu::gather_row;
+use super::geometry::Geometry;
+use super::FluidModel;
+use crate::lattice::{C, Q, W};
+use crate::real::Real;
+use rayon::prelude::*;
+
+/// Cell fields in lattice units (index x + nx·y).
+#[derive(Clone, Debug, Default)]
+pub struct Macroscopic {
+    pub density: Vec<f64>,
+    pub velocity: Vec<[f64; 2]>,
+    pub shear_rate: Vec<f64>,
+    pub viscosity: Vec<f64>,
+    pub yielded: Vec<bool>,
+    pub solid: Vec<bool>,
+}
+
+impl Macroscopic {
+    pub fn max_speed(&self) -> f64 {
+        self.velocity
+            .iter()
+            .map(|u| (u[0] * u[0] + u[1] * u[1]).sqrt())
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Computes the macroscopic fields of the streamed (pre-collision) populations, the same
+/// moments the collision sees: ρ, u = (j + F/2)/ρ, and the strain rate from the corrected
+/// non-equilibrium second moments.
+pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> Macroscopic {
+    let (nx, ny) = (geo.nx, geo.ny);
+    let k = BinghamCoefficients::<f64>::new(
+        model.plastic_viscosity,
+        model.yield_stress,
+        model.regularization,
+    );
+    let s_plastic = 1.0 / model.tau_plastic();
+    let [ax, ay] = model.body_force;
+    let rows: Vec<Vec<(f64, [f64; 2], f64, f64, bool, bool)>> = (0..ny)
+        .into_par_iter()
+        .map(|y| {
+            let mut row = vec![T::zero(); Q * nx];
+            gather_row(state, &mut row, y, geo);
+            (0..nx)
+                .map(|x| {
+                    if geo.is_solid(x, y) {
+                        return (model.density, [0.0; 2], 0.0, 0.0, false, true);
+                    }
+                    let f: [f64; Q] = std::array::from_fn(|i| {
+                        row[i * nx + x].to_f64_lossless() + W[i] * model.density
+                    });
+                    let rho: f64 = f.iter().sum();
+                    let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
+                    let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
+                    let (fx, fy) = (rho * ax, rho * ay);
+                    let ux = (jx + 0.5 * fx) / rho;
+                    let uy = (jy + 0.5 * fy) / rho;
+                    let pxx =
+                        f[1] - f[2] + f[3] - f[4] - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
+                    let pxy = f[5] - f[6] + f[7] - f[8] - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
+                    let (gamma, nu, yielded) = if model.is_bingham() {
+                        let (_, gamma) = relaxation_rate(rho, pxx, pxy, &k);
+                        let nu = apparent_viscosity(
+                            model.plastic_viscosity,
+                            model.yield_stress,
+                            model.regularization,
+                            rho,
+                            gamma,
+                        );
+                        (gamma, nu, rho * nu * gamma > model.yield_stress)
+                    } else {
+                        let amp = 3.0 / rho * (0.25 * pxx * pxx + pxy * pxy).sqrt();
+                        (s_plastic * amp, model.plastic_viscosity, true)
+                    };
+                    (rho, [ux, uy], gamma, nu, yielded, false)
+                })
+                .collect()
+        })
+        .collect();
+    let mut out = Macroscopic::default();
+    for (rho, u, g, nu, yl, solid) in rows.into_iter().flatten() {
+        out.density.push(rho);
+        out.velocity.push(u);
+        out.shear_rate.push(g);
+        out.viscosity.push(nu);
+        out.yielded.push(yl);
+        out.solid.push(solid);
+    }
+    out
+}
+
+/// Total mass Σ f over the fluid cells: ρ0 per fluid cell plus the stored deviations (solid
+/// cells hold zeros).
+pub fn total_mass<T: Real>(state: &[T], geo: &Geometry, rho0: f64) -> f64 {
+    let deviation: f64 = state
+        .par_chunks(4096)
+        .map(|c| c.iter().map(|v| v.to_f64_lossless()).sum::<f64>())
+        .sum();
+    geo.fluid_cells() as f64 * rho0 + deviation
+}
+
+/// Why a cell failed the stability guard.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Instability {
+    NotFinite,
+    NonPositiveDensity(f64),
+    MachTooHigh(f64),
+}
+
+impl std::fmt::Display for Instability {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Instability::NotFinite => write!(f, "a distribution value is NaN or infinite"),
+            Instability::NonPositiveDensity(r) => write!(f, "density {r:.3e} is not positive"),
+            Instability::MachTooHigh(ma) => write!(f, "Mach number {ma:.3} exceeds the limit"),
+        }
+    }
+}
+
+/// First failing cell, in row-major order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BadCell {
+    pub x: usize,
+    pub y: usize,
+    pub cause: Instability,
+}
+
+/// Scans a state for NaN/Inf, non-positive density or |u|/c_s above `mach_limit`.
+pub fn find_instability<T: Real>(
+    state: &[T],
+    geo: &Geometry,
+    rho0: f64,
+    mach_limit: f64,
+) -> Option<BadCell> {
+    let nx = geo.nx;
+    let cs = (1.0f64 / 3.0).sqrt();
+    state
+        .par_chunks(Q * nx)
+        .enumerate()
+        .find_map_first(|(y, row)| {
+            (0..nx).find_map(|x| {
+                if geo.is_solid(x, y) {
+                    return None;
+                }
+                let f = |i: usize| row[i * nx + x].to_f64_lossless();
+                let mut rho = rho0;
+                let (mut jx, mut jy) = (0.0, 0.0);
+                let mut finite = true;
+                for i in 0..Q {
+                    let v = f(i);
+                    finite &= v.is_finite();
+                    rho += v;
+                    jx += C[i][0] as f64 * v;
+                    jy += C[i][1] as f64 * v;
+                }
+                let cause = if !finite {
+                    Some(Instability::NotFinite)
+                } else if rho <= 0.0 {
+                    Some(Instability::NonPositiveDensity(rho))
+                } else {
+                    let ma = (jx * jx + jy * jy).sqrt() / rho / cs;
+                    (ma > mach_limit).then_some(Instability::MachTooHigh(ma))
+                };
+                cause.map(|cause| BadCell { x, y, cause })
+            })
+        })
+}

@@ -1,0 +1,119 @@
+//! The fluid (mortar): D2Q9 lattice Boltzmann on the CPU, and the pieces both backends share.
+//!
+//! `collision` and `bingham` are the per-cell equations of the paper, `geometry` the domain's
+//! walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
+//! distribution state (used for outputs of both backends and for the stability guard).
+
+pub mod bingham;
+pub mod collision;
+pub mod cpu;
+pub mod geometry;
+pub mod macroscopic;
+
+pub use collision::CollisionKind;
+pub use geometry::Geometry;
+
+use crate::real::Real;
+use bingham::BinghamCoefficients;
+use collision::CollisionParams;
+
+/// Boundary treatment along one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BoundaryKind {
+    /// Populations leaving one side enter the other.
+    Periodic,
+    /// Half-way bounce-back: a no-slip wall half a cell beyond the last fluid cell.
+    Wall,
+}
+
+/// The fluid model in lattice units: what every backend needs besides the geometry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FluidModel {
+    pub collision: CollisionKind,
+    /// Reference density ρ0 (initial density of the fluid).
+    pub density: f64,
+    /// Plastic kinematic viscosity ν_p (the Newtonian viscosity when τ0 = 0).
+    pub plastic_viscosity: f64,
+    /// Yield stress τ0; zero means Newtonian and skips all viscosity work.
+    pub yield_stress: f64,
+    /// Papanastasiou regularisation m.
+    pub regularization: f64,
+    /// Body acceleration [ax, ay].
+    pub body_force: [f64; 2],
+    /// MRT relaxation rates of the non-hydrodynamic moments.
+    pub s_e: f64,
+    pub s_eps: f64,
+    pub s_q: f64,
+}
+
+impl FluidModel {
+    pub fn is_bingham(&self) -> bool {
+        self.yield_stress > 0.0
+    }
+
+    /// Relaxation time τ = 3ν + 1/2 of the plastic viscosity.
+    pub fn tau_plastic(&self) -> f64 {
+        3.0 * self.plastic_viscosity + 0.5
+    }
+
+    /// Largest apparent viscosity the regularised model can reach (zero shear): ν_p + τ0 m / ρ0.
+    pub fn max_apparent_viscosity(&self) -> f64 {
+        self.plastic_viscosity + self.yield_stress * self.regularization / self.density
+    }
+
+    /// Kernel parameters in precision T.
+    pub fn collision_params<T: Real>(&self) -> CollisionParams<T> {
+        let s_nu = 1.0 / self.tau_plastic();
+        let (s_e, s_eps, s_q) = match self.collision {
+            CollisionKind::Mrt => (self.s_e, self.s_eps, self.s_q),
+            CollisionKind::Bgk => (s_nu, s_nu, s_nu),
+        };
+        CollisionParams {
+            kind: self.collision,
+            s_e: T::lit(s_e),
+            s_eps: T::lit(s_eps),
+            s_q: T::lit(s_q),
+            s_nu: T::lit(s_nu),
+            accel: [T::lit(self.body_force[0]), T::lit(self.body_force[1])],
+            rho0: T::lit(self.density),
+            bingham: self.is_bingham().then(|| {
+                BinghamCoefficients::new(
+                    self.plastic_viscosity,
+                    self.yield_stress,
+                    self.regularization,
+                )
+            }),
+        }
+    }
+}
+
+/// Initial velocity field, lattice units.
+#[derive(Clone, Debug, PartialEq)]
+pub enum InitialFlow {
+    /// Uniform velocity (zero = fluid at rest).
+    Uniform([f64; 2]),
+    /// Taylor–Green vortex u = u0 (−cos kx sin ky, sin kx cos ky)·… with one period over the
+    /// domain, and its pressure field.
+    TaylorGreen { u0: f64 },
+}
+
+impl InitialFlow {
+    /// (ρ, ux, uy) at cell (x, y).
+    pub fn at(&self, x: usize, y: usize, nx: usize, ny: usize, rho0: f64) -> (f64, f64, f64) {
+        match *self {
+            InitialFlow::Uniform(u) => (rho0, u[0], u[1]),
+            InitialFlow::TaylorGreen { u0 } => {
+                let kx = 2.0 * std::f64::consts::PI / nx as f64;
+                let ky = 2.0 * std::f64::consts::PI / ny as f64;
+                let (px, py) = (kx * (x as f64 + 0.5), ky * (y as f64 + 0.5));
+                let ux = -u0 * (ky / kx).sqrt() * px.cos() * py.sin();
+                let uy = u0 * (kx / ky).sqrt() * px.sin() * py.cos();
+                // p = −ρ0 u0²/4 (ky/kx cos 2kx x + kx/ky cos 2ky y), ρ = ρ0 + p / c_s².
+                let p = -rho0 * u0 * u0 / 4.0
+                    * ((ky / kx) * (2.0 * px).cos() + (kx / ky) * (2.0 * py).cos());
+                (rho0 + 3.0 * p, ux, uy)
+            }
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! Finding an adapter and opening a device. The solver takes the resulting `GpuContext`, so
+//! tests can hand in whichever adapter (lavapipe in CI) they like.
+
+use super::GpuError;
+use crate::case::Precision;
+
+/// An open device with what the solver needs to know about it.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl GpuContext {
+    /// Opens the best adapter: a hardware GPU first; a software one (lavapipe) only when
+    /// `allow_software`.
+    pub fn new(allow_software: bool, precision: Precision) -> Result<Self, GpuError> {
+        let adapter = best_adapter(allow_software).ok_or(GpuError::NoAdapter)?;
+        Self::from_adapter(&adapter, precision)
+    }
+
+    /// Opens a device on a given adapter with all its limits (so large grids fit) and f64
+    /// when asked.
+    pub fn from_adapter(adapter: &wgpu::Adapter, precision: Precision) -> Result<Self, GpuError> {
+        let info = adapter.get_info();
+        let mut features = wgpu::Features::empty();
+        if precision == Precision::F64 {
+            if !adapter.features().contains(wgpu::Features::SHADER_F64) {
+                return Err(GpuError::NoF64 {
+                    adapter: describe(&info),
+                });
+            }
+            features |= wgpu::Features::SHADER_F64;
+        }
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("rockflow"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| GpuError::Device {
+            adapter: describe(&info),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            device,
+            queue,
+            info,
+            limits,
+        })
+    }
+
+    pub fn describe(&self) -> String {
+        describe(&self.info)
+    }
+}
+
+/// "name (type, backend, driver)".
+pub fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!(
+        "{} ({:?}, {:?}, {} {})",
+        info.name, info.device_type, info.backend, info.driver, info.driver_info
+    )
+}
+
+/// Mesa complains on stderr when XDG_RUNTIME_DIR is unset; give it a private directory.
+fn quiet_mesa() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+            let dir = std::env::temp_dir().join(format!("rockflow-xdg-{}", std::process::id()));
+            if std::fs::create_dir_all(&dir).is_ok() {
+                #[cfg(unix)]
+                {
+                    use std::os::unix::fs::PermissionsExt;
+                    let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+                }
+                std::env::set_var("XDG_RUNTIME_DIR", &dir);
+            }
+        }
+    });
+}
+
+/// The instance: Vulkan only on Linux (avoids a noisy GL probe) unless WGPU_BACKEND says
+/// otherwise.
+pub fn instance() -> wgpu::Instance {
+    quiet_mesa();
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = if cfg!(target_os = "linux") {
+        wgpu::Backends::VULKAN
+    } else {
+        wgpu::Backends::PRIMARY
+    };
+    desc.backends = desc.backends.with_env();
+    wgpu::Instance::new(desc)
+}
+
+/// All adapters wgpu sees.
+pub fn adapters() -> Vec<wgpu::Adapter> {
+    let inst = instance();
+    pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
+}
+
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 4,
+        wgpu::DeviceType::IntegratedGpu => 3,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 1,
+        wgpu::DeviceType::Other => 0,
+    }
+}
+
+fn is_hardware(t: wgpu::DeviceType) -> bool {
+    rank(t) >= 2
+}
+
+/// The preferred adapter (hardware first).
+pub fn best_adapter(allow_software: bool) -> Option<wgpu::Adapter> {
+    adapters()
+        .into_iter()
+        .filter(|a| allow_software || is_hardware(a.get_info().device_type))
+        .max_by_key(|a| rank(a.get_info().device_type))
+}
+
+/// Whether `--backend auto` should take the GPU.
+pub fn hardware_gpu_available() -> bool {
+    best_adapter(false).is_some()
+}

@@ -1,0 +1,25 @@
+//! The wgpu backend: WGSL compute shaders generated from the `lattice` tables (`shadergen`),
+//! device selection (`context`), and the solver that owns the buffers and pipelines (`solver`).
+
+pub mod context;
+pub mod shadergen;
+pub mod solver;
+
+/// GPU set-up failures; `GridTooLarge` is an input problem (exit code 2).
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter found (install a Vulkan driver, e.g. Debian's mesa-vulkan-drivers for the lavapipe software GPU, or use --backend cpu)")]
+    NoAdapter,
+    #[error("adapter {adapter} lacks SHADER_F64: run.precision = \"f64\" needs it (use f32 or --backend cpu)")]
+    NoF64 { adapter: String },
+    #[error("grid too large for {adapter}: a distribution buffer needs {needed} bytes but the device allows {limit} per storage buffer; use a smaller domain.nx × domain.ny, f32, or --backend cpu")]
+    GridTooLarge {
+        adapter: String,
+        needed: u64,
+        limit: u64,
+    },
+    #[error("GPU device request failed on {adapter}: {message}")]
+    Device { adapter: String, message: String },
+    #[error("GPU readback failed: {0}")]
+    Readback(String),
+}

@@ -1,0 +1,17 @@
+//! rockflow: lattice Boltzmann simulation of self-compacting concrete (a Papanastasiou–Bingham
+//! mortar) flowing through the voids of rock-filled concrete.
+//!
+//! The public flow is `Case` (a TOML file) → `Scene` (lattice-unit geometry and model) →
+//! `Simulation` (a backend stepping it) → outputs.
+
+pub mod backend;
+pub mod bench;
+pub mod case;
+pub mod fluid;
+pub mod gpu;
+pub mod lattice;
+pub mod output;
+pub mod real;
+pub mod scene;
+pub mod simulation;
+pub mod units;

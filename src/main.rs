@@ -1,0 +1,207 @@
+//! The `rockflow` command line: run / check / info / bench.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use rockflow::case::{BackendChoice, Case, CaseError};
+use rockflow::gpu::GpuError;
+use rockflow::scene::Scene;
+use rockflow::simulation::{self, RunOptions, Status};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "rockflow",
+    version,
+    about = "LBM simulation of self-compacting concrete flowing through rock-filled concrete"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case and write summary.json, fields/*.vti and frames/*.png.
+    Run {
+        case: PathBuf,
+        /// Overrides run.backend.
+        #[arg(long, value_enum)]
+        backend: Option<BackendChoice>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Overrides run.steps.
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Override any case field: --set fluid.yield_stress=2e-6 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Parse and validate a case, print the derived lattice parameters; run nothing.
+    Check {
+        case: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// List the GPU adapters wgpu sees, with features and limits.
+    Info,
+    /// Measure MLUPS of both backends and the memory bandwidth of this machine.
+    Bench {
+        /// Grid sizes (square), e.g. --sizes 256,1024,2048.
+        #[arg(long, value_delimiter = ',', default_value = "256,1024,2048")]
+        sizes: Vec<usize>,
+        /// Which backends: cpu, gpu or both.
+        #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
+        backends: Vec<String>,
+        /// Minimum seconds of stepping per measurement.
+        #[arg(long, default_value_t = 1.0)]
+        seconds: f64,
+        /// Also write the table as Markdown to this file.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+    },
+}
+
+/// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run.
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            let bad_input = e.downcast_ref::<CaseError>().is_some()
+                || matches!(
+                    e.downcast_ref::<GpuError>(),
+                    Some(GpuError::GridTooLarge { .. } | GpuError::NoF64 { .. })
+                );
+            eprintln!("error: {e:#}");
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn load(case: &PathBuf, set: &[String]) -> anyhow::Result<(Case, Scene)> {
+    let case_data = Case::load(case, set)?;
+    let scene = Scene::build(&case_data, case)?;
+    Ok((case_data, scene))
+}
+
+fn print_derived(scene: &Scene) {
+    eprintln!("{}", scene.derived.report());
+    for w in &scene.derived.warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Check { case, set } => {
+            let (c, scene) = load(&case, &set)?;
+            println!(
+                "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
+                case.display(),
+                c.domain.nx,
+                c.domain.ny,
+                scene.geometry.fluid_cells(),
+                c.run.steps,
+                c.domain.units
+            );
+            print_derived(&scene);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Run {
+            case,
+            backend,
+            out,
+            steps,
+            mut set,
+            quiet,
+        } => {
+            if let Some(s) = steps {
+                set.push(format!("run.steps={s}"));
+            }
+            let (mut c, scene) = load(&case, &set)?;
+            if let Some(b) = backend {
+                c.run.backend = b;
+            }
+            print_derived(&scene);
+            let opts = RunOptions {
+                out_dir: out.clone(),
+                progress: !quiet,
+            };
+            let mut solver =
+                rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)?;
+            eprintln!(
+                "running {} on {} [{}], {}×{} cells, {} steps → {}",
+                case.display(),
+                solver.backend(),
+                solver.adapter(),
+                c.domain.nx,
+                c.domain.ny,
+                c.run.steps,
+                out.display()
+            );
+            let summary = simulation::run(&c, &scene, solver.as_mut(), &opts)
+                .with_context(|| format!("running {}", case.display()))?;
+            eprintln!(
+                "{}: {} steps in {:.2} s, {:.1} MLUPS, max |u| = {:.4e}, mass drift {:.2e}",
+                match summary.status {
+                    Status::Completed => "completed",
+                    Status::Unstable => "UNSTABLE",
+                    Status::Error => "error",
+                },
+                summary.steps_done,
+                summary.wall_seconds,
+                summary.mlups,
+                summary.max_velocity,
+                summary.mass_relative_drift
+            );
+            if summary.status == Status::Unstable {
+                eprintln!("error: {}", summary.message);
+                return Ok(ExitCode::from(3));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info => {
+            let adapters = rockflow::gpu::context::adapters();
+            if adapters.is_empty() {
+                println!("no GPU adapters found; the cpu backend will be used");
+            }
+            for a in adapters {
+                let info = a.get_info();
+                let f = a.features();
+                let l = a.limits();
+                println!("{}", rockflow::gpu::context::describe(&info));
+                println!(
+                    "  f64: {}, timestamps: {}",
+                    f.contains(wgpu::Features::SHADER_F64),
+                    f.contains(wgpu::Features::TIMESTAMP_QUERY)
+                );
+                println!(
+                    "  max storage buffer binding {} MiB, max buffer {} MiB, storage buffers per stage {}, workgroups per dim {}",
+                    l.max_storage_buffer_binding_size as u64 >> 20,
+                    l.max_buffer_size >> 20,
+                    l.max_storage_buffers_per_shader_stage,
+                    l.max_compute_workgroups_per_dimension
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            sizes,
+            backends,
+            seconds,
+            markdown,
+        } => {
+            let table = rockflow::bench::run_bench(&sizes, &backends, seconds)?;
+            println!("{table}");
+            if let Some(p) = markdown {
+                rockflow::output::atomic::write_atomic(&p, table.as_bytes())?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

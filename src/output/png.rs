@@ -1,0 +1,146 @@
+//! PNG frames for quick looks and animations. The top image row is the
+//! top of the domain, and small grids are enlarged so cells stay visible.
+
+use std::path::Path;
+
+use image::{ExtendedColorType, ImageEncoder};
+
+use super::atomic::write_atomic;
+use super::OutputError;
+
+/// Solid (rock, wall) cells.
+const SOLID: [u8; 3] = [128, 128, 128];
+/// NaN values: loud, and not in the viridis range.
+const NAN: [u8; 3] = [255, 0, 255];
+/// Yielded (flowing) material.
+const YIELDED: [u8; 3] = [255, 255, 255];
+/// Unyielded (plug) material.
+const UNYIELDED: [u8; 3] = [40, 90, 200];
+
+/// Writes `values` (cell index x + nx*y, y = 0 at the bottom) mapped
+/// linearly over `range` with viridis, clamped. A reversed range reverses
+/// the map; a degenerate one draws every value at mid-scale.
+pub fn write_scalar_png(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    values: &[f64],
+    solid: Option<&[bool]>,
+    range: (f64, f64),
+) -> Result<(), OutputError> {
+    check_len(path, "values", values.len(), nx, ny)?;
+    let (lo, hi) = range;
+    write_cells(path, nx, ny, solid, |i| {
+        let v = values[i];
+        if v.is_nan() {
+            return NAN;
+        }
+        let span = hi - lo;
+        let t = if span != 0.0 && span.is_finite() {
+            (v - lo) / span
+        } else {
+            0.5
+        };
+        let t = if t.is_nan() { 0.5 } else { t.clamp(0.0, 1.0) };
+        let c = colorous::VIRIDIS.eval_continuous(t);
+        [c.r, c.g, c.b]
+    })
+}
+
+/// Writes a yield map: yielded cells white, unyielded blue, solids grey.
+pub fn write_yielded_png(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    yielded: &[bool],
+    solid: Option<&[bool]>,
+) -> Result<(), OutputError> {
+    check_len(path, "yielded", yielded.len(), nx, ny)?;
+    write_cells(path, nx, ny, solid, |i| {
+        if yielded[i] {
+            YIELDED
+        } else {
+            UNYIELDED
+        }
+    })
+}
+
+/// Nearest-neighbour enlargement: at least 400 px on the longer side for
+/// small grids, none for grids that are already large.
+fn scale_factor(nx: usize, ny: usize) -> usize {
+    let long = nx.max(ny).max(1);
+    let factor = 400usize.div_ceil(long).max(1);
+    if long * factor > 4096 {
+        1
+    } else {
+        factor
+    }
+}
+
+fn check_len(path: &Path, what: &str, len: usize, nx: usize, ny: usize) -> Result<(), OutputError> {
+    if nx == 0 || ny == 0 {
+        return Err(OutputError::format(path, format!("empty grid {nx}x{ny}")));
+    }
+    if Some(len) != nx.checked_mul(ny) {
+        let msg = format!("{what} has {len} cells, expected {nx}x{ny}");
+        return Err(OutputError::format(path, msg));
+    }
+    Ok(())
+}
+
+/// Colours each cell (solids grey, others by `colour`), flips so y = ny-1
+/// is the top row, enlarges, encodes to PNG in memory and writes atomically.
+fn write_cells(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    solid: Option<&[bool]>,
+    colour: impl Fn(usize) -> [u8; 3],
+) -> Result<(), OutputError> {
+    if let Some(s) = solid {
+        check_len(path, "solid", s.len(), nx, ny)?;
+    }
+    let f = scale_factor(nx, ny);
+    let (w, h) = (nx * f, ny * f);
+    let too_big = || OutputError::format(path, format!("image {w}x{h} is too large"));
+    let (w32, h32) = (
+        u32::try_from(w).map_err(|_| too_big())?,
+        u32::try_from(h).map_err(|_| too_big())?,
+    );
+    let mut pixels = Vec::with_capacity(w * h * 3);
+    let mut row = Vec::with_capacity(w * 3);
+    for y in (0..ny).rev() {
+        row.clear();
+        for x in 0..nx {
+            let i = x + nx * y;
+            let rgb = match solid {
+                Some(s) if s[i] => SOLID,
+                _ => colour(i),
+            };
+            for _ in 0..f {
+                row.extend_from_slice(&rgb);
+            }
+        }
+        for _ in 0..f {
+            pixels.extend_from_slice(&row);
+        }
+    }
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&pixels, w32, h32, ExtendedColorType::Rgb8)
+        .map_err(|e| OutputError::format(path, format!("PNG encoding failed: {e}")))?;
+    write_atomic(path, &png)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::scale_factor;
+
+    #[test]
+    fn small_grids_reach_400_px_and_large_ones_are_not_scaled() {
+        assert_eq!(scale_factor(7, 5), 58);
+        assert_eq!(scale_factor(400, 10), 1);
+        assert_eq!(scale_factor(150, 300), 2);
+        assert_eq!(scale_factor(5000, 3000), 1);
+    }
+}

@@ -1,0 +1,270 @@
+//! A run: step the solver, guard its stability, write outputs on schedule, and report.
+
+use crate::backend::Solver;
+use crate::case::Case;
+use crate::fluid::macroscopic::BadCell;
+use crate::output::atomic::write_json_atomic;
+use crate::output::writer::FieldWriter;
+use crate::output::Precision as OutPrecision;
+use crate::scene::Scene;
+use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Completed,
+    Unstable,
+    Error,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub status: Status,
+    pub message: String,
+    pub backend: String,
+    pub adapter: String,
+    pub precision: String,
+    pub collision: String,
+    pub steps_done: u64,
+    pub cells: usize,
+    pub fluid_cells: usize,
+    /// Whole run, outputs included.
+    pub wall_seconds: f64,
+    /// Seconds spent stepping the lattice.
+    pub step_seconds: f64,
+    /// Million lattice-cell updates per second while stepping.
+    pub mlups: f64,
+    pub mass_relative_drift: f64,
+    /// Largest |u| in the final fields, case units.
+    pub max_velocity: f64,
+    /// Lattice units of the run.
+    pub tau: f64,
+    pub max_mach: f64,
+    /// Where an instability happened.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unstable_cell: Option<[usize; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unstable_step: Option<u64>,
+}
+
+/// Run settings beyond the case.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub out_dir: PathBuf,
+    /// Show a progress bar (when stderr is a terminal) or periodic lines.
+    pub progress: bool,
+}
+
+/// Progress display: an indicatif bar on a terminal, plain lines otherwise.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    total: u64,
+    last_line: Instant,
+    enabled: bool,
+}
+
+impl Progress {
+    fn new(total: u64, enabled: bool) -> Self {
+        let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40.cyan/blue} {pos}/{len} steps  {msg}  ETA {eta}",
+                )
+                .expect("valid template"),
+            );
+            b
+        });
+        Self {
+            bar,
+            total,
+            last_line: Instant::now(),
+            enabled,
+        }
+    }
+
+    fn update(&mut self, done: u64, mlups: f64) {
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            b.set_message(format!("{mlups:.1} MLUPS"));
+        } else if self.enabled
+            && (self.last_line.elapsed() > Duration::from_secs(10) || done == self.total)
+        {
+            eprintln!(
+                "step {done}/{} ({:.0}%), {mlups:.1} MLUPS",
+                self.total,
+                100.0 * done as f64 / self.total.max(1) as f64
+            );
+            self.last_line = Instant::now();
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// Runs a case to its end or to its first instability. Output failures are errors; an
+/// instability is a normal outcome reported in the summary.
+pub fn run(
+    case: &Case,
+    scene: &Scene,
+    solver: &mut dyn Solver,
+    opts: &RunOptions,
+) -> anyhow::Result<Summary> {
+    let start = Instant::now();
+    let geo = &scene.geometry;
+    let d = &scene.derived;
+    let writer = FieldWriter {
+        out_dir: opts.out_dir.clone(),
+        nx: geo.nx,
+        ny: geo.ny,
+        units: d.units,
+        precision: match case.run.precision {
+            crate::case::Precision::F32 => OutPrecision::F32,
+            crate::case::Precision::F64 => OutPrecision::F64,
+        },
+        solid_fraction: geo.solid_fraction.clone(),
+        bingham: d.model.is_bingham(),
+    };
+    let total = case.run.steps;
+    let r = &case.run;
+    let mass0 = solver.total_mass()?;
+    let mut done = 0u64;
+    let mut step_time = Duration::ZERO;
+    let mut progress = Progress::new(total, opts.progress);
+    let mut unstable: Option<(u64, BadCell)> = None;
+    let due = |every: u64, step: u64| every > 0 && step % every == 0;
+    if due(r.fields_every, 0) {
+        writer.write_fields(&format!("step_{:08}", 0), &solver.macroscopic()?)?;
+    }
+    if due(r.frames_every, 0) {
+        writer.write_frames(0, &solver.macroscopic()?)?;
+    }
+    while done < total {
+        let mut n = (total - done).min(r.check_every);
+        for every in [r.fields_every, r.frames_every] {
+            if every > 0 {
+                n = n.min(every - done % every);
+            }
+        }
+        let t = Instant::now();
+        solver.advance(n)?;
+        let bad = solver.check(r.max_mach)?;
+        step_time += t.elapsed();
+        if bad.is_some() {
+            let (step, cell) = locate_instability(solver, done, n, r.max_mach)?;
+            done = step - 1;
+            unstable = Some((step, cell));
+            break;
+        }
+        done += n;
+        solver.snapshot()?;
+        if due(r.fields_every, done) || due(r.frames_every, done) {
+            let m = solver.macroscopic()?;
+            if due(r.fields_every, done) {
+                writer.write_fields(&format!("step_{done:08}"), &m)?;
+            }
+            if due(r.frames_every, done) {
+                writer.write_frames(done, &m)?;
+            }
+        }
+        progress.update(done, mlups(geo.cells(), done, step_time));
+    }
+    progress.finish();
+    // After an instability the solver holds the last good state (see locate_instability).
+    let m = solver.macroscopic()?;
+    writer.write_fields("final", &m)?;
+    if !due(r.frames_every, done) || done == 0 {
+        writer.write_frames(done, &m)?;
+    }
+    let mass1 = solver.total_mass()?;
+    let (status, message, cell, ustep) = match &unstable {
+        None => (
+            Status::Completed,
+            format!("completed {done} steps"),
+            None,
+            None,
+        ),
+        Some((step, bad)) => (
+            Status::Unstable,
+            format!(
+                "unstable at step {step}, cell (x={}, y={}): {}; fields of step {} (the last good one) were written",
+                bad.x,
+                bad.y,
+                bad.cause,
+                step - 1
+            ),
+            Some([bad.x, bad.y]),
+            Some(*step),
+        ),
+    };
+    let summary = Summary {
+        status,
+        message,
+        backend: solver.backend().into(),
+        adapter: solver.adapter(),
+        precision: format!("{:?}", case.run.precision).to_lowercase(),
+        collision: format!("{:?}", case.run.collision).to_lowercase(),
+        steps_done: done,
+        cells: geo.cells(),
+        fluid_cells: geo.fluid_cells(),
+        wall_seconds: start.elapsed().as_secs_f64(),
+        step_seconds: step_time.as_secs_f64(),
+        mlups: mlups(geo.cells(), done, step_time),
+        mass_relative_drift: (mass1 - mass0) / mass0,
+        max_velocity: d.units.to_case_velocity(m.max_speed()),
+        tau: d.tau,
+        max_mach: m.max_speed() / (1.0f64 / 3.0).sqrt(),
+        unstable_cell: cell,
+        unstable_step: ustep,
+    };
+    write_summary(opts, &summary)?;
+    Ok(summary)
+}
+
+/// Writes `summary.json` atomically.
+pub fn write_summary(opts: &RunOptions, summary: &Summary) -> anyhow::Result<()> {
+    write_json_atomic(&opts.out_dir.join("summary.json"), summary)?;
+    Ok(())
+}
+
+fn mlups(cells: usize, steps: u64, t: Duration) -> f64 {
+    let s = t.as_secs_f64();
+    if s > 0.0 {
+        cells as f64 * steps as f64 / s / 1e6
+    } else {
+        0.0
+    }
+}
+
+/// Replays from the last good snapshot one step at a time to name the exact failing step and
+/// cell, then leaves the solver at the last good state.
+fn locate_instability(
+    solver: &mut dyn Solver,
+    good_step: u64,
+    window: u64,
+    mach_limit: f64,
+) -> anyhow::Result<(u64, BadCell)> {
+    solver.restore_snapshot()?;
+    for k in 1..=window {
+        solver.advance(1)?;
+        if let Some(bad) = solver.check(mach_limit)? {
+            // The snapshot holds step good_step + k − 1, the last good one.
+            solver.restore_snapshot()?;
+            return Ok((good_step + k, bad));
+        }
+        solver.snapshot()?;
+    }
+    anyhow::bail!(
+        "the instability seen over steps {good_step}..{} did not reproduce step by step",
+        good_step + window
+    )
+}

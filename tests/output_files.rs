@@ -1,0 +1,236 @@
+//! Guarantees of the output files: `.vti` files read back with the exact
+//! grid geometry, array names, component counts and values (f32-rounded
+//! for F32, bit-exact for F64); non-finite data is refused with an error
+//! naming the array and without touching an existing file; PNG frames are
+//! upscaled and oriented with the domain's top row at the image's top;
+//! atomic writes replace old content completely.
+
+use std::path::Path;
+
+use rockflow::output::atomic::{write_atomic, write_json_atomic};
+use rockflow::output::png::{write_scalar_png, write_yielded_png};
+use rockflow::output::vti::{read_vti, write_vti};
+use rockflow::output::{FieldArray, Fields, OutputError, Precision};
+
+const NX: usize = 7;
+const NY: usize = 5;
+
+/// A scalar and a 3-component array with values that are not exactly
+/// representable in f32, so rounding is actually exercised.
+fn sample(precision: Precision) -> Fields {
+    let cells = NX * NY;
+    let rho = (0..cells).map(|i| 1.0 + 0.1 * i as f64 / 3.0).collect();
+    let vel = (0..cells * 3)
+        .map(|i| (i as f64 * 0.37).sin() * 1e-3 - 2.5e-7)
+        .collect();
+    Fields {
+        nx: NX,
+        ny: NY,
+        spacing: 0.1 / 3.0,
+        origin: [-0.25, 1.0 / 7.0],
+        precision,
+        arrays: vec![
+            FieldArray {
+                name: "density".into(),
+                components: 1,
+                data: rho,
+            },
+            FieldArray {
+                name: "velocity".into(),
+                components: 3,
+                data: vel,
+            },
+        ],
+    }
+}
+
+fn round_trip(precision: Precision) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nested/dir/fields.vti");
+    let fields = sample(precision);
+    write_vti(&path, &fields).unwrap();
+    let back = read_vti(&path).unwrap();
+
+    assert_eq!((back.nx, back.ny), (NX, NY));
+    assert_eq!(back.spacing.to_bits(), fields.spacing.to_bits());
+    assert_eq!(
+        back.origin.map(f64::to_bits),
+        fields.origin.map(f64::to_bits)
+    );
+    assert_eq!(back.precision, precision);
+    assert_eq!(back.arrays.len(), fields.arrays.len());
+    for (a, b) in fields.arrays.iter().zip(&back.arrays) {
+        assert_eq!(a.name, b.name);
+        assert_eq!(a.components, b.components);
+        let expected: Vec<f64> = match precision {
+            Precision::F32 => a.data.iter().map(|&v| f64::from(v as f32)).collect(),
+            Precision::F64 => a.data.clone(),
+        };
+        assert_eq!(b.data, expected, "array {}", a.name);
+    }
+    assert_eq!(back.array("velocity").unwrap().components, 3);
+    assert!(back.array("missing").is_none());
+}
+
+#[test]
+fn vti_round_trips_float32() {
+    round_trip(Precision::F32);
+}
+
+#[test]
+fn vti_round_trips_float64() {
+    round_trip(Precision::F64);
+}
+
+#[test]
+fn vti_header_is_what_paraview_expects() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.vti");
+    write_vti(&path, &sample(Precision::F32)).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    for needle in [
+        r#"<VTKFile type="ImageData" version="1.0" byte_order="LittleEndian" header_type="UInt64">"#,
+        r#"WholeExtent="0 7 0 5 0 1""#,
+        r#"<DataArray type="Float32" Name="density" NumberOfComponents="1" format="appended" offset="0"/>"#,
+        // 8-byte count + 35 cells * 4 bytes.
+        r#"Name="velocity" NumberOfComponents="3" format="appended" offset="148"/>"#,
+        r#"<AppendedData encoding="raw">"#,
+    ] {
+        assert!(text.contains(needle), "missing {needle}");
+    }
+    assert!(bytes.ends_with(b"</AppendedData>\n</VTKFile>\n"));
+}
+
+fn dir_entries(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect()
+}
+
+#[test]
+fn vti_refuses_non_finite_and_keeps_old_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fields.vti");
+    write_vti(&path, &sample(Precision::F64)).unwrap();
+    let before = std::fs::read(&path).unwrap();
+
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut fields = sample(Precision::F64);
+        fields.arrays[1].data[10] = bad;
+        let err = write_vti(&path, &fields).unwrap_err();
+        assert!(matches!(err, OutputError::Format { .. }), "{err}");
+        let msg = err.to_string();
+        assert!(msg.contains("velocity"), "{msg}");
+        assert!(msg.contains("fields.vti"), "{msg}");
+    }
+    // Finite in f64 but infinite once stored as f32.
+    let mut fields = sample(Precision::F32);
+    fields.arrays[0].data[0] = 1e300;
+    let msg = write_vti(&path, &fields).unwrap_err().to_string();
+    assert!(msg.contains("density"), "{msg}");
+
+    assert_eq!(std::fs::read(&path).unwrap(), before);
+    assert_eq!(dir_entries(dir.path()), ["fields.vti"]);
+}
+
+#[test]
+fn vti_rejects_wrong_array_length() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fields.vti");
+    let mut fields = sample(Precision::F32);
+    fields.arrays[1].data.pop();
+    let msg = write_vti(&path, &fields).unwrap_err().to_string();
+    assert!(msg.contains("velocity"), "{msg}");
+    assert!(!path.exists());
+}
+
+fn viridis(t: f64) -> image::Rgb<u8> {
+    let c = colorous::VIRIDIS.eval_continuous(t);
+    image::Rgb([c.r, c.g, c.b])
+}
+
+#[test]
+fn scalar_png_is_upscaled_and_top_row_is_domain_top() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("frames/rho.png");
+    let mut values = vec![0.5; NX * NY];
+    values[(NY - 1) * NX] = 1.0; // cell (0, ny-1): top-left in the image
+    values[0] = -3.0; // cell (0, 0): clamped to the low end
+    values[NX - 1] = f64::NAN; // cell (nx-1, 0)
+    let mut solid = vec![false; NX * NY];
+    solid[NX * NY - 1] = true; // cell (nx-1, ny-1)
+    write_scalar_png(&path, NX, NY, &values, Some(&solid), (0.0, 1.0)).unwrap();
+
+    let img = image::open(&path).unwrap().to_rgb8();
+    let f = 400u32.div_ceil(NX as u32); // 58
+    assert_eq!(img.dimensions(), (NX as u32 * f, NY as u32 * f));
+    let (w, h) = img.dimensions();
+    assert_eq!(*img.get_pixel(0, 0), viridis(1.0));
+    assert_eq!(*img.get_pixel(f - 1, f - 1), viridis(1.0));
+    assert_eq!(*img.get_pixel(f, 0), viridis(0.5));
+    assert_eq!(*img.get_pixel(0, h - 1), viridis(0.0));
+    assert_eq!(*img.get_pixel(w - 1, h - 1), image::Rgb([255, 0, 255]));
+    assert_eq!(*img.get_pixel(w - 1, 0), image::Rgb([128, 128, 128]));
+}
+
+#[test]
+fn yielded_png_colours_and_orientation() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("yield.png");
+    let mut yielded = vec![false; NX * NY];
+    yielded[(NY - 1) * NX] = true;
+    let mut solid = vec![false; NX * NY];
+    solid[0] = true;
+    write_yielded_png(&path, NX, NY, &yielded, Some(&solid)).unwrap();
+
+    let img = image::open(&path).unwrap().to_rgb8();
+    let (w, h) = img.dimensions();
+    assert_eq!(*img.get_pixel(0, 0), image::Rgb([255, 255, 255]));
+    assert_eq!(*img.get_pixel(w - 1, 0), image::Rgb([40, 90, 200]));
+    assert_eq!(*img.get_pixel(0, h - 1), image::Rgb([128, 128, 128]));
+}
+
+#[test]
+fn large_grid_png_is_not_upscaled() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("big.png");
+    let (nx, ny) = (1000, 3);
+    write_scalar_png(&path, nx, ny, &vec![0.0; nx * ny], None, (0.0, 1.0)).unwrap();
+    assert_eq!(
+        image::open(&path).unwrap().to_rgb8().dimensions(),
+        (1000, 3)
+    );
+}
+
+#[test]
+fn png_rejects_wrong_lengths() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.png");
+    assert!(write_scalar_png(&path, NX, NY, &[0.0; 3], None, (0.0, 1.0)).is_err());
+    let solid = [false; 3];
+    assert!(write_yielded_png(&path, NX, NY, &[false; NX * NY], Some(&solid)).is_err());
+    assert!(!path.exists());
+}
+
+#[test]
+fn write_atomic_replaces_existing_content() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("a/b/file.txt");
+    write_atomic(&path, b"a much longer first version of the file").unwrap();
+    write_atomic(&path, b"short").unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"short");
+    assert_eq!(dir_entries(path.parent().unwrap()), ["file.txt"]);
+}
+
+#[test]
+fn write_json_atomic_is_pretty_with_trailing_newline() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("meta.json");
+    write_json_atomic(&path, &serde_json::json!({"step": 3})).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(&path).unwrap(),
+        "{\n  \"step\": 3\n}\n"
+    );
+}
