@@ -4,6 +4,10 @@
 //! The public flow is `Case` (a TOML file) → `Scene` (lattice-unit geometry and model) →
 //! `Simulation` (a backend stepping it) → outputs.
 
+// Lattice loops index several tables (C, W, M, OPPOSITE) by the same direction i; iterator
+// chains would hide that correspondence.
+#![allow(clippy::needless_range_loop)]
+
 pub mod backend;
 pub mod bench;
 pub mod case;

@@ -83,7 +83,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn load(case: &PathBuf, set: &[String]) -> anyhow::Result<(Case, Scene)> {
+fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)> {
     let case_data = Case::load(case, set)?;
     let scene = Scene::build(&case_data, case)?;
     Ok((case_data, scene))
@@ -182,7 +182,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
                 println!(
                     "  max storage buffer binding {} MiB, max buffer {} MiB, storage buffers per stage {}, workgroups per dim {}",
-                    l.max_storage_buffer_binding_size as u64 >> 20,
+                    l.max_storage_buffer_binding_size >> 20,
                     l.max_buffer_size >> 20,
                     l.max_storage_buffers_per_shader_stage,
                     l.max_compute_workgroups_per_dimension

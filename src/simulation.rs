@@ -141,7 +141,7 @@ pub fn run(
     let mut step_time = Duration::ZERO;
     let mut progress = Progress::new(total, opts.progress);
     let mut unstable: Option<(u64, BadCell)> = None;
-    let due = |every: u64, step: u64| every > 0 && step % every == 0;
+    let due = |every: u64, step: u64| every > 0 && step.is_multiple_of(every);
     if due(r.fields_every, 0) {
         writer.write_fields(&format!("step_{:08}", 0), &solver.macroscopic()?)?;
     }

@@ -39,3 +39,87 @@ fn newtonian_poiseuille_l2_error_below_1e_3() {
         assert!(err < 1e-3, "{collision} {precision}: L2 error {err:.3e}");
     }
 }
+
+/// γ̇ solving μ_p γ̇ + τ0 (1 − e^{−mγ̇}) = τ (bisection: the left side is increasing).
+fn regularised_shear_rate(tau: f64, mu_p: f64, tau0: f64, m: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, tau / mu_p);
+    for _ in 0..64 {
+        let mid = 0.5 * (lo + hi);
+        if mu_p * mid + tau0 * (1.0 - (-m * mid).exp()) < tau {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Exact velocity of the regularised model at the cell centres: u(s) = ∫_s^h γ̇(G s') ds',
+/// s the distance from the centreline, h = H/2 (Simpson quadrature, 200 panels per cell).
+fn regularised_analytic(ny: usize, g: f64, mu_p: f64, tau0: f64, m: f64) -> Vec<f64> {
+    let h = ny as f64 / 2.0;
+    (0..ny)
+        .map(|y| {
+            let s = (y as f64 + 0.5 - h).abs();
+            let panels = 200 * ((h - s).ceil() as usize).max(1);
+            let dx = (h - s) / panels as f64;
+            let f = |t: f64| regularised_shear_rate(g * t, mu_p, tau0, m);
+            let mut sum = f(s) + f(h);
+            for k in 1..panels {
+                sum += f(s + k as f64 * dx) * if k % 2 == 1 { 4.0 } else { 2.0 };
+            }
+            sum * dx / 3.0
+        })
+        .collect()
+}
+
+/// Ideal Bingham: plug of half-width y0 = τ0/G.
+fn ideal_bingham(ny: usize, g: f64, mu_p: f64, tau0: f64) -> Vec<f64> {
+    let h = ny as f64 / 2.0;
+    let y0 = tau0 / g;
+    (0..ny)
+        .map(|y| {
+            let s = (y as f64 + 0.5 - h).abs().max(y0);
+            g / (2.0 * mu_p) * ((h * h - s * s) - 2.0 * y0 * (h - s))
+        })
+        .collect()
+}
+
+#[test]
+fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
+    let mut ideal_errors = Vec::new();
+    for (m, steps) in [(1e4, 60000), (1e5, 60000)] {
+        let c = shipped(
+            "poiseuille_bingham.toml",
+            &["domain.nx=4", &format!("fluid.regularization={m}")],
+        );
+        let (nx, ny) = (c.domain.nx, c.domain.ny);
+        let f = &c.fluid;
+        let g = f.body_force[0] * f.density;
+        let mu_p = f.viscosity * f.density;
+        let (_, fields) = run_cpu(&c, steps);
+        let u = ux_profile(&fields, nx, ny);
+        let exact = regularised_analytic(ny, g, mu_p, f.yield_stress, m);
+        let ideal = ideal_bingham(ny, g, mu_p, f.yield_stress);
+        let err_reg = rel_l2(&u, &exact);
+        let err_ideal = rel_l2(&u, &ideal);
+        let reg_vs_ideal = rel_l2(&exact, &ideal);
+        let big_m = m * g * ny as f64 / mu_p;
+        eprintln!(
+            "m = {m:e} (M = {big_m:.0}): LBM vs regularised {err_reg:.2e}, LBM vs ideal {err_ideal:.2e}, \
+             regularised vs ideal {reg_vs_ideal:.2e}, 1.2/M = {:.2e}",
+            1.2 / big_m
+        );
+        assert!(err_reg < 2e-3, "m = {m}: vs regularised {err_reg:.3e}");
+        // The regularisation error plus the lattice error of the Newtonian case (4e-4).
+        assert!(
+            err_ideal < 1.2 / big_m + 1e-3,
+            "m = {m}: vs ideal {err_ideal:.3e} > 1.2/M + 1e-3"
+        );
+        ideal_errors.push(err_ideal);
+    }
+    assert!(
+        ideal_errors[1] < ideal_errors[0],
+        "larger m must approach ideal Bingham"
+    );
+}

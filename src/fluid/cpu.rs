@@ -13,6 +13,11 @@ use crate::lattice::{C, OPPOSITE, Q};
 use crate::real::Real;
 use rayon::prelude::*;
 
+/// Grids smaller than this are stepped on one thread.
+const SERIAL_BELOW_CELLS: usize = 16384;
+/// Cells per rayon task at least.
+const PARALLEL_GRAIN_CELLS: usize = 4096;
+
 /// Streams population rows into `row` (length Q·nx) for row y: row[i·nx + x] = f_i(x − c_i).
 pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
     let (nx, ny) = (geo.nx, geo.ny);
@@ -106,17 +111,25 @@ impl<T: Real> CpuSolver<T> {
         let p = &self.params;
         let src = &self.f;
         let bingham = p.bingham.is_some();
-        self.scratch
-            .par_chunks_mut(Q * nx)
-            .enumerate()
-            .for_each(|(y, row)| {
-                gather_row(src, row, y, geo);
-                if bingham {
-                    collide_row::<T, true>(row, nx, &geo.solid_cells[y], p);
-                } else {
-                    collide_row::<T, false>(row, nx, &geo.solid_cells[y], p);
-                }
-            });
+        let update = |(y, row): (usize, &mut [T])| {
+            gather_row(src, row, y, geo);
+            if bingham {
+                collide_row::<T, true>(row, nx, &geo.solid_cells[y], p);
+            } else {
+                collide_row::<T, false>(row, nx, &geo.solid_cells[y], p);
+            }
+        };
+        // Small grids are dominated by thread hand-off: run them on the calling thread.
+        if geo.cells() < SERIAL_BELOW_CELLS {
+            self.scratch.chunks_mut(Q * nx).enumerate().for_each(update);
+        } else {
+            let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
+            self.scratch
+                .par_chunks_mut(Q * nx)
+                .with_min_len(rows_per_task)
+                .enumerate()
+                .for_each(update);
+        }
         std::mem::swap(&mut self.f, &mut self.scratch);
     }
 

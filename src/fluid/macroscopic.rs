@@ -30,6 +30,9 @@ impl Macroscopic {
     }
 }
 
+/// (ρ, u, |γ̇|, ν_app, yielded, solid) of one cell.
+type CellFields = (f64, [f64; 2], f64, f64, bool, bool);
+
 /// Computes the macroscopic fields of the streamed (pre-collision) populations, the same
 /// moments the collision sees: ρ, u = (j + F/2)/ρ, and the strain rate from the corrected
 /// non-equilibrium second moments.
@@ -42,7 +45,7 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
     );
     let s_plastic = 1.0 / model.tau_plastic();
     let [ax, ay] = model.body_force;
-    let rows: Vec<Vec<(f64, [f64; 2], f64, f64, bool, bool)>> = (0..ny)
+    let rows: Vec<Vec<CellFields>> = (0..ny)
         .into_par_iter()
         .map(|y| {
             let mut row = vec![T::zero(); Q * nx];

@@ -89,8 +89,10 @@ impl<T: Real> GpuSolver<T> {
         let model = scene.derived.model.clone();
         let n = geo.cells() as u64;
         let buffer_bytes = POPS_PER_BUFFER as u64 * n * std::mem::size_of::<T>() as u64;
-        let limit =
-            (ctx.limits.max_storage_buffer_binding_size as u64).min(ctx.limits.max_buffer_size);
+        let limit = ctx
+            .limits
+            .max_storage_buffer_binding_size
+            .min(ctx.limits.max_buffer_size);
         if buffer_bytes > limit {
             return Err(GpuError::GridTooLarge {
                 adapter: ctx.describe(),
@@ -426,7 +428,10 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
 /// Copy bandwidth (bytes read + written per second) of the plain copy kernel.
 pub fn copy_bandwidth(ctx: &GpuContext, seconds: f64) -> f64 {
     let dev = &ctx.device;
-    let limit = (ctx.limits.max_storage_buffer_binding_size as u64).min(ctx.limits.max_buffer_size);
+    let limit = ctx
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.limits.max_buffer_size);
     let bytes = (256u64 << 20).min(limit) / 16 * 16;
     let make = || {
         dev.create_buffer(&wgpu::BufferDescriptor {
