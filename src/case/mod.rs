@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 /// A malformed or unusable case. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CaseError {
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read")]
     Io {
         file: PathBuf,
         #[source]
@@ -31,8 +31,12 @@ pub enum CaseError {
         value: String,
         reason: String,
     },
-    #[error("--set {arg}: {reason}")]
-    Override { arg: String, reason: String },
+    #[error("{file}: --set {arg}: {reason}")]
+    Override {
+        file: PathBuf,
+        arg: String,
+        reason: String,
+    },
 }
 
 /// A whole case.
@@ -240,7 +244,11 @@ impl Case {
             message: e.to_string().trim_end().to_string(),
         })?;
         for arg in overrides {
-            apply_override(&mut table, arg)?;
+            apply_override(&mut table, arg).map_err(|reason| CaseError::Override {
+                file: path.to_path_buf(),
+                arg: arg.clone(),
+                reason,
+            })?;
         }
         let case: Case = Case::deserialize(table).map_err(|e| CaseError::Parse {
             file: path.to_path_buf(),

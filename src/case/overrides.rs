@@ -1,15 +1,13 @@
 //! `--set key=value`: override any case field by dotted path, value written in TOML
 //! (`fluid.body_force=[1e-6,0]`, `obstacles.0.radius=4`, `run.backend=cpu`).
 
-use super::CaseError;
 use toml::{Table, Value};
 
-/// Applies one `path=value` override to a parsed case table.
-pub fn apply_override(table: &mut Table, arg: &str) -> Result<(), CaseError> {
-    let err = |reason: String| CaseError::Override {
-        arg: arg.to_string(),
-        reason,
-    };
+/// Applies one `path=value` override to a parsed case table; the error says why not.
+/// A missing component is created: an array when the next component is an index
+/// (`obstacles.0.radius` on a case without obstacles), else a table.
+pub fn apply_override(table: &mut Table, arg: &str) -> Result<(), String> {
+    let err = |reason: String| reason;
     let (path, raw) = arg
         .split_once('=')
         .ok_or_else(|| err("expected key=value, e.g. fluid.yield_stress=2e-6".into()))?;
@@ -29,8 +27,9 @@ pub fn apply_override(table: &mut Table, arg: &str) -> Result<(), CaseError> {
 
 fn set_path(root: &mut Value, parents: &[&str], last: &str, value: Value) -> Result<(), String> {
     let mut node = root;
-    for key in parents {
-        node = descend(node, key)?;
+    for (k, key) in parents.iter().enumerate() {
+        let next = parents.get(k + 1).unwrap_or(&last);
+        node = descend(node, key, next.parse::<usize>().is_ok())?;
     }
     set(node, last, value)
 }
@@ -43,18 +42,27 @@ fn parse_value(raw: &str) -> Value {
     }
 }
 
-fn descend<'a>(node: &'a mut Value, key: &str) -> Result<&'a mut Value, String> {
+fn descend<'a>(
+    node: &'a mut Value,
+    key: &str,
+    next_is_index: bool,
+) -> Result<&'a mut Value, String> {
+    let empty = || {
+        if next_is_index {
+            Value::Array(Vec::new())
+        } else {
+            Value::Table(Table::new())
+        }
+    };
     match node {
-        Value::Table(t) => Ok(t
-            .entry(key.to_string())
-            .or_insert_with(|| Value::Table(Table::new()))),
+        Value::Table(t) => Ok(t.entry(key.to_string()).or_insert_with(empty)),
         Value::Array(a) => {
             let idx: usize = key
                 .parse()
                 .map_err(|_| format!("`{key}` is not an array index"))?;
             let len = a.len();
             if idx == len {
-                a.push(Value::Table(Table::new()));
+                a.push(empty());
             }
             a.get_mut(idx)
                 .ok_or_else(|| format!("index {idx} is out of range (the array has {len})"))
@@ -84,5 +92,23 @@ fn set(node: &mut Value, key: &str, value: Value) -> Result<(), String> {
             Ok(())
         }
         _ => Err(format!("cannot set `{key}` inside a plain value")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn creates_arrays_for_index_paths_and_parses_values() {
+        let mut t: Table = "[fluid]\nviscosity = 0.1\n".parse().unwrap();
+        apply_override(&mut t, "obstacles.0.radius=4").unwrap();
+        apply_override(&mut t, "obstacles.0.shape=circle").unwrap();
+        apply_override(&mut t, "fluid.body_force=[1e-6, 0]").unwrap();
+        assert_eq!(t["obstacles"][0]["radius"].as_integer(), Some(4));
+        assert_eq!(t["obstacles"][0]["shape"].as_str(), Some("circle"));
+        assert_eq!(t["fluid"]["body_force"][0].as_float(), Some(1e-6));
+        assert!(apply_override(&mut t, "fluid..viscosity=1").is_err());
+        assert!(apply_override(&mut t, "obstacles.5.x=1").is_err());
     }
 }
