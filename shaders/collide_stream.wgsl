@@ -22,19 +22,20 @@ struct Params {
 @group(0) @binding(6) var<storage, read> solid: array<f32>;
 @group(0) @binding(7) var<uniform> params: Params;
 
-fn one_minus_exp_over_z(z: real) -> real {
+fn one_minus_exp_over_z(z: real, exp_minus_z: real) -> real {
     if (z < SERIES_THRESHOLD) {
         return 1.0 - z * (0.5 - z * (1.0 / 6.0 - z * (1.0 / 24.0)));
     }
-    return (1.0 - exp_r(-z)) / z;
+    return (1.0 - exp_minus_z) / z;
 }
 
 fn solve_z(a: real, b: real, c: real) -> real {
     var z = max(c / (a + b), (c - b) / a);
     let tol = params.bingham.w;
     for (var k = 0u; k < NEWTON_MAX_ITERATIONS; k++) {
-        let phi = a * z + b * z * one_minus_exp_over_z(z) - c;
-        let step = phi / (a + b * exp_r(-z));
+        let e = exp_r(-z);
+        let phi = a * z + b * z * one_minus_exp_over_z(z, e) - c;
+        let step = phi / (a + b * e);
         z = z - step;
         if (abs(step) <= tol * z) {
             break;
@@ -44,18 +45,15 @@ fn solve_z(a: real, b: real, c: real) -> real {
 }
 
 fn shear_relaxation(rho: real, pxx_neq: real, pxy_neq: real) -> real {
-    if (!BINGHAM) {
-        return params.rates.w;
-    }
     let inv_rho = 1.0 / rho;
     let amp = 3.0 * inv_rho * sqrt(0.25 * pxx_neq * pxx_neq + pxy_neq * pxy_neq);
     let a = params.bingham.x;
     let b = params.bingham.y * inv_rho;
     let z = solve_z(a, b, params.bingham.z * amp);
-    return 1.0 / (a + b * one_minus_exp_over_z(z));
+    return 1.0 / (a + b * one_minus_exp_over_z(z, exp_r(-z)));
 }
 
-fn collide_mrt(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real) -> array<real, 9> {
+fn collide_mrt(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s_nu: real) -> array<real, 9> {
     let m = to_moments(f_in);
     let jx = rho * ux;
     let jy = rho * uy;
@@ -67,9 +65,6 @@ fn collide_mrt(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, 
     var fm = array<real, 9>(
         0.0, 6.0 * uf, -6.0 * uf, fx, -fx, fy, -fy,
         2.0 * (ux * fx - uy * fy), ux * fy + uy * fx);
-    let pxx_neq = m[7] - meq[7] + 0.5 * fm[7];
-    let pxy_neq = m[8] - meq[8] + 0.5 * fm[8];
-    let s_nu = shear_relaxation(rho, pxx_neq, pxy_neq);
     var s = array<real, 9>(0.0, params.rates.x, params.rates.y, 1.0, params.rates.z, 1.0,
         params.rates.z, s_nu, s_nu);
     var post: array<real, 9>;
@@ -79,16 +74,8 @@ fn collide_mrt(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, 
     return from_moments(post);
 }
 
-fn collide_bgk(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real) -> array<real, 9> {
+fn collide_bgk(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s: real) -> array<real, 9> {
     var f = f_in;
-    var s = params.rates.w;
-    if (BINGHAM) {
-        let pxx = f[1] - f[2] + f[3] - f[4];
-        let pxy = f[5] - f[6] + f[7] - f[8];
-        let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
-        let pxy_neq = pxy - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
-        s = shear_relaxation(rho, pxx_neq, pxy_neq);
-    }
     let u2 = ux * ux + uy * uy;
     let keep = 1.0 - 0.5 * s;
     for (var i = 0u; i < 9u; i++) {
@@ -130,9 +117,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let inv_rho = 1.0 / rho;
     let ux = (jx + 0.5 * fx) * inv_rho;
     let uy = (jy + 0.5 * fy) * inv_rho;
+    // Non-equilibrium second moments with the Guo half-force correction (both operators).
+    var s_nu = params.rates.w;
+    if (BINGHAM) {
+        let pxx = f[1] - f[2] + f[3] - f[4];
+        let pxy = f[5] - f[6] + f[7] - f[8];
+        let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
+        let pxy_neq = pxy - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
+        s_nu = shear_relaxation(rho, pxx_neq, pxy_neq);
+    }
     if (MRT) {
-        store(cell, collide_mrt(f, drho, rho, ux, uy, fx, fy));
+        store(cell, collide_mrt(f, drho, rho, ux, uy, fx, fy, s_nu));
     } else {
-        store(cell, collide_bgk(f, drho, rho, ux, uy, fx, fy));
+        store(cell, collide_bgk(f, drho, rho, ux, uy, fx, fy, s_nu));
     }
 }

@@ -51,10 +51,16 @@ impl<T: Real> BinghamCoefficients<T> {
 /// (1 − e^{−z}) / z, finite and accurate down to z = 0 (limit 1).
 #[inline(always)]
 pub fn one_minus_exp_over_z<T: Real>(z: T) -> T {
+    one_minus_exp_over_z_with(z, (-z).exp())
+}
+
+/// The same with e^{−z} already computed (the Newton step needs it anyway).
+#[inline(always)]
+fn one_minus_exp_over_z_with<T: Real>(z: T, exp_minus_z: T) -> T {
     if z < T::lit(SERIES_THRESHOLD) {
         T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0)))
     } else {
-        (T::one() - (-z).exp()) / z
+        (T::one() - exp_minus_z) / z
     }
 }
 
@@ -64,9 +70,10 @@ pub fn solve_z<T: Real>(a: T, b: T, c: T) -> T {
     let mut z = (c / (a + b)).max((c - b) / a);
     let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
     for _ in 0..NEWTON_MAX_ITERATIONS {
-        // 1 − e^{−z} as z·g(z): no cancellation at small shear.
-        let phi = a * z + b * z * one_minus_exp_over_z(z) - c;
-        let step = phi / (a + b * (-z).exp());
+        // 1 − e^{−z} as z·g(z): no cancellation at small shear. One exp per iteration.
+        let e = (-z).exp();
+        let phi = a * z + b * z * one_minus_exp_over_z_with(z, e) - c;
+        let step = phi / (a + b * e);
         z = z - step;
         if step.abs() <= tol * z {
             break;

@@ -12,7 +12,7 @@
 //! of offering it. The GPU shader generator emits exactly this arithmetic.
 
 use super::bingham::{relaxation_rate, BinghamCoefficients};
-use crate::lattice::{moment, C, M, M_ROW_NORM2, Q, W};
+use crate::lattice::{C, M, M_ROW_NORM2, Q, W};
 use crate::real::Real;
 
 /// Which collision operator a run uses.
@@ -129,34 +129,42 @@ pub fn equilibrium<T: Real>(rho: T, ux: T, uy: T) -> [T; Q] {
 /// viscosity solve at compile time so the Newtonian path carries none of it.
 #[inline(always)]
 pub fn collide<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionParams<T>) {
+    let s_nu = match (&p.bingham, BINGHAM) {
+        (Some(k), true) => {
+            let (rho, pxx, pxy) = shear_inputs(f, p);
+            relaxation_rate(rho, pxx, pxy, k).0
+        }
+        _ => p.s_nu,
+    };
+    collide_with_rate(f, p, s_nu);
+}
+
+/// Collides one cell with a given shear relaxation rate s_ν.
+#[inline(always)]
+pub fn collide_with_rate<T: Real>(f: &mut [T; Q], p: &CollisionParams<T>, s_nu: T) {
     match p.kind {
-        CollisionKind::Mrt => collide_mrt::<T, BINGHAM>(f, p),
-        CollisionKind::Bgk => collide_bgk::<T, BINGHAM>(f, p),
+        CollisionKind::Mrt => collide_mrt(f, p, s_nu),
+        CollisionKind::Bgk => collide_bgk(f, p, s_nu),
     }
 }
 
-/// Shear relaxation rate of this cell: constant for a Newtonian fluid, solved for Bingham.
+/// (ρ, p'xx, p'xy): what the yield solve needs. The non-equilibrium second moments with the
+/// Guo half-force correction, m − m^eq + ½ M F̄ on the pxx and pxy rows (the same numbers
+/// for MRT and BGK), so the Bingham rate can be solved apart from the collision.
 #[inline(always)]
-fn shear_rate_relaxation<T: Real, const BINGHAM: bool>(
-    p: &CollisionParams<T>,
-    rho: T,
-    pxx_neq: T,
-    pxy_neq: T,
-) -> T {
-    if BINGHAM {
-        match &p.bingham {
-            Some(k) => relaxation_rate(rho, pxx_neq, pxy_neq, k).0,
-            None => p.s_nu,
-        }
-    } else {
-        p.s_nu
-    }
+pub fn shear_inputs<T: Real>(f: &[T; Q], p: &CollisionParams<T>) -> (T, T, T) {
+    let (_, rho, ux, uy, fx, fy) = macroscopic(f, p.accel, p.rho0);
+    let pxx = f[1] - f[2] + f[3] - f[4];
+    let pxy = f[5] - f[6] + f[7] - f[8];
+    let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
+    let pxy_neq = pxy - rho * ux * uy + T::lit(0.5) * (ux * fy + uy * fx);
+    (rho, pxx_neq, pxy_neq)
 }
 
 /// Lallemand–Luo MRT with Guo forcing in moment space:
 /// m* = m − S(m − m^eq) + (I − S/2) M F̄.
 #[inline(always)]
-pub fn collide_mrt<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionParams<T>) {
+pub fn collide_mrt<T: Real>(f: &mut [T; Q], p: &CollisionParams<T>, s_nu: T) {
     let (drho, rho, ux, uy, fx, fy) = macroscopic(f, p.accel, p.rho0);
     let m = to_moments(f);
     let (jx, jy) = (rho * ux, rho * uy);
@@ -188,9 +196,6 @@ pub fn collide_mrt<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionPa
         ux * fy + uy * fx,
     ];
     let half = T::lit(0.5);
-    let pxx_neq = m[moment::PXX] - meq[moment::PXX] + half * fm[moment::PXX];
-    let pxy_neq = m[moment::PXY] - meq[moment::PXY] + half * fm[moment::PXY];
-    let s_nu = shear_rate_relaxation::<T, BINGHAM>(p, rho, pxx_neq, pxy_neq);
     // s_j = 1: with the half-force shift in j^eq any value gives j* = j + F.
     let s = [
         T::zero(),
@@ -212,18 +217,8 @@ pub fn collide_mrt<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionPa
 
 /// BGK with Guo's forcing term: f* = f − s(f − f^eq) + (1 − s/2) F̄.
 #[inline(always)]
-pub fn collide_bgk<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionParams<T>) {
+pub fn collide_bgk<T: Real>(f: &mut [T; Q], p: &CollisionParams<T>, s: T) {
     let (drho, rho, ux, uy, fx, fy) = macroscopic(f, p.accel, p.rho0);
-    let s = if BINGHAM {
-        let half = T::lit(0.5);
-        let pxx = f[1] - f[2] + f[3] - f[4];
-        let pxy = f[5] - f[6] + f[7] - f[8];
-        let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
-        let pxy_neq = pxy - rho * ux * uy + half * (ux * fy + uy * fx);
-        shear_rate_relaxation::<T, BINGHAM>(p, rho, pxx_neq, pxy_neq)
-    } else {
-        p.s_nu
-    };
     let feq = equilibrium_shifted(drho, rho, ux, uy);
     let three = T::lit(3.0);
     let keep = T::one() - T::lit(0.5) * s;
@@ -286,9 +281,9 @@ mod tests {
         p.s_eps = p.s_nu;
         p.s_q = p.s_nu;
         let mut a = f0;
-        collide_mrt::<f64, false>(&mut a, &p);
+        collide_mrt(&mut a, &p, p.s_nu);
         let mut b = f0;
-        collide_bgk::<f64, false>(&mut b, &p);
+        collide_bgk(&mut b, &p, p.s_nu);
         for i in 0..Q {
             assert!((a[i] - b[i]).abs() < 1e-15, "{i}: {} vs {}", a[i], b[i]);
         }
