@@ -28,22 +28,26 @@ pub fn bench_case(n: usize, precision: Precision, collision: CollisionKind, bing
     c
 }
 
-/// CPU copy bandwidth (bytes read + written per second) over `bytes` of f32.
+/// CPU copy bandwidth (bytes read + written per second) over `bytes` of f32: the best of
+/// repeated parallel copies, after touching both buffers so page faults are not timed.
 pub fn cpu_copy_bandwidth(bytes: usize, seconds: f64) -> f64 {
     let n = bytes / 4;
     let src = vec![1.0f32; n];
-    let mut dst = vec![0.0f32; n];
+    let mut dst = vec![2.0f32; n];
     let chunk = 1 << 16;
-    let mut reps = 0usize;
+    let mut best = f64::INFINITY;
     let t = Instant::now();
-    while t.elapsed().as_secs_f64() < seconds || reps < 3 {
+    let mut reps = 0;
+    while t.elapsed().as_secs_f64() < seconds || reps < 5 {
+        let r = Instant::now();
         dst.par_chunks_mut(chunk)
             .zip(src.par_chunks(chunk))
             .for_each(|(d, s)| d.copy_from_slice(s));
+        best = best.min(r.elapsed().as_secs_f64());
         reps += 1;
     }
     std::hint::black_box(&dst);
-    2.0 * (n * 4) as f64 * reps as f64 / t.elapsed().as_secs_f64()
+    2.0 * (n * 4) as f64 / best
 }
 
 /// GPU copy bandwidth with the copy kernel, or None without an adapter.

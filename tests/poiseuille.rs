@@ -18,7 +18,12 @@ fn newtonian_analytic(ny: usize, g: f64, nu: f64) -> Vec<f64> {
 
 #[test]
 fn newtonian_poiseuille_l2_error_below_1e_3() {
-    for (collision, precision) in [("mrt", "f32"), ("bgk", "f32"), ("mrt", "f64")] {
+    for (collision, precision) in [
+        ("mrt", "f32"),
+        ("bgk", "f32"),
+        ("mrt", "f64"),
+        ("bgk", "f64"),
+    ] {
         let c = shipped(
             "poiseuille_newtonian.toml",
             &[
@@ -121,5 +126,50 @@ fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
     assert!(
         ideal_errors[1] < ideal_errors[0],
         "larger m must approach ideal Bingham"
+    );
+}
+
+/// The accuracy half of the speed/accuracy table: MRT in either precision reproduces the
+/// regularised Bingham solution (m = 1e5, M = 640) within 2e-3. BGK relaxes every moment at
+/// the plug's τ ≈ 25, where its steady state carries a τ-dependent error (the reason the paper
+/// uses MRT); it is held to 2e-2 and must stay less accurate than MRT.
+#[test]
+fn bingham_poiseuille_accuracy_per_operator_and_precision() {
+    let mut errors = Vec::new();
+    for collision in ["mrt", "bgk"] {
+        for precision in ["f32", "f64"] {
+            let c = shipped(
+                "poiseuille_bingham.toml",
+                &[
+                    "domain.nx=4",
+                    &format!("run.collision=\"{collision}\""),
+                    &format!("run.precision=\"{precision}\""),
+                ],
+            );
+            let (nx, ny) = (c.domain.nx, c.domain.ny);
+            let f = &c.fluid;
+            let m = f.regularization.unwrap();
+            let exact = regularised_analytic(ny, f.body_force[0], f.viscosity, f.yield_stress, m);
+            let (_, fields) = run_cpu(&c, 60000);
+            let err = rel_l2(&ux_profile(&fields, nx, ny), &exact);
+            eprintln!("{collision} {precision}: Bingham L2 vs regularised {err:.2e}");
+            let tol = if collision == "mrt" { 2e-3 } else { 2e-2 };
+            assert!(err < tol, "{collision} {precision}: {err:.3e}");
+            errors.push((collision, err));
+        }
+    }
+    let worst_mrt = errors
+        .iter()
+        .filter(|e| e.0 == "mrt")
+        .map(|e| e.1)
+        .fold(0.0, f64::max);
+    let best_bgk = errors
+        .iter()
+        .filter(|e| e.0 == "bgk")
+        .map(|e| e.1)
+        .fold(1.0, f64::min);
+    assert!(
+        worst_mrt < best_bgk,
+        "MRT {worst_mrt:.2e} should beat BGK {best_bgk:.2e}"
     );
 }

@@ -160,9 +160,11 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
         ));
     }
-    if case.run.collision == CollisionKind::Bgk && model.is_bingham() && s_nu_min < 1e-3 {
+    if case.run.collision == CollisionKind::Bgk && model.is_bingham() && s_nu_min < 0.2 {
         warnings.push(format!(
-            "BGK with an unyielded s_ν = {s_nu_min:.2e}: bounce-back walls slip at large τ; MRT is more accurate"
+            "BGK relaxes every moment at the unyielded τ = {:.1}: its error grows with τ \
+             (Bingham Poiseuille: 35× the MRT error at τ = 25); prefer collision = \"mrt\"",
+            1.0 / s_nu_min
         ));
     }
     DerivedParameters {

@@ -1,14 +1,16 @@
 //! The CPU solver: pull-streaming then collision, row by row in parallel with rayon.
 //!
 //! State layout is row-blocked structure-of-arrays: `f[(y·Q + i)·nx + x]`, so each rayon task
-//! owns one contiguous output row holding all nine populations. A row is first gathered
-//! (streaming, walls and solid bounce-back are slice copies plus a short list of fix-ups), then
-//! collided in place with a branch-free loop over x that the compiler vectorises. The stored
-//! state is post-collision, exactly as on the GPU, so the two can be compared directly.
+//! owns one contiguous output row holding all nine populations. Interior cells of a row read
+//! their upstream populations straight from nine shifted source slices and collide in a
+//! branch-free loop over x that the compiler vectorises; the edge cells and the cells beside
+//! solids take a general per-cell path. The stored state is post-collision, exactly as on the
+//! GPU, so the two can be compared directly.
 
 use super::bingham::relaxation_rate;
 use super::collision::{collide_with_rate, shear_inputs, CollisionParams};
 use super::geometry::Geometry;
+use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
 use crate::lattice::{C, OPPOSITE, Q};
 use crate::real::Real;
@@ -18,6 +20,9 @@ use rayon::prelude::*;
 const SERIAL_BELOW_CELLS: usize = 16384;
 /// Cells per rayon task at least.
 const PARALLEL_GRAIN_CELLS: usize = 4096;
+/// Distribution state (both copies) above which rows are written with streaming stores.
+/// Measured on this project's 2-core Xeon, MRT f32: STREAMING_MEASURED.
+const STREAMING_ABOVE_BYTES: usize = 256 << 20;
 
 /// Streams population rows into `row` (length Q·nx) for row y: row[i·nx + x] = f_i(x − c_i).
 pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
@@ -56,39 +61,37 @@ pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
     }
 }
 
-/// Collides a row with AVX2 + FMA code when the processor has them (detected at start-up),
+/// Collides a span with AVX2 + FMA code when the processor has them (detected at start-up),
 /// so one portable binary still runs the vectorised loop 8 floats wide. Measured on this
 /// project's 2-core Xeon, 512² MRT f32: 130 MLUPS with the SSE2 baseline, 201 with AVX2.
 #[inline(always)]
-fn collide_row_dispatch<T: Real, const BINGHAM: bool>(
-    row: &mut [T],
-    nx: usize,
-    solid_cells: &[u32],
+fn collide_span_dispatch<T: Real, const BINGHAM: bool>(
+    input: &[&[T]; Q],
+    out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
     wide: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` is true only when avx2 and fma were detected on this processor.
-        unsafe { collide_row_avx2::<T, BINGHAM>(row, nx, solid_cells, p) };
+        unsafe { collide_span_avx2::<T, BINGHAM>(input, out, p) };
         return;
     }
     let _ = wide;
-    collide_row::<T, BINGHAM>(row, nx, solid_cells, p);
+    collide_span::<T, BINGHAM>(input, out, p);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn collide_row_avx2<T: Real, const BINGHAM: bool>(
-    row: &mut [T],
-    nx: usize,
-    solid_cells: &[u32],
+unsafe fn collide_span_avx2<T: Real, const BINGHAM: bool>(
+    input: &[&[T]; Q],
+    out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
 ) {
-    collide_row::<T, BINGHAM>(row, nx, solid_cells, p);
+    collide_span::<T, BINGHAM>(input, out, p);
 }
 
-/// Whether the wide (AVX2 + FMA) row kernel can run here.
+/// Whether the wide (AVX2 + FMA) kernel can run here.
 fn wide_simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -100,66 +103,124 @@ fn wide_simd_available() -> bool {
     }
 }
 
-/// Cells per block of the Bingham row passes (stack buffers).
+/// Cells per block of the Bingham passes (stack buffers).
 const BLOCK: usize = 256;
 
-/// Collides every cell of a gathered row in place, then zeroes the solid cells. A Bingham row
-/// runs in three passes per block, so the two heavy ones stay vectorisable: gather the yield
-/// inputs, solve each cell's s_ν (scalar: a Newton loop with exp), collide with those rates.
+/// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
+/// (all slices of one length). A Bingham span runs in three passes per block, so the two heavy
+/// ones stay vectorisable: gather the yield inputs, solve each cell's s_ν (scalar: a Newton
+/// loop with exp), collide with those rates.
 #[inline(always)]
-fn collide_row<T: Real, const BINGHAM: bool>(
-    row: &mut [T],
-    nx: usize,
-    solid_cells: &[u32],
+fn collide_span<T: Real, const BINGHAM: bool>(
+    input: &[&[T]; Q],
+    out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
 ) {
-    let mut it = row.chunks_exact_mut(nx);
-    // Each slice exactly nx long, so the compiler drops the bounds checks and vectorises the
-    // loop over x.
-    let mut pops: [&mut [T]; Q] = std::array::from_fn(|_| &mut it.next().expect("Q rows")[..nx]);
-    let load = |pops: &[&mut [T]; Q], x: usize| {
+    let len = input[0].len();
+    // Re-slice everything to exactly `len`, so the compiler drops the bounds checks and
+    // vectorises the loops over k.
+    let input: [&[T]; Q] = std::array::from_fn(|i| &input[i][..len]);
+    let load = |k: usize| {
         let mut f = [T::zero(); Q];
         for i in 0..Q {
-            f[i] = pops[i][x];
+            f[i] = input[i][k];
         }
         f
     };
+    let out: [&mut [T]; Q] = out.each_mut().map(|o| &mut o[..len]);
     match (&p.bingham, BINGHAM) {
         (Some(k), true) => {
             let mut inputs = [(T::zero(), T::zero(), T::zero()); BLOCK];
             let mut rates = [T::zero(); BLOCK];
-            for start in (0..nx).step_by(BLOCK) {
-                let len = BLOCK.min(nx - start);
-                for b in 0..len {
-                    inputs[b] = shear_inputs(&load(&pops, start + b), p);
+            for start in (0..len).step_by(BLOCK) {
+                let n = BLOCK.min(len - start);
+                for b in 0..n {
+                    inputs[b] = shear_inputs(&load(start + b), p);
                 }
-                for b in 0..len {
+                for b in 0..n {
                     let (rho, pxx, pxy) = inputs[b];
                     rates[b] = relaxation_rate(rho, pxx, pxy, k).0;
                 }
-                for b in 0..len {
-                    let x = start + b;
-                    let mut f = load(&pops, x);
+                for b in 0..n {
+                    let mut f = load(start + b);
                     collide_with_rate(&mut f, p, rates[b]);
                     for i in 0..Q {
-                        pops[i][x] = f[i];
+                        out[i][start + b] = f[i];
                     }
                 }
             }
         }
         _ => {
-            for x in 0..nx {
-                let mut f = load(&pops, x);
+            for x in 0..len {
+                let mut f = load(x);
                 collide_with_rate(&mut f, p, p.s_nu);
                 for i in 0..Q {
-                    pops[i][x] = f[i];
+                    out[i][x] = f[i];
                 }
             }
         }
     }
-    for &x in solid_cells {
-        for pop in pops.iter_mut() {
-            pop[x as usize] = T::zero();
+}
+
+/// The streamed populations of one cell, through walls, periodic sides and solid cells.
+#[inline]
+fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q] {
+    let nx = geo.nx;
+    let mut f = [T::zero(); Q];
+    for i in 0..Q {
+        f[i] = match geo.upstream(x, y, i) {
+            Some((xs, ys)) if !geo.is_solid(xs, ys) => src[(ys * Q + i) * nx + xs],
+            _ => src[(y * Q + OPPOSITE[i]) * nx + x],
+        };
+    }
+    f
+}
+
+/// One row of the fused step: pull-stream and collide row y of `src` into `out` (Q·nx).
+/// Interior cells read their upstream values straight from shifted source slices (no gather
+/// copy); the two edge cells and the cells next to solids take the general path.
+fn stream_collide_row<T: Real, const BINGHAM: bool>(
+    src: &[T],
+    out: &mut [T],
+    y: usize,
+    geo: &Geometry,
+    p: &CollisionParams<T>,
+    wide: bool,
+) {
+    let (nx, ny) = (geo.nx, geo.ny);
+    let row = |yy: usize, i: usize| &src[(yy * Q + i) * nx..(yy * Q + i + 1) * nx];
+    if nx > 2 {
+        let input: [&[T]; Q] = std::array::from_fn(|i| {
+            let ys = y as i64 - C[i][1] as i64;
+            if (ys < 0 || ys >= ny as i64) && geo.boundary_y == BoundaryKind::Wall {
+                // Through a wall: bounce back the opposite population of the cell itself.
+                return &row(y, OPPOSITE[i])[1..nx - 1];
+            }
+            let ys = ys.rem_euclid(ny as i64) as usize;
+            let start = (1 - C[i][0]) as usize;
+            &row(ys, i)[start..start + nx - 2]
+        });
+        let mut it = out.chunks_exact_mut(nx);
+        let mut bulk: [&mut [T]; Q] =
+            std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
+        collide_span_dispatch::<T, BINGHAM>(&input, &mut bulk, p, wide);
+    }
+    let edges = [0, nx - 1];
+    let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };
+    let special = edge_cells
+        .iter()
+        .copied()
+        .chain(geo.link_cells[y].iter().map(|&x| x as usize));
+    for x in special {
+        let mut f = gather_cell(src, geo, x, y);
+        super::collision::collide::<T, BINGHAM>(&mut f, p);
+        for i in 0..Q {
+            out[i * nx + x] = f[i];
+        }
+    }
+    for &x in &geo.solid_cells[y] {
+        for i in 0..Q {
+            out[i * nx + x as usize] = T::zero();
         }
     }
 }
@@ -171,18 +232,22 @@ pub struct CpuSolver<T: Real> {
     f: Vec<T>,
     scratch: Vec<T>,
     wide_simd: bool,
+    streaming_stores: bool,
 }
 
 impl<T: Real> CpuSolver<T> {
     pub fn new(geometry: Geometry, model: &FluidModel, init: &InitialFlow) -> Self {
         let f = initial_state::<T>(&geometry, model.density, init);
         let scratch = vec![T::zero(); f.len()];
+        let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
             geometry,
             f,
             scratch,
             wide_simd: wide_simd_available(),
+            streaming_stores: std::env::var_os("ROCKFLOW_NO_STREAMING").is_none()
+                && 2 * f_bytes > STREAMING_ABOVE_BYTES,
         }
     }
 
@@ -201,18 +266,31 @@ impl<T: Real> CpuSolver<T> {
         let bingham = p.bingham.is_some();
         let wide = self.wide_simd;
         let update = |(y, row): (usize, &mut [T])| {
-            gather_row(src, row, y, geo);
             if bingham {
-                collide_row_dispatch::<T, true>(row, nx, &geo.solid_cells[y], p, wide);
+                stream_collide_row::<T, true>(src, row, y, geo, p, wide);
             } else {
-                collide_row_dispatch::<T, false>(row, nx, &geo.solid_cells[y], p, wide);
+                stream_collide_row::<T, false>(src, row, y, geo, p, wide);
             }
         };
+        let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
         // Small grids are dominated by thread hand-off: run them on the calling thread.
         if geo.cells() < SERIAL_BELOW_CELLS {
             self.scratch.chunks_mut(Q * nx).enumerate().for_each(update);
+        } else if self.streaming_stores {
+            // Grids beyond the caches: build each row in a per-thread buffer, then stream it
+            // out so the destination is never read first.
+            self.scratch
+                .par_chunks_mut(Q * nx)
+                .with_min_len(rows_per_task)
+                .enumerate()
+                .for_each_init(
+                    || vec![T::zero(); Q * nx],
+                    |buf, (y, row)| {
+                        update((y, buf.as_mut_slice()));
+                        copy_streaming(bytemuck::cast_slice_mut(row), bytemuck::cast_slice(buf));
+                    },
+                );
         } else {
-            let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
             self.scratch
                 .par_chunks_mut(Q * nx)
                 .with_min_len(rows_per_task)

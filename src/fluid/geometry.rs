@@ -20,6 +20,8 @@ pub struct Geometry {
     pub(crate) solid_links: Vec<Vec<(u32, u8)>>,
     /// Per row: x of the solid cells (skipped by collision, kept at zero).
     pub(crate) solid_cells: Vec<Vec<u32>>,
+    /// Per row: x of the fluid cells with at least one solid link (each once).
+    pub(crate) link_cells: Vec<Vec<u32>>,
 }
 
 impl Geometry {
@@ -39,6 +41,7 @@ impl Geometry {
             solid_fraction,
             solid_links: vec![Vec::new(); ny],
             solid_cells: vec![Vec::new(); ny],
+            link_cells: vec![Vec::new(); ny],
         };
         g.build_links();
         g
@@ -80,6 +83,9 @@ impl Geometry {
                     if let Some((xs, ys)) = self.upstream(x, y, i) {
                         if self.is_solid(xs, ys) {
                             self.solid_links[y].push((x as u32, i as u8));
+                            if self.link_cells[y].last() != Some(&(x as u32)) {
+                                self.link_cells[y].push(x as u32);
+                            }
                         }
                     }
                 }

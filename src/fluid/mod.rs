@@ -9,6 +9,7 @@ pub mod collision;
 pub mod cpu;
 pub mod geometry;
 pub mod macroscopic;
+pub mod stream_store;
 
 pub use collision::CollisionKind;
 pub use geometry::Geometry;
