@@ -133,7 +133,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 progress: !quiet,
             };
             let mut solver =
-                rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)?;
+                rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision).map_err(
+                    |e| match e.downcast_ref::<GpuError>() {
+                        Some(g @ GpuError::GridTooLarge { .. }) => CaseError::Invalid {
+                            file: case.clone(),
+                            field: "domain.nx × domain.ny".into(),
+                            value: format!("{} cells", scene.geometry.cells()),
+                            reason: g.to_string(),
+                        }
+                        .into(),
+                        _ => e,
+                    },
+                )?;
             eprintln!(
                 "running {} on {} [{}], {}×{} cells, {} steps → {}",
                 case.display(),

@@ -400,3 +400,38 @@ fn shipped_cases_pass_check() {
         );
     }
 }
+
+/// A grid whose distribution buffers exceed the adapter's storage-buffer limit is bad input
+/// for the GPU backend: exit code 2, naming the file, the grid and the device limit, before
+/// any output is written. Sized from the adapter's own limit (128 MiB on lavapipe).
+#[test]
+fn grid_too_large_for_the_gpu_exits_2() {
+    let Some(adapter) = rockflow::gpu::context::best_adapter(true) else {
+        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    };
+    let limit = adapter.limits().max_storage_buffer_binding_size;
+    // Three populations per buffer, f32: 12 bytes per cell per buffer.
+    let n = ((limit as f64 / 12.0).sqrt() as usize) + 2;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let case = write_case(
+        dir.path(),
+        &format!("[domain]\nnx = {n}\nny = {n}\n[run]\nsteps = 1\n"),
+    );
+    let out_dir = dir.path().join("out");
+    let out = rockflow(&[
+        "run",
+        case.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let file = case.display().to_string();
+    assert_bad_input(
+        "grid too large for the GPU",
+        &out,
+        &[&file, "domain.nx × domain.ny", "grid too large"],
+    );
+    assert!(!out_dir.exists(), "nothing may be written");
+}
