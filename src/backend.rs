@@ -1,7 +1,10 @@
 //! The stepping interface both backends implement, and the choice between them.
 
 use crate::case::{BackendChoice, Precision};
+use crate::coupling::{ParticleRow, ParticleSystem};
+use crate::dem::Particle;
 use crate::fluid::cpu::CpuSolver;
+use crate::fluid::imb::coverage_fraction;
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
 use crate::fluid::FluidModel;
 use crate::real::Real;
@@ -53,23 +56,72 @@ pub trait Solver {
     fn backend(&self) -> &'static str;
     /// Device description.
     fn adapter(&self) -> String;
+    /// The discs' current state (empty without particles).
+    fn particle_rows(&self) -> Vec<ParticleRow> {
+        Vec::new()
+    }
+    /// Per-cell solid fraction the discs cover now, when there are discs.
+    fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
+        None
+    }
+    /// Radii of the discs (cells), in the order of `particle_rows`.
+    fn particle_radii(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    /// Where the coupled step's time went so far (fluid / immersed boundary / DEM).
+    fn time_split(&self) -> TimeSplit {
+        TimeSplit::default()
+    }
 }
 
-/// The rayon CPU path.
+/// Accumulated time of the parts of a coupled step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TimeSplit {
+    /// Lattice step, covered cells (partially saturated collision) included.
+    pub fluid: std::time::Duration,
+    /// Rebuilding the covered cells from the disc positions.
+    pub coverage: std::time::Duration,
+    /// Force sums and the DEM substeps.
+    pub dem: std::time::Duration,
+}
+
+/// The rayon CPU path, with the coupled discs when the scene has any.
 pub struct CpuBackend<T: Real> {
     solver: CpuSolver<T>,
     model: FluidModel,
     snapshot: Vec<T>,
+    particles: Option<ParticleSystem>,
+    particle_snapshot: Vec<Particle>,
+    split: TimeSplit,
 }
 
 impl<T: Real> CpuBackend<T> {
     pub fn new(scene: &Scene) -> Self {
-        let solver = CpuSolver::new(scene.geometry.clone(), &scene.derived.model, &scene.initial);
+        let mut solver =
+            CpuSolver::new(scene.geometry.clone(), &scene.derived.model, &scene.initial);
+        let particles = ParticleSystem::from_scene(scene);
+        if let Some(ps) = &particles {
+            solver.discs = ps.discs();
+            solver.coverage = ps.coverage(&solver.geometry);
+        }
         let snapshot = solver.state().to_vec();
+        let particle_snapshot = particles
+            .as_ref()
+            .map_or(Vec::new(), |p| p.dem.particles.clone());
         Self {
             solver,
             model: scene.derived.model.clone(),
             snapshot,
+            particles,
+            particle_snapshot,
+            split: TimeSplit::default(),
+        }
+    }
+
+    fn refresh_coverage(&mut self) {
+        if let Some(ps) = &self.particles {
+            self.solver.discs = ps.discs();
+            self.solver.coverage = ps.coverage(&self.solver.geometry);
         }
     }
 }
@@ -93,15 +145,41 @@ impl IntoState for f64 {
 
 impl<T: Real + IntoState> Solver for CpuBackend<T> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
-        self.solver.step(steps as usize);
+        if self.particles.is_none() {
+            self.solver.step(steps as usize);
+            return Ok(());
+        }
+        for _ in 0..steps {
+            let t = std::time::Instant::now();
+            self.solver.step(1);
+            let t1 = std::time::Instant::now();
+            let ps = self.particles.as_mut().expect("particles");
+            let moved = ps.after_fluid_step(&self.solver.coverage);
+            let t2 = std::time::Instant::now();
+            if moved {
+                self.refresh_coverage();
+            }
+            self.split.fluid += t1 - t;
+            self.split.dem += t2 - t1;
+            self.split.coverage += t2.elapsed();
+        }
         Ok(())
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.snapshot.copy_from_slice(self.solver.state());
+        if let Some(ps) = &self.particles {
+            self.particle_snapshot.clone_from(&ps.dem.particles);
+        }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
         self.solver.set_state(&self.snapshot);
+        if let Some(ps) = &mut self.particles {
+            // Contact springs are not rolled back: a replay after an instability may differ
+            // from the original run by the tangential history of the contacts open then.
+            ps.dem.particles.clone_from(&self.particle_snapshot);
+        }
+        self.refresh_coverage();
         Ok(())
     }
     fn check(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
@@ -135,6 +213,23 @@ impl<T: Real + IntoState> Solver for CpuBackend<T> {
     fn adapter(&self) -> String {
         format!("rayon, {} threads", rayon::current_num_threads())
     }
+    fn particle_rows(&self) -> Vec<ParticleRow> {
+        self.particles.as_ref().map_or(Vec::new(), |p| p.rows())
+    }
+    fn time_split(&self) -> TimeSplit {
+        self.split
+    }
+    fn particle_radii(&self) -> Vec<f64> {
+        self.particles.as_ref().map_or(Vec::new(), |p| {
+            p.dem.particles.iter().map(|q| q.radius).collect()
+        })
+    }
+    fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
+        self.particles.as_ref().map(|_| {
+            let g = &self.solver.geometry;
+            coverage_fraction(&self.solver.coverage, g.nx, g.ny)
+        })
+    }
 }
 
 /// Creates the solver a case asks for. `auto` takes a hardware GPU when wgpu finds one.
@@ -143,11 +238,20 @@ pub fn create_solver(
     choice: BackendChoice,
     precision: Precision,
 ) -> anyhow::Result<Box<dyn Solver>> {
-    let want_gpu = match choice {
+    let mut want_gpu = match choice {
         BackendChoice::Cpu => false,
         BackendChoice::Gpu => true,
         BackendChoice::Auto => crate::gpu::context::hardware_gpu_available(),
     };
+    if want_gpu && !scene.particles.is_empty() {
+        if choice == BackendChoice::Gpu {
+            anyhow::bail!(
+                "the gpu backend does not couple particles yet (the immersed boundary runs on \
+                 the cpu backend only); use --backend cpu"
+            );
+        }
+        want_gpu = false;
+    }
     if want_gpu {
         let ctx = crate::gpu::context::GpuContext::new(choice == BackendChoice::Gpu, precision)?;
         return crate::gpu::solver::create(ctx, scene, precision);

@@ -152,3 +152,82 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
     }
     Ok(out)
 }
+
+/// A periodic 512²-style box with `count` moving discs of radius `radius` on a jittered grid
+/// (no overlaps), Newtonian MRT f32, gravity on the discs.
+pub fn coupled_case(n: usize, count: usize, radius: f64) -> Case {
+    let mut c = Case::default();
+    c.domain.nx = n;
+    c.domain.ny = n;
+    c.fluid.viscosity = 0.1;
+    c.dem.gravity = [0.0, -1e-5];
+    c.dem.stiffness_normal = 10.0;
+    c.dem.stiffness_tangential = 5.0;
+    let per_row = (count as f64).sqrt().ceil() as usize;
+    let pitch = n as f64 / per_row.max(1) as f64;
+    assert!(
+        pitch > 2.0 * radius + 0.5,
+        "{count} discs of radius {radius} do not fit in {n}²"
+    );
+    c.particles = (0..count)
+        .map(|k| {
+            let (i, j) = (k % per_row, k / per_row);
+            crate::case::ParticleCase {
+                x: (i as f64 + 0.5) * pitch,
+                y: (j as f64 + 0.5) * pitch,
+                radius,
+                density: 2.0,
+                vx: 0.0,
+                vy: 0.0,
+                omega: 0.0,
+                fixed: false,
+            }
+        })
+        .collect();
+    c
+}
+
+/// Coupled step cost against the fluid-only step, with the time split, as a Markdown table.
+pub fn run_coupled_bench(
+    n: usize,
+    counts: &[usize],
+    radius: f64,
+    steps: u64,
+) -> anyhow::Result<String> {
+    let mut out = String::new();
+    let _ = writeln!(out, "| particles | MLUPS | ms/step | fluid ms | covered-cell rebuild ms | forces + DEM ms | × fluid-only |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    let mut base = None;
+    for &count in std::iter::once(&0).chain(counts) {
+        let case = coupled_case(n, count, radius);
+        let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
+        let mut solver = create_solver(&scene, BackendChoice::Cpu, Precision::F32)?;
+        solver.advance(5)?;
+        let before = solver.time_split();
+        let t = Instant::now();
+        solver.advance(steps)?;
+        let ms = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
+        let split = solver.time_split();
+        let per = |a: std::time::Duration, b: std::time::Duration| {
+            (a - b).as_secs_f64() * 1e3 / steps as f64
+        };
+        let base_ms = *base.get_or_insert(ms);
+        let (fl, cov, dem) = if count == 0 {
+            (ms, 0.0, 0.0)
+        } else {
+            (
+                per(split.fluid, before.fluid),
+                per(split.coverage, before.coverage),
+                per(split.dem, before.dem),
+            )
+        };
+        let line = format!(
+            "| {count} | {:.1} | {ms:.2} | {fl:.2} | {cov:.2} | {dem:.2} | {:.2} |",
+            scene.geometry.cells() as f64 / ms / 1e3,
+            ms / base_ms
+        );
+        eprintln!("{line}");
+        let _ = writeln!(out, "{line}");
+    }
+    Ok(out)
+}

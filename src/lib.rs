@@ -11,10 +11,13 @@
 pub mod backend;
 pub mod bench;
 pub mod case;
+pub mod coupling;
+pub mod dem;
 pub mod fluid;
 pub mod gpu;
 pub mod lattice;
 pub mod output;
+pub mod plot;
 pub mod real;
 pub mod scene;
 pub mod simulation;

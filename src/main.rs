@@ -1,4 +1,4 @@
-//! The `rockflow` command line: run / check / info / bench.
+//! The `rockflow` command line: run / check / info / bench / plot.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -49,6 +49,13 @@ enum Command {
     },
     /// List the GPU adapters wgpu sees, with features and limits.
     Info,
+    /// Turn particles.csv into PNG charts of x(t), y(t), vx(t), vy(t).
+    Plot {
+        csv: PathBuf,
+        /// Output directory (default: plots/ in the csv's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Measure MLUPS of both backends and the memory bandwidth of this machine.
     Bench {
         /// Grid sizes (square), e.g. --sizes 256,1024,2048.
@@ -63,6 +70,9 @@ enum Command {
         /// Also write the table as Markdown to this file.
         #[arg(long)]
         markdown: Option<PathBuf>,
+        /// Instead: the coupled fluid–particle step at 512² with 100, 1 000 and 10 000 discs.
+        #[arg(long)]
+        coupled: bool,
     },
 }
 
@@ -176,6 +186,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Plot { csv, out } => {
+            let out = out.unwrap_or_else(|| {
+                csv.parent()
+                    .unwrap_or(std::path::Path::new("."))
+                    .join("plots")
+            });
+            for p in rockflow::plot::plot_particles(&csv, &out)? {
+                println!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Info => {
             let adapters = rockflow::gpu::context::adapters();
             if adapters.is_empty() {
@@ -206,8 +227,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             backends,
             seconds,
             markdown,
+            coupled,
         } => {
-            let table = rockflow::bench::run_bench(&sizes, &backends, seconds)?;
+            let table = if coupled {
+                rockflow::bench::run_coupled_bench(512, &[100, 1000, 10000], 2.0, 50)?
+            } else {
+                rockflow::bench::run_bench(&sizes, &backends, seconds)?
+            };
             println!("{table}");
             if let Some(p) = markdown {
                 rockflow::output::atomic::write_atomic(&p, table.as_bytes())?;

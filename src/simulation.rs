@@ -52,6 +52,72 @@ pub struct Summary {
     pub unstable_step: Option<u64>,
 }
 
+/// `particles.csv`, appended to a `.partial` file during the run and renamed into place at the
+/// end, so an existing particles.csv is never left half-written.
+struct ParticleCsv {
+    file: Option<std::io::BufWriter<std::fs::File>>,
+    partial: PathBuf,
+    final_path: PathBuf,
+}
+
+impl ParticleCsv {
+    fn new(out_dir: &std::path::Path, enabled: bool) -> anyhow::Result<Self> {
+        let partial = out_dir.join("particles.csv.partial");
+        let file = if enabled {
+            std::fs::create_dir_all(out_dir)?;
+            let mut f = std::io::BufWriter::new(std::fs::File::create(&partial)?);
+            use std::io::Write;
+            writeln!(f, "step,time,id,x,y,vx,vy,omega,fx,fy,torque")?;
+            Some(f)
+        } else {
+            None
+        };
+        Ok(Self {
+            file,
+            partial,
+            final_path: out_dir.join("particles.csv"),
+        })
+    }
+
+    fn write(
+        &mut self,
+        step: u64,
+        rows: &[crate::coupling::ParticleRow],
+        u: &crate::units::Units,
+    ) -> anyhow::Result<()> {
+        use std::io::Write;
+        if let Some(f) = &mut self.file {
+            let t = u.to_case_time(step as f64);
+            for r in rows {
+                writeln!(
+                    f,
+                    "{step},{t:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+                    r.id,
+                    u.to_case_length(r.pos[0]),
+                    u.to_case_length(r.pos[1]),
+                    u.to_case_velocity(r.vel[0]),
+                    u.to_case_velocity(r.vel[1]),
+                    u.to_case_rate(r.omega),
+                    u.to_case_force(r.force[0]),
+                    u.to_case_force(r.force[1]),
+                    u.to_case_torque(r.torque)
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> anyhow::Result<()> {
+        if let Some(mut f) = self.file.take() {
+            use std::io::Write;
+            f.flush()?;
+            drop(f);
+            std::fs::rename(&self.partial, &self.final_path)?;
+        }
+        Ok(())
+    }
+}
+
 /// Run settings beyond the case.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -133,24 +199,34 @@ pub fn run(
         },
         solid_fraction: geo.solid_fraction.clone(),
         bingham: d.model.is_bingham(),
+        discs: Vec::new(),
     };
     let total = case.run.steps;
     let r = &case.run;
+    let has_particles = !scene.particles.is_empty();
+    let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
+    csv.write(0, &solver.particle_rows(), &d.units)?;
+    let mut writer = writer;
+    let due = |every: u64, step: u64| every > 0 && step.is_multiple_of(every);
+    if due(r.fields_every, 0) || due(r.frames_every, 0) {
+        let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
+        if due(r.fields_every, 0) {
+            writer.write_fields(&format!("step_{:08}", 0), &m)?;
+        }
+        if due(r.frames_every, 0) {
+            writer.write_frames(0, &m)?;
+        }
+    }
     let mass0 = solver.total_mass()?;
     let mut done = 0u64;
     let mut step_time = Duration::ZERO;
     let mut progress = Progress::new(total, opts.progress);
     let mut unstable: Option<(u64, BadCell)> = None;
-    let due = |every: u64, step: u64| every > 0 && step.is_multiple_of(every);
-    if due(r.fields_every, 0) {
-        writer.write_fields(&format!("step_{:08}", 0), &solver.macroscopic()?)?;
-    }
-    if due(r.frames_every, 0) {
-        writer.write_frames(0, &solver.macroscopic()?)?;
-    }
+
     while done < total {
         let mut n = (total - done).min(r.check_every);
-        for every in [r.fields_every, r.frames_every] {
+        let particles_every = if has_particles { r.particles_every } else { 0 };
+        for every in [r.fields_every, r.frames_every, particles_every] {
             if every > 0 {
                 n = n.min(every - done % every);
             }
@@ -167,8 +243,11 @@ pub fn run(
         }
         done += n;
         solver.snapshot()?;
+        if due(r.particles_every, done) {
+            csv.write(done, &solver.particle_rows(), &d.units)?;
+        }
         if due(r.fields_every, done) || due(r.frames_every, done) {
-            let m = solver.macroscopic()?;
+            let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
             if due(r.fields_every, done) {
                 writer.write_fields(&format!("step_{done:08}"), &m)?;
             }
@@ -180,7 +259,11 @@ pub fn run(
     }
     progress.finish();
     // After an instability the solver holds the last good state (see locate_instability).
-    let m = solver.macroscopic()?;
+    let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
+    if done > 0 && !due(r.particles_every, done) {
+        csv.write(done, &solver.particle_rows(), &d.units)?;
+    }
+    csv.finish()?;
     writer.write_fields("final", &m)?;
     if !due(r.frames_every, done) || done == 0 {
         writer.write_frames(done, &m)?;
@@ -228,6 +311,33 @@ pub fn run(
     };
     write_summary(opts, &summary)?;
     Ok(summary)
+}
+
+/// Adds the cells the discs cover to the output solid fraction and the frames' solid mask.
+fn with_particles(
+    mut m: crate::fluid::macroscopic::Macroscopic,
+    solver: &dyn Solver,
+    writer: &mut FieldWriter,
+    geo: &crate::fluid::Geometry,
+) -> crate::fluid::macroscopic::Macroscopic {
+    if let Some(eps) = solver.particle_solid_fraction() {
+        let base = &geo.solid_fraction;
+        writer.solid_fraction = eps
+            .iter()
+            .enumerate()
+            .map(|(k, &e)| (e + base.get(k).copied().unwrap_or(0.0)).min(1.0))
+            .collect();
+        for (k, &e) in eps.iter().enumerate() {
+            m.solid[k] |= e >= 0.5;
+        }
+        writer.discs = solver
+            .particle_rows()
+            .iter()
+            .zip(&solver.particle_radii())
+            .map(|(p, &r)| [p.pos[0], p.pos[1], r])
+            .collect();
+    }
+    m
 }
 
 /// Writes `summary.json` atomically.

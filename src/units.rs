@@ -75,6 +75,24 @@ impl Units {
         tau * self.dt * self.dt / (self.density_scale * self.dx * self.dx)
     }
 
+    /// Angular velocity or any rate (1/s) → per step.
+    pub fn rate(&self, r: f64) -> f64 {
+        r * self.dt
+    }
+    /// Contact stiffness (N/m for a disc slab one cell thick) → lattice. Mass scales as
+    /// ρ_ref dx³, force as ρ_ref dx⁴/dt².
+    pub fn stiffness(&self, k: f64) -> f64 {
+        k * self.dt * self.dt / (self.density_scale * self.dx.powi(3))
+    }
+    /// Lattice force → N (slab one cell thick).
+    pub fn to_case_force(&self, f: f64) -> f64 {
+        f * self.density_scale * self.dx.powi(4) / (self.dt * self.dt)
+    }
+    /// Lattice torque → N·m.
+    pub fn to_case_torque(&self, t: f64) -> f64 {
+        self.to_case_force(t) * self.dx
+    }
+
     /// Lattice → case units, for outputs.
     pub fn to_case_length(&self, l: f64) -> f64 {
         l * self.dx

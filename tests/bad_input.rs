@@ -1,11 +1,14 @@
 //! Guarantees of the command line on bad input: every malformed case (unknown key, wrong
 //! type, out-of-range value, τ too close to 1/2, obstacles outside the domain or inverted,
 //! illegal relaxation rates, oversized grids, Taylor–Green with walls, unparsable `--set`,
-//! missing file) makes both `rockflow check` and `rockflow run` exit with code 2 and a
+//! missing file; particles that overlap at start, lie outside the domain or cross a wall,
+//! non-positive radius or density, DEM and coupling settings out of range) makes both `rockflow check` and `rockflow run` exit with code 2 and a
 //! one-line diagnosis on stderr that names the case file, the offending field and the allowed
 //! range or the reason, never a panic or a backtrace. Bad input writes nothing: `run` creates
 //! no output directory, and files a previous run left in `--out` stay byte-identical. Every
-//! shipped case in `cases/` passes `rockflow check`.
+//! shipped case in `cases/` passes `rockflow check`. A disc below 2 cells of radius is a
+//! warning, not an error, and a particle case on `--backend gpu` is refused with a clear
+//! message (the immersed boundary runs on the cpu backend only).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -204,6 +207,124 @@ fn bad_cases() -> Vec<Bad> {
             set: &["run.steps=many"],
             field: "run.steps",
             reason: &["invalid type", "\"many\""],
+        },
+        Bad {
+            name: "particles overlapping at start",
+            toml: "[domain]\nnx = 32\nny = 32\n\n\
+                   [[particles]]\nx = 10.0\ny = 16.0\nradius = 4.0\n\n\
+                   [[particles]]\nx = 15.0\ny = 16.0\nradius = 4.0\n",
+            set: &[],
+            field: "particles[1]",
+            reason: &["overlaps particles[0]", "by 3.000 lu", "at start"],
+        },
+        Bad {
+            name: "particles overlapping across a periodic side",
+            toml: "[domain]\nnx = 32\nny = 32\n\n\
+                   [[particles]]\nx = 2.0\ny = 16.0\nradius = 3.0\n\n\
+                   [[particles]]\nx = 30.0\ny = 16.0\nradius = 3.0\n",
+            set: &[],
+            field: "particles[1]",
+            reason: &["overlaps particles[0]", "by 2.000 lu"],
+        },
+        Bad {
+            name: "particle outside the domain",
+            toml: "[domain]\nnx = 32\nny = 32\n\n\
+                   [[particles]]\nx = 40.0\ny = 16.0\nradius = 3.0\n",
+            set: &[],
+            field: "particles[0].x",
+            reason: &["40", "outside the domain", "[0, 32]"],
+        },
+        Bad {
+            name: "disc crossing a wall",
+            toml: "[domain]\nnx = 32\nny = 32\n\n[boundary]\ny = \"wall\"\n\n\
+                   [[particles]]\nx = 16.0\ny = 2.0\nradius = 4.0\n",
+            set: &[],
+            field: "particles[0].y",
+            reason: &["crosses a wall", "radius 4", "[4, 28]"],
+        },
+        Bad {
+            name: "disc crossing a wall, SI units",
+            toml: "[domain]\nunits = \"si\"\nnx = 32\nny = 32\ndx = 1e-3\ndt = 1e-3\n\n\
+                   [boundary]\ny = \"wall\"\n\n\
+                   [fluid]\ndensity = 1000.0\nviscosity = 1e-4\n\n\
+                   [[particles]]\nx = 0.016\ny = 0.002\nradius = 0.004\ndensity = 2500.0\n",
+            set: &[],
+            field: "particles[0].y",
+            reason: &["crosses a wall", "[0.004, 0.028] m"],
+        },
+        Bad {
+            name: "zero particle radius",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 0.0\n",
+            set: &[],
+            field: "particles[0].radius",
+            reason: &["must be a finite number > 0"],
+        },
+        Bad {
+            name: "negative particle radius given by --set",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n",
+            set: &["particles.0.radius=-2"],
+            field: "particles[0].radius",
+            reason: &["-2", "must be a finite number > 0"],
+        },
+        Bad {
+            name: "zero density of a moving disc",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\ndensity = 0.0\n",
+            set: &[],
+            field: "particles[0].density",
+            reason: &["must be a finite number > 0"],
+        },
+        Bad {
+            name: "negative density of a moving disc",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\ndensity = -1.5\n",
+            set: &[],
+            field: "particles[0].density",
+            reason: &["-1.5", "must be a finite number > 0"],
+        },
+        Bad {
+            name: "particle without a radius",
+            toml: "[domain]\nnx = 16\nny = 16\n\n[[particles]]\nx = 8.0\ny = 8.0\n",
+            set: &[],
+            field: "particles",
+            reason: &["missing field `radius`"],
+        },
+        Bad {
+            name: "dem.substeps = 0",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n[dem]\nsubsteps = 0\n",
+            set: &[],
+            field: "dem.substeps",
+            reason: &["must lie in [1, 1000]"],
+        },
+        Bad {
+            name: "dem.damping_normal = 1.0",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+                   [dem]\ndamping_normal = 1.0\n",
+            set: &[],
+            field: "dem.damping_normal",
+            reason: &["critical damping", "[0, 1)"],
+        },
+        Bad {
+            name: "coupling.samples = 0",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+                   [coupling]\nsamples = 0\n",
+            set: &[],
+            field: "coupling.samples",
+            reason: &["must lie in [1, 16]"],
+        },
+        Bad {
+            name: "unknown solid_fraction method",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+                   [coupling]\nsolid_fraction = \"cubic\"\n",
+            set: &[],
+            field: "coupling.solid_fraction",
+            reason: &["unknown variant `cubic`", "`linear`", "`sampled`"],
         },
     ]
 }
@@ -434,4 +555,148 @@ fn grid_too_large_for_the_gpu_exits_2() {
         &[&file, "domain.nx × domain.ny", "grid too large"],
     );
     assert!(!out_dir.exists(), "nothing may be written");
+}
+
+/// A disc under 2 cells of radius is accepted (exit 0) with a warning naming its radius.
+#[test]
+fn small_particle_radius_is_a_warning() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let case = write_case(
+        dir.path(),
+        "[domain]\nnx = 16\nny = 16\n\n\
+         [[particles]]\nx = 8.0\ny = 8.0\nradius = 1.5\n\n[run]\nsteps = 1\n",
+    );
+    let out = rockflow(&["check", case.to_str().expect("UTF-8 temp path")]);
+    let err = stderr_of(&out);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "check of a small disc failed:\n{err}"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(": ok,"),
+        "check: stdout {:?}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let warning = err
+        .lines()
+        .find(|l| l.starts_with("warning:") && l.contains("particles[0].radius"))
+        .unwrap_or_else(|| panic!("no warning naming particles[0].radius:\n{err}"));
+    assert!(
+        warning.contains("1.50 cells") && warning.contains("unresolved"),
+        "warning: {warning}"
+    );
+    assert!(!err.contains("error:"), "check printed an error:\n{err}");
+}
+
+/// Fixed rocks may touch each other and need no density; moving discs may not overlap them.
+#[test]
+fn fixed_rocks_may_overlap_and_need_no_density() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let rocks = "[domain]\nnx = 32\nny = 32\n\n\
+                 [[particles]]\nx = 10.0\ny = 16.0\nradius = 4.0\nfixed = true\ndensity = 0.0\n\n\
+                 [[particles]]\nx = 15.0\ny = 16.0\nradius = 4.0\nfixed = true\n";
+    let case = write_case(dir.path(), rocks);
+    let out = rockflow(&["check", case.to_str().expect("UTF-8 temp path")]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "two overlapping fixed rocks were refused:\n{}",
+        stderr_of(&out)
+    );
+    let file = case.display().to_string();
+    assert_rejected(
+        "a moving disc overlapping a fixed rock",
+        &case,
+        &["particles.1.fixed=false"],
+        &[&file, "particles[1]", "overlaps particles[0]"],
+    );
+}
+
+/// The gpu backend refuses a particle case with a clear message before writing anything;
+/// `auto` runs it on the cpu instead. Needs no GPU: the refusal comes before any adapter.
+#[test]
+fn particle_case_on_the_gpu_backend_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let case = write_case(
+        dir.path(),
+        "[domain]\nnx = 16\nny = 16\n\n\
+         [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+         [dem]\ngravity = [0.0, -1e-5]\n\n[run]\nsteps = 2\n",
+    );
+    let case_arg = case.to_str().expect("UTF-8 temp path");
+    let out_dir = dir.path().join("out");
+    let out_arg = out_dir.to_str().expect("UTF-8 temp path");
+    let out = rockflow(&[
+        "run",
+        case_arg,
+        "--out",
+        out_arg,
+        "--backend",
+        "gpu",
+        "--quiet",
+    ]);
+    let err = stderr_of(&out);
+    assert!(
+        matches!(out.status.code(), Some(c) if c != 0),
+        "run --backend gpu of a particle case: expected a non-zero exit, got {:?}; stderr:\n{err}",
+        out.status.code()
+    );
+    assert!(
+        err.contains("error:") && err.contains("does not couple particles"),
+        "stderr lacks the refusal:\n{err}"
+    );
+    assert!(
+        !err.contains("panicked") && !err.contains("stack backtrace"),
+        "the binary panicked:\n{err}"
+    );
+    assert!(
+        !out_dir.exists(),
+        "the refused run created {}",
+        out_dir.display()
+    );
+
+    let auto = rockflow(&[
+        "run",
+        case_arg,
+        "--out",
+        out_arg,
+        "--backend",
+        "auto",
+        "--quiet",
+    ]);
+    assert_eq!(
+        auto.status.code(),
+        Some(0),
+        "run --backend auto of a particle case failed:\n{}",
+        stderr_of(&auto)
+    );
+    let summary = std::fs::read_to_string(out_dir.join("summary.json")).expect("summary.json");
+    assert!(
+        summary.contains("\"backend\": \"cpu\"") || summary.contains("\"backend\":\"cpu\""),
+        "auto did not fall back to the cpu: {summary}"
+    );
+    assert!(
+        out_dir.join("particles.csv").exists(),
+        "no particles.csv after the auto run"
+    );
+}
+
+/// A periodic side not longer than twice the largest contact distance makes the nearest image
+/// ambiguous: refused by validation (it used to pass `check` and panic in `Dem::new`).
+#[test]
+fn disc_too_large_for_a_periodic_side_exits_2() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let case = write_case(
+        dir.path(),
+        "[domain]\nnx = 16\nny = 16\n\n\
+         [[particles]]\nx = 8.0\ny = 8.0\nradius = 5.0\n\n[run]\nsteps = 1\n",
+    );
+    let file = case.display().to_string();
+    assert_rejected(
+        "disc too large for a periodic side",
+        &case,
+        &[],
+        &[&file, "domain.nx", "periodic side"],
+    );
 }

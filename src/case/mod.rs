@@ -49,6 +49,102 @@ pub struct Case {
     pub initial: Initial,
     pub run: Run,
     pub obstacles: Vec<Obstacle>,
+    pub particles: Vec<ParticleCase>,
+    pub dem: DemCase,
+    pub coupling: CouplingCase,
+}
+
+/// `[[particles]]`: a disc (case units). `fixed = true` makes it a rock: same geometry and
+/// coupling, never moves.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleCase {
+    /// Centre (m in SI), origin at the lower-left corner of the domain.
+    pub x: f64,
+    pub y: f64,
+    /// Radius (m in SI).
+    pub radius: f64,
+    /// Density (kg/m³ in SI); ignored for fixed rocks.
+    #[serde(default = "default_particle_density")]
+    pub density: f64,
+    /// Initial velocity (m/s in SI).
+    #[serde(default)]
+    pub vx: f64,
+    #[serde(default)]
+    pub vy: f64,
+    /// Initial angular velocity (1/s in SI), counter-clockwise positive.
+    #[serde(default)]
+    pub omega: f64,
+    #[serde(default)]
+    pub fixed: bool,
+}
+
+fn default_particle_density() -> f64 {
+    2.0
+}
+
+/// `[dem]`: gravity on the particles and the linear spring–dashpot contact model (paper Eq 6).
+/// Particles are discs; in SI a disc is a slab one cell (dx) thick, so stiffnesses are N/m.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DemCase {
+    /// Gravity [gx, gy] on the particles (m/s² in SI), applied as the buoyancy-reduced weight
+    /// (ρ_p − ρ_f)·V·g: the fluid's hydrostatic pressure is not simulated.
+    pub gravity: [f64; 2],
+    /// DEM steps per fluid step (the paper uses 2).
+    pub substeps: usize,
+    /// Normal contact stiffness k_n (N/m in SI).
+    pub stiffness_normal: f64,
+    /// Tangential contact stiffness k_t (N/m in SI).
+    pub stiffness_tangential: f64,
+    /// Normal damping as a fraction of critical damping, in [0, 1).
+    pub damping_normal: f64,
+    /// Tangential damping as a fraction of critical damping, in [0, 1).
+    pub damping_tangential: f64,
+    /// Coulomb friction coefficient μ.
+    pub friction: f64,
+}
+
+impl Default for DemCase {
+    fn default() -> Self {
+        Self {
+            gravity: [0.0, 0.0],
+            substeps: 2,
+            stiffness_normal: 1.0,
+            stiffness_tangential: 0.5,
+            damping_normal: 0.3,
+            damping_tangential: 0.3,
+            friction: 0.5,
+        }
+    }
+}
+
+/// How a disc covers a lattice cell (the solid fraction ε of the immersed boundary).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SolidFractionMethod {
+    /// ε ≈ clamp(R − |x − X| + ½, 0, 1): cheap, exact for a straight edge.
+    Linear,
+    /// Fraction of `samples × samples` sub-cell points inside the disc: accurate.
+    Sampled,
+}
+
+/// `[coupling]`: the fluid–particle coupling (Noble–Torczynski immersed moving boundary).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CouplingCase {
+    pub solid_fraction: SolidFractionMethod,
+    /// Sub-cell samples per direction for `solid_fraction = "sampled"`.
+    pub samples: usize,
+}
+
+impl Default for CouplingCase {
+    fn default() -> Self {
+        Self {
+            solid_fraction: SolidFractionMethod::Sampled,
+            samples: 4,
+        }
+    }
 }
 
 /// `[domain]`: grid size and unit system.
@@ -201,6 +297,8 @@ pub struct Run {
     pub check_every: u64,
     /// Stop when |u|/c_s exceeds this.
     pub max_mach: f64,
+    /// Write particle rows to particles.csv every N steps (0 = only at the start and end).
+    pub particles_every: u64,
 }
 
 impl Default for Run {
@@ -214,6 +312,7 @@ impl Default for Run {
             fields_every: 0,
             check_every: 100,
             max_mach: 0.5,
+            particles_every: 100,
         }
     }
 }

@@ -167,6 +167,15 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             1.0 / s_nu_min
         ));
     }
+    for (k, p) in case.particles.iter().enumerate() {
+        let r = units.length(p.radius);
+        if r < 2.0 {
+            warnings.push(format!(
+                "particles[{k}].radius = {} is {r:.2} cells: below ~2 cells a disc is unresolved",
+                p.radius
+            ));
+        }
+    }
     DerivedParameters {
         units,
         model,
@@ -350,6 +359,167 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
                 }
             }
         }
+    }
+    validate_particles(case, file, &derived)?;
+    Ok(())
+}
+
+/// Particles: geometry inside the domain and clear of walls and of each other; DEM and
+/// coupling settings in range.
+fn validate_particles(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let u = &derived.units;
+    let d = &case.domain;
+    let b = &case.boundary;
+    let (lx, ly) = (d.nx as f64, d.ny as f64);
+    let len = u.unit_name("length");
+    let mut discs = Vec::with_capacity(case.particles.len());
+    for (k, p) in case.particles.iter().enumerate() {
+        let field = |name: &str| format!("particles[{k}].{name}");
+        positive(file, &field("radius"), p.radius)?;
+        if !p.fixed {
+            positive(file, &field("density"), p.density)?;
+        }
+        for (name, v) in [("vx", p.vx), ("vy", p.vy), ("omega", p.omega)] {
+            finite(file, &field(name), v)?;
+        }
+        let (x, y, r) = (u.length(p.x), u.length(p.y), u.length(p.radius));
+        for (name, c, l, wall, value) in [
+            ("x", x, lx, b.x == BoundaryKind::Wall, p.x),
+            ("y", y, ly, b.y == BoundaryKind::Wall, p.y),
+        ] {
+            if !(c.is_finite() && (0.0..=l).contains(&c)) {
+                return Err(invalid(
+                    file,
+                    field(name),
+                    value,
+                    format!(
+                        "outside the domain: allowed [0, {}] {len}",
+                        u.to_case_length(l)
+                    ),
+                ));
+            }
+            if wall && (c - r < 0.0 || c + r > l) {
+                return Err(invalid(
+                    file,
+                    field(name),
+                    value,
+                    format!(
+                        "the disc (radius {}) crosses a wall: allowed [{}, {}] {len}",
+                        p.radius,
+                        p.radius,
+                        u.to_case_length(l - r)
+                    ),
+                ));
+            }
+        }
+        discs.push((x, y, r));
+    }
+    // Overlaps at start, with the minimum image on periodic axes (a cell list would be faster;
+    // this runs once).
+    let wrap = |dv: f64, l: f64, periodic: bool| {
+        if periodic {
+            dv - l * (dv / l).round()
+        } else {
+            dv
+        }
+    };
+    for i in 0..discs.len() {
+        for j in i + 1..discs.len() {
+            let dx = wrap(discs[j].0 - discs[i].0, lx, b.x == BoundaryKind::Periodic);
+            let dy = wrap(discs[j].1 - discs[i].1, ly, b.y == BoundaryKind::Periodic);
+            let gap = (dx * dx + dy * dy).sqrt() - discs[i].2 - discs[j].2;
+            if gap < 0.0 && !(case.particles[i].fixed && case.particles[j].fixed) {
+                return Err(invalid(
+                    file,
+                    format!("particles[{j}]"),
+                    format!("({}, {})", case.particles[j].x, case.particles[j].y),
+                    format!(
+                        "overlaps particles[{i}] by {:.3} {len} at start",
+                        u.to_case_length(-gap)
+                    ),
+                ));
+            }
+        }
+    }
+    if case.particles.is_empty() {
+        return Ok(());
+    }
+    // The minimum image must be unique: a periodic side longer than twice the largest contact
+    // distance (2 R_max).
+    let (k_max, r_max) =
+        discs.iter().enumerate().fold(
+            (0, 0.0f64),
+            |acc, (k, d)| if d.2 > acc.1 { (k, d.2) } else { acc },
+        );
+    for (axis, l, periodic) in [
+        ("domain.nx", lx, b.x == BoundaryKind::Periodic),
+        ("domain.ny", ly, b.y == BoundaryKind::Periodic),
+    ] {
+        if periodic && l <= 4.0 * r_max {
+            return Err(invalid(
+                file,
+                axis,
+                l,
+                format!(
+                    "a periodic side must be longer than 4 × the largest radius (particles[{k_max}].radius = {} = {r_max} cells)",
+                    case.particles[k_max].radius
+                ),
+            ));
+        }
+    }
+    let dem = &case.dem;
+    if dem.substeps == 0 || dem.substeps > 1000 {
+        return Err(invalid(
+            file,
+            "dem.substeps",
+            dem.substeps,
+            "must lie in [1, 1000]",
+        ));
+    }
+    positive(file, "dem.stiffness_normal", dem.stiffness_normal)?;
+    if !(dem.stiffness_tangential.is_finite() && dem.stiffness_tangential >= 0.0) {
+        return Err(invalid(
+            file,
+            "dem.stiffness_tangential",
+            dem.stiffness_tangential,
+            "must be finite and ≥ 0",
+        ));
+    }
+    for (name, z) in [
+        ("dem.damping_normal", dem.damping_normal),
+        ("dem.damping_tangential", dem.damping_tangential),
+    ] {
+        if !(z.is_finite() && (0.0..1.0).contains(&z)) {
+            return Err(invalid(
+                file,
+                name,
+                z,
+                "a fraction of critical damping: must lie in [0, 1)",
+            ));
+        }
+    }
+    if !(dem.friction.is_finite() && dem.friction >= 0.0) {
+        return Err(invalid(
+            file,
+            "dem.friction",
+            dem.friction,
+            "must be finite and ≥ 0",
+        ));
+    }
+    finite(file, "dem.gravity[0]", dem.gravity[0])?;
+    finite(file, "dem.gravity[1]", dem.gravity[1])?;
+    let c = &case.coupling;
+    if !(1..=16).contains(&c.samples) {
+        return Err(invalid(
+            file,
+            "coupling.samples",
+            c.samples,
+            "must lie in [1, 16]",
+        ));
     }
     Ok(())
 }

@@ -148,6 +148,13 @@ pub fn collide_with_rate<T: Real>(f: &mut [T; Q], p: &CollisionParams<T>, s_nu: 
     }
 }
 
+/// (δρ, ρ, ux, uy) of a cell's shifted populations, u with the Guo half-force shift.
+#[inline(always)]
+pub fn cell_velocity<T: Real>(f: &[T; Q], p: &CollisionParams<T>) -> (T, T, T, T) {
+    let (drho, rho, ux, uy, _, _) = macroscopic(f, p.accel, p.rho0);
+    (drho, rho, ux, uy)
+}
+
 /// (ρ, p'xx, p'xy): what the yield solve needs. The non-equilibrium second moments with the
 /// Guo half-force correction, m − m^eq + ½ M F̄ on the pxx and pxy rows (the same numbers
 /// for MRT and BGK), so the Bingham rate can be solved apart from the collision.

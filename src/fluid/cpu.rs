@@ -10,6 +10,7 @@
 use super::bingham::relaxation_rate;
 use super::collision::{collide_with_rate, shear_inputs, CollisionParams};
 use super::geometry::Geometry;
+use super::imb::{collide_covered, Coverage, CoveredCell, DiscState};
 use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
 use crate::lattice::{C, OPPOSITE, Q};
@@ -179,6 +180,7 @@ fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q]
 /// One row of the fused step: pull-stream and collide row y of `src` into `out` (Q·nx).
 /// Interior cells read their upstream values straight from shifted source slices (no gather
 /// copy); the two edge cells and the cells next to solids take the general path.
+#[allow(clippy::too_many_arguments)]
 fn stream_collide_row<T: Real, const BINGHAM: bool>(
     src: &[T],
     out: &mut [T],
@@ -186,6 +188,8 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
     geo: &Geometry,
     p: &CollisionParams<T>,
     wide: bool,
+    covered: &mut [CoveredCell],
+    discs: &[DiscState],
 ) {
     let (nx, ny) = (geo.nx, geo.ny);
     let row = |yy: usize, i: usize| &src[(yy * Q + i) * nx..(yy * Q + i + 1) * nx];
@@ -218,6 +222,22 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
             out[i * nx + x] = f[i];
         }
     }
+    // Cells under discs: the partially saturated collision overwrites the plain one.
+    for cell in covered.iter_mut() {
+        let x = cell.x as usize;
+        let mut f = gather_cell(src, geo, x, y);
+        let s_nu = match (&p.bingham, BINGHAM) {
+            (Some(k), true) => {
+                let (rho, pxx, pxy) = shear_inputs(&f, p);
+                relaxation_rate(rho, pxx, pxy, k).0
+            }
+            _ => p.s_nu,
+        };
+        collide_covered(&mut f, p, s_nu, cell, y, discs, geo);
+        for i in 0..Q {
+            out[i * nx + x] = f[i];
+        }
+    }
     for &x in &geo.solid_cells[y] {
         for i in 0..Q {
             out[i * nx + x as usize] = T::zero();
@@ -233,6 +253,10 @@ pub struct CpuSolver<T: Real> {
     scratch: Vec<T>,
     wide_simd: bool,
     streaming_stores: bool,
+    /// Cells under discs, per row (all rows empty without particles).
+    pub coverage: Coverage,
+    /// Disc kinematics the covered cells use.
+    pub discs: Vec<DiscState>,
 }
 
 impl<T: Real> CpuSolver<T> {
@@ -242,12 +266,17 @@ impl<T: Real> CpuSolver<T> {
         let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
-            geometry,
+            geometry: geometry.clone(),
             f,
             scratch,
             wide_simd: wide_simd_available(),
             streaming_stores: std::env::var_os("ROCKFLOW_NO_STREAMING").is_none()
                 && 2 * f_bytes > STREAMING_ABOVE_BYTES,
+            coverage: Coverage {
+                rows: vec![Vec::new(); geometry.ny],
+                overfull_cells: 0,
+            },
+            discs: Vec::new(),
         }
     }
 
@@ -265,34 +294,42 @@ impl<T: Real> CpuSolver<T> {
         let src = &self.f;
         let bingham = p.bingham.is_some();
         let wide = self.wide_simd;
-        let update = |(y, row): (usize, &mut [T])| {
+        let discs = &self.discs;
+        let update = |(y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
             if bingham {
-                stream_collide_row::<T, true>(src, row, y, geo, p, wide);
+                stream_collide_row::<T, true>(src, row, y, geo, p, wide, covered, discs);
             } else {
-                stream_collide_row::<T, false>(src, row, y, geo, p, wide);
+                stream_collide_row::<T, false>(src, row, y, geo, p, wide, covered, discs);
             }
         };
         let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
+        let cov = &mut self.coverage.rows;
         // Small grids are dominated by thread hand-off: run them on the calling thread.
         if geo.cells() < SERIAL_BELOW_CELLS {
-            self.scratch.chunks_mut(Q * nx).enumerate().for_each(update);
+            self.scratch
+                .chunks_mut(Q * nx)
+                .zip(cov.iter_mut())
+                .enumerate()
+                .for_each(update);
         } else if self.streaming_stores {
             // Grids beyond the caches: build each row in a per-thread buffer, then stream it
             // out so the destination is never read first.
             self.scratch
                 .par_chunks_mut(Q * nx)
+                .zip(cov.par_iter_mut())
                 .with_min_len(rows_per_task)
                 .enumerate()
                 .for_each_init(
                     || vec![T::zero(); Q * nx],
-                    |buf, (y, row)| {
-                        update((y, buf.as_mut_slice()));
+                    |buf, (y, (row, covered))| {
+                        update((y, (buf.as_mut_slice(), covered)));
                         copy_streaming(bytemuck::cast_slice_mut(row), bytemuck::cast_slice(buf));
                     },
                 );
         } else {
             self.scratch
                 .par_chunks_mut(Q * nx)
+                .zip(cov.par_iter_mut())
                 .with_min_len(rows_per_task)
                 .enumerate()
                 .for_each(update);

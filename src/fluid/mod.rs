@@ -8,6 +8,7 @@ pub mod bingham;
 pub mod collision;
 pub mod cpu;
 pub mod geometry;
+pub mod imb;
 pub mod macroscopic;
 pub mod stream_store;
 

@@ -16,6 +16,11 @@ const NAN: [u8; 3] = [255, 0, 255];
 const YIELDED: [u8; 3] = [255, 255, 255];
 /// Unyielded (plug) material.
 const UNYIELDED: [u8; 3] = [40, 90, 200];
+/// Disc outlines.
+const OUTLINE: [u8; 3] = [0, 0, 0];
+
+/// A disc to outline: centre x, y and radius, in cells.
+pub type Disc = [f64; 3];
 
 /// Writes `values` (cell index x + nx*y, y = 0 at the bottom) mapped
 /// linearly over `range` with viridis, clamped. A reversed range reverses
@@ -28,9 +33,22 @@ pub fn write_scalar_png(
     solid: Option<&[bool]>,
     range: (f64, f64),
 ) -> Result<(), OutputError> {
+    write_scalar_png_with_discs(path, nx, ny, values, solid, range, &[])
+}
+
+/// `write_scalar_png` with disc outlines drawn on top.
+pub fn write_scalar_png_with_discs(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    values: &[f64],
+    solid: Option<&[bool]>,
+    range: (f64, f64),
+    discs: &[Disc],
+) -> Result<(), OutputError> {
     check_len(path, "values", values.len(), nx, ny)?;
     let (lo, hi) = range;
-    write_cells(path, nx, ny, solid, |i| {
+    write_cells(path, nx, ny, solid, discs, |i| {
         let v = values[i];
         if v.is_nan() {
             return NAN;
@@ -55,8 +73,20 @@ pub fn write_yielded_png(
     yielded: &[bool],
     solid: Option<&[bool]>,
 ) -> Result<(), OutputError> {
+    write_yielded_png_with_discs(path, nx, ny, yielded, solid, &[])
+}
+
+/// `write_yielded_png` with disc outlines drawn on top.
+pub fn write_yielded_png_with_discs(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    yielded: &[bool],
+    solid: Option<&[bool]>,
+    discs: &[Disc],
+) -> Result<(), OutputError> {
     check_len(path, "yielded", yielded.len(), nx, ny)?;
-    write_cells(path, nx, ny, solid, |i| {
+    write_cells(path, nx, ny, solid, discs, |i| {
         if yielded[i] {
             YIELDED
         } else {
@@ -95,6 +125,7 @@ fn write_cells(
     nx: usize,
     ny: usize,
     solid: Option<&[bool]>,
+    discs: &[Disc],
     colour: impl Fn(usize) -> [u8; 3],
 ) -> Result<(), OutputError> {
     if let Some(s) = solid {
@@ -123,6 +154,19 @@ fn write_cells(
         }
         for _ in 0..f {
             pixels.extend_from_slice(&row);
+        }
+    }
+    // Outlines: points along each circle, dense enough to leave no gaps at this scale.
+    for &[cx, cy, r] in discs {
+        let (px, py, pr) = (cx * f as f64, (ny as f64 - cy) * f as f64, r * f as f64);
+        let n = ((2.0 * std::f64::consts::PI * pr * 2.0).ceil() as usize).max(16);
+        for k in 0..n {
+            let a = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+            let (x, y) = ((px + pr * a.cos()).floor(), (py - pr * a.sin()).floor());
+            if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
+                let o = (y as usize * w + x as usize) * 3;
+                pixels[o..o + 3].copy_from_slice(&OUTLINE);
+            }
         }
     }
     let mut png = Vec::new();

@@ -16,6 +16,8 @@ pub struct FieldWriter {
     pub solid_fraction: Vec<f32>,
     /// Whether the yielded map means anything (Bingham fluid).
     pub bingham: bool,
+    /// Discs to outline on the frames (x, y, radius in cells).
+    pub discs: Vec<png::Disc>,
 }
 
 impl FieldWriter {
@@ -93,21 +95,23 @@ impl FieldWriter {
             .collect();
         let vmax = speed.iter().copied().fold(0.0, f64::max);
         let solid = Some(m.solid.as_slice());
-        png::write_scalar_png(
+        png::write_scalar_png_with_discs(
             &frame_path(&dir, "velocity", step),
             self.nx,
             self.ny,
             &speed,
             solid,
             (0.0, if vmax > 0.0 { vmax } else { 1.0 }),
+            &self.discs,
         )?;
         if self.bingham {
-            png::write_yielded_png(
+            png::write_yielded_png_with_discs(
                 &frame_path(&dir, "yielded", step),
                 self.nx,
                 self.ny,
                 &m.yielded,
                 solid,
+                &self.discs,
             )?;
         }
         Ok(())

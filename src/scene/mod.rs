@@ -2,8 +2,11 @@
 
 pub mod obstacles;
 
-use crate::case::{derived_parameters, Case, CaseError, DerivedParameters, InitialKind};
-use crate::fluid::{Geometry, InitialFlow};
+use crate::case::{
+    derived_parameters, Case, CaseError, CouplingCase, DerivedParameters, InitialKind,
+};
+use crate::dem::{DemDomain, DemParams, Particle};
+use crate::fluid::{BoundaryKind, Geometry, InitialFlow};
 use std::path::Path;
 
 /// Everything a solver needs, in lattice units.
@@ -12,6 +15,11 @@ pub struct Scene {
     pub derived: DerivedParameters,
     pub geometry: Geometry,
     pub initial: InitialFlow,
+    /// Discs in lattice units (empty: no immersed boundary, no DEM).
+    pub particles: Vec<Particle>,
+    pub dem: DemParams,
+    pub dem_domain: DemDomain,
+    pub coupling: CouplingCase,
 }
 
 impl Scene {
@@ -39,10 +47,70 @@ impl Scene {
                 u0: u.velocity(case.initial.amplitude),
             },
         };
+        let particles: Vec<Particle> = case
+            .particles
+            .iter()
+            .map(|p| {
+                let mut q = Particle::new(
+                    [u.length(p.x), u.length(p.y)],
+                    u.length(p.radius),
+                    u.density(p.density),
+                );
+                q.vel = [u.velocity(p.vx), u.velocity(p.vy)];
+                q.omega = u.rate(p.omega);
+                q.fixed = p.fixed;
+                q
+            })
+            .collect();
+        let dc = &case.dem;
+        let dem = DemParams {
+            gravity: [u.acceleration(dc.gravity[0]), u.acceleration(dc.gravity[1])],
+            substeps: dc.substeps,
+            stiffness_normal: u.stiffness(dc.stiffness_normal),
+            stiffness_tangential: u.stiffness(dc.stiffness_tangential),
+            damping_normal: dc.damping_normal,
+            damping_tangential: dc.damping_tangential,
+            friction: dc.friction,
+            fluid_density: derived.model.density,
+        };
+        // Along a periodic axis nothing holds up the discs' excess weight: the fluid carries
+        // the opposite mean pressure gradient (as in periodic sedimentation), so the mixture
+        // as a whole does not accelerate.
+        let mut derived = derived;
+        let periodic = [
+            case.boundary.x == BoundaryKind::Periodic,
+            case.boundary.y == BoundaryKind::Periodic,
+        ];
+        let rho_f = derived.model.density;
+        let excess: f64 = particles
+            .iter()
+            .filter(|p: &&Particle| !p.fixed)
+            .map(|p| (p.density - rho_f) * std::f64::consts::PI * p.radius * p.radius)
+            .sum();
+        let solid_area: f64 = particles
+            .iter()
+            .map(|p: &Particle| std::f64::consts::PI * p.radius * p.radius)
+            .sum();
+        let fluid_area = (geometry.fluid_cells() as f64 - solid_area).max(1.0);
+        for a in 0..2 {
+            if periodic[a] && excess != 0.0 {
+                derived.model.body_force[a] -= excess * dem.gravity[a] / (rho_f * fluid_area);
+            }
+        }
+        let dem_domain = DemDomain {
+            lx: nx as f64,
+            ly: ny as f64,
+            wall_x: case.boundary.x == BoundaryKind::Wall,
+            wall_y: case.boundary.y == BoundaryKind::Wall,
+        };
         Ok(Scene {
             derived,
             geometry,
             initial,
+            particles,
+            dem,
+            dem_domain,
+            coupling: case.coupling.clone(),
         })
     }
 }

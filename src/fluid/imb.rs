@@ -1,0 +1,302 @@
+//! Noble–Torczynski immersed moving boundary (partially saturated cells), paper Eq 7.
+//!
+//! Each cell a disc covers carries up to two (particle, ε) slots: contacts and narrow gaps put
+//! two discs in one cell, and a third is counted, not silently written over the others. The
+//! collision of a covered cell is
+//!   f ← f + (1 − ΣB_k)·Ω_fluid + Σ B_k Ω^s_k,
+//!   Ω^s_{k,i} = f_{−i} − f_i + f^eq_i(ρ, u_s,k) − f^eq_{−i}(ρ, u),
+//!   B_k = ε_k (τ − ½) / ((1 − ε_k) + (τ − ½)),
+//! with the cell's own τ (Bingham viscosity varies per cell) and u_s the disc's surface velocity
+//! at the cell centre (rotation included). The force on disc k is −Σ_cells B_k Σ_i Ω^s_{k,i} c_i
+//! and its torque the sum of (x − X_k) × that cell force.
+
+use super::collision::{cell_velocity, collide_with_rate, equilibrium_shifted, CollisionParams};
+use super::geometry::Geometry;
+use super::BoundaryKind;
+use crate::case::SolidFractionMethod;
+use crate::lattice::{C, OPPOSITE, Q};
+use crate::real::Real;
+use rayon::prelude::*;
+
+/// Marks an empty slot.
+pub const NO_PARTICLE: u32 = u32::MAX;
+
+/// What the fluid needs of a disc (lattice units).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DiscState {
+    pub pos: [f64; 2],
+    pub vel: [f64; 2],
+    pub omega: f64,
+    pub radius: f64,
+}
+
+/// A cell covered by one or two discs, and the force each slot's disc received there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CoveredCell {
+    pub x: u32,
+    pub ids: [u32; 2],
+    pub eps: [f32; 2],
+    /// (fx, fy, torque) on each slot's disc from this cell in the last step.
+    pub force: [[f64; 3]; 2],
+}
+
+/// The covered cells of every row.
+#[derive(Clone, Debug, Default)]
+pub struct Coverage {
+    pub rows: Vec<Vec<CoveredCell>>,
+    /// Cells that three or more discs overlapped (the smallest fractions were dropped).
+    pub overfull_cells: usize,
+}
+
+/// Separation a − b along an axis, minimum image on a periodic one.
+#[inline]
+pub fn separation(a: f64, b: f64, len: f64, kind: BoundaryKind) -> f64 {
+    let d = a - b;
+    if kind == BoundaryKind::Periodic {
+        d - len * (d / len).round()
+    } else {
+        d
+    }
+}
+
+/// Solid fraction of the cell centred at offset (dx, dy) from a disc's centre.
+pub fn solid_fraction(
+    dx: f64,
+    dy: f64,
+    radius: f64,
+    method: SolidFractionMethod,
+    samples: usize,
+) -> f32 {
+    match method {
+        SolidFractionMethod::Linear => {
+            (radius - (dx * dx + dy * dy).sqrt() + 0.5).clamp(0.0, 1.0) as f32
+        }
+        SolidFractionMethod::Sampled => {
+            let dist = (dx * dx + dy * dy).sqrt();
+            // Fully inside or outside: skip the sampling.
+            if dist <= radius - std::f64::consts::FRAC_1_SQRT_2 {
+                return 1.0;
+            }
+            if dist >= radius + std::f64::consts::FRAC_1_SQRT_2 {
+                return 0.0;
+            }
+            let n = samples as f64;
+            let r2 = radius * radius;
+            let mut inside = 0usize;
+            for a in 0..samples {
+                let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+                for b in 0..samples {
+                    let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+                    inside += usize::from(sx * sx + sy * sy <= r2);
+                }
+            }
+            inside as f32 / (samples * samples) as f32
+        }
+    }
+}
+
+/// Rasterises discs into covered cells (cells of fixed solids excluded).
+pub fn rasterize(
+    discs: &[DiscState],
+    geo: &Geometry,
+    method: SolidFractionMethod,
+    samples: usize,
+) -> Coverage {
+    let (nx, ny) = (geo.nx as i64, geo.ny as i64);
+    let entries: Vec<(usize, u32, f32)> = discs
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(k, d)| {
+            let reach = d.radius + 1.0;
+            let (x0, x1) = (
+                (d.pos[0] - reach).floor() as i64,
+                (d.pos[0] + reach).ceil() as i64,
+            );
+            let (y0, y1) = (
+                (d.pos[1] - reach).floor() as i64,
+                (d.pos[1] + reach).ceil() as i64,
+            );
+            let mut out = Vec::new();
+            for yi in y0..=y1 {
+                let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
+                    continue;
+                };
+                for xi in x0..=x1 {
+                    let Some(x) = wrap_index(xi, nx, geo.boundary_x) else {
+                        continue;
+                    };
+                    if geo.is_solid(x, y) {
+                        continue;
+                    }
+                    let dx = separation(x as f64 + 0.5, d.pos[0], geo.nx as f64, geo.boundary_x);
+                    let dy = separation(y as f64 + 0.5, d.pos[1], geo.ny as f64, geo.boundary_y);
+                    let eps = solid_fraction(dx, dy, d.radius, method, samples);
+                    if eps > 0.0 {
+                        out.push((x + geo.nx * y, k as u32, eps));
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let mut entries = entries;
+    entries.par_sort_unstable_by_key(|e| (e.0, e.1));
+    let mut cov = Coverage {
+        rows: vec![Vec::new(); geo.ny],
+        overfull_cells: 0,
+    };
+    let mut i = 0;
+    while i < entries.len() {
+        let cell = entries[i].0;
+        let mut j = i;
+        while j < entries.len() && entries[j].0 == cell {
+            j += 1;
+        }
+        let mut group: Vec<(u32, f32)> = entries[i..j].iter().map(|e| (e.1, e.2)).collect();
+        if group.len() > 2 {
+            cov.overfull_cells += 1;
+            group.sort_by(|a, b| b.1.total_cmp(&a.1));
+        }
+        let mut c = CoveredCell {
+            x: (cell % geo.nx) as u32,
+            ids: [NO_PARTICLE; 2],
+            eps: [0.0; 2],
+            force: [[0.0; 3]; 2],
+        };
+        for (s, (id, eps)) in group.into_iter().take(2).enumerate() {
+            c.ids[s] = id;
+            c.eps[s] = eps;
+        }
+        cov.rows[cell / geo.nx].push(c);
+        i = j;
+    }
+    cov
+}
+
+fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
+    if (0..n).contains(&v) {
+        Some(v as usize)
+    } else if kind == BoundaryKind::Periodic {
+        Some(v.rem_euclid(n) as usize)
+    } else {
+        None
+    }
+}
+
+/// Partially saturated collision of one covered cell (x, y) with shear rate s_nu; writes the
+/// slot forces into `cell`.
+#[allow(clippy::too_many_arguments)]
+pub fn collide_covered<T: Real>(
+    f: &mut [T; Q],
+    p: &CollisionParams<T>,
+    s_nu: T,
+    cell: &mut CoveredCell,
+    y: usize,
+    discs: &[DiscState],
+    geo: &Geometry,
+) {
+    let f_pre = *f;
+    let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
+    let mut fluid = f_pre;
+    collide_with_rate(&mut fluid, p, s_nu);
+    let tau_minus_half = T::one() / s_nu - T::lit(0.5);
+    let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
+    let mut b = [T::zero(); 2];
+    for s in 0..2 {
+        if cell.ids[s] != NO_PARTICLE {
+            let eps = T::lit(cell.eps[s] as f64);
+            b[s] = eps * tau_minus_half / ((T::one() - eps) + tau_minus_half);
+        }
+    }
+    let total = b[0] + b[1];
+    if total > T::one() {
+        b[0] = b[0] / total;
+        b[1] = b[1] / total;
+    }
+    let keep = T::one() - (b[0] + b[1]);
+    let mut out = [T::zero(); Q];
+    for i in 0..Q {
+        out[i] = f_pre[i] + keep * (fluid[i] - f_pre[i]);
+    }
+    let (cx, cy) = (cell.x as f64 + 0.5, y as f64 + 0.5);
+    for s in 0..2 {
+        cell.force[s] = [0.0; 3];
+        if cell.ids[s] == NO_PARTICLE {
+            continue;
+        }
+        let d = &discs[cell.ids[s] as usize];
+        let rx = separation(cx, d.pos[0], geo.nx as f64, geo.boundary_x);
+        let ry = separation(cy, d.pos[1], geo.ny as f64, geo.boundary_y);
+        let usx = T::lit(d.vel[0] - d.omega * ry);
+        let usy = T::lit(d.vel[1] + d.omega * rx);
+        let feq_solid = equilibrium_shifted(drho, rho, usx, usy);
+        let (mut mx, mut my) = (T::zero(), T::zero());
+        for i in 0..Q {
+            let omega_s = f_pre[OPPOSITE[i]] - f_pre[i] + feq_solid[i] - feq_fluid[OPPOSITE[i]];
+            let term = b[s] * omega_s;
+            out[i] = out[i] + term;
+            mx = mx + term * T::lit(C[i][0] as f64);
+            my = my + term * T::lit(C[i][1] as f64);
+        }
+        let (fx, fy) = (-mx.to_f64_lossless(), -my.to_f64_lossless());
+        cell.force[s] = [fx, fy, rx * fy - ry * fx];
+    }
+    *f = out;
+}
+
+/// Sums the slot forces of every covered cell into per-disc (fx, fy, torque).
+pub fn total_forces(cov: &Coverage, n: usize) -> Vec<[f64; 3]> {
+    let mut out = vec![[0.0; 3]; n];
+    for row in &cov.rows {
+        for c in row {
+            for s in 0..2 {
+                if c.ids[s] != NO_PARTICLE {
+                    let o = &mut out[c.ids[s] as usize];
+                    for k in 0..3 {
+                        o[k] += c.force[s][k];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Per-cell total solid fraction of a coverage (capped at 1), for outputs.
+pub fn coverage_fraction(cov: &Coverage, nx: usize, ny: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; nx * ny];
+    for (y, row) in cov.rows.iter().enumerate() {
+        for c in row {
+            out[c.x as usize + nx * y] = (c.eps[0] + c.eps[1]).min(1.0);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sampled fraction integrates to the disc area; the linear one is close to it.
+    #[test]
+    fn solid_fractions_sum_to_the_disc_area() {
+        let (cx, cy, r) = (10.3, 9.8, 4.6);
+        for (method, tol) in [
+            (SolidFractionMethod::Sampled, 5e-3),
+            (SolidFractionMethod::Linear, 3e-2),
+        ] {
+            let mut area = 0.0;
+            for y in 0..20 {
+                for x in 0..20 {
+                    area += solid_fraction(x as f64 + 0.5 - cx, y as f64 + 0.5 - cy, r, method, 8)
+                        as f64;
+                }
+            }
+            let exact = std::f64::consts::PI * r * r;
+            assert!(
+                (area - exact).abs() / exact < tol,
+                "{method:?}: {area} vs {exact}"
+            );
+        }
+    }
+}

@@ -1,0 +1,304 @@
+//! The DEM contact law against analytic results, in lattice units: the restitution of a
+//! head-on collision matches the exact solution of the linear spring–dashpot with a
+//! repulsive-only (clamped) normal force, for equal and unequal masses; a disc launched
+//! sliding on a floor decelerates at μ g and ends rolling without slip at v0/(1 + I/(m R²))
+//! = 2 v0/3 with ω = −v/R; the tangential force never exceeds μ F_n in glancing impacts;
+//! and a column of discs dropped on the floor comes to rest with the overlap bounded by the
+//! stiffness recipe of the `dem` module docs and its kinetic energy gone. Each tolerance is
+//! stated at its assertion.
+
+use rockflow::dem::contact::{self, Partner};
+use rockflow::dem::{Dem, DemDomain, DemParams, Particle};
+use std::f64::consts::PI;
+
+fn params(k_n: f64, zeta: f64, friction: f64, gravity: f64) -> DemParams {
+    DemParams {
+        gravity: [0.0, -gravity],
+        substeps: 1,
+        stiffness_normal: k_n,
+        stiffness_tangential: 2.0 / 7.0 * k_n,
+        damping_normal: zeta,
+        damping_tangential: zeta,
+        friction,
+        fluid_density: 0.0,
+    }
+}
+
+fn open_box(lx: f64, ly: f64) -> DemDomain {
+    DemDomain {
+        lx,
+        ly,
+        wall_x: false,
+        wall_y: false,
+    }
+}
+
+/// Restitution of the linear spring–dashpot whose normal force is clamped at ≥ 0: the discs
+/// separate when k δ + γ δ' first reaches 0, at ω_d t* = π − atan2(2ζ√(1−ζ²), 1 − 2ζ²), with
+/// relative speed e = exp(−ζ ω_n t*) (Schwager & Pöschel 2007). Without the clamp the force
+/// would turn attractive after t* and the textbook exp(−πζ/√(1−ζ²)) would hold instead.
+fn clamped_restitution(zeta: f64) -> f64 {
+    let s = (1.0 - zeta * zeta).sqrt();
+    let theta = PI - (2.0 * zeta * s).atan2(1.0 - 2.0 * zeta * zeta);
+    (-zeta / s * theta).exp()
+}
+
+fn textbook_restitution(zeta: f64) -> f64 {
+    (-PI * zeta / (1.0 - zeta * zeta).sqrt()).exp()
+}
+
+/// Collides disc (r1, ρ1) moving +x with disc (r2, ρ2) moving −x; returns e.
+///
+/// The step is 1/400 of the contact time: the restitution error is O(dt) with a constant
+/// that grows with ζ (measured at ζ = 0.6: −5 to −7 % at 1/50, −1 to −3 % at 1/100, under
+/// 1 % at 1/400; at ζ ≤ 0.3 under 2 % already at 1/50).
+fn head_on(zeta: f64, (r1, rho1): (f64, f64), (r2, rho2): (f64, f64)) -> f64 {
+    let mut a = Particle::new([100.0 - r1 - 0.5, 100.0], r1, rho1);
+    let mut b = Particle::new([100.0 + r2 + 0.5, 100.0], r2, rho2);
+    a.vel = [0.01, 0.0];
+    b.vel = [-0.02, 0.0];
+    let m_eff = a.mass() * b.mass() / (a.mass() + b.mass());
+    let p = params(2.0, zeta, 0.5, 0.0);
+    let dt = p.contact_time(m_eff) / 400.0;
+    let before = a.vel[0] - b.vel[0];
+    let mut dem = Dem::new(vec![a, b], p, open_box(400.0, 200.0));
+    let mut touched = false;
+    for _ in 0..100_000 {
+        dem.step(dt);
+        let touching = !dem.contacts().is_empty();
+        if touched && !touching {
+            let after = dem.particles[1].vel[0] - dem.particles[0].vel[0];
+            return after / before;
+        }
+        touched |= touching;
+    }
+    panic!("the discs never separated");
+}
+
+#[test]
+fn head_on_restitution_matches_the_clamped_spring_dashpot() {
+    for zeta in [0.1, 0.3, 0.6] {
+        let exact = clamped_restitution(zeta);
+        let equal = head_on(zeta, (5.0, 2.0), (5.0, 2.0));
+        let unequal = head_on(zeta, (3.0, 2.5), (6.0, 1.5));
+        eprintln!(
+            "ζ = {zeta}: e equal {equal:.5}, unequal {unequal:.5}, clamped exact {exact:.5}, \
+             textbook exp(-πζ/√(1-ζ²)) {:.5}",
+            textbook_restitution(zeta)
+        );
+        // 2 %: the O(dt) integrator error at 400 steps per contact is below 1 %.
+        for e in [equal, unequal] {
+            assert!((e / exact - 1.0).abs() < 0.02, "ζ = {zeta}: e = {e}");
+            // The clamp only removes the attractive tail, so e is above the textbook value.
+            assert!(e > textbook_restitution(zeta));
+        }
+        // e depends on ζ only, not on the masses.
+        assert!((unequal / equal - 1.0).abs() < 0.02);
+    }
+}
+
+#[test]
+fn sliding_disc_decelerates_at_mu_g_and_ends_rolling_at_two_thirds_v0() {
+    let (radius, density, g, mu, v0) = (5.0, 2.0, 1e-4, 0.3, 0.01);
+    let p = params(10.0, 0.3, mu, g);
+    let mut disc = Particle::new([50.0, 0.0], radius, density);
+    let m = disc.mass();
+    // Start at the static overlap m g / k_n so the normal force is steady at m g.
+    disc.pos[1] = radius - m * g / p.stiffness_normal;
+    disc.vel = [v0, 0.0];
+    let dt = p.contact_time(m) / 50.0;
+    let domain = DemDomain {
+        lx: 200.0,
+        ly: 100.0,
+        wall_x: false,
+        wall_y: true,
+    };
+    let mut dem = Dem::new(vec![disc], p, domain);
+
+    // Analytic sliding phase: v = v0 − μ g t, ω = −μ m g R t / I, slip ends at
+    // t_s = v0 / (μ g (1 + m R² / I)) = v0 / (3 μ g).
+    let t_slip = v0 / (3.0 * mu * g);
+    let mut sliding = Vec::new();
+    let mut t = 0.0;
+    loop {
+        let v = dem.particles[0].vel[0];
+        dem.step(dt);
+        assert_eq!(dem.contacts().len(), 1, "the disc stays on the floor");
+        if !dem.contacts()[0].force.sliding {
+            break;
+        }
+        sliding.push((t, v));
+        t += dt;
+        assert!(t < 3.0 * t_slip, "never stopped sliding");
+    }
+    // Least-squares slope of v(t) over the middle 80 % of the sliding phase.
+    let n = sliding.len();
+    let mid = &sliding[n / 10..n * 9 / 10];
+    let (mt, mv) = mid
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(t, v)| (a + t, b + v));
+    let (mt, mv) = (mt / mid.len() as f64, mv / mid.len() as f64);
+    let (sxy, sxx) = mid.iter().fold((0.0, 0.0), |(a, b), &(t, v)| {
+        (a + (t - mt) * (v - mv), b + (t - mt) * (t - mt))
+    });
+    let decel_ratio = -(sxy / sxx) / (mu * g);
+    let slip_ratio = t / t_slip;
+
+    // Let the tangential spring's oscillation die out, then read the rolling state.
+    while t < 6.0 * t_slip {
+        dem.step(dt);
+        t += dt;
+    }
+    let d = &dem.particles[0];
+    let v_ratio = d.vel[0] / v0;
+    let roll = d.omega * radius / d.vel[0];
+    eprintln!(
+        "deceleration / (μ g) = {decel_ratio:.5}, slip time / analytic = {slip_ratio:.5}, \
+         final v / v0 = {v_ratio:.5} (2/3 expected), ω R / v = {roll:.5}"
+    );
+    // 2 %: the static overlap keeps F_n = m g to within the small normal ringing.
+    assert!((decel_ratio - 1.0).abs() < 0.02, "{decel_ratio}");
+    assert!((slip_ratio - 1.0).abs() < 0.02, "{slip_ratio}");
+    // 2 %: angular momentum about the contact point is conserved exactly by contact forces.
+    assert!((v_ratio / (2.0 / 3.0) - 1.0).abs() < 0.02, "{v_ratio}");
+    // Rolling to +x on a floor below is clockwise: ω = −v/R.
+    assert!((roll + 1.0).abs() < 0.02, "{roll}");
+}
+
+/// Runs a glancing collision and checks |F_t| ≤ μ F_n and F_t ⊥ n on every contact of every
+/// step; returns (steps in contact, steps sliding).
+fn glancing(particles: Vec<Particle>, mu: f64) -> (usize, usize) {
+    let p = params(20.0, 0.2, mu, 0.0);
+    let m_eff = particles.iter().map(|p| p.mass()).fold(f64::MAX, f64::min) / 2.0;
+    let dt = p.contact_time(m_eff) / 50.0;
+    let mut dem = Dem::new(particles, p, open_box(300.0, 300.0));
+    let (mut contact_steps, mut sliding_steps) = (0, 0);
+    for _ in 0..40_000 {
+        dem.step(dt);
+        for c in dem.contacts() {
+            let f = c.force;
+            let ft = f.tangential[0].hypot(f.tangential[1]);
+            // Round-off only: the cap sets |F_t| = μ F_n exactly up to one rescaling.
+            assert!(
+                ft <= mu * f.normal * (1.0 + 1e-12) + 1e-300,
+                "{ft} > μ {}",
+                f.normal
+            );
+            assert!(contact::cross(c.normal, f.tangential).abs() >= ft * (1.0 - 1e-12));
+            sliding_steps += f.sliding as usize;
+        }
+        contact_steps += !dem.contacts().is_empty() as usize;
+    }
+    (contact_steps, sliding_steps)
+}
+
+#[test]
+fn tangential_force_never_exceeds_coulomb_limit_in_glancing_impacts() {
+    let mu = 0.3;
+    // A spinning disc grazing a fixed rock (impact parameter 0.8 of the contact distance).
+    let mut a = Particle::new([100.0, 100.0], 5.0, 2.0);
+    a.vel = [0.05, 0.0];
+    a.omega = 0.01;
+    let mut rock = Particle::new([125.0, 100.0 + 0.8 * 13.0], 8.0, 2.0);
+    rock.fixed = true;
+    let (touch, slide) = glancing(vec![a.clone(), rock], mu);
+    eprintln!("disc–rock: {touch} contact steps, {slide} sliding");
+    assert!(touch > 20 && slide > 0);
+
+    // Two moving discs of different sizes, counter-spinning.
+    let mut b = Particle::new([125.0, 100.0 + 0.6 * 9.0], 4.0, 3.0);
+    b.vel = [-0.02, 0.01];
+    b.omega = -0.02;
+    let (touch, slide) = glancing(vec![a, b], mu);
+    eprintln!("disc–disc: {touch} contact steps, {slide} sliding");
+    assert!(touch > 20 && slide > 0);
+}
+
+#[test]
+fn dropped_column_comes_to_rest_with_small_overlap() {
+    // A single-file column in a shaft barely wider than the largest disc: the discs stack in
+    // a zigzag between the walls, so none can roll away (there is no rolling resistance, and
+    // a disc rolling freely on the floor would keep its kinetic energy).
+    let (g, density, r_min, r_max, rows) = (1e-4, 2.4, 4.0, 5.0, 20);
+    let lx = 2.0 * r_max + 1.0;
+    let mut particles = Vec::new();
+    // Deterministic polydisperse radii and an alternating stagger, so the column buckles
+    // into a zigzag rather than balancing on a vertical line.
+    let mut seed = 0.5_f64;
+    for row in 0..rows {
+        seed = (seed * 997.0 + 0.123).fract();
+        let r = r_min + (r_max - r_min) * seed;
+        let x = 0.5 * lx + if row % 2 == 0 { 0.5 } else { -0.5 };
+        let y = r_max + 2.0 + row as f64 * (2.0 * r_max + 1.0);
+        particles.push(Particle::new([x, y], r, density));
+    }
+    let m_max = Particle::new([0.0; 2], r_max, density).mass();
+    let m_min = Particle::new([0.0; 2], r_min, density).mass();
+    let top = particles.iter().map(|p| p.pos[1]).fold(0.0, f64::max);
+    // The recipe of the module docs: overlap ≤ 1 % of the smallest radius under the weight of
+    // the column (rows discs) and in an impact at the speed of a fall from the top.
+    let k_n = contact::normal_stiffness_for(
+        0.01 * r_min,
+        m_max,
+        rows as f64 * m_max * g,
+        (2.0 * g * top).sqrt(),
+    );
+    let mut p = params(k_n, 0.3, 0.5, g);
+    p.substeps = p.substeps_for(0.5 * m_min, 1.0, 50.0);
+    let domain = DemDomain {
+        lx,
+        ly: top + 50.0,
+        wall_x: true,
+        wall_y: true,
+    };
+    let potential = |d: &Dem| {
+        d.particles
+            .iter()
+            .map(|q| q.mass() * g * q.pos[1])
+            .sum::<f64>()
+    };
+    let mut dem = Dem::new(particles, p, domain);
+    let e0 = potential(&dem);
+    let mut peak: f64 = 0.0;
+    let mut ke_peak: f64 = 0.0;
+    let dt = 1.0 / dem.params.substeps as f64;
+    for _ in 0..5000 * dem.params.substeps {
+        dem.step(dt);
+        // Every DEM step: an impact lasts only ~50 of them.
+        for c in dem.contacts() {
+            let r = match c.key.partner {
+                Partner::Disc(j) => dem.particles[j].radius.min(dem.particles[c.key.i].radius),
+                Partner::Wall(_) => dem.particles[c.key.i].radius,
+            };
+            peak = peak.max(c.overlap / r);
+        }
+        ke_peak = ke_peak.max(dem.kinetic_energy());
+    }
+    let released = e0 - potential(&dem);
+    let ke = dem.kinetic_energy();
+    let final_overlap = dem.max_overlap_ratio();
+    let speed = dem
+        .particles
+        .iter()
+        .map(|q| q.vel[0].hypot(q.vel[1]))
+        .fold(0.0, f64::max);
+    let on_walls = dem
+        .contacts()
+        .iter()
+        .filter(|c| matches!(c.key.partner, Partner::Wall(_)))
+        .count();
+    eprintln!(
+        "k_n = {k_n:.1}, substeps {}, peak overlap/R {peak:.5}, final {final_overlap:.5}, \
+         KE final/peak {:.3e}, KE / released PE {:.3e}, max speed {speed:.3e}, wall contacts \
+         {on_walls}",
+        dem.params.substeps,
+        ke / ke_peak,
+        ke / released
+    );
+    // The recipe targets 1 %; the damped impacts stay below it.
+    assert!(peak < 0.01, "peak overlap ratio {peak}");
+    assert!(final_overlap < 0.01, "final overlap ratio {final_overlap}");
+    // At rest: the kinetic energy is a vanishing fraction of the energy released by the fall.
+    assert!(ke < 1e-8 * released, "KE {ke} vs released {released}");
+    assert!(released > 0.0 && on_walls > 0);
+}

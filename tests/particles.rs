@@ -1,0 +1,98 @@
+//! Coupled fluid–particle guarantees (CPU backend): a disc settling at low Reynolds number in
+//! a tall closed box reaches the terminal velocity predicted by Faxén's wall-corrected drag for
+//! a disc midway between walls, F/(μU) = 4π/[ln(1/k) − 0.9157 + 1.7244k² − 1.7302k⁴ +
+//! 2.4056k⁶ − 4.5913k⁸], k = d/W, within 10 %, and the hydrodynamic force then balances the
+//! buoyancy-reduced weight; a case with only fixed rocks runs without moving them.
+
+mod common;
+use common::*;
+
+fn faxen_drag_coefficient(k: f64) -> f64 {
+    4.0 * std::f64::consts::PI
+        / ((1.0 / k).ln() - 0.9157 + 1.7244 * k.powi(2) - 1.7302 * k.powi(4) + 2.4056 * k.powi(6)
+            - 4.5913 * k.powi(8))
+}
+
+const SETTLING: &str = r#"
+[domain]
+nx = 48
+ny = 240
+[boundary]
+x = "wall"
+y = "wall"
+[fluid]
+viscosity = 0.1
+[[particles]]
+x = 24.0
+y = 180.0
+radius = 6.0
+density = 2.0
+[dem]
+gravity = [0.0, -1.94e-5]
+"#;
+
+#[test]
+fn settling_disc_reaches_faxen_terminal_velocity() {
+    for method in ["sampled", "linear"] {
+        let c = case(
+            SETTLING,
+            &[&format!("coupling.solid_fraction=\"{method}\"")],
+        );
+        let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);
+        s.advance(25000).unwrap();
+        let p = s.particle_rows()[0];
+        let (r, nu, drho, g) = (6.0, 0.1, 1.0, 1.94e-5);
+        let k = 2.0 * r / c.domain.nx as f64;
+        let expected = drho * std::f64::consts::PI * r * r * g / (nu * faxen_drag_coefficient(k));
+        let rel = (p.vel[1].abs() - expected).abs() / expected;
+        let weight = drho * std::f64::consts::PI * r * r * g;
+        let balance = (p.force[1] - weight).abs() / weight;
+        let re = p.vel[1].abs() * 2.0 * r / nu;
+        eprintln!(
+            "{method}: U = {:.4e}, Faxén {expected:.4e}, error {rel:.2e}, Re {re:.3}, force/weight − 1 = {balance:.2e}, x drift {:.2e}",
+            p.vel[1].abs(),
+            p.pos[0] - 24.0
+        );
+        assert!(p.vel[1] < 0.0, "the disc must sink");
+        assert!(rel < 0.10, "{method}: terminal velocity off by {rel:.3}");
+        assert!(
+            balance < 0.02,
+            "{method}: drag does not balance the weight ({balance:.3})"
+        );
+        assert!(
+            (p.pos[0] - 24.0).abs() < 0.05,
+            "a centred disc must fall straight"
+        );
+    }
+}
+
+#[test]
+fn fixed_rocks_never_move() {
+    let c = case(
+        r#"
+[domain]
+nx = 60
+ny = 30
+[boundary]
+y = "wall"
+[fluid]
+viscosity = 0.1
+body_force = [1e-5, 0.0]
+[[particles]]
+x = 20.0
+y = 15.0
+radius = 5.0
+fixed = true
+"#,
+        &[],
+    );
+    let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);
+    s.advance(2000).unwrap();
+    let p = s.particle_rows()[0];
+    assert_eq!(p.pos, [20.0, 15.0]);
+    assert!(
+        p.force[0] > 0.0,
+        "the flow pushes the rock downstream: fx = {}",
+        p.force[0]
+    );
+}

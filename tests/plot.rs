@@ -1,0 +1,148 @@
+//! `rockflow::plot::plot_particles` on a synthetic particles.csv: two particles over 50 output
+//! steps with known trajectories (one settling with constant acceleration, one oscillating
+//! sideways), written in the `{:e}` notation the simulator uses. The four charts must exist,
+//! decode as PNGs of the documented size, and actually show something: more than one colour, and
+//! pixels in each of the two series' colours. Bad inputs (missing file, missing column, no rows)
+//! must fail with an error that names the file.
+
+use std::collections::HashSet;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use rockflow::plot::{plot_particles, series_color, HEIGHT, WIDTH};
+
+const HEADER: &str = "step,time,id,x,y,vx,vy,omega,fx,fy,torque";
+
+/// Two particles, ids 3 and 8, 50 steps of dt = 1e-3.
+fn synthetic_csv() -> String {
+    let mut s = format!("{HEADER}\n");
+    for step in 0..50u32 {
+        let t = f64::from(step) * 1e-3;
+        // Particle 3 settles from y = 0.05 with a = -9.81 and drifts slowly in x.
+        let (x3, y3, vx3, vy3) = (0.02 + 0.01 * t, 0.05 - 0.5 * 9.81 * t * t, 0.01, -9.81 * t);
+        // Particle 8 oscillates in x around 0.06, at rest in y.
+        let w = 2.0 * std::f64::consts::PI / 0.05;
+        let (x8, y8, vx8, vy8) = (
+            0.06 + 0.005 * (w * t).sin(),
+            0.04,
+            0.005 * w * (w * t).cos(),
+            0.0,
+        );
+        for (id, x, y, vx, vy) in [(3, x3, y3, vx3, vy3), (8, x8, y8, vx8, vy8)] {
+            writeln!(
+                s,
+                "{step},{t:e},{id},{x:e},{y:e},{vx:e},{vy:e},0e0,0e0,0e0,0e0"
+            )
+            .unwrap();
+        }
+    }
+    s
+}
+
+fn count_colour(img: &image::RgbImage, rgb: [u8; 3]) -> usize {
+    img.pixels().filter(|p| p.0 == rgb).count()
+}
+
+#[test]
+fn writes_four_nonblank_charts() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("particles.csv");
+    std::fs::write(&csv, synthetic_csv()).unwrap();
+    let out = dir.path().join("plots");
+
+    let written = plot_particles(&csv, &out).unwrap();
+    let names: Vec<_> = written
+        .iter()
+        .map(|p| p.file_name().unwrap().to_str().unwrap().to_owned())
+        .collect();
+    assert_eq!(names, ["x_t.png", "y_t.png", "vx_t.png", "vy_t.png"]);
+
+    for path in &written {
+        assert_eq!(path.parent(), Some(out.as_path()));
+        assert!(path.is_file(), "{} missing", path.display());
+        let img = image::open(path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+            .to_rgb8();
+        assert_eq!(img.dimensions(), (WIDTH, HEIGHT), "{}", path.display());
+
+        let colours: HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+        assert!(colours.len() > 1, "{} is blank", path.display());
+        // Each series' line (and its legend swatch) is drawn in its palette colour.
+        for index in 0..2 {
+            let n = count_colour(&img, series_color(index));
+            assert!(
+                n > 100,
+                "{}: only {n} pixels of series {index}'s colour",
+                path.display()
+            );
+        }
+        // Text (caption, tick labels, legend) is rendered: dark pixels that are neither series.
+        let black = count_colour(&img, [0, 0, 0]);
+        assert!(
+            black > 1000,
+            "{}: only {black} black pixels",
+            path.display()
+        );
+    }
+    // No stray temporary files from the atomic writes.
+    let mut entries: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    entries.sort();
+    assert_eq!(entries, ["vx_t.png", "vy_t.png", "x_t.png", "y_t.png"]);
+}
+
+#[test]
+fn second_run_overwrites() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("particles.csv");
+    std::fs::write(&csv, synthetic_csv()).unwrap();
+    let first = plot_particles(&csv, dir.path()).unwrap();
+    let second = plot_particles(&csv, dir.path()).unwrap();
+    assert_eq!(first, second);
+}
+
+fn error_of(csv: &Path) -> String {
+    let out = csv.parent().unwrap().join("plots");
+    let e = plot_particles(csv, &out).expect_err("must fail");
+    assert!(!out.join("x_t.png").exists(), "no chart on error");
+    format!("{e:#}")
+}
+
+#[test]
+fn missing_column_is_an_error_naming_file_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("particles.csv");
+    // The vy column is absent.
+    let text: String = synthetic_csv()
+        .lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(6);
+            f.join(",") + "\n"
+        })
+        .collect();
+    std::fs::write(&csv, text).unwrap();
+    let msg = error_of(&csv);
+    assert!(msg.contains(&csv.display().to_string()), "{msg}");
+    assert!(msg.contains("missing column `vy`"), "{msg}");
+}
+
+#[test]
+fn missing_file_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("nope.csv");
+    let msg = error_of(&csv);
+    assert!(msg.contains(&csv.display().to_string()), "{msg}");
+}
+
+#[test]
+fn header_without_rows_is_an_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("particles.csv");
+    std::fs::write(&csv, format!("{HEADER}\n")).unwrap();
+    let msg = error_of(&csv);
+    assert!(msg.contains(&csv.display().to_string()), "{msg}");
+    assert!(msg.contains("no particle rows"), "{msg}");
+}
