@@ -132,3 +132,143 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         store(cell, collide_bgk(f, drho, rho, ux, uy, fx, fy, s_nu));
     }
 }
+
+// ---- Immersed moving boundary (Noble–Torczynski), mirrors src/fluid/imb.rs ----
+// A second entry point run after `main` over the list of covered cells: it recomputes each
+// covered cell from the same input populations with the partially saturated collision and
+// overwrites the plain result, and writes the force each slot's disc received there.
+
+struct Covered {
+    cell: u32,
+    id0: u32,
+    id1: u32,
+    eps0: f32,
+    eps1: f32,
+}
+
+struct CoupleParams {
+    count: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+const NO_PARTICLE: u32 = 0xffffffffu;
+
+@group(1) @binding(0) var<storage, read> covered: array<Covered>;
+// Per disc: x, y, vx, vy, omega, radius (lattice units).
+@group(1) @binding(1) var<storage, read> discs: array<f32>;
+// Per covered entry: fx, fy, torque of slot 0, then of slot 1.
+@group(1) @binding(2) var<storage, read_write> cell_force: array<f32>;
+@group(1) @binding(3) var<uniform> couple: CoupleParams;
+
+fn feq_shifted(drho: real, rho: real, ux: real, uy: real) -> array<real, 9> {
+    let u2 = ux * ux + uy * uy;
+    var feq: array<real, 9>;
+    for (var i = 0u; i < 9u; i++) {
+        let cu = real(CX[i]) * ux + real(CY[i]) * uy;
+        feq[i] = W[i] * (drho + rho * (3.0 * cu + 4.5 * cu * cu - 1.5 * u2));
+    }
+    return feq;
+}
+
+fn separation(a: f32, b: f32, len: f32, periodic: bool) -> f32 {
+    let d = a - b;
+    if (periodic) {
+        return d - len * round(d / len);
+    }
+    return d;
+}
+
+@compute @workgroup_size(WG_X, 1, 1)
+fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let e = gid.x;
+    if (e >= couple.count) {
+        return;
+    }
+    let c = covered[e];
+    let cell = c.cell;
+    let x = cell % NX;
+    let y = cell / NX;
+    // Never true (solids are not listed); it keeps the binding layout the same as `main`'s.
+    if (solid[cell] >= 1.0) {
+        return;
+    }
+    let f = gather(i32(x), i32(y), cell);
+    var drho = f[0];
+    for (var i = 1u; i < 9u; i++) {
+        drho += f[i];
+    }
+    let rho = params.accel.z + drho;
+    let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
+    let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
+    let fx = rho * params.accel.x;
+    let fy = rho * params.accel.y;
+    let inv_rho = 1.0 / rho;
+    let ux = (jx + 0.5 * fx) * inv_rho;
+    let uy = (jy + 0.5 * fy) * inv_rho;
+    var s_nu = params.rates.w;
+    if (BINGHAM) {
+        let pxx = f[1] - f[2] + f[3] - f[4];
+        let pxy = f[5] - f[6] + f[7] - f[8];
+        let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
+        let pxy_neq = pxy - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
+        s_nu = shear_relaxation(rho, pxx_neq, pxy_neq);
+    }
+    var fluid: array<real, 9>;
+    if (MRT) {
+        fluid = collide_mrt(f, drho, rho, ux, uy, fx, fy, s_nu);
+    } else {
+        fluid = collide_bgk(f, drho, rho, ux, uy, fx, fy, s_nu);
+    }
+    let tmh = 1.0 / s_nu - 0.5;
+    let feq_fluid = feq_shifted(drho, rho, ux, uy);
+    var ids = array<u32, 2>(c.id0, c.id1);
+    var eps = array<f32, 2>(c.eps0, c.eps1);
+    var b = array<real, 2>(0.0, 0.0);
+    for (var s = 0u; s < 2u; s++) {
+        if (ids[s] != NO_PARTICLE) {
+            let ep = real(eps[s]);
+            b[s] = ep * tmh / ((1.0 - ep) + tmh);
+        }
+    }
+    let total = b[0] + b[1];
+    if (total > 1.0) {
+        b[0] = b[0] / total;
+        b[1] = b[1] / total;
+    }
+    let keep = 1.0 - (b[0] + b[1]);
+    var out: array<real, 9>;
+    for (var i = 0u; i < 9u; i++) {
+        out[i] = f[i] + keep * (fluid[i] - f[i]);
+    }
+    let cx = f32(x) + 0.5;
+    let cy = f32(y) + 0.5;
+    for (var s = 0u; s < 2u; s++) {
+        var force = vec3<f32>(0.0, 0.0, 0.0);
+        if (ids[s] != NO_PARTICLE) {
+            let d = ids[s] * 6u;
+            let rx = separation(cx, discs[d], f32(NX), PERIODIC_X);
+            let ry = separation(cy, discs[d + 1u], f32(NY), PERIODIC_Y);
+            let usx = real(discs[d + 2u] - discs[d + 4u] * ry);
+            let usy = real(discs[d + 3u] + discs[d + 4u] * rx);
+            let feq_solid = feq_shifted(drho, rho, usx, usy);
+            var mx: real = 0.0;
+            var my: real = 0.0;
+            for (var i = 0u; i < 9u; i++) {
+                let o = OPP[i];
+                let term = b[s] * (f[o] - f[i] + feq_solid[i] - feq_fluid[o]);
+                out[i] = out[i] + term;
+                mx = mx + term * real(CX[i]);
+                my = my + term * real(CY[i]);
+            }
+            let ffx = -f32(mx);
+            let ffy = -f32(my);
+            force = vec3<f32>(ffx, ffy, rx * ffy - ry * ffx);
+        }
+        cell_force[e * 6u + s * 3u] = force.x;
+        cell_force[e * 6u + s * 3u + 1u] = force.y;
+        cell_force[e * 6u + s * 3u + 2u] = force.z;
+    }
+    store(cell, out);
+}

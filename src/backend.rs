@@ -238,20 +238,11 @@ pub fn create_solver(
     choice: BackendChoice,
     precision: Precision,
 ) -> anyhow::Result<Box<dyn Solver>> {
-    let mut want_gpu = match choice {
+    let want_gpu = match choice {
         BackendChoice::Cpu => false,
         BackendChoice::Gpu => true,
         BackendChoice::Auto => crate::gpu::context::hardware_gpu_available(),
     };
-    if want_gpu && !scene.particles.is_empty() {
-        if choice == BackendChoice::Gpu {
-            anyhow::bail!(
-                "the gpu backend does not couple particles yet (the immersed boundary runs on \
-                 the cpu backend only); use --backend cpu"
-            );
-        }
-        want_gpu = false;
-    }
     if want_gpu {
         let ctx = crate::gpu::context::GpuContext::new(choice == BackendChoice::Gpu, precision)?;
         return crate::gpu::solver::create(ctx, scene, precision);

@@ -193,19 +193,21 @@ pub fn run_coupled_bench(
     counts: &[usize],
     radius: f64,
     steps: u64,
+    backend: BackendChoice,
 ) -> anyhow::Result<String> {
     let mut out = String::new();
-    let _ = writeln!(out, "| particles | MLUPS | ms/step | fluid ms | covered-cell rebuild ms | forces + DEM ms | × fluid-only |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "| backend | particles | MLUPS | ms/step | fluid (gpu: + IMB + readback) ms | covered-cell rebuild + upload ms | forces + DEM ms | × fluid-only |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
     let mut base = None;
     for &count in std::iter::once(&0).chain(counts) {
         let case = coupled_case(n, count, radius);
         let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
-        let mut solver = create_solver(&scene, BackendChoice::Cpu, Precision::F32)?;
+        let mut solver = create_solver(&scene, backend, Precision::F32)?;
         solver.advance(5)?;
         let before = solver.time_split();
         let t = Instant::now();
         solver.advance(steps)?;
+        solver.check(10.0)?; // completes queued GPU work
         let ms = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
         let split = solver.time_split();
         let per = |a: std::time::Duration, b: std::time::Duration| {
@@ -221,8 +223,10 @@ pub fn run_coupled_bench(
                 per(split.dem, before.dem),
             )
         };
+        let split = format!("{fl:.2} | {cov:.2} | {dem:.2}");
         let line = format!(
-            "| {count} | {:.1} | {ms:.2} | {fl:.2} | {cov:.2} | {dem:.2} | {:.2} |",
+            "| {} | {count} | {:.1} | {ms:.2} | {split} | {:.2} |",
+            solver.backend(),
             scene.geometry.cells() as f64 / ms / 1e3,
             ms / base_ms
         );

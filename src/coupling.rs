@@ -67,7 +67,12 @@ impl ParticleSystem {
     /// over one fluid step. Returns true when the coverage must be rebuilt.
     pub fn after_fluid_step(&mut self, coverage: &Coverage) -> bool {
         let forces = total_forces(coverage, self.dem.particles.len());
-        for (p, f) in self.dem.particles.iter_mut().zip(&forces) {
+        self.apply_forces(&forces)
+    }
+
+    /// The same with the per-disc (fx, fy, torque) already summed (the GPU reduces them).
+    pub fn apply_forces(&mut self, forces: &[[f64; 3]]) -> bool {
+        for (p, f) in self.dem.particles.iter_mut().zip(forces) {
             p.hydro_force = [f[0], f[1]];
             p.hydro_torque = f[2];
         }

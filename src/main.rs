@@ -230,7 +230,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             coupled,
         } => {
             let table = if coupled {
-                rockflow::bench::run_coupled_bench(512, &[100, 1000, 10000], 2.0, 50)?
+                let mut t = String::new();
+                for b in &backends {
+                    let choice = match b.as_str() {
+                        "cpu" => BackendChoice::Cpu,
+                        "gpu" => BackendChoice::Gpu,
+                        other => anyhow::bail!("unknown backend `{other}` (use cpu or gpu)"),
+                    };
+                    t += &rockflow::bench::run_coupled_bench(
+                        512,
+                        &[100, 1000, 10000],
+                        2.0,
+                        50,
+                        choice,
+                    )?;
+                }
+                t
             } else {
                 rockflow::bench::run_bench(&sizes, &backends, seconds)?
             };

@@ -3,7 +3,9 @@
 //! (precision × collision × rheology × walls × solids). A new file in `shaders/` without a
 //! generator here fails the test, so no shader ships unvalidated.
 
-use rockflow::gpu::shadergen::{all_variants, collide_stream_source, guard_source, COPY_SHADER};
+use rockflow::gpu::shadergen::{
+    all_variants, collide_stream_source, guard_source, COPY_SHADER, REDUCE_FORCES_SHADER,
+};
 
 fn validate(name: &str, source: &str) {
     let module = naga::front::wgsl::parse_str(source)
@@ -27,6 +29,10 @@ fn every_shader_and_variant_validates() {
                 validate(&name, COPY_SHADER);
                 count += 1;
             }
+            "reduce_forces.wgsl" => {
+                validate(&name, REDUCE_FORCES_SHADER);
+                count += 1;
+            }
             "collide_stream.wgsl" | "guard.wgsl" => {
                 for v in all_variants() {
                     let src = if name == "guard.wgsl" {
@@ -41,5 +47,5 @@ fn every_shader_and_variant_validates() {
             other => panic!("shaders/{other} has no generator in this test"),
         }
     }
-    assert_eq!(count, 1 + 2 * all_variants().len());
+    assert_eq!(count, 2 + 2 * all_variants().len());
 }

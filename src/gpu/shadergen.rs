@@ -20,6 +20,7 @@ pub const POPS_PER_BUFFER: usize = 3;
 pub const COLLIDE_STREAM_TEMPLATE: &str = include_str!("../../shaders/collide_stream.wgsl");
 pub const GUARD_TEMPLATE: &str = include_str!("../../shaders/guard.wgsl");
 pub const COPY_SHADER: &str = include_str!("../../shaders/copy.wgsl");
+pub const REDUCE_FORCES_SHADER: &str = include_str!("../../shaders/reduce_forces.wgsl");
 
 /// Everything that selects a kernel variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,6 +84,8 @@ pub fn header(v: &ShaderVariant) -> String {
         v.collision == CollisionKind::Mrt
     );
     let _ = writeln!(s, "const HAS_SOLIDS: bool = {};", v.solids);
+    let _ = writeln!(s, "const PERIODIC_X: bool = {};", !v.wall_x);
+    let _ = writeln!(s, "const PERIODIC_Y: bool = {};", !v.wall_y);
     let _ = writeln!(
         s,
         "const NEWTON_MAX_ITERATIONS: u32 = {NEWTON_MAX_ITERATIONS}u;"
@@ -107,6 +110,11 @@ pub fn header(v: &ShaderVariant) -> String {
         s,
         "const W = array<real, 9>({});",
         join(&mut W.iter().map(|&w| real_lit(w)))
+    );
+    let _ = writeln!(
+        s,
+        "const OPP = array<u32, 9>({});",
+        join(&mut OPPOSITE.iter().map(|o| format!("{o}u")))
     );
     // exp is 32-bit only in SPIR-V's GLSL.std.450; f64 kernels evaluate it in f32 (it only
     // enters the viscosity, where 1e-7 relative is far below the model's own error).

@@ -3,12 +3,16 @@
 //! collide–stream pipeline, the stability guard, and device-side snapshots.
 
 use super::context::GpuContext;
+use super::imb::GpuImb;
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
 use super::GpuError;
-use crate::backend::{IntoState, Solver, State};
+use crate::backend::{IntoState, Solver, State, TimeSplit};
 use crate::case::Precision;
+use crate::coupling::{ParticleRow, ParticleSystem};
+use crate::dem::Particle;
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
+use crate::fluid::imb::{coverage_fraction, Coverage};
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
 use crate::fluid::FluidModel;
 use crate::lattice::Q;
@@ -80,6 +84,14 @@ pub struct GpuSolver<T: Real> {
     /// Which set holds the current state.
     current: usize,
     workgroups: (u32, u32),
+    /// The coupled discs, when the scene has any.
+    imb: Option<GpuImb>,
+    particles: Option<ParticleSystem>,
+    coverage: Coverage,
+    particle_snapshot: Vec<Particle>,
+    /// fluid = GPU step + covered cells + force reduction + readback; coverage = rebuild and
+    /// upload; dem = the DEM substeps on the CPU.
+    split: TimeSplit,
     _real: PhantomData<T>,
 }
 
@@ -189,11 +201,8 @@ impl<T: Real> GpuSolver<T> {
             mapped_at_creation: false,
         });
 
-        let collide = pipeline(
-            dev,
-            "collide_stream",
-            &shadergen::collide_stream_source(&variant),
-        );
+        let collide_source = shadergen::collide_stream_source(&variant);
+        let collide = pipeline(dev, "collide_stream", &collide_source);
         let guard = pipeline(dev, "guard", &shadergen::guard_source(&variant));
         let layout = collide.get_bind_group_layout(0);
         let step_group = |c: usize| {
@@ -229,6 +238,34 @@ impl<T: Real> GpuSolver<T> {
             })
         };
         let guard_groups = [guard_group(0), guard_group(1)];
+        let particles = ParticleSystem::from_scene(scene);
+        let mut coverage = Coverage::default();
+        let imb = particles.as_ref().map(|ps| {
+            coverage = ps.coverage(&geo);
+            let bufs = |c: usize| {
+                [
+                    &sets[c][0],
+                    &sets[c][1],
+                    &sets[c][2],
+                    &sets[1 - c][0],
+                    &sets[1 - c][1],
+                    &sets[1 - c][2],
+                    &solid,
+                    &params,
+                ]
+            };
+            let mut imb = GpuImb::new(
+                dev,
+                &collide_source,
+                [bufs(0), bufs(1)],
+                ps.dem.particles.len(),
+            );
+            imb.upload(dev, &ctx.queue, &coverage, &ps.discs(), &geo);
+            imb
+        });
+        let particle_snapshot = particles
+            .as_ref()
+            .map_or(Vec::new(), |p| p.dem.particles.clone());
         Ok(Self {
             ctx,
             geometry: geo,
@@ -244,6 +281,11 @@ impl<T: Real> GpuSolver<T> {
             buffer_bytes,
             current: 0,
             workgroups,
+            imb,
+            particles,
+            coverage,
+            particle_snapshot,
+            split: TimeSplit::default(),
             _real: PhantomData,
         })
     }
@@ -264,6 +306,49 @@ impl<T: Real> GpuSolver<T> {
             }
         }
         self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// One coupled step: collide–stream, covered cells, force reduction; then the DEM on the
+    /// CPU with the downloaded forces, and the new covered cells uploaded.
+    fn coupled_step(&mut self) -> Result<(), GpuError> {
+        let t0 = std::time::Instant::now();
+        let imb = self.imb.as_ref().expect("coupled");
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.collide);
+            pass.set_bind_group(0, &self.step_groups[self.current], &[]);
+            pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
+            imb.record(&mut pass, self.current);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.current = 1 - self.current;
+        let bytes = self.read_bytes(&imb.disc_force, imb.force_bytes())?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        let forces: Vec<[f64; 3]> = raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect();
+        let t1 = std::time::Instant::now();
+        let ps = self.particles.as_mut().expect("coupled");
+        let moved = ps.apply_forces(&forces);
+        let t2 = std::time::Instant::now();
+        if moved {
+            self.coverage = ps.coverage(&self.geometry);
+            let discs = ps.discs();
+            let imb = self.imb.as_mut().expect("coupled");
+            imb.upload(
+                &self.ctx.device,
+                &self.ctx.queue,
+                &self.coverage,
+                &discs,
+                &self.geometry,
+            );
+        }
+        self.split.fluid += t1 - t0;
+        self.split.dem += t2 - t1;
+        self.split.coverage += t2.elapsed();
+        Ok(())
     }
 
     /// Copies `size` bytes of `src` to the host.
@@ -358,6 +443,16 @@ fn buffer_init(
 }
 
 fn pipeline(dev: &wgpu::Device, label: &str, source: &str) -> wgpu::ComputePipeline {
+    pipeline_entry(dev, label, source, "main")
+}
+
+/// A compute pipeline for one entry point, with the layout derived from the shader.
+pub(crate) fn pipeline_entry(
+    dev: &wgpu::Device,
+    label: &str,
+    source: &str,
+    entry_point: &str,
+) -> wgpu::ComputePipeline {
     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(label),
         source: wgpu::ShaderSource::Wgsl(source.into()),
@@ -366,7 +461,7 @@ fn pipeline(dev: &wgpu::Device, label: &str, source: &str) -> wgpu::ComputePipel
         label: Some(label),
         layout: None,
         module: &module,
-        entry_point: Some("main"),
+        entry_point: Some(entry_point),
         compilation_options: Default::default(),
         cache: None,
     })
@@ -374,6 +469,12 @@ fn pipeline(dev: &wgpu::Device, label: &str, source: &str) -> wgpu::ComputePipel
 
 impl<T: Real + IntoState> Solver for GpuSolver<T> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
+        if self.imb.is_some() {
+            for _ in 0..steps {
+                self.coupled_step()?;
+            }
+            return Ok(());
+        }
         // Bound the commands per submission so a long advance does not build a huge buffer.
         let mut left = steps;
         while left > 0 {
@@ -385,11 +486,44 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.copy_set(&self.sets[self.current], &self.snapshot);
+        if let Some(ps) = &self.particles {
+            self.particle_snapshot.clone_from(&ps.dem.particles);
+        }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
         self.copy_set(&self.snapshot, &self.sets[self.current]);
+        if let Some(ps) = &mut self.particles {
+            ps.dem.particles.clone_from(&self.particle_snapshot);
+            self.coverage = ps.coverage(&self.geometry);
+            let discs = ps.discs();
+            if let Some(imb) = &mut self.imb {
+                imb.upload(
+                    &self.ctx.device,
+                    &self.ctx.queue,
+                    &self.coverage,
+                    &discs,
+                    &self.geometry,
+                );
+            }
+        }
         Ok(())
+    }
+    fn particle_rows(&self) -> Vec<ParticleRow> {
+        self.particles.as_ref().map_or(Vec::new(), |p| p.rows())
+    }
+    fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
+        self.particles
+            .as_ref()
+            .map(|_| coverage_fraction(&self.coverage, self.geometry.nx, self.geometry.ny))
+    }
+    fn particle_radii(&self) -> Vec<f64> {
+        self.particles.as_ref().map_or(Vec::new(), |p| {
+            p.dem.particles.iter().map(|q| q.radius).collect()
+        })
+    }
+    fn time_split(&self) -> TimeSplit {
+        self.split
     }
     fn check(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
         if !self.guard_flags(mach_limit)? {
