@@ -2,7 +2,8 @@
 //! a tall closed box reaches the terminal velocity predicted by Faxén's wall-corrected drag for
 //! a disc midway between walls, F/(μU) = 4π/[ln(1/k) − 0.9157 + 1.7244k² − 1.7302k⁴ +
 //! 2.4056k⁶ − 4.5913k⁸], k = d/W, within 10 %, and the hydrodynamic force then balances the
-//! buoyancy-reduced weight; a case with only fixed rocks runs without moving them.
+//! buoyancy-reduced weight, and the error falls as the disc is better resolved; a case with
+//! only fixed rocks runs without moving them.
 
 mod common;
 use common::*;
@@ -95,4 +96,37 @@ fixed = true
         "the flow pushes the rock downstream: fx = {}",
         p.force[0]
     );
+}
+
+/// The same settling test at R = 4 and 8 (box 8R × 40R, g ∝ 1/R² so Re stays ≈ 0.1): the
+/// error against Faxén falls as the disc is resolved better (measured 3.5 % → 0.8 %; R = 6
+/// above gives 1.5 %).
+#[test]
+fn settling_drag_error_falls_with_resolution() {
+    let mut errors = Vec::new();
+    for r in [4.0f64, 8.0] {
+        let (w, h) = (8.0 * r, 40.0 * r);
+        let g = 1.94e-5 * 36.0 / (r * r);
+        let c = case(
+            &format!(
+                "[domain]\nnx = {w}\nny = {h}\n[boundary]\nx = \"wall\"\ny = \"wall\"\n[fluid]\nviscosity = 0.1\n\
+                 [[particles]]\nx = {}\ny = {}\nradius = {r}\ndensity = 2.0\n[dem]\ngravity = [0.0, -{g}]\n",
+                w / 2.0,
+                0.75 * h
+            ),
+            &[],
+        );
+        let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);
+        s.advance((25000.0 * r * r / 36.0) as u64).unwrap();
+        let v = -s.particle_rows()[0].vel[1];
+        let expected = std::f64::consts::PI * r * r * g / (0.1 * faxen_drag_coefficient(0.25));
+        let err = (v - expected).abs() / expected;
+        eprintln!("R = {r}: U = {v:.4e}, Faxén {expected:.4e}, error {err:.2e}");
+        errors.push(err);
+    }
+    assert!(
+        errors[1] < errors[0],
+        "error must fall with resolution: {errors:?}"
+    );
+    assert!(errors[1] < 0.10, "R = 8 error {:.3}", errors[1]);
 }
