@@ -90,21 +90,18 @@ fn collide_bgk(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, 
     return f;
 }
 
-@compute @workgroup_size(WG_X, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let x = gid.x;
-    let y = gid.y;
-    if (x >= NX || y >= NY) {
-        return;
-    }
-    let cell = x + NX * y;
-    if (HAS_SOLIDS) {
-        if (solid[cell] >= 1.0) {
-            store(cell, array<real, 9>());
-            return;
-        }
-    }
-    let f = gather(i32(x), i32(y), cell);
+// Density, velocity (Guo half-force shift), force density and shear rate of a cell.
+struct CellState {
+    drho: real,
+    rho: real,
+    ux: real,
+    uy: real,
+    fx: real,
+    fy: real,
+    s_nu: real,
+}
+
+fn cell_state(f: array<real, 9>) -> CellState {
     var drho = f[0];
     for (var i = 1u; i < 9u; i++) {
         drho += f[i];
@@ -126,11 +123,33 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let pxy_neq = pxy - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
         s_nu = shear_relaxation(rho, pxx_neq, pxy_neq);
     }
+    return CellState(drho, rho, ux, uy, fx, fy, s_nu);
+}
+
+// The fluid collision with the cell's own rate (MRT or BGK, fixed per variant).
+fn collide(f: array<real, 9>, c: CellState) -> array<real, 9> {
     if (MRT) {
-        store(cell, collide_mrt(f, drho, rho, ux, uy, fx, fy, s_nu));
-    } else {
-        store(cell, collide_bgk(f, drho, rho, ux, uy, fx, fy, s_nu));
+        return collide_mrt(f, c.drho, c.rho, c.ux, c.uy, c.fx, c.fy, c.s_nu);
     }
+    return collide_bgk(f, c.drho, c.rho, c.ux, c.uy, c.fx, c.fy, c.s_nu);
+}
+
+@compute @workgroup_size(WG_X, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    if (x >= NX || y >= NY) {
+        return;
+    }
+    let cell = x + NX * y;
+    if (HAS_SOLIDS) {
+        if (solid[cell] >= 1.0) {
+            store(cell, array<real, 9>());
+            return;
+        }
+    }
+    let f = gather(i32(x), i32(y), cell);
+    store(cell, collide(f, cell_state(f)));
 }
 
 // ---- Immersed moving boundary (Noble–Torczynski), mirrors src/fluid/imb.rs ----
@@ -195,32 +214,13 @@ fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let f = gather(i32(x), i32(y), cell);
-    var drho = f[0];
-    for (var i = 1u; i < 9u; i++) {
-        drho += f[i];
-    }
-    let rho = params.accel.z + drho;
-    let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
-    let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
-    let fx = rho * params.accel.x;
-    let fy = rho * params.accel.y;
-    let inv_rho = 1.0 / rho;
-    let ux = (jx + 0.5 * fx) * inv_rho;
-    let uy = (jy + 0.5 * fy) * inv_rho;
-    var s_nu = params.rates.w;
-    if (BINGHAM) {
-        let pxx = f[1] - f[2] + f[3] - f[4];
-        let pxy = f[5] - f[6] + f[7] - f[8];
-        let pxx_neq = pxx - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
-        let pxy_neq = pxy - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
-        s_nu = shear_relaxation(rho, pxx_neq, pxy_neq);
-    }
-    var fluid: array<real, 9>;
-    if (MRT) {
-        fluid = collide_mrt(f, drho, rho, ux, uy, fx, fy, s_nu);
-    } else {
-        fluid = collide_bgk(f, drho, rho, ux, uy, fx, fy, s_nu);
-    }
+    let st = cell_state(f);
+    let fluid = collide(f, st);
+    let drho = st.drho;
+    let rho = st.rho;
+    let ux = st.ux;
+    let uy = st.uy;
+    let s_nu = st.s_nu;
     let tmh = 1.0 / s_nu - 0.5;
     let feq_fluid = feq_shifted(drho, rho, ux, uy);
     var ids = array<u32, 2>(c.id0, c.id1);

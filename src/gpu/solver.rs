@@ -334,21 +334,28 @@ impl<T: Real> GpuSolver<T> {
         let moved = ps.apply_forces(&forces);
         let t2 = std::time::Instant::now();
         if moved {
-            self.coverage = ps.coverage(&self.geometry);
-            let discs = ps.discs();
-            let imb = self.imb.as_mut().expect("coupled");
-            imb.upload(
-                &self.ctx.device,
-                &self.ctx.queue,
-                &self.coverage,
-                &discs,
-                &self.geometry,
-            );
+            self.refresh_coverage();
         }
         self.split.fluid += t1 - t0;
         self.split.dem += t2 - t1;
         self.split.coverage += t2.elapsed();
         Ok(())
+    }
+
+    /// Rebuilds the covered cells from the disc positions and uploads them with the kinematics.
+    fn refresh_coverage(&mut self) {
+        let (Some(ps), Some(imb)) = (&self.particles, &mut self.imb) else {
+            return;
+        };
+        self.coverage = ps.coverage(&self.geometry);
+        let discs = ps.discs();
+        imb.upload(
+            &self.ctx.device,
+            &self.ctx.queue,
+            &self.coverage,
+            &discs,
+            &self.geometry,
+        );
     }
 
     /// Copies `size` bytes of `src` to the host.
@@ -495,17 +502,7 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
         self.copy_set(&self.snapshot, &self.sets[self.current]);
         if let Some(ps) = &mut self.particles {
             ps.dem.particles.clone_from(&self.particle_snapshot);
-            self.coverage = ps.coverage(&self.geometry);
-            let discs = ps.discs();
-            if let Some(imb) = &mut self.imb {
-                imb.upload(
-                    &self.ctx.device,
-                    &self.ctx.queue,
-                    &self.coverage,
-                    &discs,
-                    &self.geometry,
-                );
-            }
+            self.refresh_coverage();
         }
         Ok(())
     }
