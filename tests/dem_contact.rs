@@ -21,6 +21,7 @@ fn params(k_n: f64, zeta: f64, friction: f64, gravity: f64) -> DemParams {
         damping_tangential: zeta,
         friction,
         fluid_density: 0.0,
+        normal_force: Default::default(),
     }
 }
 
@@ -53,12 +54,22 @@ fn textbook_restitution(zeta: f64) -> f64 {
 /// that grows with ζ (measured at ζ = 0.6: −5 to −7 % at 1/50, −1 to −3 % at 1/100, under
 /// 1 % at 1/400; at ζ ≤ 0.3 under 2 % already at 1/50).
 fn head_on(zeta: f64, (r1, rho1): (f64, f64), (r2, rho2): (f64, f64)) -> f64 {
+    head_on_with(zeta, (r1, rho1), (r2, rho2), Default::default())
+}
+
+fn head_on_with(
+    zeta: f64,
+    (r1, rho1): (f64, f64),
+    (r2, rho2): (f64, f64),
+    law: rockflow::dem::NormalForce,
+) -> f64 {
     let mut a = Particle::new([100.0 - r1 - 0.5, 100.0], r1, rho1);
     let mut b = Particle::new([100.0 + r2 + 0.5, 100.0], r2, rho2);
     a.vel = [0.01, 0.0];
     b.vel = [-0.02, 0.0];
     let m_eff = a.mass() * b.mass() / (a.mass() + b.mass());
-    let p = params(2.0, zeta, 0.5, 0.0);
+    let mut p = params(2.0, zeta, 0.5, 0.0);
+    p.normal_force = law;
     let dt = p.contact_time(m_eff) / 400.0;
     let before = a.vel[0] - b.vel[0];
     let mut dem = Dem::new(vec![a, b], p, open_box(400.0, 200.0));
@@ -301,4 +312,18 @@ fn dropped_column_comes_to_rest_with_small_overlap() {
     // At rest: the kinetic energy is a vanishing fraction of the energy released by the fall.
     assert!(ke < 1e-8 * released, "KE {ke} vs released {released}");
     assert!(released > 0.0 && on_walls > 0);
+}
+
+/// With `normal_force = "linear"` (Eq 6 exactly as written, no clamp) the restitution is the
+/// textbook e = exp(−πζ/√(1−ζ²)), within 2 %, for equal and unequal masses.
+#[test]
+fn head_on_restitution_of_the_linear_law_is_textbook() {
+    for zeta in [0.1, 0.3, 0.6] {
+        let expected = textbook_restitution(zeta);
+        for (a, b) in [((5.0, 2.0), (5.0, 2.0)), ((3.0, 2.5), (6.0, 1.5))] {
+            let e = head_on_with(zeta, a, b, rockflow::dem::NormalForce::Linear);
+            eprintln!("linear law, ζ = {zeta}: e = {e:.5}, textbook {expected:.5}");
+            assert!((e / expected - 1.0).abs() < 0.02, "ζ = {zeta}: e = {e}");
+        }
+    }
 }

@@ -103,6 +103,9 @@ pub struct DemCase {
     pub damping_tangential: f64,
     /// Coulomb friction coefficient μ.
     pub friction: f64,
+    /// "repulsive" (default: the normal force is clamped at ≥ 0) or "linear" (Eq 6 as written;
+    /// the dashpot may pull at the end of a contact, giving the textbook restitution).
+    pub normal_force: crate::dem::NormalForce,
 }
 
 impl Default for DemCase {
@@ -115,6 +118,7 @@ impl Default for DemCase {
             damping_normal: 0.3,
             damping_tangential: 0.3,
             friction: 0.5,
+            normal_force: crate::dem::NormalForce::Repulsive,
         }
     }
 }

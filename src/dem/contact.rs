@@ -200,7 +200,8 @@ pub fn disc_wall(a: &Particle, side: WallSide, domain: &DemDomain) -> Option<Kin
 /// The force of one contact for one step of length `dt`, updating its tangential spring
 /// `xi` (zero for a new contact).
 ///
-/// Normal: F_n = max(0, k_n δ + γ_n dδ/dt), γ_n = 2 ζ_n √(k_n m_eff).
+/// Normal: F_n = k_n δ + γ_n dδ/dt, γ_n = 2 ζ_n √(k_n m_eff), clamped at ≥ 0 unless
+/// `NormalForce::Linear` (the Coulomb limit always uses max(F_n, 0)).
 /// Tangential: ξ is turned into the current tangent plane (keeping its length), grows by
 /// v_t dt, and F_t = −k_t ξ − γ_t v_t, γ_t = 2 ζ_t √(k_t m_eff). If |F_t| > μ F_n, F_t is
 /// scaled down to μ F_n and ξ reset to −F_t / k_t, so the spring never stores more than the
@@ -209,7 +210,11 @@ pub fn resolve(params: &DemParams, kin: &Kinematics, xi: &mut [f64; 2], dt: f64)
     let n = kin.normal;
     let v_n = dot(kin.rel_vel, n);
     let gamma_n = 2.0 * params.damping_normal * (params.stiffness_normal * kin.m_eff).sqrt();
-    let f_n = (params.stiffness_normal * kin.overlap + gamma_n * v_n).max(0.0);
+    let f_linear = params.stiffness_normal * kin.overlap + gamma_n * v_n;
+    let f_n = match params.normal_force {
+        super::NormalForce::Repulsive => f_linear.max(0.0),
+        super::NormalForce::Linear => f_linear,
+    };
     let v_t = [kin.rel_vel[0] - v_n * n[0], kin.rel_vel[1] - v_n * n[1]];
 
     let len = norm(*xi);
@@ -230,7 +235,7 @@ pub fn resolve(params: &DemParams, kin: &Kinematics, xi: &mut [f64; 2], dt: f64)
         -k_t * xi[0] - gamma_t * v_t[0],
         -k_t * xi[1] - gamma_t * v_t[1],
     ];
-    let limit = params.friction * f_n;
+    let limit = params.friction * f_n.max(0.0);
     let mag = norm(f_t);
     let sliding = mag > limit;
     if sliding {
@@ -277,6 +282,7 @@ mod tests {
             damping_tangential: 0.2,
             friction,
             fluid_density: 0.0,
+            normal_force: Default::default(),
         }
     }
 

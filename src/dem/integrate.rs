@@ -37,6 +37,7 @@ mod tests {
             damping_tangential: 0.0,
             friction: 0.0,
             fluid_density: 1.0,
+            normal_force: Default::default(),
         };
         let domain = DemDomain {
             lx: 10.0,

@@ -42,6 +42,7 @@
 //!     damping_tangential: 0.3,
 //!     friction: 0.5,
 //!     fluid_density: 0.0,
+//!     normal_force: Default::default(),
 //! };
 //! // The lightest contact is between two such discs: m_eff = m/2.
 //! params.substeps = params.substeps_for(0.5 * m, 1.0, 50.0);
@@ -77,6 +78,21 @@ pub struct DemParams {
     pub friction: f64,
     /// Density of the surrounding fluid, for buoyancy: gravity acts as (ρ_p − ρ_f) V g.
     pub fluid_density: f64,
+    /// Whether the normal force may turn attractive at the end of a contact.
+    pub normal_force: NormalForce,
+}
+
+/// The normal law of Eq 6, F_n = k_n δ + γ_n dδ/dt, as written or kept repulsive.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NormalForce {
+    /// max(0, F_n): the dashpot never pulls the discs together (restitution
+    /// exp(−ζθ/√(1−ζ²)), θ = π − atan2(2ζ√(1−ζ²), 1 − 2ζ²), Schwager & Pöschel 2007).
+    #[default]
+    Repulsive,
+    /// F_n exactly as written, attractive at the very end of a contact (restitution
+    /// exp(−πζ/√(1−ζ²)), the textbook value).
+    Linear,
 }
 
 impl DemParams {

@@ -72,6 +72,7 @@ impl Scene {
             damping_tangential: dc.damping_tangential,
             friction: dc.friction,
             fluid_density: derived.model.density,
+            normal_force: dc.normal_force,
         };
         // Along a periodic axis nothing holds up the discs' excess weight: the fluid carries
         // the opposite mean pressure gradient (as in periodic sedimentation), so the mixture
