@@ -9,6 +9,7 @@ use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
 use crate::fluid::FluidModel;
 use crate::real::Real;
 use crate::scene::Scene;
+use std::time::Instant;
 
 /// A distribution state in either precision, layout `f[(y·Q + i)·nx + x]`.
 #[derive(Clone, Debug)]
@@ -85,6 +86,16 @@ pub struct TimeSplit {
     pub dem: std::time::Duration,
 }
 
+impl TimeSplit {
+    /// Books one coupled step: fluid until `forces_ready`, DEM until `dem_done`, and the
+    /// coverage rebuild from then until now.
+    pub fn record(&mut self, start: Instant, forces_ready: Instant, dem_done: Instant) {
+        self.fluid += forces_ready - start;
+        self.dem += dem_done - forces_ready;
+        self.coverage += dem_done.elapsed();
+    }
+}
+
 /// The rayon CPU path, with the coupled discs when the scene has any.
 pub struct CpuBackend<T: Real> {
     solver: CpuSolver<T>,
@@ -150,18 +161,16 @@ impl<T: Real + IntoState> Solver for CpuBackend<T> {
             return Ok(());
         }
         for _ in 0..steps {
-            let t = std::time::Instant::now();
+            let t0 = Instant::now();
             self.solver.step(1);
-            let t1 = std::time::Instant::now();
+            let t1 = Instant::now();
             let ps = self.particles.as_mut().expect("particles");
             let moved = ps.after_fluid_step(&self.solver.coverage);
-            let t2 = std::time::Instant::now();
+            let t2 = Instant::now();
             if moved {
                 self.refresh_coverage();
             }
-            self.split.fluid += t1 - t;
-            self.split.dem += t2 - t1;
-            self.split.coverage += t2.elapsed();
+            self.split.record(t0, t1, t2);
         }
         Ok(())
     }

@@ -336,9 +336,7 @@ impl<T: Real> GpuSolver<T> {
         if moved {
             self.refresh_coverage();
         }
-        self.split.fluid += t1 - t0;
-        self.split.dem += t2 - t1;
-        self.split.coverage += t2.elapsed();
+        self.split.record(t0, t1, t2);
         Ok(())
     }
 
