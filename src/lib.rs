@@ -17,6 +17,7 @@ pub mod fluid;
 pub mod gpu;
 pub mod lattice;
 pub mod output;
+pub mod passing;
 pub mod plot;
 pub mod real;
 pub mod scene;

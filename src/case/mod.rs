@@ -52,6 +52,109 @@ pub struct Case {
     pub particles: Vec<ParticleCase>,
     pub dem: DemCase,
     pub coupling: CouplingCase,
+    pub scene: SceneCase,
+    pub flux: FluxCase,
+}
+
+/// Which scene generator fills the case (lattice units only).
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneKind {
+    /// The case lists its own geometry and particles.
+    #[default]
+    None,
+    /// Paper §4.1: two rocks against the side walls at mid-height leave a gap of
+    /// `ar × particle_diameter`; moving discs packed at `phi_s`; pressure-periodic in y.
+    SingleChannel,
+    /// Paper §4.2: a rockfill with `narrow_channels` throats of Ar < 2 among wider ones.
+    Porous,
+}
+
+/// `[scene]`: a generated scene (paper §4). The generator writes `domain`, `boundary`,
+/// `fluid` and `particles`; everything else in the case (dem, coupling, run, flux) is kept.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneCase {
+    pub kind: SceneKind,
+    /// Gap width / moving-particle diameter (Eq 13).
+    pub ar: f64,
+    /// Solid fraction of the moving particles, V_s/(V_s + V_f) over the free area (Eq 12).
+    pub phi_s: f64,
+    /// Pressure-gradient number Gn = G·d/τ0 (Eq 11); G is applied as a body force.
+    pub gn: f64,
+    /// Moving-particle diameter d (cells).
+    pub particle_diameter: f64,
+    /// Domain width and height (cells).
+    pub width: usize,
+    pub height: usize,
+    /// Seed of the particle packing (same seed, same packing).
+    pub seed: u64,
+    /// false: the same scene with the rocks removed (the passing-factor reference).
+    pub rocks: bool,
+    /// Porous scenes: how many throats are narrow (Ar < 2).
+    pub narrow_channels: usize,
+    /// Plastic viscosity μ_p (lattice units; ν = μ_p/ρ).
+    pub plastic_viscosity: f64,
+    /// Yield stress τ0 (lattice units).
+    pub yield_stress: f64,
+    /// Papanastasiou m (lattice time steps).
+    pub regularization: f64,
+    /// Density of the moving particles (lattice units; the fluid's is 1).
+    pub particle_density: f64,
+}
+
+impl Default for SceneCase {
+    fn default() -> Self {
+        Self {
+            kind: SceneKind::None,
+            ar: 3.0,
+            phi_s: 0.35,
+            gn: 133.0,
+            particle_diameter: 8.0,
+            width: 80,
+            height: 100,
+            seed: 1,
+            rocks: true,
+            narrow_channels: 4,
+            plastic_viscosity: 0.4,
+            yield_stress: 2e-6,
+            regularization: 1e8,
+            particle_density: 1.0,
+        }
+    }
+}
+
+/// `[flux]`: flux statistics through the cross-section S (paper §4.1). Enabled when
+/// `windows > 0`; the run then lasts `warmup + windows × window` steps.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FluxCase {
+    /// y of the section S (case length units); default: a quarter of the height, below the
+    /// gap for the downward flow of the generated scenes.
+    pub section: Option<f64>,
+    /// Steps per averaging window (paper: 1e5).
+    pub window: u64,
+    /// Number of windows (paper: 30); 0 disables the statistics.
+    pub windows: u64,
+    /// Steps run before the first window, to let the flow develop.
+    pub warmup: u64,
+    /// Report a jam when the particle flux was zero over the last this many windows.
+    pub jam_windows: u64,
+    /// Sample the fluid flux every this many steps (the particle flux counts every crossing).
+    pub sample_every: u64,
+}
+
+impl Default for FluxCase {
+    fn default() -> Self {
+        Self {
+            section: None,
+            window: 1000,
+            windows: 0,
+            warmup: 0,
+            jam_windows: 3,
+            sample_every: 10,
+        }
+    }
 }
 
 /// `[[particles]]`: a disc (case units). `fixed = true` makes it a rock: same geometry and

@@ -1,0 +1,107 @@
+//! Passing ability (paper §4.1, Eqs 14–15): fluxes of fluid and particles through a
+//! cross-section, averaged over windows, and the passing factor against the same scene with
+//! the rocks removed.
+
+use serde::{Deserialize, Serialize};
+
+/// Per-window and mean fluxes through the section S of one run (lattice units: area per
+/// time step, positive downstream, i.e. along the body force).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct FluxStats {
+    /// Fluid flux Q_f = Σ_section (1 − ε)·u_n of each window.
+    pub q_f_windows: Vec<f64>,
+    /// Solid flux Q_s = particle area crossing per step, of each window.
+    pub q_s_windows: Vec<f64>,
+    /// Means over the windows.
+    pub q_f: f64,
+    pub q_s: f64,
+    /// The particle flux was zero over the last `jam_windows` windows.
+    pub jammed: bool,
+    /// Moving-particle solid fraction the packing reached (φ_s actually used).
+    pub phi_s_reached: f64,
+    /// Steps per window.
+    pub window: u64,
+}
+
+/// `summary.json`'s `passing` object (Eqs 14–15).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct PassingResult {
+    pub pf: f64,
+    pub pf_s: f64,
+    pub pf_f: f64,
+    /// φ_s^p = Q_s/(Q_s + Q_f).
+    pub phi_s_passed: f64,
+    pub q_s: f64,
+    pub q_f: f64,
+    pub q_s0: f64,
+    pub q_f0: f64,
+    pub windows: usize,
+    /// Standard deviation of PF over the windows (each window against the reference mean).
+    pub pf_window_std: f64,
+    pub pf_s_window_std: f64,
+    pub pf_f_window_std: f64,
+    pub jammed: bool,
+    pub phi_s_reached: f64,
+}
+
+/// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference.
+pub fn passing_factor(run: &FluxStats, reference: &FluxStats) -> PassingResult {
+    let q0 = reference.q_s + reference.q_f;
+    let per_window = |q: &[f64]| -> f64 {
+        let v: Vec<f64> = q.iter().map(|x| x / q0).collect();
+        std_dev(&v)
+    };
+    let total: Vec<f64> = run
+        .q_s_windows
+        .iter()
+        .zip(&run.q_f_windows)
+        .map(|(s, f)| s + f)
+        .collect();
+    let q = run.q_s + run.q_f;
+    PassingResult {
+        pf: q / q0,
+        pf_s: run.q_s / q0,
+        pf_f: run.q_f / q0,
+        phi_s_passed: if q != 0.0 { run.q_s / q } else { 0.0 },
+        q_s: run.q_s,
+        q_f: run.q_f,
+        q_s0: reference.q_s,
+        q_f0: reference.q_f,
+        windows: run.q_f_windows.len(),
+        pf_window_std: per_window(&total),
+        pf_s_window_std: per_window(&run.q_s_windows),
+        pf_f_window_std: per_window(&run.q_f_windows),
+        jammed: run.jammed,
+        phi_s_reached: run.phi_s_reached,
+    }
+}
+
+fn std_dev(v: &[f64]) -> f64 {
+    if v.len() < 2 {
+        return 0.0;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+}
+
+/// The same case with the rocks removed: the passing-factor reference (Q_s0, Q_f0).
+pub fn reference_case(case: &crate::case::Case) -> crate::case::Case {
+    let mut r = case.clone();
+    r.scene.rocks = false;
+    r
+}
+
+/// Runs a case with `[flux]` statistics and returns them; writes the usual outputs
+/// (summary.json with a `passing` object when `reference` is given, fluxes.csv, frames) to
+/// `opts.out_dir`.
+pub fn run_flux(
+    case: &crate::case::Case,
+    case_file: &std::path::Path,
+    backend: crate::case::BackendChoice,
+    reference: Option<&FluxStats>,
+    opts: &crate::simulation::RunOptions,
+) -> anyhow::Result<(crate::simulation::Summary, FluxStats)> {
+    let _ = (case, case_file, backend, reference, opts);
+    anyhow::bail!("flux runs are not implemented yet")
+}
