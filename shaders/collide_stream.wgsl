@@ -262,8 +262,9 @@ fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 mx = mx + term * real(CX[i]);
                 my = my + term * real(CY[i]);
             }
-            let ffx = -f32(mx);
-            let ffy = -f32(my);
+            // The shielded share B of the cell's body force goes to the disc (see imb.rs).
+            let ffx = -f32(mx) + f32(b[s] * rho * real(params.accel.x));
+            let ffy = -f32(my) + f32(b[s] * rho * real(params.accel.y));
             force = vec3<f32>(ffx, ffy, rx * ffy - ry * ffx);
         }
         cell_force[e * 6u + s * 3u] = force.x;

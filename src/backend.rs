@@ -2,7 +2,6 @@
 
 use crate::case::{BackendChoice, Precision};
 use crate::coupling::{ParticleRow, ParticleSystem};
-use crate::dem::Particle;
 use crate::fluid::cpu::CpuSolver;
 use crate::fluid::imb::coverage_fraction;
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
@@ -102,7 +101,7 @@ pub struct CpuBackend<T: Real> {
     model: FluidModel,
     snapshot: Vec<T>,
     particles: Option<ParticleSystem>,
-    particle_snapshot: Vec<Particle>,
+    particle_snapshot: crate::dem::DemState,
     split: TimeSplit,
 }
 
@@ -118,7 +117,7 @@ impl<T: Real> CpuBackend<T> {
         let snapshot = solver.state().to_vec();
         let particle_snapshot = particles
             .as_ref()
-            .map_or(Vec::new(), |p| p.dem.particles.clone());
+            .map_or_else(Default::default, |p| p.dem.save());
         Self {
             solver,
             model: scene.derived.model.clone(),
@@ -177,16 +176,14 @@ impl<T: Real + IntoState> Solver for CpuBackend<T> {
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.snapshot.copy_from_slice(self.solver.state());
         if let Some(ps) = &self.particles {
-            self.particle_snapshot.clone_from(&ps.dem.particles);
+            self.particle_snapshot = ps.dem.save();
         }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
         self.solver.set_state(&self.snapshot);
         if let Some(ps) = &mut self.particles {
-            // Contact springs are not rolled back: a replay after an instability may differ
-            // from the original run by the tangential history of the contacts open then.
-            ps.dem.particles.clone_from(&self.particle_snapshot);
+            ps.dem.restore(&self.particle_snapshot);
         }
         self.refresh_coverage();
         Ok(())

@@ -85,7 +85,11 @@ fn main() -> ExitCode {
             let bad_input = e.downcast_ref::<CaseError>().is_some()
                 || matches!(
                     e.downcast_ref::<GpuError>(),
-                    Some(GpuError::GridTooLarge { .. } | GpuError::NoF64 { .. })
+                    Some(
+                        GpuError::GridTooLarge { .. }
+                            | GpuError::NoF64 { .. }
+                            | GpuError::TooManyParticles { .. }
+                    )
                 );
             eprintln!("error: {e:#}");
             ExitCode::from(if bad_input { 2 } else { 1 })

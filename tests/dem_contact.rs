@@ -21,6 +21,7 @@ fn params(k_n: f64, zeta: f64, friction: f64, gravity: f64) -> DemParams {
         damping_tangential: zeta,
         friction,
         fluid_density: 0.0,
+        fluid_acceleration: [0.0; 2],
         normal_force: Default::default(),
     }
 }

@@ -282,6 +282,7 @@ mod tests {
             damping_tangential: 0.2,
             friction,
             fluid_density: 0.0,
+            fluid_acceleration: [0.0; 2],
             normal_force: Default::default(),
         }
     }

@@ -1,4 +1,5 @@
-//! Equations of motion (Chen et al. 2019, Eq 8): m a = F_c + F_f + (ρ_p − ρ_f) V g and
+//! Equations of motion (Chen et al. 2019, Eq 8): m a = F_c + F_f + (ρ_p − ρ_f) V g + ρ_f V a_f
+//! (a_f: the fluid's body acceleration, standing for a pressure gradient) and
 //! I α = T_c + T_f, advanced by semi-implicit (symplectic) Euler — v += a dt, x += v dt,
 //! ω += α dt. It needs one force evaluation per step and, unlike explicit Euler, does not
 //! pump energy into an undamped spring contact when dt is well below the contact time.
@@ -12,8 +13,12 @@ pub fn step(particles: &mut [Particle], params: &DemParams, domain: &DemDomain, 
         let m = p.mass();
         // (ρ_p − ρ_f) V g / (ρ_p V)
         let reduced = 1.0 - params.fluid_density / p.density;
+        // ρ_f a V / (ρ_p V): the pressure-gradient force the fluid's body force stands for.
+        let carried = params.fluid_density / p.density;
         for a in 0..2 {
-            let acc = (p.contact_force[a] + p.hydro_force[a]) / m + reduced * params.gravity[a];
+            let acc = (p.contact_force[a] + p.hydro_force[a]) / m
+                + reduced * params.gravity[a]
+                + carried * params.fluid_acceleration[a];
             p.vel[a] += acc * dt;
             p.pos[a] += p.vel[a] * dt;
         }
@@ -37,6 +42,7 @@ mod tests {
             damping_tangential: 0.0,
             friction: 0.0,
             fluid_density: 1.0,
+            fluid_acceleration: [0.0; 2],
             normal_force: Default::default(),
         };
         let domain = DemDomain {

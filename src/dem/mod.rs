@@ -42,6 +42,7 @@
 //!     damping_tangential: 0.3,
 //!     friction: 0.5,
 //!     fluid_density: 0.0,
+//!     fluid_acceleration: [0.0; 2],
 //!     normal_force: Default::default(),
 //! };
 //! // The lightest contact is between two such discs: m_eff = m/2.
@@ -78,6 +79,12 @@ pub struct DemParams {
     pub friction: f64,
     /// Density of the surrounding fluid, for buoyancy: gravity acts as (ρ_p − ρ_f) V g.
     pub fluid_density: f64,
+    /// The body acceleration the fluid is driven by (cells / step²). A periodic fluid has no
+    /// mean pressure gradient, so the body force stands in for one: each moving disc feels
+    /// the matching pressure-gradient force ρ_f·a·V. In a closed box the same term cancels
+    /// the buoyancy the fluid's own hydrostatic gradient exerts, which `gravity` already
+    /// counts.
+    pub fluid_acceleration: [f64; 2],
     /// Whether the normal force may turn attractive at the end of a contact.
     pub normal_force: NormalForce,
 }
@@ -249,7 +256,27 @@ pub struct Dem {
     contacts: Vec<Contact>,
 }
 
+/// Everything a DEM step depends on: the discs and the open contacts' tangential springs.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DemState {
+    particles: Vec<Particle>,
+    history: Vec<Vec<(Partner, [f64; 2])>>,
+}
+
 impl Dem {
+    /// The state to return to with `restore` (a replay then repeats the run exactly).
+    pub fn save(&self) -> DemState {
+        DemState {
+            particles: self.particles.clone(),
+            history: self.history.clone(),
+        }
+    }
+
+    pub fn restore(&mut self, state: &DemState) {
+        self.particles.clone_from(&state.particles);
+        self.history.clone_from(&state.history);
+    }
+
     /// # Panics
     /// On `substeps == 0`, a damping ratio outside [0, 1), a non-positive radius, a
     /// non-positive density of a moving disc, or a periodic length not above twice the

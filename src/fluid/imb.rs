@@ -7,8 +7,10 @@
 //!   Ω^s_{k,i} = f_{−i} − f_i + f^eq_i(ρ, u_s,k) − f^eq_{−i}(ρ, u),
 //!   B_k = ε_k (τ − ½) / ((1 − ε_k) + (τ − ½)),
 //! with the cell's own τ (Bingham viscosity varies per cell) and u_s the disc's surface velocity
-//! at the cell centre (rotation included). The force on disc k is −Σ_cells B_k Σ_i Ω^s_{k,i} c_i
-//! and its torque the sum of (x − X_k) × that cell force.
+//! at the cell centre (rotation included). The force on disc k is
+//! Σ_cells B_k (ρ a − Σ_i Ω^s_{k,i} c_i), a the fluid's body acceleration (the collision forces
+//! the cell with weight 1 − ΣB only, so the disc takes the shielded share), and its torque the
+//! sum of (x − X_k) × that cell force.
 
 use super::collision::{cell_velocity, collide_with_rate, equilibrium_shifted, CollisionParams};
 use super::geometry::Geometry;
@@ -238,7 +240,11 @@ pub fn collide_covered<T: Real>(
             mx = mx + term * T::lit(C[i][0] as f64);
             my = my + term * T::lit(C[i][1] as f64);
         }
-        let (fx, fy) = (-mx.to_f64_lossless(), -my.to_f64_lossless());
+        // The collision forces this cell's fluid with weight 1 − B only; the shielded share
+        // B·ρ·a of its body force goes to the disc, so the fluid a disc carries along costs
+        // the disc nothing and a uniformly driven mixture accelerates as one.
+        let fx = (-mx + b[s] * rho * p.accel[0]).to_f64_lossless();
+        let fy = (-my + b[s] * rho * p.accel[1]).to_f64_lossless();
         cell.force[s] = [fx, fy, rx * fy - ry * fx];
     }
     *f = out;

@@ -304,3 +304,66 @@ impl GpuImb {
         (self.n_discs * 12) as u64
     }
 }
+
+/// Bytes per disc in the disc buffer (x, y, vx, vy, ω, R) and per covered-cell entry
+/// (the entry itself and its two force slots).
+const DISC_BYTES: u64 = 24;
+const COVERED_ENTRY_BYTES: u64 = 20 + 24;
+
+/// How many of `radii` (cells) the device's buffers and dispatch limits can hold on a grid of
+/// `cells`: every disc's worst-case covered cells, π(R + 1.5)², must fit one covered list
+/// (rounded up to a power of two, as it grows) and one dispatch; the disc buffers must fit a
+/// storage binding. Returns the count that fits and the first limit hit, if any.
+pub fn particle_capacity(
+    radii: &[f64],
+    cells: usize,
+    limits: &wgpu::Limits,
+) -> (usize, Option<String>) {
+    let binding = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
+    let max_entries_by_bytes = binding / COVERED_ENTRY_BYTES;
+    let max_entries_by_dispatch =
+        limits.max_compute_workgroups_per_dimension as u64 * WORKGROUP_X as u64;
+    let mut covered = 0u64;
+    for (k, r) in radii.iter().enumerate() {
+        if (k as u64 + 1) * DISC_BYTES > binding {
+            return (k, Some(format!("disc buffer limit {binding} bytes")));
+        }
+        if (k as u64 + 1).div_ceil(64) > limits.max_compute_workgroups_per_dimension as u64 {
+            return (k, Some("force-reduction dispatch limit".into()));
+        }
+        covered = (covered + (std::f64::consts::PI * (r + 1.5) * (r + 1.5)).ceil() as u64)
+            .min(cells as u64);
+        if covered.next_power_of_two() > max_entries_by_bytes {
+            return (k, Some(format!("covered-cell list limit {binding} bytes")));
+        }
+        if covered > max_entries_by_dispatch {
+            return (k, Some("covered-cell dispatch limit".into()));
+        }
+    }
+    (radii.len(), None)
+}
+
+#[cfg(test)]
+mod capacity_tests {
+    use super::*;
+
+    #[test]
+    fn capacity_names_the_first_disc_that_does_not_fit() {
+        let limits = wgpu::Limits {
+            max_storage_buffer_binding_size: 1 << 16,
+            max_buffer_size: 1 << 20,
+            ..wgpu::Limits::default()
+        };
+        // 65 536 / 44 = 1489 entries → 1024 after power-of-two growth; a disc of R = 2 may
+        // cover ⌈π·3.5²⌉ = 39 cells, so 1024 / 39 = 26 discs fit.
+        let radii = vec![2.0; 100];
+        let (fits, why) = particle_capacity(&radii, 1 << 20, &limits);
+        assert_eq!(fits, 26);
+        assert!(why.unwrap().contains("covered-cell list"));
+        // A small grid bounds the covered cells whatever the disc count.
+        let (fits, why) = particle_capacity(&radii, 1000, &limits);
+        assert_eq!((fits, why), (100, None));
+    }
+}

@@ -6,7 +6,8 @@ pub mod imb;
 pub mod shadergen;
 pub mod solver;
 
-/// GPU set-up failures; `GridTooLarge` is an input problem (exit code 2).
+/// GPU set-up failures; `GridTooLarge`, `NoF64` and `TooManyParticles` are input problems
+/// (exit code 2).
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
     #[error("no GPU adapter found (install a Vulkan driver, e.g. Debian's mesa-vulkan-drivers for the lavapipe software GPU, or use --backend cpu)")]
@@ -18,6 +19,15 @@ pub enum GpuError {
         adapter: String,
         needed: u64,
         limit: u64,
+    },
+    #[error("particles[{first_excess}]: the GPU buffers of {adapter} hold at most {max} discs here ({why}); the case has {count}; use fewer or larger-grid-fraction particles, a smaller domain, or --backend cpu")]
+    TooManyParticles {
+        adapter: String,
+        /// Index of the first disc that does not fit.
+        first_excess: usize,
+        max: usize,
+        count: usize,
+        why: String,
     },
     #[error("GPU device request failed on {adapter}: {message}")]
     Device { adapter: String, message: String },

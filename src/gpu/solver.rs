@@ -9,7 +9,6 @@ use super::GpuError;
 use crate::backend::{IntoState, Solver, State, TimeSplit};
 use crate::case::Precision;
 use crate::coupling::{ParticleRow, ParticleSystem};
-use crate::dem::Particle;
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
 use crate::fluid::imb::{coverage_fraction, Coverage};
@@ -88,7 +87,7 @@ pub struct GpuSolver<T: Real> {
     imb: Option<GpuImb>,
     particles: Option<ParticleSystem>,
     coverage: Coverage,
-    particle_snapshot: Vec<Particle>,
+    particle_snapshot: crate::dem::DemState,
     /// fluid = GPU step + covered cells + force reduction + readback; coverage = rebuild and
     /// upload; dem = the DEM substeps on the CPU.
     split: TimeSplit,
@@ -120,6 +119,17 @@ impl<T: Real> GpuSolver<T> {
                 adapter: ctx.describe(),
                 needed: workgroups.0.max(workgroups.1) as u64,
                 limit: ctx.limits.max_compute_workgroups_per_dimension as u64,
+            });
+        }
+        let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
+        let (fits, why) = super::imb::particle_capacity(&radii, geo.cells(), &ctx.limits);
+        if let Some(why) = why {
+            return Err(GpuError::TooManyParticles {
+                adapter: ctx.describe(),
+                first_excess: fits,
+                max: fits,
+                count: radii.len(),
+                why,
             });
         }
         let variant =
@@ -265,7 +275,7 @@ impl<T: Real> GpuSolver<T> {
         });
         let particle_snapshot = particles
             .as_ref()
-            .map_or(Vec::new(), |p| p.dem.particles.clone());
+            .map_or_else(Default::default, |p| p.dem.save());
         Ok(Self {
             ctx,
             geometry: geo,
@@ -492,14 +502,14 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.copy_set(&self.sets[self.current], &self.snapshot);
         if let Some(ps) = &self.particles {
-            self.particle_snapshot.clone_from(&ps.dem.particles);
+            self.particle_snapshot = ps.dem.save();
         }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
         self.copy_set(&self.snapshot, &self.sets[self.current]);
         if let Some(ps) = &mut self.particles {
-            ps.dem.particles.clone_from(&self.particle_snapshot);
+            ps.dem.restore(&self.particle_snapshot);
             self.refresh_coverage();
         }
         Ok(())

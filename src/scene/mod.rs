@@ -72,6 +72,7 @@ impl Scene {
             damping_tangential: dc.damping_tangential,
             friction: dc.friction,
             fluid_density: derived.model.density,
+            fluid_acceleration: [0.0; 2],
             normal_force: dc.normal_force,
         };
         // Along a periodic axis nothing holds up the discs' excess weight: the fluid carries
@@ -88,16 +89,22 @@ impl Scene {
             .filter(|p: &&Particle| !p.fixed)
             .map(|p| (p.density - rho_f) * std::f64::consts::PI * p.radius * p.radius)
             .sum();
-        let solid_area: f64 = particles
+        // The fluid is forced with weight (1 − B), so the area inside discs gets no body
+        // force; moving discs take ρ_f·a·V directly (DemParams::fluid_acceleration) and fixed
+        // rocks hold theirs. Zero net force on the mixture: a·(cells − rock area) = −excess·g/ρ_f.
+        let rock_area: f64 = particles
             .iter()
+            .filter(|p: &&Particle| p.fixed)
             .map(|p: &Particle| std::f64::consts::PI * p.radius * p.radius)
             .sum();
-        let fluid_area = (geometry.fluid_cells() as f64 - solid_area).max(1.0);
+        let carrying_area = (geometry.fluid_cells() as f64 - rock_area).max(1.0);
         for a in 0..2 {
             if periodic[a] && excess != 0.0 {
-                derived.model.body_force[a] -= excess * dem.gravity[a] / (rho_f * fluid_area);
+                derived.model.body_force[a] -= excess * dem.gravity[a] / (rho_f * carrying_area);
             }
         }
+        let mut dem = dem;
+        dem.fluid_acceleration = derived.model.body_force;
         let dem_domain = DemDomain {
             lx: nx as f64,
             ly: ny as f64,
