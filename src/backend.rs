@@ -3,7 +3,7 @@
 use crate::case::{BackendChoice, Precision};
 use crate::coupling::{ParticleRow, ParticleSystem};
 use crate::fluid::cpu::CpuSolver;
-use crate::fluid::imb::coverage_fraction;
+use crate::fluid::imb::{coverage_fraction, row_coverage_fraction};
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
 use crate::fluid::FluidModel;
 use crate::real::Real;
@@ -72,6 +72,9 @@ pub trait Solver {
     fn time_split(&self) -> TimeSplit {
         TimeSplit::default()
     }
+    /// Fluid flux through row y, Σ_x (1 − ε)·u·n (ε: the discs' solid fraction; solid cells
+    /// carry no flow).
+    fn section_flux(&mut self, y: usize, normal: [f64; 2]) -> anyhow::Result<f64>;
 }
 
 /// Accumulated time of the parts of a coupled step.
@@ -235,6 +238,12 @@ impl<T: Real + IntoState> Solver for CpuBackend<T> {
             let g = &self.solver.geometry;
             coverage_fraction(&self.solver.coverage, g.nx, g.ny)
         })
+    }
+    fn section_flux(&mut self, y: usize, normal: [f64; 2]) -> anyhow::Result<f64> {
+        let g = &self.solver.geometry;
+        let u = macroscopic::row_velocity(self.solver.state(), g, &self.model, y);
+        let eps = row_coverage_fraction(&self.solver.coverage, y, g.nx);
+        Ok(macroscopic::row_flux(&u, &eps, normal))
     }
 }
 

@@ -110,6 +110,91 @@ fn print_derived(scene: &Scene) {
     }
 }
 
+/// A case with `[flux]` windows: the no-rock reference first (when the case has rocks, into
+/// OUT/reference), then the case itself with its passing factor.
+fn run_passing(
+    c: &Case,
+    case: &std::path::Path,
+    out: &std::path::Path,
+    progress: bool,
+) -> anyhow::Result<simulation::Summary> {
+    use rockflow::passing;
+    let reference = if passing::has_rocks(c) {
+        let rc = passing::reference_case(c).regenerated(case)?;
+        let dir = out.join("reference");
+        eprintln!(
+            "reference run (rocks removed, {} moving discs) → {}",
+            rc.particles.iter().filter(|p| !p.fixed).count(),
+            dir.display()
+        );
+        let (s, stats) = passing::run_flux(
+            &rc,
+            case,
+            c.run.backend,
+            None,
+            &RunOptions {
+                out_dir: dir,
+                progress,
+            },
+        )
+        .with_context(|| format!("reference run of {}", case.display()))?;
+        if s.status != Status::Completed {
+            anyhow::bail!("the reference run did not complete: {}", s.message);
+        }
+        Some(stats)
+    } else {
+        None
+    };
+    eprintln!("running {} → {}", case.display(), out.display());
+    let (summary, _) = passing::run_flux(
+        c,
+        case,
+        c.run.backend,
+        reference.as_ref(),
+        &RunOptions {
+            out_dir: out.to_path_buf(),
+            progress,
+        },
+    )
+    .with_context(|| format!("running {}", case.display()))?;
+    Ok(summary)
+}
+
+/// The end-of-run line, with the fluxes and passing factor when there are any.
+fn report(summary: &simulation::Summary) {
+    eprintln!(
+        "{}: {} steps in {:.2} s, {:.1} MLUPS, max |u| = {:.4e}, mass drift {:.2e}",
+        match summary.status {
+            Status::Completed => "completed",
+            Status::Unstable => "UNSTABLE",
+            Status::Error => "error",
+        },
+        summary.steps_done,
+        summary.wall_seconds,
+        summary.mlups,
+        summary.max_velocity,
+        summary.mass_relative_drift
+    );
+    if let Some(f) = &summary.flux {
+        eprintln!(
+            "fluxes through S (lattice units, {} windows): Q_f = {:.4e}, Q_s = {:.4e}, φ_s = {:.3}",
+            f.q_f_windows.len(),
+            f.q_f,
+            f.q_s,
+            f.phi_s_reached
+        );
+        if f.jammed {
+            eprintln!("JAMMED: no particle crossed S over the last windows");
+        }
+    }
+    if let Some(p) = &summary.passing {
+        eprintln!(
+            "passing factor PF = {:.3} (PF_s = {:.3}, PF_f = {:.3}, window std {:.3}), φ_s^p = {:.3}",
+            p.pf, p.pf_s, p.pf_f, p.pf_window_std, p.phi_s_passed
+        );
+    }
+}
+
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { case, set } => {
@@ -146,44 +231,35 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 out_dir: out.clone(),
                 progress: !quiet,
             };
-            let mut solver =
-                rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision).map_err(
-                    |e| match e.downcast_ref::<GpuError>() {
-                        Some(g @ GpuError::GridTooLarge { .. }) => CaseError::Invalid {
-                            file: case.clone(),
-                            field: "domain.nx × domain.ny".into(),
-                            value: format!("{} cells", scene.geometry.cells()),
-                            reason: g.to_string(),
-                        }
-                        .into(),
-                        _ => e,
-                    },
-                )?;
-            eprintln!(
-                "running {} on {} [{}], {}×{} cells, {} steps → {}",
-                case.display(),
-                solver.backend(),
-                solver.adapter(),
-                c.domain.nx,
-                c.domain.ny,
-                c.run.steps,
-                out.display()
-            );
-            let summary = simulation::run(&c, &scene, solver.as_mut(), &opts)
-                .with_context(|| format!("running {}", case.display()))?;
-            eprintln!(
-                "{}: {} steps in {:.2} s, {:.1} MLUPS, max |u| = {:.4e}, mass drift {:.2e}",
-                match summary.status {
-                    Status::Completed => "completed",
-                    Status::Unstable => "UNSTABLE",
-                    Status::Error => "error",
-                },
-                summary.steps_done,
-                summary.wall_seconds,
-                summary.mlups,
-                summary.max_velocity,
-                summary.mass_relative_drift
-            );
+            let summary = if c.flux.windows > 0 {
+                run_passing(&c, &case, &out, !quiet)?
+            } else {
+                let mut solver =
+                    rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)
+                        .map_err(|e| match e.downcast_ref::<GpuError>() {
+                            Some(g @ GpuError::GridTooLarge { .. }) => CaseError::Invalid {
+                                file: case.clone(),
+                                field: "domain.nx × domain.ny".into(),
+                                value: format!("{} cells", scene.geometry.cells()),
+                                reason: g.to_string(),
+                            }
+                            .into(),
+                            _ => e,
+                        })?;
+                eprintln!(
+                    "running {} on {} [{}], {}×{} cells, {} steps → {}",
+                    case.display(),
+                    solver.backend(),
+                    solver.adapter(),
+                    c.domain.nx,
+                    c.domain.ny,
+                    c.run.steps,
+                    out.display()
+                );
+                simulation::run(&c, &scene, solver.as_mut(), &opts)
+                    .with_context(|| format!("running {}", case.display()))?
+            };
+            report(&summary);
             if summary.status == Status::Unstable {
                 eprintln!("error: {}", summary.message);
                 return Ok(ExitCode::from(3));

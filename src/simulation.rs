@@ -50,6 +50,16 @@ pub struct Summary {
     pub unstable_cell: Option<[usize; 2]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unstable_step: Option<u64>,
+    /// Seconds of the coupled step's parts (fluid incl. covered cells / coverage rebuild /
+    /// forces and DEM); absent without particles.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_split: Option<[f64; 3]>,
+    /// Fluxes through the section S, when `[flux]` is enabled.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flux: Option<crate::passing::FluxStats>,
+    /// The passing factor against the no-rock reference (paper Eqs 14–15).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub passing: Option<crate::passing::PassingResult>,
 }
 
 /// `particles.csv`, appended to a `.partial` file during the run and renamed into place at the
@@ -201,9 +211,15 @@ pub fn run(
         bingham: d.model.is_bingham(),
         discs: Vec::new(),
     };
-    let total = case.run.steps;
     let r = &case.run;
     let has_particles = !scene.particles.is_empty();
+    let mut meter = flux_meter(case, scene, solver);
+    let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
+    let sample_every = if meter.is_some() {
+        case.flux.sample_every
+    } else {
+        0
+    };
     let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
     csv.write(0, &solver.particle_rows(), &d.units)?;
     let mut writer = writer;
@@ -226,7 +242,12 @@ pub fn run(
     while done < total {
         let mut n = (total - done).min(r.check_every);
         let particles_every = if has_particles { r.particles_every } else { 0 };
-        for every in [r.fields_every, r.frames_every, particles_every] {
+        for every in [
+            r.fields_every,
+            r.frames_every,
+            particles_every,
+            sample_every,
+        ] {
             if every > 0 {
                 n = n.min(every - done % every);
             }
@@ -243,6 +264,11 @@ pub fn run(
         }
         done += n;
         solver.snapshot()?;
+        if let Some(m) = &mut meter {
+            if due(sample_every, done) {
+                m.sample(done, solver)?;
+            }
+        }
         if due(r.particles_every, done) {
             csv.write(done, &solver.particle_rows(), &d.units)?;
         }
@@ -267,6 +293,10 @@ pub fn run(
     writer.write_fields("final", &m)?;
     if !due(r.frames_every, done) || done == 0 {
         writer.write_frames(done, &m)?;
+    }
+    let flux = meter.map(|m| m.finish(moving_solid_fraction(scene)));
+    if let Some(fx) = &flux {
+        write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
     }
     let mass1 = solver.total_mass()?;
     let (status, message, cell, ustep) = match &unstable {
@@ -308,9 +338,88 @@ pub fn run(
         max_mach: m.max_speed() / (1.0f64 / 3.0).sqrt(),
         unstable_cell: cell,
         unstable_step: ustep,
+        time_split: has_particles.then(|| {
+            let t = solver.time_split();
+            [
+                t.fluid.as_secs_f64(),
+                t.coverage.as_secs_f64(),
+                t.dem.as_secs_f64(),
+            ]
+        }),
+        flux,
+        passing: None,
     };
     write_summary(opts, &summary)?;
     Ok(summary)
+}
+
+/// The section meter of a case with `[flux]` windows (None otherwise). The section defaults to
+/// a quarter of the height; downstream is along the body force (−y when there is none).
+fn flux_meter(
+    case: &Case,
+    scene: &Scene,
+    solver: &dyn Solver,
+) -> Option<crate::passing::flux::FluxMeter> {
+    let f = &case.flux;
+    if f.windows == 0 {
+        return None;
+    }
+    let u = &scene.derived.units;
+    let ny = scene.geometry.ny;
+    let section = f.section.map_or(0.25 * ny as f64, |y| u.length(y));
+    let ay = scene.derived.model.body_force[1];
+    let downstream = if ay > 0.0 { 1.0 } else { -1.0 };
+    let period = (case.boundary.y == crate::fluid::BoundaryKind::Periodic).then_some(ny as f64);
+    let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+    Some(crate::passing::flux::FluxMeter::new(
+        section,
+        ny,
+        downstream,
+        period,
+        f.warmup,
+        f.window,
+        f.windows,
+        f.jam_windows,
+        solver,
+        &fixed,
+    ))
+}
+
+/// Area of the moving discs over the free area (cells minus fixed rocks): φ_s of Eq 12.
+pub fn moving_solid_fraction(scene: &Scene) -> f64 {
+    let area = |fixed: bool| -> f64 {
+        scene
+            .particles
+            .iter()
+            .filter(|p| p.fixed == fixed)
+            .map(|p| std::f64::consts::PI * p.radius * p.radius)
+            .sum()
+    };
+    let free = scene.geometry.fluid_cells() as f64 - area(true);
+    if free > 0.0 {
+        area(false) / free
+    } else {
+        0.0
+    }
+}
+
+/// `fluxes.csv`: one row per window (lattice units: area per step, positive downstream).
+fn write_fluxes_csv(
+    out_dir: &std::path::Path,
+    flux: &crate::passing::FluxStats,
+    warmup: u64,
+) -> anyhow::Result<()> {
+    let mut text = String::from("window,first_step,last_step,q_f,q_s,q_total\n");
+    for (w, (qf, qs)) in flux.q_f_windows.iter().zip(&flux.q_s_windows).enumerate() {
+        let first = warmup + w as u64 * flux.window + 1;
+        text += &format!(
+            "{w},{first},{},{qf:e},{qs:e},{:e}\n",
+            first + flux.window - 1,
+            qf + qs
+        );
+    }
+    crate::output::atomic::write_atomic(&out_dir.join("fluxes.csv"), text.as_bytes())?;
+    Ok(())
 }
 
 /// Adds the cells the discs cover to the output solid fraction and the frames' solid mask.

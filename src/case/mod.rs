@@ -460,7 +460,14 @@ impl Case {
             file: path.to_path_buf(),
             message: e.to_string().trim_end().to_string(),
         })?;
-        validate::validate(&case, path)?;
-        Ok(case)
+        case.regenerated(path)
+    }
+
+    /// Generates the `[scene]` (when it has a kind) into domain, fluid and particles, then
+    /// validates. Call it again after changing `[scene]` keys.
+    pub fn regenerated(mut self, file: &Path) -> Result<Case, CaseError> {
+        crate::scene::expand::expand(&mut self, file)?;
+        validate::validate(&self, file)?;
+        Ok(self)
     }
 }

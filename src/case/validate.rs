@@ -402,7 +402,9 @@ fn validate_particles(
                     ),
                 ));
             }
-            if wall && (c - r < 0.0 || c + r > l) {
+            // A rock may touch its wall exactly (round-off allowed).
+            let slack = 1e-9 * l;
+            if wall && (c - r < -slack || c + r > l + slack) {
                 return Err(invalid(
                     file,
                     field(name),

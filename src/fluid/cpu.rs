@@ -227,6 +227,8 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
         let x = cell.x as usize;
         let mut f = gather_cell(src, geo, x, y);
         let s_nu = match (&p.bingham, BINGHAM) {
+            // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
+            _ if cell.fully_covered() => p.s_nu,
             (Some(k), true) => {
                 let (rho, pxx, pxy) = shear_inputs(&f, p);
                 relaxation_rate(rho, pxx, pxy, k).0

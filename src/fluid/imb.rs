@@ -105,72 +105,98 @@ pub fn rasterize(
     samples: usize,
 ) -> Coverage {
     let (nx, ny) = (geo.nx as i64, geo.ny as i64);
-    let entries: Vec<(usize, u32, f32)> = discs
-        .par_iter()
-        .enumerate()
-        .flat_map_iter(|(k, d)| {
-            let reach = d.radius + 1.0;
-            let (x0, x1) = (
-                (d.pos[0] - reach).floor() as i64,
-                (d.pos[0] + reach).ceil() as i64,
-            );
-            let (y0, y1) = (
-                (d.pos[1] - reach).floor() as i64,
-                (d.pos[1] + reach).ceil() as i64,
-            );
-            let mut out = Vec::new();
-            for yi in y0..=y1 {
-                let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
+    // Each disc's cells, bucketed by row; rows are then merged independently (no global sort).
+    let per_disc = |(k, d): (usize, &DiscState)| {
+        let reach = d.radius + 1.0;
+        let (x0, x1) = (
+            (d.pos[0] - reach).floor() as i64,
+            (d.pos[0] + reach).ceil() as i64,
+        );
+        let (y0, y1) = (
+            (d.pos[1] - reach).floor() as i64,
+            (d.pos[1] + reach).ceil() as i64,
+        );
+        let mut out: Vec<(usize, u32, u32, f32)> =
+            Vec::with_capacity(((x1 - x0 + 1) * (y1 - y0 + 1)) as usize);
+        for yi in y0..=y1 {
+            let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
+                continue;
+            };
+            // The unwrapped index gives the nearest image directly (a periodic side is
+            // longer than 4 R).
+            let dy = yi as f64 + 0.5 - d.pos[1];
+            for xi in x0..=x1 {
+                let Some(x) = wrap_index(xi, nx, geo.boundary_x) else {
                     continue;
                 };
-                for xi in x0..=x1 {
-                    let Some(x) = wrap_index(xi, nx, geo.boundary_x) else {
-                        continue;
-                    };
-                    if geo.is_solid(x, y) {
-                        continue;
-                    }
-                    let dx = separation(x as f64 + 0.5, d.pos[0], geo.nx as f64, geo.boundary_x);
-                    let dy = separation(y as f64 + 0.5, d.pos[1], geo.ny as f64, geo.boundary_y);
-                    let eps = solid_fraction(dx, dy, d.radius, method, samples);
-                    if eps > 0.0 {
-                        out.push((x + geo.nx * y, k as u32, eps));
-                    }
+                if geo.is_solid(x, y) {
+                    continue;
+                }
+                let dx = xi as f64 + 0.5 - d.pos[0];
+                let eps = solid_fraction(dx, dy, d.radius, method, samples);
+                if eps > 0.0 {
+                    out.push((y, x as u32, k as u32, eps));
                 }
             }
-            out
-        })
-        .collect();
-    let mut entries = entries;
-    entries.par_sort_unstable_by_key(|e| (e.0, e.1));
+        }
+        out
+    };
+    // Few discs: threads would cost more than they save.
+    let entries: Vec<Vec<(usize, u32, u32, f32)>> = if discs.len() >= 256 {
+        discs.par_iter().enumerate().map(per_disc).collect()
+    } else {
+        discs.iter().enumerate().map(per_disc).collect()
+    };
+    let mut buckets: Vec<Vec<(u32, u32, f32)>> = vec![Vec::new(); geo.ny];
+    for list in &entries {
+        for &(y, x, k, eps) in list {
+            buckets[y].push((x, k, eps));
+        }
+    }
+    let merge_row = |bucket: &mut Vec<(u32, u32, f32)>| -> (Vec<CoveredCell>, usize) {
+        bucket.sort_unstable_by_key(|e| (e.0, e.1));
+        let mut row = Vec::new();
+        let mut overfull = 0;
+        let mut i = 0;
+        while i < bucket.len() {
+            let x = bucket[i].0;
+            let mut j = i;
+            while j < bucket.len() && bucket[j].0 == x {
+                j += 1;
+            }
+            let group = &mut bucket[i..j];
+            if group.len() > 2 {
+                // Keep the two discs covering most; the rest is counted, not hidden.
+                overfull += 1;
+                group.sort_by(|a, b| b.2.total_cmp(&a.2));
+            }
+            let mut c = CoveredCell {
+                x,
+                ids: [NO_PARTICLE; 2],
+                eps: [0.0; 2],
+                force: [[0.0; 3]; 2],
+            };
+            for (s, e) in group.iter().take(2).enumerate() {
+                c.ids[s] = e.1;
+                c.eps[s] = e.2;
+            }
+            row.push(c);
+            i = j;
+        }
+        (row, overfull)
+    };
+    let merged: Vec<(Vec<CoveredCell>, usize)> = if discs.len() >= 256 {
+        buckets.par_iter_mut().map(merge_row).collect()
+    } else {
+        buckets.iter_mut().map(merge_row).collect()
+    };
     let mut cov = Coverage {
-        rows: vec![Vec::new(); geo.ny],
+        rows: Vec::with_capacity(geo.ny),
         overfull_cells: 0,
     };
-    let mut i = 0;
-    while i < entries.len() {
-        let cell = entries[i].0;
-        let mut j = i;
-        while j < entries.len() && entries[j].0 == cell {
-            j += 1;
-        }
-        let mut group: Vec<(u32, f32)> = entries[i..j].iter().map(|e| (e.1, e.2)).collect();
-        if group.len() > 2 {
-            cov.overfull_cells += 1;
-            group.sort_by(|a, b| b.1.total_cmp(&a.1));
-        }
-        let mut c = CoveredCell {
-            x: (cell % geo.nx) as u32,
-            ids: [NO_PARTICLE; 2],
-            eps: [0.0; 2],
-            force: [[0.0; 3]; 2],
-        };
-        for (s, (id, eps)) in group.into_iter().take(2).enumerate() {
-            c.ids[s] = id;
-            c.eps[s] = eps;
-        }
-        cov.rows[cell / geo.nx].push(c);
-        i = j;
+    for (row, overfull) in merged {
+        cov.rows.push(row);
+        cov.overfull_cells += overfull;
     }
     cov
 }
@@ -200,7 +226,10 @@ pub fn collide_covered<T: Real>(
     let f_pre = *f;
     let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
     let mut fluid = f_pre;
-    collide_with_rate(&mut fluid, p, s_nu);
+    // Wholly inside one disc, B = 1 and the fluid collision has weight 0: skip it.
+    if !cell.fully_covered() {
+        collide_with_rate(&mut fluid, p, s_nu);
+    }
     let tau_minus_half = T::one() / s_nu - T::lit(0.5);
     let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
     let mut b = [T::zero(); 2];
@@ -250,6 +279,13 @@ pub fn collide_covered<T: Real>(
     *f = out;
 }
 
+impl CoveredCell {
+    /// Wholly inside a single disc (B = 1 for any τ).
+    pub fn fully_covered(&self) -> bool {
+        self.eps[0] >= 1.0 && self.ids[1] == NO_PARTICLE
+    }
+}
+
 /// Sums the slot forces of every covered cell into per-disc (fx, fy, torque).
 pub fn total_forces(cov: &Coverage, n: usize) -> Vec<[f64; 3]> {
     let mut out = vec![[0.0; 3]; n];
@@ -275,6 +311,15 @@ pub fn coverage_fraction(cov: &Coverage, nx: usize, ny: usize) -> Vec<f32> {
         for c in row {
             out[c.x as usize + nx * y] = (c.eps[0] + c.eps[1]).min(1.0);
         }
+    }
+    out
+}
+
+/// The discs' total solid fraction (capped at 1) along row y.
+pub fn row_coverage_fraction(cov: &Coverage, y: usize, nx: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; nx];
+    for c in &cov.rows[y] {
+        out[c.x as usize] = (c.eps[0] + c.eps[1]).min(1.0);
     }
     out
 }

@@ -98,6 +98,44 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
     out
 }
 
+/// Velocity (with the Guo half-force shift) of the cells of row y; zero in solid cells.
+pub fn row_velocity<T: Real>(
+    state: &[T],
+    geo: &Geometry,
+    model: &FluidModel,
+    y: usize,
+) -> Vec<[f64; 2]> {
+    let nx = geo.nx;
+    let mut row = vec![T::zero(); Q * nx];
+    gather_row(state, &mut row, y, geo);
+    let [ax, ay] = model.body_force;
+    (0..nx)
+        .map(|x| {
+            if geo.is_solid(x, y) {
+                return [0.0; 2];
+            }
+            let f: [f64; Q] =
+                std::array::from_fn(|i| row[i * nx + x].to_f64_lossless() + W[i] * model.density);
+            let rho: f64 = f.iter().sum();
+            let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
+            let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
+            [(jx + 0.5 * rho * ax) / rho, (jy + 0.5 * rho * ay) / rho]
+        })
+        .collect()
+}
+
+/// Σ_x (1 − ε_x)·u_x·n over one row: the fluid flux through it, ε the discs' solid fraction.
+pub fn row_flux(velocity: &[[f64; 2]], particle_fraction: &[f32], normal: [f64; 2]) -> f64 {
+    velocity
+        .iter()
+        .enumerate()
+        .map(|(x, u)| {
+            let eps = particle_fraction.get(x).map_or(0.0, |&e| e.min(1.0) as f64);
+            (1.0 - eps) * (u[0] * normal[0] + u[1] * normal[1])
+        })
+        .sum()
+}
+
 /// Total mass Σ f over the fluid cells: ρ0 per fluid cell plus the stored deviations (solid
 /// cells hold zeros).
 pub fn total_mass<T: Real>(state: &[T], geo: &Geometry, rho0: f64) -> f64 {

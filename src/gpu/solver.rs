@@ -517,6 +517,19 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
     fn particle_rows(&self) -> Vec<ParticleRow> {
         self.particles.as_ref().map_or(Vec::new(), |p| p.rows())
     }
+    fn section_flux(&mut self, y: usize, normal: [f64; 2]) -> anyhow::Result<f64> {
+        // The whole state comes back: cheap on the small grids of passing studies, and the
+        // sampling interval (flux.sample_every) bounds the cost.
+        let f = self.download()?;
+        let u = macroscopic::row_velocity(&f, &self.geometry, &self.model, y);
+        let nx = self.geometry.nx;
+        let eps = if self.particles.is_some() {
+            crate::fluid::imb::row_coverage_fraction(&self.coverage, y, nx)
+        } else {
+            vec![0.0; nx]
+        };
+        Ok(macroscopic::row_flux(&u, &eps, normal))
+    }
     fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
         self.particles
             .as_ref()

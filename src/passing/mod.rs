@@ -2,7 +2,14 @@
 //! cross-section, averaged over windows, and the passing factor against the same scene with
 //! the rocks removed.
 
+pub mod flux;
+
+use crate::backend::create_solver;
+use crate::case::{BackendChoice, Case, SceneKind};
+use crate::scene::Scene;
+use crate::simulation::{self, RunOptions, Summary};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// Per-window and mean fluxes through the section S of one run (lattice units: area per
 /// time step, positive downstream, i.e. along the body force).
@@ -85,23 +92,54 @@ fn std_dev(v: &[f64]) -> f64 {
     (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
 }
 
-/// The same case with the rocks removed: the passing-factor reference (Q_s0, Q_f0).
-pub fn reference_case(case: &crate::case::Case) -> crate::case::Case {
+/// The same case with the rocks removed: the passing-factor reference (Q_s0, Q_f0). A
+/// generated scene is regenerated without rocks (same packing rule and seed, over the whole
+/// free area); a case that lists its own rocks loses its fixed particles.
+pub fn reference_case(case: &Case) -> Case {
     let mut r = case.clone();
-    r.scene.rocks = false;
+    if r.scene.kind == SceneKind::None {
+        r.particles.retain(|p| !p.fixed);
+    } else {
+        r.scene.rocks = false;
+    }
     r
 }
 
-/// Runs a case with `[flux]` statistics and returns them; writes the usual outputs
-/// (summary.json with a `passing` object when `reference` is given, fluxes.csv, frames) to
-/// `opts.out_dir`.
+/// Whether a case has rocks to remove (so its passing factor needs a reference run).
+pub fn has_rocks(case: &Case) -> bool {
+    if case.scene.kind == SceneKind::None {
+        case.particles.iter().any(|p| p.fixed)
+    } else {
+        case.scene.rocks
+    }
+}
+
+/// Runs a case with `[flux]` statistics and returns them; writes the usual outputs to
+/// `opts.out_dir`, and with a `reference` the passing factor into summary.json's `passing`.
 pub fn run_flux(
-    case: &crate::case::Case,
-    case_file: &std::path::Path,
-    backend: crate::case::BackendChoice,
+    case: &Case,
+    case_file: &Path,
+    backend: BackendChoice,
     reference: Option<&FluxStats>,
-    opts: &crate::simulation::RunOptions,
-) -> anyhow::Result<(crate::simulation::Summary, FluxStats)> {
-    let _ = (case, case_file, backend, reference, opts);
-    anyhow::bail!("flux runs are not implemented yet")
+    opts: &RunOptions,
+) -> anyhow::Result<(Summary, FluxStats)> {
+    if case.flux.windows == 0 {
+        anyhow::bail!(
+            "{}: `flux.windows` = 0: a passing study needs flux windows (set flux.windows and flux.window)",
+            case_file.display()
+        );
+    }
+    let case = case.clone().regenerated(case_file)?;
+    let scene = Scene::build(&case, case_file)?;
+    let mut solver = create_solver(&scene, backend, case.run.precision)?;
+    let mut summary = simulation::run(&case, &scene, solver.as_mut(), opts)?;
+    let stats = summary
+        .flux
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("the run produced no flux statistics"))?;
+    if let Some(r) = reference {
+        summary.passing = Some(passing_factor(&stats, r));
+        simulation::write_summary(opts, &summary)?;
+    }
+    Ok((summary, stats))
 }

@@ -1,5 +1,7 @@
 //! Scenes: a validated case turned into lattice-unit geometry, fluid model and initial flow.
 
+pub mod expand;
+pub mod generate;
 pub mod obstacles;
 
 use crate::case::{

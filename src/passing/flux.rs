@@ -1,0 +1,179 @@
+//! Flux through a cross-section S (paper §4.1): the fluid flux Q_f = Σ_S (1 − ε)·u_n sampled
+//! every `sample_every` steps, and the solid flux Q_s = the signed area of discs whose
+//! centres cross S, per step. Crossings are counted from each disc's unwrapped displacement
+//! between samples, so a periodic wrap never counts twice and the net count is exact whatever
+//! the path (it depends only on the end points), provided a disc moves less than half the
+//! period between two samples.
+
+use super::FluxStats;
+use crate::backend::Solver;
+
+/// Accumulates the per-window fluxes of one run.
+pub struct FluxMeter {
+    /// Row of the section and its line y = row + ½ (cell centres).
+    row: usize,
+    line: f64,
+    /// Downstream unit normal of the section (along y).
+    normal: [f64; 2],
+    period: Option<f64>,
+    warmup: u64,
+    window: u64,
+    windows: u64,
+    jam_windows: u64,
+    /// Last sampled y of each disc (None for fixed discs).
+    last_y: Vec<Option<f64>>,
+    areas: Vec<f64>,
+    fluid_sum: Vec<f64>,
+    fluid_samples: Vec<u64>,
+    solid_area: Vec<f64>,
+}
+
+impl FluxMeter {
+    /// `section_y` in lattice units; `downstream` = +1 or −1 along y; `period` = the domain
+    /// height when y is periodic.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        section_y: f64,
+        ny: usize,
+        downstream: f64,
+        period: Option<f64>,
+        warmup: u64,
+        window: u64,
+        windows: u64,
+        jam_windows: u64,
+        solver: &dyn Solver,
+        fixed: &[bool],
+    ) -> Self {
+        let row = (section_y.floor().max(0.0) as usize).min(ny - 1);
+        let rows = solver.particle_rows();
+        let radii = solver.particle_radii();
+        Self {
+            row,
+            line: row as f64 + 0.5,
+            normal: [0.0, downstream.signum()],
+            period,
+            warmup,
+            window,
+            windows,
+            jam_windows,
+            // Fixed discs never cross.
+            last_y: rows
+                .iter()
+                .zip(fixed)
+                .map(|(r, &f)| (!f).then_some(r.pos[1]))
+                .collect(),
+            areas: radii.iter().map(|r| std::f64::consts::PI * r * r).collect(),
+            fluid_sum: vec![0.0; windows as usize],
+            fluid_samples: vec![0; windows as usize],
+            solid_area: vec![0.0; windows as usize],
+        }
+    }
+
+    /// Steps the run must last.
+    pub fn total_steps(&self) -> u64 {
+        self.warmup + self.window * self.windows
+    }
+
+    /// The window a step belongs to (None during the warm-up).
+    fn window_of(&self, step: u64) -> Option<usize> {
+        if step <= self.warmup {
+            return None;
+        }
+        let w = ((step - self.warmup - 1) / self.window) as usize;
+        (w < self.windows as usize).then_some(w)
+    }
+
+    /// Samples the state reached at `step`.
+    pub fn sample(&mut self, step: u64, solver: &mut dyn Solver) -> anyhow::Result<()> {
+        let rows = solver.particle_rows();
+        let window = self.window_of(step);
+        for (k, r) in rows.iter().enumerate() {
+            let Some(prev) = self.last_y[k] else { continue };
+            let now = r.pos[1];
+            let mut dy = now - prev;
+            if let Some(p) = self.period {
+                dy -= p * (dy / p).round();
+            }
+            // Downstream crossings of the line along the unwrapped path prev → prev + dy.
+            let crossings = -crossings(prev, prev + dy, self.line, self.period) * self.normal[1];
+            if let Some(w) = window {
+                self.solid_area[w] += crossings * self.areas[k];
+            }
+            self.last_y[k] = Some(now);
+        }
+        if let Some(w) = window {
+            self.fluid_sum[w] += solver.section_flux(self.row, self.normal)?;
+            self.fluid_samples[w] += 1;
+        }
+        Ok(())
+    }
+
+    /// The statistics of the windows completed so far.
+    pub fn finish(&self, phi_s_reached: f64) -> FluxStats {
+        let done: Vec<usize> = (0..self.windows as usize)
+            .filter(|&w| self.fluid_samples[w] > 0)
+            .collect();
+        let q_f_windows: Vec<f64> = done
+            .iter()
+            .map(|&w| self.fluid_sum[w] / self.fluid_samples[w] as f64)
+            .collect();
+        let q_s_windows: Vec<f64> = done
+            .iter()
+            .map(|&w| self.solid_area[w] / self.window as f64)
+            .collect();
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let k = self.jam_windows as usize;
+        let jammed = k > 0
+            && q_s_windows.len() >= k
+            && q_s_windows[q_s_windows.len() - k..]
+                .iter()
+                .all(|&q| q.abs() < 1e-12);
+        FluxStats {
+            q_f: mean(&q_f_windows),
+            q_s: mean(&q_s_windows),
+            q_f_windows,
+            q_s_windows,
+            jammed,
+            phi_s_reached,
+            window: self.window,
+        }
+    }
+}
+
+/// Signed number of times the straight path a → b crosses the line y = c (and, with a
+/// period, its images c + kP): +1 per crossing in −y (downward), −1 per crossing upward.
+pub fn crossings(a: f64, b: f64, c: f64, period: Option<f64>) -> f64 {
+    match period {
+        Some(p) => ((a - c) / p).floor() - ((b - c) / p).floor(),
+        None => {
+            let above = |y: f64| if y >= c { 1.0 } else { 0.0 };
+            above(a) - above(b)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::crossings;
+
+    #[test]
+    fn crossings_are_signed_and_wrap_once() {
+        // Down through the line, up through it, and not at all.
+        assert_eq!(crossings(30.0, 20.0, 25.5, Some(100.0)), 1.0);
+        assert_eq!(crossings(20.0, 30.0, 25.5, Some(100.0)), -1.0);
+        assert_eq!(crossings(30.0, 27.0, 25.5, Some(100.0)), 0.0);
+        // Across the periodic seam y = 0 ≡ 100 (a line at 0.5): the unwrapped path 1 → −1
+        // crosses once, and the image line at 100.5 is not counted again.
+        assert_eq!(crossings(1.0, -1.0, 0.5, Some(100.0)), 1.0);
+        // A full period down crosses exactly once.
+        assert_eq!(crossings(50.0, -50.0, 25.5, Some(100.0)), 1.0);
+        assert_eq!(crossings(30.0, 20.0, 25.5, None), 1.0);
+        assert_eq!(crossings(20.0, 30.0, 25.5, None), -1.0);
+    }
+}

@@ -1,0 +1,123 @@
+//! Turns a `[scene]` section into an ordinary case: the generator (`scene::generate`) places
+//! the rocks and packs the moving discs, and this module writes them, the domain, the
+//! boundaries and the paper's mortar into the case, in lattice units. Everything the scene
+//! does not set (dem, coupling, run, flux, obstacles) is the case's own.
+
+use crate::case::{Case, CaseError, ParticleCase, SceneKind};
+use crate::fluid::BoundaryKind;
+use crate::units::UnitSystem;
+use std::path::Path;
+
+use super::generate::{self, GeneratedScene};
+
+/// Fills `case` from its `[scene]` section (nothing to do when `scene.kind = "none"`).
+/// Idempotent: calling it again after changing `[scene]` keys regenerates the scene.
+pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
+    let sc = case.scene.clone();
+    if sc.kind == SceneKind::None {
+        return Ok(());
+    }
+    let invalid = |field: &str, value: String, reason: String| CaseError::Invalid {
+        file: file.to_path_buf(),
+        field: field.into(),
+        value,
+        reason,
+    };
+    if case.domain.units != UnitSystem::Lattice {
+        return Err(invalid(
+            "domain.units",
+            "\"si\"".into(),
+            "generated scenes ([scene] kind) are defined in lattice units: use units = \"lattice\""
+                .into(),
+        ));
+    }
+    if !(sc.yield_stress > 0.0 && sc.yield_stress.is_finite()) {
+        return Err(invalid(
+            "scene.yield_stress",
+            sc.yield_stress.to_string(),
+            "must be > 0: the pressure gradient is set by Gn = G·d/τ0".into(),
+        ));
+    }
+    if !(sc.gn >= 0.0 && sc.gn.is_finite()) {
+        return Err(invalid(
+            "scene.gn",
+            sc.gn.to_string(),
+            "must be finite and ≥ 0".into(),
+        ));
+    }
+    for (name, v) in [
+        ("scene.plastic_viscosity", sc.plastic_viscosity),
+        ("scene.regularization", sc.regularization),
+        ("scene.particle_density", sc.particle_density),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(invalid(
+                name,
+                v.to_string(),
+                "must be finite and > 0".into(),
+            ));
+        }
+    }
+    let scene_error = |e: generate::GenerateError| {
+        let kind = match sc.kind {
+            SceneKind::SingleChannel => "single_channel",
+            SceneKind::Porous => "porous",
+            SceneKind::None => "none",
+        };
+        invalid("scene", format!("kind = \"{kind}\""), e.to_string())
+    };
+    let g: GeneratedScene = match sc.kind {
+        SceneKind::SingleChannel => generate::single_channel(&generate::SingleChannelParams {
+            ar: sc.ar,
+            phi_s: sc.phi_s,
+            particle_diameter: sc.particle_diameter,
+            width: sc.width,
+            height: sc.height,
+            seed: sc.seed,
+            rocks: sc.rocks,
+        })
+        .map_err(scene_error)?,
+        SceneKind::Porous => generate::porous(&generate::PorousParams {
+            narrow_channels: sc.narrow_channels,
+            phi_s: sc.phi_s,
+            particle_diameter: sc.particle_diameter,
+            width: sc.width,
+            height: sc.height,
+            seed: sc.seed,
+            rocks: sc.rocks,
+        })
+        .map_err(scene_error)?,
+        SceneKind::None => unreachable!(),
+    };
+    case.domain.nx = g.width;
+    case.domain.ny = g.height;
+    case.domain.dx = 1.0;
+    case.domain.dt = 1.0;
+    case.boundary.x = BoundaryKind::Wall;
+    case.boundary.y = BoundaryKind::Periodic;
+    let rho = 1.0;
+    case.fluid.density = rho;
+    case.fluid.viscosity = sc.plastic_viscosity / rho;
+    case.fluid.yield_stress = sc.yield_stress;
+    case.fluid.regularization = Some(sc.regularization);
+    // Gn = G·d/τ0 (Eq 11); the gradient G drives the flow down (−y) as a body force G/ρ.
+    let gradient = sc.gn * sc.yield_stress / sc.particle_diameter;
+    case.fluid.body_force = [0.0, -gradient / rho];
+    let disc = |d: &generate::Disc, fixed: bool| ParticleCase {
+        x: d.x,
+        y: d.y,
+        radius: d.radius,
+        density: if fixed { rho } else { sc.particle_density },
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+        fixed,
+    };
+    case.particles = g
+        .rocks
+        .iter()
+        .map(|d| disc(d, true))
+        .chain(g.particles.iter().map(|d| disc(d, false)))
+        .collect();
+    Ok(())
+}

@@ -1,0 +1,209 @@
+//! Finds the throats (channels) of any rockfill: the narrow passages between neighbouring
+//! solids, where the moving discs may jam (the paper's Ar = throat width / d).
+//!
+//! The solids are the rocks and the side walls at x = 0 and x = width. A pair (rock–rock or
+//! rock–wall; never wall–wall) forms a throat when
+//! - its surface gap w (centre distance − Ra − Rb; for a wall, the distance from the centre
+//!   to the wall line − R) is in (0, max_width], and
+//! - no third rock intersects the disc whose diameter is the segment of closest approach
+//!   (the Gabriel-graph test generalised to discs), so that e.g. a rock sitting between two
+//!   others blocks the outer pair.
+//!
+//! With periodic y, rock pairs and the blocking test use the minimum image in y, so the far
+//! end `p1` of a throat across y = 0/height lies outside [0, height): it is the image nearest
+//! to `p0`, not wrapped back. Touching or overlapping pairs (w ≤ 0) are not throats.
+
+use super::{min_image, Disc};
+
+/// One side of a throat.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Side {
+    /// Index into the rock list.
+    Rock(usize),
+    /// The wall at x = 0.
+    LeftWall,
+    /// The wall at x = width.
+    RightWall,
+}
+
+/// A throat (channel) between two neighbouring solids: the segment of closest approach.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Throat {
+    pub a: Side,
+    pub b: Side,
+    /// Point of closest approach on `a`'s surface.
+    pub p0: [f64; 2],
+    /// Point of closest approach on `b`'s surface (or wall); see the module docs for
+    /// periodic y.
+    pub p1: [f64; 2],
+    /// |p1 − p0|, cells.
+    pub width: f64,
+}
+
+/// Throats among rocks and the side walls at x = 0 and x = width, found automatically.
+///
+/// Order: rock–rock pairs (i < j, lexicographic), then for each rock its left- and
+/// right-wall throats. O(n³) in the number of rocks, which is fine for rockfills of tens to
+/// hundreds of rocks.
+pub fn find_throats(
+    rocks: &[Disc],
+    width: f64,
+    height: f64,
+    periodic_y: bool,
+    max_width: f64,
+) -> Vec<Throat> {
+    let dy = |a: f64, b: f64| {
+        if periodic_y {
+            min_image(a - b, height)
+        } else {
+            a - b
+        }
+    };
+    // Whether any rock other than `skip` cuts the disc on the segment p0–p1.
+    let blocked = |p0: [f64; 2], p1: [f64; 2], skip: &[usize]| {
+        let m = [0.5 * (p0[0] + p1[0]), 0.5 * (p0[1] + p1[1])];
+        let half = 0.5 * (p1[0] - p0[0]).hypot(p1[1] - p0[1]);
+        rocks.iter().enumerate().any(|(k, c)| {
+            !skip.contains(&k)
+                && (c.x - m[0]).hypot(dy(c.y, m[1])) < half + c.radius - 1e-9 * (1.0 + half)
+        })
+    };
+    let in_range = |w: f64| w > 0.0 && w <= max_width;
+    let mut throats = Vec::new();
+    for (i, a) in rocks.iter().enumerate() {
+        for (j, b) in rocks.iter().enumerate().skip(i + 1) {
+            let (ux, uy) = (b.x - a.x, dy(b.y, a.y));
+            let dist = ux.hypot(uy);
+            let w = dist - a.radius - b.radius;
+            if !in_range(w) {
+                continue;
+            }
+            let (ux, uy) = (ux / dist, uy / dist);
+            let p0 = [a.x + a.radius * ux, a.y + a.radius * uy];
+            let p1 = [a.x + (dist - b.radius) * ux, a.y + (dist - b.radius) * uy];
+            if !blocked(p0, p1, &[i, j]) {
+                throats.push(Throat {
+                    a: Side::Rock(i),
+                    b: Side::Rock(j),
+                    p0,
+                    p1,
+                    width: w,
+                });
+            }
+        }
+    }
+    for (i, a) in rocks.iter().enumerate() {
+        let walls = [
+            (Side::LeftWall, a.x - a.radius, -1.0, 0.0),
+            (Side::RightWall, width - a.x - a.radius, 1.0, width),
+        ];
+        for (side, w, dir, wall_x) in walls {
+            if !in_range(w) {
+                continue;
+            }
+            let p0 = [a.x + dir * a.radius, a.y];
+            let p1 = [wall_x, a.y];
+            if !blocked(p0, p1, &[i]) {
+                throats.push(Throat {
+                    a: Side::Rock(i),
+                    b: side,
+                    p0,
+                    p1,
+                    width: w,
+                });
+            }
+        }
+    }
+    throats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::single_channel::{single_channel, SingleChannelParams};
+    use super::*;
+
+    fn disc(x: f64, y: f64, radius: f64) -> Disc {
+        Disc { x, y, radius }
+    }
+
+    #[test]
+    fn single_channel_has_one_throat_of_width_ar_d() {
+        for ar in [1.3, 1.7, 2.5, 5.0, 9.0] {
+            let s = single_channel(&SingleChannelParams {
+                ar,
+                phi_s: 0.25,
+                particle_diameter: 8.0,
+                width: 80,
+                height: 100,
+                seed: 1,
+                rocks: true,
+            })
+            .unwrap();
+            let t = find_throats(&s.rocks, 80.0, 100.0, true, 80.0);
+            assert_eq!(t.len(), 1, "ar {ar}: {t:?}");
+            let t = &t[0];
+            assert_eq!((t.a, t.b), (Side::Rock(0), Side::Rock(1)));
+            assert!((t.width - ar * 8.0).abs() < 1e-9);
+            let (a, b) = (s.rocks[0], s.rocks[1]);
+            assert!((t.p0[0] - (a.x + a.radius)).abs() < 1e-9 && t.p0[1] == 50.0);
+            assert!((t.p1[0] - (b.x - b.radius)).abs() < 1e-9 && t.p1[1] == 50.0);
+        }
+    }
+
+    #[test]
+    fn touching_wall_is_not_a_throat() {
+        let rocks = [disc(10.0, 50.0, 10.0), disc(70.0, 50.0, 10.0)];
+        let t = find_throats(&rocks, 80.0, 100.0, true, 100.0);
+        assert!(t.iter().all(|t| matches!(t.b, Side::Rock(_))), "{t:?}");
+    }
+
+    #[test]
+    fn middle_rock_blocks_the_outer_pair() {
+        let row = [
+            disc(20.0, 50.0, 5.0),
+            disc(50.0, 50.0, 5.0),
+            disc(80.0, 50.0, 5.0),
+        ];
+        let t = find_throats(&row, 100.0, 100.0, false, 100.0);
+        let pairs: Vec<(Side, Side, f64)> = t.iter().map(|t| (t.a, t.b, t.width)).collect();
+        assert_eq!(
+            pairs,
+            vec![
+                (Side::Rock(0), Side::Rock(1), 20.0),
+                (Side::Rock(1), Side::Rock(2), 20.0),
+                (Side::Rock(0), Side::LeftWall, 15.0),
+                (Side::Rock(2), Side::RightWall, 15.0),
+            ]
+        );
+        // Lifted well clear of the line, the middle rock no longer blocks the outer pair.
+        let mut lifted = row;
+        lifted[1].y = 90.0;
+        let t = find_throats(&lifted, 100.0, 100.0, false, 100.0);
+        assert!(t
+            .iter()
+            .any(|t| (t.a, t.b) == (Side::Rock(0), Side::Rock(2)) && t.width == 50.0));
+    }
+
+    #[test]
+    fn max_width_filters() {
+        let row = [disc(20.0, 50.0, 5.0), disc(50.0, 50.0, 5.0)];
+        let t = find_throats(&row, 70.0, 100.0, false, 16.0);
+        assert_eq!(t.len(), 2, "{t:?}");
+        assert!(t.iter().all(|t| t.width <= 16.0));
+    }
+
+    #[test]
+    fn periodic_pairs_use_the_minimum_image() {
+        let rocks = [disc(40.0, 5.0, 4.0), disc(40.0, 95.0, 4.0)];
+        let t = find_throats(&rocks, 80.0, 100.0, true, 5.0);
+        assert_eq!(t.len(), 1, "{t:?}");
+        assert!((t[0].width - 2.0).abs() < 1e-9);
+        assert_eq!(t[0].p0, [40.0, 1.0]);
+        assert!(
+            (t[0].p1[1] - -1.0).abs() < 1e-9,
+            "p1 stays on the image below y = 0"
+        );
+        // Without periodicity they are 82 cells apart.
+        assert!(find_throats(&rocks, 80.0, 100.0, false, 5.0).is_empty());
+    }
+}
