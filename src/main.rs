@@ -123,7 +123,7 @@ fn run_passing(
         let rc = passing::reference_case(c).regenerated(case)?;
         let dir = out.join("reference");
         eprintln!(
-            "reference run (rocks removed, {} moving discs) → {}",
+            "reference run ({} moving discs) → {}",
             rc.particles.iter().filter(|p| !p.fixed).count(),
             dir.display()
         );

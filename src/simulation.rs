@@ -57,6 +57,9 @@ pub struct Summary {
     /// Fluxes through the section S, when `[flux]` is enabled.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flux: Option<crate::passing::FluxStats>,
+    /// Flux through each throat between rocks (`flux.channels = true`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub channels: Option<Vec<crate::passing::channels::ChannelFlux>>,
     /// The passing factor against the no-rock reference (paper Eqs 14–15).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub passing: Option<crate::passing::PassingResult>,
@@ -215,6 +218,11 @@ pub fn run(
     let has_particles = !scene.particles.is_empty();
     let mut meter = flux_meter(case, scene, solver);
     let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
+    let mut channel_meter = if meter.is_some() && case.flux.channels {
+        channel_meter(case, scene, solver)
+    } else {
+        None
+    };
     let sample_every = if meter.is_some() {
         case.flux.sample_every
     } else {
@@ -267,6 +275,9 @@ pub fn run(
         if let Some(m) = &mut meter {
             if due(sample_every, done) {
                 m.sample(done, solver)?;
+                if let Some(c) = &mut channel_meter {
+                    c.sample(done, solver, due(case.flux.channel_every, done))?;
+                }
             }
         }
         if due(r.particles_every, done) {
@@ -297,6 +308,10 @@ pub fn run(
     let flux = meter.map(|m| m.finish(moving_solid_fraction(scene)));
     if let Some(fx) = &flux {
         write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
+    }
+    let channels = channel_meter.map(|c| c.finish());
+    if let Some(ch) = &channels {
+        write_channels_csv(&opts.out_dir, ch)?;
     }
     let mass1 = solver.total_mass()?;
     let (status, message, cell, ustep) = match &unstable {
@@ -347,6 +362,7 @@ pub fn run(
             ]
         }),
         flux,
+        channels,
         passing: None,
     };
     write_summary(opts, &summary)?;
@@ -383,6 +399,52 @@ fn flux_meter(
         solver,
         &fixed,
     ))
+}
+
+/// The throat meter of a case with rocks; throats up to `flux.channel_max_ar` moving-disc
+/// diameters wide are channels.
+fn channel_meter(
+    case: &Case,
+    scene: &Scene,
+    solver: &dyn Solver,
+) -> Option<crate::passing::channels::ChannelMeter> {
+    let moving: Vec<f64> = scene
+        .particles
+        .iter()
+        .filter(|p| !p.fixed)
+        .map(|p| 2.0 * p.radius)
+        .collect();
+    let d = if moving.is_empty() {
+        case.scene.particle_diameter
+    } else {
+        moving.iter().sum::<f64>() / moving.len() as f64
+    };
+    let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+    crate::passing::channels::ChannelMeter::new(
+        solver,
+        &fixed,
+        (scene.geometry.nx, scene.geometry.ny),
+        case.boundary.y == crate::fluid::BoundaryKind::Periodic,
+        d,
+        case.flux.channel_max_ar * d,
+        case.flux.warmup,
+    )
+}
+
+/// `channels.csv`: one row per throat.
+fn write_channels_csv(
+    out_dir: &std::path::Path,
+    channels: &[crate::passing::channels::ChannelFlux],
+) -> anyhow::Result<()> {
+    let mut text = String::from("id,between,x0,y0,x1,y1,width,ar,q_f,q_s,q_total,role\n");
+    for c in channels {
+        text += &format!(
+            "{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:e},{:e},{:e},{}\n",
+            c.id, c.between, c.x0, c.y0, c.x1, c.y1, c.width, c.ar, c.q_f, c.q_s, c.q_total, c.role
+        );
+    }
+    crate::output::atomic::write_atomic(&out_dir.join("channels.csv"), text.as_bytes())?;
+    Ok(())
 }
 
 /// Area of the moving discs over the free area (cells minus fixed rocks): φ_s of Eq 12.

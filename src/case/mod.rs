@@ -142,6 +142,13 @@ pub struct FluxCase {
     pub jam_windows: u64,
     /// Sample the fluid flux every this many steps (the particle flux counts every crossing).
     pub sample_every: u64,
+    /// Also measure the flux through every throat between neighbouring rocks
+    /// (`channels.csv`; paper §4.2).
+    pub channels: bool,
+    /// Sample the throats' fluid flux every this many steps (a whole-field read each time).
+    pub channel_every: u64,
+    /// Throats wider than this many moving-disc diameters are not channels.
+    pub channel_max_ar: f64,
 }
 
 impl Default for FluxCase {
@@ -153,6 +160,9 @@ impl Default for FluxCase {
             warmup: 0,
             jam_windows: 3,
             sample_every: 10,
+            channels: false,
+            channel_every: 100,
+            channel_max_ar: 6.0,
         }
     }
 }

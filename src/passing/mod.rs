@@ -2,6 +2,7 @@
 //! cross-section, averaged over windows, and the passing factor against the same scene with
 //! the rocks removed.
 
+pub mod channels;
 pub mod flux;
 
 use crate::backend::create_solver;
@@ -92,25 +93,29 @@ fn std_dev(v: &[f64]) -> f64 {
     (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
 }
 
-/// The same case with the rocks removed: the passing-factor reference (Q_s0, Q_f0). A
-/// generated scene is regenerated without rocks (same packing rule and seed, over the whole
-/// free area); a case that lists its own rocks loses its fixed particles.
+/// The passing-factor reference (Q_s0, Q_f0) of a case:
+/// - a single channel, or a case listing its own rocks: the same scene with the rocks
+///   removed (Eq 14); a generated scene is regenerated without rocks (same packing rule and
+///   seed, over the whole free area), a listed one loses its fixed particles;
+/// - a porous rockfill: the same generator with no narrow channel (`narrow_channels = 0`).
+///   Without rocks, a 400-cell-wide channel at the paper's Gn would flow at Mach > 1, so the
+///   porous passing factor compares against the rockfill whose throats are all wide.
 pub fn reference_case(case: &Case) -> Case {
     let mut r = case.clone();
-    if r.scene.kind == SceneKind::None {
-        r.particles.retain(|p| !p.fixed);
-    } else {
-        r.scene.rocks = false;
+    match r.scene.kind {
+        SceneKind::None => r.particles.retain(|p| !p.fixed),
+        SceneKind::SingleChannel => r.scene.rocks = false,
+        SceneKind::Porous => r.scene.narrow_channels = 0,
     }
     r
 }
 
 /// Whether a case has rocks to remove (so its passing factor needs a reference run).
 pub fn has_rocks(case: &Case) -> bool {
-    if case.scene.kind == SceneKind::None {
-        case.particles.iter().any(|p| p.fixed)
-    } else {
-        case.scene.rocks
+    match case.scene.kind {
+        SceneKind::None => case.particles.iter().any(|p| p.fixed),
+        SceneKind::SingleChannel => case.scene.rocks,
+        SceneKind::Porous => case.scene.rocks && case.scene.narrow_channels > 0,
     }
 }
 
