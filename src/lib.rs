@@ -22,4 +22,5 @@ pub mod plot;
 pub mod real;
 pub mod scene;
 pub mod simulation;
+pub mod sweep;
 pub mod units;

@@ -1,4 +1,4 @@
-//! The `rockflow` command line: run / check / info / bench / plot.
+//! The `rockflow` command line: run / check / info / bench / plot / sweep.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -74,6 +74,31 @@ enum Command {
         #[arg(long)]
         coupled: bool,
     },
+    /// Run a parameter sweep (docs/sweep-format.md), or merge the results of its shards.
+    Sweep {
+        /// The sweep file.
+        #[arg(required_unless_present = "merge", conflicts_with = "merge")]
+        spec: Option<PathBuf>,
+        /// Output directory (cases/, references/, results.csv, plots/).
+        #[arg(long, required_unless_present = "merge", conflicts_with = "merge")]
+        out: Option<PathBuf>,
+        /// Runs at once; each gets max(1, cores / N) CPU threads.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        jobs: u32,
+        /// Run only the cases with index % N == I − 1 (1-based I), e.g. --shard 2/4.
+        #[arg(long, value_name = "I/N", conflicts_with = "merge")]
+        shard: Option<rockflow::sweep::Shard>,
+        /// Overrides run.backend of every run.
+        #[arg(long, value_enum, conflicts_with = "merge")]
+        backend: Option<BackendChoice>,
+        /// Instead: merge DIR/results-shard-*.csv and DIR/cases/*/result.json into
+        /// DIR/results.csv and make the plots.
+        #[arg(long, value_name = "DIR")]
+        merge: Option<PathBuf>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 /// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run.
@@ -83,6 +108,7 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             let bad_input = e.downcast_ref::<CaseError>().is_some()
+                || e.downcast_ref::<rockflow::sweep::SweepError>().is_some()
                 || matches!(
                     e.downcast_ref::<GpuError>(),
                     Some(
@@ -120,7 +146,7 @@ fn run_passing(
 ) -> anyhow::Result<simulation::Summary> {
     use rockflow::passing;
     let reference = if passing::has_rocks(c) {
-        let rc = passing::reference_case(c).regenerated(case)?;
+        let rc = passing::reference_case(c, case)?;
         let dir = out.join("reference");
         eprintln!(
             "reference run ({} moving discs) → {}",
@@ -277,6 +303,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Sweep {
+            spec,
+            out,
+            jobs,
+            shard,
+            backend,
+            merge,
+            quiet,
+        } => sweep(spec, out, jobs as usize, shard, backend, merge, quiet),
         Command::Info => {
             let adapters = rockflow::gpu::context::adapters();
             if adapters.is_empty() {
@@ -336,4 +371,83 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `rockflow sweep`: exit 1 when any run (or, with --merge, any listed case) failed.
+fn sweep(
+    spec: Option<PathBuf>,
+    out: Option<PathBuf>,
+    jobs: usize,
+    shard: Option<rockflow::sweep::Shard>,
+    backend: Option<BackendChoice>,
+    merge: Option<PathBuf>,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    use rockflow::sweep;
+    let print_plots = |p: &sweep::PlotReport| {
+        for n in &p.notes {
+            eprintln!("note: {n}");
+        }
+        for f in &p.written {
+            println!("{}", f.display());
+        }
+    };
+    if let Some(dir) = merge {
+        let m = sweep::merge(&dir)?;
+        let failed: Vec<_> = m.failed().collect();
+        eprintln!(
+            "merged {} cases from {} shard files and the case folders into {} ({} failed)",
+            m.rows.len(),
+            m.sources.len(),
+            m.results_csv.display(),
+            failed.len()
+        );
+        for r in &failed {
+            eprintln!("  {} {}: {}", r.status, r.name, r.message);
+        }
+        if !m.missing.is_empty() {
+            eprintln!(
+                "warning: no result for case indices {:?} (shards not run or not finished)",
+                m.missing
+            );
+        }
+        print_plots(&m.plots);
+        return Ok(ExitCode::from(if failed.is_empty() { 0 } else { 1 }));
+    }
+    let (Some(spec), Some(out)) = (spec, out) else {
+        unreachable!("clap requires SWEEP.toml and --out without --merge");
+    };
+    let opts = sweep::SweepOptions {
+        jobs,
+        shard,
+        progress: !quiet,
+        plots: true,
+    };
+    let runner = sweep::SimulationRunner { backend };
+    let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;
+    eprintln!(
+        "sweep{}: {} cases ({} run, {} already done), {} references ({} run, {} already done) → {}",
+        shard.map_or(String::new(), |s| format!(" shard {s}")),
+        report.cases,
+        report.cases_run,
+        report.cases_reused,
+        report.references,
+        report.references_run,
+        report.references_reused,
+        report.results_csv.display()
+    );
+    for (id, msg) in &report.failed_references {
+        eprintln!("  reference {id} failed: {msg}");
+    }
+    for r in &report.failed {
+        eprintln!("  {} {}: {}", r.status, r.name, r.message);
+    }
+    if shard.is_some() {
+        eprintln!(
+            "plots: run `rockflow sweep --merge {}` once every shard is done",
+            out.display()
+        );
+    }
+    print_plots(&report.plots);
+    Ok(ExitCode::from(if report.any_failed() { 1 } else { 0 }))
 }

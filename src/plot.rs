@@ -24,7 +24,7 @@ pub const HEIGHT: u32 = 768;
 pub const MAX_LEGEND_ENTRIES: usize = 16;
 
 /// The font family name the bundled font is registered under.
-const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
 const FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
 /// Line colours, in particle-id order (the Tableau 10 palette), repeated past ten particles.
@@ -119,7 +119,7 @@ pub fn plot_particles(csv: &Path, out_dir: &Path) -> anyhow::Result<Vec<PathBuf>
 }
 
 /// Registers the bundled font with plotters once per process.
-fn ensure_font() -> anyhow::Result<()> {
+pub(crate) fn ensure_font() -> anyhow::Result<()> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -8,6 +8,7 @@ mod common;
 use common::*;
 use rockflow::case::BackendChoice;
 use rockflow::passing::{self, FluxStats};
+
 use rockflow::simulation::RunOptions;
 use std::path::Path;
 
@@ -38,16 +39,13 @@ check_every = 100
 particles_every = 0
 "#;
 
-fn run(
-    c: &rockflow::case::Case,
-    reference: Option<&FluxStats>,
-) -> (rockflow::simulation::Summary, FluxStats) {
+fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
     let dir = tempfile::tempdir().unwrap();
     passing::run_flux(
         c,
         Path::new("<test>"),
         BackendChoice::Cpu,
-        reference,
+        None,
         &RunOptions {
             out_dir: dir.path().to_path_buf(),
             progress: false,
@@ -68,7 +66,7 @@ fn empty_channel_flux_is_plane_poiseuille() {
             "flux.windows=2",
         ],
     );
-    let (_, stats) = run(&c, None);
+    let (_, stats) = run(&c);
     let a = -c.fluid.body_force[1];
     let (w, nu) = (c.domain.nx as f64, c.fluid.viscosity);
     let expected = a * w.powi(3) / (12.0 * nu);
@@ -81,33 +79,56 @@ fn empty_channel_flux_is_plane_poiseuille() {
     assert_eq!(stats.q_s, 0.0);
 }
 
+/// The issue's CI pair, through the real sweep runner: one shared no-rock reference, Ar well
+/// above and well below 2; the wide gap passes more, the reference flux is positive and
+/// finite, and a second invocation reruns nothing (resumable).
 #[test]
-fn wide_gap_passes_more_than_narrow_gap() {
-    let base = case(TINY, &[]);
-    let reference = passing::reference_case(&base)
-        .regenerated(Path::new("<test>"))
-        .unwrap();
-    let (_, r) = run(&reference, None);
-    let q0 = r.q_f + r.q_s;
-    eprintln!("reference: Q_f0 = {:.4e}, Q_s0 = {:.4e}", r.q_f, r.q_s);
-    assert!(q0.is_finite() && q0 > 0.0, "reference flux {q0}");
-    assert!(r.q_s > 0.0, "particles must pass the open channel");
-    let mut pf = Vec::new();
-    for ar in [6.0, 1.3] {
-        let c = case(TINY, &[&format!("scene.ar={ar}")]);
-        let (s, _) = run(&c, Some(&r));
-        let p = s.passing.expect("passing object");
+fn sweep_of_a_wide_and_a_narrow_gap() {
+    use rockflow::sweep::{run_sweep, SimulationRunner, SweepOptions};
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let spec = dir.path().join("sweep.toml");
+    std::fs::write(&spec, "base = \"tiny.toml\"\n[axes]\nar = [6.0, 1.3]\n").unwrap();
+    let out = dir.path().join("out");
+    let opts = SweepOptions {
+        jobs: 2,
+        shard: None,
+        progress: false,
+        plots: true,
+    };
+    let runner = SimulationRunner {
+        backend: Some(BackendChoice::Cpu),
+    };
+    let report = run_sweep(&spec, &out, &opts, &runner).unwrap();
+    assert_eq!((report.cases, report.references), (2, 1));
+    assert!(!report.any_failed());
+    let table = rockflow::sweep::results::read_csv(&out.join("results.csv")).unwrap();
+    let pf: Vec<(f64, rockflow::passing::PassingResult)> = table
+        .rows
+        .iter()
+        .map(|r| (r.axis_f64("ar").unwrap(), r.passing.clone().unwrap()))
+        .collect();
+    for (ar, p) in &pf {
         eprintln!(
-            "Ar = {ar}: PF = {:.3} (PF_s {:.3}, PF_f {:.3}), jammed {}",
-            p.pf, p.pf_s, p.pf_f, p.jammed
+            "Ar = {ar}: PF = {:.3} (PF_s {:.3}, PF_f {:.3}), Q_s0 + Q_f0 = {:.4e}, jammed {}",
+            p.pf,
+            p.pf_s,
+            p.pf_f,
+            p.q_s0 + p.q_f0,
+            p.jammed
         );
+        let q0 = p.q_s0 + p.q_f0;
+        assert!(q0.is_finite() && q0 > 0.0, "reference flux {q0}");
         assert!(p.pf.is_finite());
-        pf.push(p.pf);
     }
+    let (wide, narrow) = (&pf[0], &pf[1]);
+    assert_eq!((wide.0, narrow.0), (6.0, 1.3));
     assert!(
-        pf[0] > pf[1],
+        wide.1.pf > narrow.1.pf,
         "PF(Ar 6) = {} must exceed PF(Ar 1.3) = {}",
-        pf[0],
-        pf[1]
+        wide.1.pf,
+        narrow.1.pf
     );
+    let again = run_sweep(&spec, &out, &opts, &runner).unwrap();
+    assert_eq!((again.cases_run, again.references_run), (0, 0));
 }

@@ -100,14 +100,21 @@ fn std_dev(v: &[f64]) -> f64 {
 /// - a porous rockfill: the same generator with no narrow channel (`narrow_channels = 0`).
 ///   Without rocks, a 400-cell-wide channel at the paper's Gn would flow at Mach > 1, so the
 ///   porous passing factor compares against the rockfill whose throats are all wide.
-pub fn reference_case(case: &Case) -> Case {
+///
+/// The result is regenerated and validated; parameters the reference does not use (the
+/// single channel's `ar`) are set to their defaults, so cases that differ only in them share
+/// one reference (and one identical case text).
+pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
     let mut r = case.clone();
     match r.scene.kind {
         SceneKind::None => r.particles.retain(|p| !p.fixed),
-        SceneKind::SingleChannel => r.scene.rocks = false,
+        SceneKind::SingleChannel => {
+            r.scene.rocks = false;
+            r.scene.ar = crate::case::SceneCase::default().ar;
+        }
         SceneKind::Porous => r.scene.narrow_channels = 0,
     }
-    r
+    r.regenerated(file)
 }
 
 /// Whether a case has rocks to remove (so its passing factor needs a reference run).

@@ -1,0 +1,326 @@
+//! The paper's Figs 10–13 from a sweep's results.csv: PF vs Ar by Gn, PF vs Ar by φ_s, the
+//! components PF, PF_s and PF_f vs Ar, and φ_s^p vs Ar. Points are joined by lines; error bars
+//! are the window-to-window standard deviations of results.csv (`pf_window_std`, …). φ_s^p has
+//! no window std in results.csv, so its plot has no bars.
+//!
+//! Drawing follows `crate::plot`: plotters into an RGB buffer, PNG-encoded with `image`,
+//! written atomically, text in the bundled DejaVu Sans (no system fonts). Rows that failed are
+//! left out; rows that share (series, Ar) — a further swept axis such as the seed — are
+//! averaged (value and error bar).
+
+use super::results::{ResultRow, ResultsTable};
+use crate::passing::PassingResult;
+use anyhow::Context;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+pub use crate::plot::{HEIGHT, WIDTH};
+
+use crate::plot::FONT_FAMILY;
+
+/// The plot files, in the order they are made.
+pub const PLOT_FILES: [&str; 4] = [
+    "pf_vs_ar_by_gn.png",
+    "pf_vs_ar_by_phi.png",
+    "pf_components_vs_ar.png",
+    "phi_passed_vs_ar.png",
+];
+
+/// What [`make_plots`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlotReport {
+    pub written: Vec<PathBuf>,
+    /// Why a plot was skipped or what it shows when an axis is missing.
+    pub notes: Vec<String>,
+}
+
+/// One point with its error bar (half-height).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Point {
+    x: f64,
+    y: f64,
+    err: f64,
+}
+
+struct Series {
+    label: String,
+    points: Vec<Point>,
+}
+
+use crate::plot::ensure_font;
+
+/// Sorted distinct values of the axis `key` among `rows`; empty when no row has it.
+fn distinct(rows: &[&ResultRow], key: &str) -> Vec<f64> {
+    let mut v: Vec<f64> = rows.iter().filter_map(|r| r.axis_f64(key)).collect();
+    v.sort_by(f64::total_cmp);
+    v.dedup();
+    v
+}
+
+/// The middle of sorted values (the lower middle of an even count).
+fn middle(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v[(v.len() - 1) / 2])
+}
+
+/// Rows at `key = value` (all rows when `value` is `None`, i.e. the axis is absent).
+fn at<'a>(rows: &[&'a ResultRow], key: &str, value: Option<f64>) -> Vec<&'a ResultRow> {
+    rows.iter()
+        .copied()
+        .filter(|r| value.is_none() || r.axis_f64(key) == value)
+        .collect()
+}
+
+/// Points (Ar, y ± err) of `rows`, averaged per Ar, sorted by Ar.
+fn points(rows: &[&ResultRow], y: fn(&PassingResult) -> (f64, f64)) -> Vec<Point> {
+    let mut acc: Vec<(f64, f64, f64, usize)> = Vec::new();
+    for r in rows {
+        let (Some(x), Some(p)) = (r.axis_f64("ar"), r.passing.as_ref()) else {
+            continue;
+        };
+        let (v, e) = y(p);
+        if !v.is_finite() {
+            continue;
+        }
+        let e = if e.is_finite() { e } else { 0.0 };
+        match acc.iter_mut().find(|a| a.0 == x) {
+            Some(a) => {
+                a.1 += v;
+                a.2 += e;
+                a.3 += 1;
+            }
+            None => acc.push((x, v, e, 1)),
+        }
+    }
+    let mut pts: Vec<Point> = acc
+        .into_iter()
+        .map(|(x, v, e, n)| Point {
+            x,
+            y: v / n as f64,
+            err: e / n as f64,
+        })
+        .collect();
+    pts.sort_by(|a, b| a.x.total_cmp(&b.x));
+    pts
+}
+
+/// One series per value of `key` (or one series "all cases" when the axis is absent).
+fn series_by(
+    rows: &[&ResultRow],
+    key: &str,
+    label: &str,
+    y: fn(&PassingResult) -> (f64, f64),
+) -> Vec<Series> {
+    let values = distinct(rows, key);
+    if values.is_empty() {
+        return vec![Series {
+            label: "all cases".into(),
+            points: points(rows, y),
+        }];
+    }
+    values
+        .into_iter()
+        .map(|v| Series {
+            label: format!("{label} = {}", fmt_num(v)),
+            points: points(&at(rows, key, Some(v)), y),
+        })
+        .collect()
+}
+
+fn fmt_num(v: f64) -> String {
+    format!("{v}")
+}
+
+/// `", φs = 0.46"` or `""` when the axis is absent.
+fn fixed_note(label: &str, value: Option<f64>) -> String {
+    value.map_or(String::new(), |v| format!(", {label} = {}", fmt_num(v)))
+}
+
+/// Writes the four plots of [`PLOT_FILES`] into `out_dir` from `table`. A plot that cannot be
+/// made (no Ar axis, a single Ar value, no successful case) is skipped with a note; a missing
+/// φ_s or Gn axis gives a plot of all cases with a note.
+pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotReport> {
+    let mut report = PlotReport::default();
+    let ok: Vec<&ResultRow> = table.rows.iter().filter(|r| r.ok()).collect();
+    if ok.is_empty() {
+        report
+            .notes
+            .push("no plots: no case finished successfully".into());
+        return Ok(report);
+    }
+    let ars = distinct(&ok, "ar");
+    if ars.len() < 2 {
+        report.notes.push(format!(
+            "no plots: they are against Ar, and the results have {} (an `ar` or `scene.ar` axis with at least two values is needed)",
+            if ars.is_empty() { "no Ar column".to_string() } else { format!("the single value Ar = {}", ars[0]) }
+        ));
+        return Ok(report);
+    }
+    let phis = distinct(&ok, "phi_s");
+    let gns = distinct(&ok, "gn");
+    for (name, vals) in [("phi_s", &phis), ("gn", &gns)] {
+        if vals.is_empty() {
+            report.notes.push(format!(
+                "no `{name}` axis: the plots treat all cases as one {name} value"
+            ));
+        }
+    }
+    let (phi_max, gn_max, phi_mid, gn_mid) = (
+        phis.last().copied(),
+        gns.last().copied(),
+        middle(&phis),
+        middle(&gns),
+    );
+    let pf: fn(&PassingResult) -> (f64, f64) = |p| (p.pf, p.pf_window_std);
+    ensure_font()?;
+
+    let mut plots: Vec<(&str, String, &str, Vec<Series>)> = Vec::new();
+    // Fig 10: PF vs Ar by Gn at the largest φ_s.
+    plots.push((
+        PLOT_FILES[0],
+        format!("Passing factor PF vs Ar{}", fixed_note("φs", phi_max)),
+        "passing factor PF",
+        series_by(&at(&ok, "phi_s", phi_max), "gn", "Gn", pf),
+    ));
+    // Fig 11: PF vs Ar by φ_s at the largest Gn.
+    plots.push((
+        PLOT_FILES[1],
+        format!("Passing factor PF vs Ar{}", fixed_note("Gn", gn_max)),
+        "passing factor PF",
+        series_by(&at(&ok, "gn", gn_max), "phi_s", "φs", pf),
+    ));
+    // Fig 12: the components at the middle φ_s and Gn.
+    let mid = at(&at(&ok, "phi_s", phi_mid), "gn", gn_mid);
+    plots.push((
+        PLOT_FILES[2],
+        format!(
+            "PF, PF_s and PF_f vs Ar{}{}",
+            fixed_note("Gn", gn_mid),
+            fixed_note("φs", phi_mid)
+        ),
+        "passing factor",
+        vec![
+            Series {
+                label: "PF".into(),
+                points: points(&mid, pf),
+            },
+            Series {
+                label: "PF_s (particles)".into(),
+                points: points(&mid, |p| (p.pf_s, p.pf_s_window_std)),
+            },
+            Series {
+                label: "PF_f (fluid)".into(),
+                points: points(&mid, |p| (p.pf_f, p.pf_f_window_std)),
+            },
+        ],
+    ));
+    // Fig 13: φ_s^p vs Ar by φ_s at the middle Gn (no window std available).
+    plots.push((
+        PLOT_FILES[3],
+        format!(
+            "Passed solid fraction φs^p vs Ar{}",
+            fixed_note("Gn", gn_mid)
+        ),
+        "φs^p = Q_s/(Q_s + Q_f)",
+        series_by(&at(&ok, "gn", gn_mid), "phi_s", "φs", |p| {
+            (p.phi_s_passed, 0.0)
+        }),
+    ));
+
+    for (file, caption, y_desc, series) in plots {
+        let series: Vec<Series> = series
+            .into_iter()
+            .filter(|s| !s.points.is_empty())
+            .collect();
+        if series.is_empty() {
+            report
+                .notes
+                .push(format!("{file} skipped: no successful case in its slice"));
+            continue;
+        }
+        let png = render(&caption, "Ar = d_gap / d_particle", y_desc, &series)
+            .with_context(|| format!("drawing {file}"))?;
+        let path = out_dir.join(file);
+        crate::output::atomic::write_atomic(&path, &png)?;
+        report.written.push(path);
+    }
+    Ok(report)
+}
+
+/// Draws one chart and returns it PNG-encoded.
+fn render(caption: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> anyhow::Result<Vec<u8>> {
+    let all = || series.iter().flat_map(|s| s.points.iter());
+    let (mut x0, mut x1) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+        (a.min(p.x), b.max(p.x))
+    });
+    let pad = if x1 > x0 { 0.05 * (x1 - x0) } else { 0.5 };
+    x0 -= pad;
+    x1 += pad;
+    let y_lo = all().map(|p| p.y - p.err).fold(0.0_f64, f64::min);
+    let y_hi = all().map(|p| p.y + p.err).fold(f64::NEG_INFINITY, f64::max);
+    let y_hi = if y_hi > y_lo {
+        y_hi + 0.08 * (y_hi - y_lo)
+    } else {
+        y_lo + 1.0
+    };
+    let cap = 0.006 * (x1 - x0);
+
+    let mut buf = vec![255u8; (WIDTH * HEIGHT * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(caption, (FONT_FAMILY, 28))
+            .margin(20)
+            .x_label_area_size(60)
+            .y_label_area_size(90)
+            .build_cartesian_2d(x0..x1, y_lo..y_hi)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .axis_desc_style((FONT_FAMILY, 22))
+            .label_style((FONT_FAMILY, 16))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (k, s) in series.iter().enumerate() {
+            let [r, g, b] = crate::plot::series_color(k);
+            let colour = RGBColor(r, g, b);
+            let line: Vec<(f64, f64)> = s.points.iter().map(|p| (p.x, p.y)).collect();
+            chart
+                .draw_series(LineSeries::new(line, colour.stroke_width(2)))?
+                .label(s.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                });
+            chart.draw_series(
+                s.points
+                    .iter()
+                    .map(|p| Circle::new((p.x, p.y), 5, colour.filled())),
+            )?;
+            for p in s.points.iter().filter(|p| p.err > 0.0) {
+                let (lo, hi) = (p.y - p.err, p.y + p.err);
+                let style = colour.stroke_width(2);
+                chart.draw_series([
+                    PathElement::new(vec![(p.x, lo), (p.x, hi)], style),
+                    PathElement::new(vec![(p.x - cap, lo), (p.x + cap, lo)], style),
+                    PathElement::new(vec![(p.x - cap, hi), (p.x + cap, hi)], style),
+                ])?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT_FAMILY, 18))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()?;
+        root.present()?;
+    }
+    let image = image::RgbImage::from_raw(WIDTH, HEIGHT, buf)
+        .context("internal error: chart buffer has the wrong size")?;
+    let mut png = Vec::new();
+    image
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .context("PNG encoding failed")?;
+    Ok(png)
+}

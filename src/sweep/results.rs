@@ -1,0 +1,375 @@
+//! What a sweep leaves on disk: `result.json` of each finished run, `error.json` of a failed
+//! one, and `results.csv` (one row per case), with a reader for the CSV (for `--merge` and the
+//! plots).
+
+use crate::passing::{FluxStats, PassingResult};
+use anyhow::{bail, Context};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// File name of a finished run's result.
+pub const RESULT_FILE: &str = "result.json";
+/// File name of a failed run's record (the run is retried by the next sweep).
+pub const ERROR_FILE: &str = "error.json";
+
+/// `references/<id>/result.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ReferenceResult {
+    pub id: String,
+    /// Hash of the reference's canonical case TOML (`case.toml`).
+    pub case_hash: String,
+    pub flux: FluxStats,
+    pub seconds: f64,
+}
+
+/// `cases/<name>/result.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct CaseResult {
+    pub index: usize,
+    pub name: String,
+    /// Hash of the case's canonical TOML (`case.toml`).
+    pub case_hash: String,
+    /// Id of the reference run (folder under `references/`).
+    pub reference: String,
+    /// (axis key, value), in axis order.
+    pub axes: Vec<(String, String)>,
+    pub flux: FluxStats,
+    pub passing: PassingResult,
+    pub seconds: f64,
+}
+
+/// `error.json` of a failed run (case or reference).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FailedRun {
+    pub index: Option<usize>,
+    pub name: String,
+    pub axes: Vec<(String, String)>,
+    pub reference: String,
+    /// "error" or "unstable".
+    pub status: String,
+    pub message: String,
+    pub seconds: f64,
+}
+
+/// Reads and parses a JSON file; `None` when it is missing or does not parse.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// One row of results.csv.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResultRow {
+    pub index: usize,
+    pub name: String,
+    /// (axis key, value), in axis order.
+    pub axes: Vec<(String, String)>,
+    /// `None` for a failed case.
+    pub passing: Option<PassingResult>,
+    /// "ok", "error" or "unstable".
+    pub status: String,
+    pub seconds: f64,
+    pub reference: String,
+    pub message: String,
+}
+
+impl ResultRow {
+    pub fn ok(&self) -> bool {
+        self.status == "ok" && self.passing.is_some()
+    }
+
+    /// The value of an axis column as a number (`None` when absent or not numeric). `key` is
+    /// matched as written and, for a bare key, also as `scene.<key>` (and the reverse).
+    pub fn axis_f64(&self, key: &str) -> Option<f64> {
+        axis_value(&self.axes, key)?.parse().ok()
+    }
+}
+
+/// The value of the axis `key` (or its `scene.` twin) in `axes`.
+pub fn axis_value<'a>(axes: &'a [(String, String)], key: &str) -> Option<&'a str> {
+    let twin = match key.strip_prefix("scene.") {
+        Some(bare) => bare.to_string(),
+        None => format!("scene.{key}"),
+    };
+    axes.iter()
+        .find(|(k, _)| k == key || *k == twin)
+        .map(|(_, v)| v.as_str())
+}
+
+impl From<&CaseResult> for ResultRow {
+    fn from(r: &CaseResult) -> Self {
+        ResultRow {
+            index: r.index,
+            name: r.name.clone(),
+            axes: r.axes.clone(),
+            passing: Some(r.passing.clone()),
+            status: "ok".into(),
+            seconds: r.seconds,
+            reference: r.reference.clone(),
+            message: String::new(),
+        }
+    }
+}
+
+impl From<&FailedRun> for ResultRow {
+    fn from(r: &FailedRun) -> Self {
+        ResultRow {
+            index: r.index.unwrap_or(usize::MAX),
+            name: r.name.clone(),
+            axes: r.axes.clone(),
+            passing: None,
+            status: r.status.clone(),
+            seconds: r.seconds,
+            reference: r.reference.clone(),
+            message: r.message.clone(),
+        }
+    }
+}
+
+/// Result columns after the axis columns.
+const RESULT_COLUMNS: [&str; 18] = [
+    "pf",
+    "pf_s",
+    "pf_f",
+    "phi_s_passed",
+    "q_s",
+    "q_f",
+    "q_s0",
+    "q_f0",
+    "pf_window_std",
+    "pf_s_window_std",
+    "pf_f_window_std",
+    "windows",
+    "jammed",
+    "phi_s_reached",
+    "status",
+    "seconds",
+    "reference",
+    "message",
+];
+
+/// results.csv text: `index,name,<axis keys>,pf,...,status,seconds,reference,message`, rows in
+/// the given order. Numbers are written in Rust's shortest round-trip form; a failed case has
+/// empty result fields.
+pub fn to_csv(axis_keys: &[String], rows: &[ResultRow]) -> String {
+    let mut out = String::new();
+    let header: Vec<String> = ["index".to_string(), "name".to_string()]
+        .into_iter()
+        .chain(axis_keys.iter().cloned())
+        .chain(RESULT_COLUMNS.iter().map(|s| s.to_string()))
+        .collect();
+    push_record(&mut out, &header);
+    for r in rows {
+        let mut f: Vec<String> = vec![r.index.to_string(), r.name.clone()];
+        for k in axis_keys {
+            f.push(axis_value(&r.axes, k).unwrap_or("").to_string());
+        }
+        match &r.passing {
+            Some(p) => f.extend([
+                p.pf.to_string(),
+                p.pf_s.to_string(),
+                p.pf_f.to_string(),
+                p.phi_s_passed.to_string(),
+                p.q_s.to_string(),
+                p.q_f.to_string(),
+                p.q_s0.to_string(),
+                p.q_f0.to_string(),
+                p.pf_window_std.to_string(),
+                p.pf_s_window_std.to_string(),
+                p.pf_f_window_std.to_string(),
+                p.windows.to_string(),
+                p.jammed.to_string(),
+                p.phi_s_reached.to_string(),
+            ]),
+            None => f.extend(std::iter::repeat_n(String::new(), 14)),
+        }
+        f.extend([
+            r.status.clone(),
+            format!("{:.3}", r.seconds),
+            r.reference.clone(),
+            r.message.clone(),
+        ]);
+        push_record(&mut out, &f);
+    }
+    out
+}
+
+fn push_record(out: &mut String, fields: &[String]) {
+    for (i, f) in fields.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        if f.contains([',', '"', '\n', '\r']) {
+            out.push('"');
+            out.push_str(&f.replace('"', "\"\""));
+            out.push('"');
+        } else {
+            out.push_str(f);
+        }
+    }
+    out.push('\n');
+}
+
+/// Splits CSV text into records (RFC 4180: quoted fields may hold commas, doubled quotes and
+/// line breaks). Blank lines are skipped.
+pub fn parse_records(text: &str) -> anyhow::Result<Vec<Vec<String>>> {
+    let mut records = Vec::new();
+    let mut record: Vec<String> = Vec::new();
+    let mut field = String::new();
+    let mut chars = text.chars().peekable();
+    let mut quoted = false;
+    let mut line = 1;
+    while let Some(c) = chars.next() {
+        if quoted {
+            match c {
+                '"' if chars.peek() == Some(&'"') => {
+                    chars.next();
+                    field.push('"');
+                }
+                '"' => quoted = false,
+                c => {
+                    if c == '\n' {
+                        line += 1;
+                    }
+                    field.push(c)
+                }
+            }
+            continue;
+        }
+        match c {
+            '"' if field.is_empty() => quoted = true,
+            ',' => record.push(std::mem::take(&mut field)),
+            '\r' => {}
+            '\n' => {
+                line += 1;
+                record.push(std::mem::take(&mut field));
+                if !(record.len() == 1 && record[0].is_empty()) {
+                    records.push(std::mem::take(&mut record));
+                }
+                record.clear();
+            }
+            c => field.push(c),
+        }
+    }
+    if quoted {
+        bail!("line {line}: unterminated quoted field");
+    }
+    if !field.is_empty() || !record.is_empty() {
+        record.push(field);
+        records.push(record);
+    }
+    Ok(records)
+}
+
+/// Parsed results.csv: the axis keys (the columns between `name` and `pf`) and the rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResultsTable {
+    pub axis_keys: Vec<String>,
+    pub rows: Vec<ResultRow>,
+}
+
+/// Parses results.csv text as written by [`to_csv`].
+pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
+    let records = parse_records(text)?;
+    let Some((header, body)) = records.split_first() else {
+        bail!("the file is empty (expected a header index,name,...)");
+    };
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| format!("missing column `{name}`"))
+    };
+    let (ci, cn, cpf) = (col("index")?, col("name")?, col("pf")?);
+    if ci != 0 || cn != 1 || cpf < 2 {
+        bail!("expected the columns index,name,<axes>,pf,... in that order");
+    }
+    let axis_keys: Vec<String> = header[2..cpf].to_vec();
+    let cols: Vec<usize> = RESULT_COLUMNS
+        .iter()
+        .map(|c| col(c))
+        .collect::<anyhow::Result<_>>()?;
+    let mut rows = Vec::with_capacity(body.len());
+    for (k, rec) in body.iter().enumerate() {
+        let row_no = k + 2;
+        if rec.len() != header.len() {
+            bail!(
+                "record {row_no}: {} fields, but the header has {}",
+                rec.len(),
+                header.len()
+            );
+        }
+        let get = |c: usize| rec[cols[c]].as_str();
+        let num = |c: usize| -> anyhow::Result<f64> {
+            get(c).parse::<f64>().with_context(|| {
+                format!(
+                    "record {row_no}: `{}` is not a number (column `{}`)",
+                    get(c),
+                    RESULT_COLUMNS[c]
+                )
+            })
+        };
+        let passing = if get(0).is_empty() {
+            None
+        } else {
+            Some(PassingResult {
+                pf: num(0)?,
+                pf_s: num(1)?,
+                pf_f: num(2)?,
+                phi_s_passed: num(3)?,
+                q_s: num(4)?,
+                q_f: num(5)?,
+                q_s0: num(6)?,
+                q_f0: num(7)?,
+                pf_window_std: num(8)?,
+                pf_s_window_std: num(9)?,
+                pf_f_window_std: num(10)?,
+                windows: get(11)
+                    .parse()
+                    .with_context(|| format!("record {row_no}: bad `windows`"))?,
+                jammed: get(12)
+                    .parse()
+                    .with_context(|| format!("record {row_no}: bad `jammed`"))?,
+                phi_s_reached: num(13)?,
+            })
+        };
+        rows.push(ResultRow {
+            index: rec[0]
+                .parse()
+                .with_context(|| format!("record {row_no}: bad index `{}`", rec[0]))?,
+            name: rec[1].clone(),
+            axes: axis_keys
+                .iter()
+                .cloned()
+                .zip(rec[2..cpf].iter().cloned())
+                .collect(),
+            passing,
+            status: get(14).to_string(),
+            seconds: if get(15).is_empty() { 0.0 } else { num(15)? },
+            reference: get(16).to_string(),
+            message: get(17).to_string(),
+        });
+    }
+    Ok(ResultsTable { axis_keys, rows })
+}
+
+/// Reads and parses a results CSV, naming the file in errors.
+pub fn read_csv(path: &Path) -> anyhow::Result<ResultsTable> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_csv(&text).with_context(|| format!("bad results file {}", path.display()))
+}
+
+/// Writes results.csv atomically.
+pub fn write_csv(path: &Path, axis_keys: &[String], rows: &[ResultRow]) -> anyhow::Result<()> {
+    crate::output::atomic::write_atomic(path, to_csv(axis_keys, rows).as_bytes())?;
+    Ok(())
+}
+
+/// The results file of a shard (`results-shard-I-of-N.csv`) or of a whole sweep.
+pub fn csv_path(out: &Path, shard: Option<crate::sweep::Shard>) -> PathBuf {
+    match shard {
+        Some(s) => out.join(format!("results-shard-{}-of-{}.csv", s.index, s.count)),
+        None => out.join("results.csv"),
+    }
+}

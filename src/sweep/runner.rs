@@ -1,0 +1,666 @@
+//! Running a sweep: references first, then cases, each by a pool of `jobs` workers; skipping
+//! what is already done; recording failures without stopping; rewriting results.csv.
+
+use super::plots::{make_plots, PlotReport};
+use super::results::{
+    csv_path, read_json, write_csv, CaseResult, FailedRun, ReferenceResult, ResultRow,
+    ResultsTable, ERROR_FILE, RESULT_FILE,
+};
+use super::spec::{PlannedCase, PlannedReference, Shard, SweepError, SweepPlan, SweepSpec};
+use crate::case::{BackendChoice, Case};
+use crate::output::atomic::{write_atomic, write_json_atomic};
+use crate::passing::{passing_factor, FluxStats, PassingResult};
+use anyhow::Context;
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// Runs one case (or reference) and returns its flux statistics. `out_dir` exists and is
+/// empty apart from `case.toml`; the runner writes its own outputs there. A run that ended
+/// unstable should return an [`UnstableRun`] error, so the sweep records it as "unstable".
+pub trait CaseRunner: Sync {
+    fn run(
+        &self,
+        case: &Case,
+        case_file: &Path,
+        reference: Option<&FluxStats>,
+        out_dir: &Path,
+    ) -> anyhow::Result<FluxStats>;
+}
+
+/// A run that went unstable (status "unstable" in results.csv).
+#[derive(Debug, thiserror::Error)]
+#[error("unstable: {message}")]
+pub struct UnstableRun {
+    pub message: String,
+}
+
+/// The real runner: [`crate::passing::run_flux`] without a progress display.
+pub struct SimulationRunner {
+    /// `None`: each case's own `run.backend`.
+    pub backend: Option<BackendChoice>,
+}
+
+impl CaseRunner for SimulationRunner {
+    fn run(
+        &self,
+        case: &Case,
+        case_file: &Path,
+        reference: Option<&FluxStats>,
+        out_dir: &Path,
+    ) -> anyhow::Result<FluxStats> {
+        use crate::simulation::{RunOptions, Status};
+        let opts = RunOptions {
+            out_dir: out_dir.to_path_buf(),
+            progress: false,
+        };
+        let backend = self.backend.unwrap_or(case.run.backend);
+        let (summary, stats) =
+            crate::passing::run_flux(case, case_file, backend, reference, &opts)?;
+        match summary.status {
+            Status::Completed => Ok(stats),
+            Status::Unstable => Err(UnstableRun {
+                message: summary.message,
+            }
+            .into()),
+            Status::Error => anyhow::bail!("{}", summary.message),
+        }
+    }
+}
+
+/// How to run a sweep.
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    /// Runs in flight at once (≥ 1). Each gets a rayon pool of max(1, cores / jobs) threads.
+    pub jobs: usize,
+    /// Run only this shard's cases (and the references they need).
+    pub shard: Option<Shard>,
+    /// Show a progress bar (terminal) or periodic lines (otherwise) on stderr.
+    pub progress: bool,
+    /// Make the plots at the end (never for a shard: its data is partial).
+    pub plots: bool,
+}
+
+impl Default for SweepOptions {
+    fn default() -> Self {
+        Self {
+            jobs: 1,
+            shard: None,
+            progress: false,
+            plots: true,
+        }
+    }
+}
+
+/// What a sweep did.
+#[derive(Clone, Debug, Default)]
+pub struct SweepReport {
+    /// Cases of this shard (all cases without a shard).
+    pub cases: usize,
+    pub cases_run: usize,
+    /// Cases whose result.json was already there.
+    pub cases_reused: usize,
+    /// References needed by this shard's cases.
+    pub references: usize,
+    pub references_run: usize,
+    pub references_reused: usize,
+    /// Rows of the failed cases (status "error" or "unstable", with the message).
+    pub failed: Vec<ResultRow>,
+    /// (id, message) of failed references.
+    pub failed_references: Vec<(String, String)>,
+    pub results_csv: PathBuf,
+    pub plots: PlotReport,
+}
+
+impl SweepReport {
+    /// Whether any run failed (the exit code is then nonzero).
+    pub fn any_failed(&self) -> bool {
+        !self.failed.is_empty() || !self.failed_references.is_empty()
+    }
+}
+
+/// The folder of a case.
+pub fn case_dir(out: &Path, case: &PlannedCase) -> PathBuf {
+    out.join("cases").join(&case.name)
+}
+
+/// The folder of a reference.
+pub fn reference_dir(out: &Path, r: &PlannedReference) -> PathBuf {
+    out.join("references").join(&r.id)
+}
+
+/// A usable reference result in `dir`: parses and is of this reference text.
+fn done_reference(dir: &Path, r: &PlannedReference) -> Option<ReferenceResult> {
+    read_json::<ReferenceResult>(&dir.join(RESULT_FILE)).filter(|x| x.case_hash == r.hash)
+}
+
+/// A usable case result in `dir`: parses and is of this case text.
+fn done_case(dir: &Path, c: &PlannedCase) -> Option<CaseResult> {
+    read_json::<CaseResult>(&dir.join(RESULT_FILE)).filter(|x| x.case_hash == c.hash)
+}
+
+/// Loads the sweep file, runs what is not done yet and writes results.csv (and, without a
+/// shard, the plots). Bad input ([`SweepError`]) is reported before anything runs. Failed runs
+/// do not stop the sweep: they are in the report (and results.csv) instead.
+pub fn run_sweep(
+    spec_path: &Path,
+    out: &Path,
+    opts: &SweepOptions,
+    runner: &dyn CaseRunner,
+) -> anyhow::Result<SweepReport> {
+    if opts.jobs == 0 {
+        return Err(SweepError::Options("--jobs must be at least 1".into()).into());
+    }
+    let plan = SweepSpec::load(spec_path)?.plan()?;
+    run_plan(&plan, out, opts, runner)
+}
+
+/// [`run_sweep`] of an already expanded plan.
+pub fn run_plan(
+    plan: &SweepPlan,
+    out: &Path,
+    opts: &SweepOptions,
+    runner: &dyn CaseRunner,
+) -> anyhow::Result<SweepReport> {
+    let jobs = opts.jobs.max(1);
+    let selected: Vec<&PlannedCase> = plan
+        .cases
+        .iter()
+        .filter(|c| opts.shard.is_none_or(|s| s.contains(c.index)))
+        .collect();
+    let mut needed: Vec<usize> = selected.iter().map(|c| c.reference).collect();
+    needed.sort_unstable();
+    needed.dedup();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let base_file = plan.spec.base.as_path();
+
+    let mut report = SweepReport {
+        cases: selected.len(),
+        references: needed.len(),
+        results_csv: csv_path(out, opts.shard),
+        ..Default::default()
+    };
+
+    // What is done already.
+    let mut ref_flux: BTreeMap<usize, Result<FluxStats, String>> = BTreeMap::new();
+    let mut ref_todo: Vec<usize> = Vec::new();
+    for &r in &needed {
+        let pr = &plan.references[r];
+        match done_reference(&reference_dir(out, pr), pr) {
+            Some(res) => {
+                ref_flux.insert(r, Ok(res.flux));
+                report.references_reused += 1;
+            }
+            None => ref_todo.push(r),
+        }
+    }
+    let rows: Mutex<BTreeMap<usize, ResultRow>> = Mutex::new(BTreeMap::new());
+    let mut case_todo: Vec<&PlannedCase> = Vec::new();
+    for c in &selected {
+        match done_case(&case_dir(out, c), c) {
+            Some(res) => {
+                rows.lock().unwrap().insert(c.index, ResultRow::from(&res));
+                report.cases_reused += 1;
+            }
+            None => case_todo.push(c),
+        }
+    }
+
+    let progress = Progress::new(
+        (needed.len() + selected.len()) as u64,
+        (report.references_reused + report.cases_reused) as u64,
+        opts.progress,
+    );
+    let axis_keys: Vec<String> = plan.spec.axes.iter().map(|a| a.key.clone()).collect();
+    let csv_file = report.results_csv.clone();
+    let write_rows = || -> anyhow::Result<()> {
+        let rows: Vec<ResultRow> = rows.lock().unwrap().values().cloned().collect();
+        write_csv(&csv_file, &axis_keys, &rows)
+    };
+
+    // References.
+    let ref_tasks: Vec<&PlannedReference> = ref_todo.iter().map(|&r| &plan.references[r]).collect();
+    let outcomes = run_pool(jobs, &ref_tasks, &|r: &&PlannedReference| {
+        let label = format!("reference {}", r.id);
+        progress.start(&label);
+        let res = run_reference(out, r, base_file, runner);
+        progress.finish(&label, res.is_ok());
+        res
+    })?;
+    // Empty unless a killed run left a folder there.
+    let _ = std::fs::remove_dir(out.join("references").join(".partial"));
+    for (&r, outcome) in ref_todo.iter().zip(outcomes) {
+        report.references_run += 1;
+        let entry = match outcome {
+            Ok(flux) => Ok(flux),
+            Err(msg) => {
+                report
+                    .failed_references
+                    .push((plan.references[r].id.clone(), msg.clone()));
+                Err(msg)
+            }
+        };
+        ref_flux.insert(r, entry);
+    }
+
+    // Cases.
+    let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    let outcomes = run_pool(jobs, &case_todo, &|c: &&PlannedCase| {
+        let pr = &plan.references[c.reference];
+        let row = match &ref_flux[&c.reference] {
+            Ok(flux) => {
+                progress.start(&c.name);
+                let row = run_case(out, c, pr, flux, base_file, runner);
+                progress.finish(&c.name, row.ok());
+                row
+            }
+            Err(msg) => {
+                let row = record_failure(
+                    &case_dir(out, c),
+                    c,
+                    pr,
+                    "error",
+                    format!("reference {} failed: {msg}", pr.id),
+                    0.0,
+                );
+                progress.finish(&c.name, false);
+                row
+            }
+        };
+        rows.lock().unwrap().insert(c.index, row.clone());
+        if let Err(e) = write_rows() {
+            csv_error.lock().unwrap().get_or_insert(e);
+        }
+        row
+    })?;
+    progress.done();
+    report.cases_run = outcomes.len();
+    report.failed = outcomes.into_iter().filter(|r| !r.ok()).collect();
+    report.failed.sort_by_key(|r| r.index);
+    if let Some(e) = csv_error.into_inner().unwrap() {
+        return Err(e);
+    }
+    write_rows()?;
+
+    if opts.plots && opts.shard.is_none() {
+        let table = ResultsTable {
+            axis_keys,
+            rows: rows.into_inner().unwrap().into_values().collect(),
+        };
+        report.plots = make_plots(&table, &out.join("plots"))?;
+    }
+    Ok(report)
+}
+
+/// Runs `f` on every task with `jobs` worker threads pulling from a shared queue; each worker
+/// runs its tasks inside its own rayon pool of max(1, cores / jobs) threads, so a CPU solver's
+/// `par_chunks_mut` uses that pool. Results are in task order.
+fn run_pool<T: Sync, R: Send>(
+    jobs: usize,
+    tasks: &[T],
+    f: &(dyn Fn(&T) -> R + Sync),
+) -> anyhow::Result<Vec<R>> {
+    if tasks.is_empty() {
+        return Ok(Vec::new());
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / jobs).max(1);
+    let workers = jobs.min(tasks.len());
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<R>>> = Mutex::new((0..tasks.len()).map(|_| None).collect());
+    let errors: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for w in 0..workers {
+            let (next, results, errors) = (&next, &results, &errors);
+            s.spawn(move || {
+                let pool = match rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(move |i| format!("sweep-{w}-{i}"))
+                    .build()
+                {
+                    Ok(p) => p,
+                    Err(e) => {
+                        errors.lock().unwrap().push(e.to_string());
+                        return;
+                    }
+                };
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= tasks.len() {
+                        break;
+                    }
+                    let r = pool.install(|| f(&tasks[i]));
+                    results.lock().unwrap()[i] = Some(r);
+                }
+            });
+        }
+    });
+    let results = results.into_inner().unwrap();
+    if results.iter().any(Option::is_none) {
+        anyhow::bail!(
+            "cannot start the sweep workers: {}",
+            errors.into_inner().unwrap().join("; ")
+        );
+    }
+    Ok(results.into_iter().map(Option::unwrap).collect())
+}
+
+/// Runs `run` and turns an error or a panic into (status, message).
+fn guarded(run: impl FnOnce() -> anyhow::Result<FluxStats>) -> Result<FluxStats, (String, String)> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)) {
+        Ok(Ok(flux)) => Ok(flux),
+        Ok(Err(e)) => {
+            let status = if e.downcast_ref::<UnstableRun>().is_some() {
+                "unstable"
+            } else {
+                "error"
+            };
+            Err((status.into(), format!("{e:#}")))
+        }
+        Err(payload) => {
+            let msg = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(("error".into(), format!("panicked: {msg}")))
+        }
+    }
+}
+
+/// Whether every number of `flux` is finite (JSON has no NaN: a non-finite result would be
+/// written as null and never read back).
+fn flux_finite(flux: &FluxStats) -> bool {
+    [flux.q_f, flux.q_s, flux.phi_s_reached]
+        .iter()
+        .chain(&flux.q_f_windows)
+        .chain(&flux.q_s_windows)
+        .all(|v| v.is_finite())
+}
+
+fn passing_finite(p: &PassingResult) -> bool {
+    [
+        p.pf,
+        p.pf_s,
+        p.pf_f,
+        p.phi_s_passed,
+        p.pf_window_std,
+        p.pf_s_window_std,
+        p.pf_f_window_std,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+}
+
+/// Empties (or creates) a run folder and writes its `case.toml`.
+fn fresh_dir(dir: &Path, text: &str) -> anyhow::Result<()> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    write_atomic(&dir.join("case.toml"), text.as_bytes())?;
+    Ok(())
+}
+
+/// Runs a reference in a private folder `references/.partial/<id>-<pid>-<n>` and moves it to
+/// `references/<id>` when it is done, so that two shards running the same reference at once
+/// never write into one folder (the second to finish keeps the first's result). Returns its
+/// flux or the failure message.
+fn run_reference(
+    out: &Path,
+    r: &PlannedReference,
+    base_file: &Path,
+    runner: &dyn CaseRunner,
+) -> Result<FluxStats, String> {
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+    let final_dir = out.join("references").join(&r.id);
+    let partial = out.join("references").join(".partial").join(format!(
+        "{}-{}-{}",
+        r.id,
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    ));
+    let t0 = Instant::now();
+    let attempt = (|| -> anyhow::Result<Result<FluxStats, (String, String)>> {
+        fresh_dir(&partial, &r.text)?;
+        let outcome = guarded(|| runner.run(&r.case, base_file, None, &partial)).and_then(|flux| {
+            if !flux_finite(&flux) {
+                Err(("error".into(), "the reference's fluxes are not finite".into()))
+            } else if flux.q_s + flux.q_f <= 0.0 {
+                Err((
+                    "error".into(),
+                    format!(
+                        "no flow without rocks (Q_s0 + Q_f0 = {:e}): the passing factor is undefined",
+                        flux.q_s + flux.q_f
+                    ),
+                ))
+            } else {
+                Ok(flux)
+            }
+        });
+        let seconds = t0.elapsed().as_secs_f64();
+        match &outcome {
+            Ok(flux) => write_json_atomic(
+                &partial.join(RESULT_FILE),
+                &ReferenceResult {
+                    id: r.id.clone(),
+                    case_hash: r.hash.clone(),
+                    flux: flux.clone(),
+                    seconds,
+                },
+            )?,
+            Err((status, message)) => write_json_atomic(
+                &partial.join(ERROR_FILE),
+                &FailedRun {
+                    index: None,
+                    name: format!("reference {}", r.id),
+                    axes: Vec::new(),
+                    reference: r.id.clone(),
+                    status: status.clone(),
+                    message: message.clone(),
+                    seconds,
+                },
+            )?,
+        }
+        // Another process may have finished this reference meanwhile: keep its result.
+        if let Some(done) = done_reference(&final_dir, r) {
+            let _ = std::fs::remove_dir_all(&partial);
+            return Ok(Ok(done.flux));
+        }
+        if final_dir.exists() {
+            std::fs::remove_dir_all(&final_dir)
+                .with_context(|| format!("cannot clear {}", final_dir.display()))?;
+        }
+        std::fs::rename(&partial, &final_dir).with_context(|| {
+            format!(
+                "cannot move {} to {}",
+                partial.display(),
+                final_dir.display()
+            )
+        })?;
+        Ok(outcome)
+    })();
+    match attempt {
+        Ok(Ok(flux)) => Ok(flux),
+        Ok(Err((status, message))) if status == "error" => Err(message),
+        Ok(Err((status, message))) => Err(format!("{status}: {message}")),
+        Err(e) => Err(format!("{e:#}")),
+    }
+}
+
+/// Runs a case in `cases/<name>/` (cleared first) and returns its row.
+fn run_case(
+    out: &Path,
+    c: &PlannedCase,
+    r: &PlannedReference,
+    reference: &FluxStats,
+    base_file: &Path,
+    runner: &dyn CaseRunner,
+) -> ResultRow {
+    let dir = case_dir(out, c);
+    let t0 = Instant::now();
+    if let Err(e) = fresh_dir(&dir, &c.text) {
+        return record_failure(&dir, c, r, "error", format!("{e:#}"), 0.0);
+    }
+    let outcome = guarded(|| runner.run(&c.case, base_file, Some(reference), &dir));
+    let seconds = t0.elapsed().as_secs_f64();
+    let flux = match outcome {
+        Ok(flux) => flux,
+        Err((status, message)) => return record_failure(&dir, c, r, &status, message, seconds),
+    };
+    let passing = passing_factor(&flux, reference);
+    if !flux_finite(&flux) || !passing_finite(&passing) {
+        return record_failure(
+            &dir,
+            c,
+            r,
+            "error",
+            "the fluxes or passing factors are not finite".into(),
+            seconds,
+        );
+    }
+    let result = CaseResult {
+        index: c.index,
+        name: c.name.clone(),
+        case_hash: c.hash.clone(),
+        reference: r.id.clone(),
+        axes: c.values.clone(),
+        flux,
+        passing,
+        seconds,
+    };
+    if let Err(e) = write_json_atomic(&dir.join(RESULT_FILE), &result) {
+        return record_failure(&dir, c, r, "error", format!("{e:#}"), seconds);
+    }
+    ResultRow::from(&result)
+}
+
+/// Writes `error.json` into a case folder (best effort) and returns the failed row.
+fn record_failure(
+    dir: &Path,
+    c: &PlannedCase,
+    r: &PlannedReference,
+    status: &str,
+    message: String,
+    seconds: f64,
+) -> ResultRow {
+    let failed = FailedRun {
+        index: Some(c.index),
+        name: c.name.clone(),
+        axes: c.values.clone(),
+        reference: r.id.clone(),
+        status: status.into(),
+        message,
+        seconds,
+    };
+    let _ = std::fs::remove_file(dir.join(RESULT_FILE));
+    let _ = write_json_atomic(&dir.join(ERROR_FILE), &failed);
+    ResultRow::from(&failed)
+}
+
+/// The sweep's progress: one indicatif bar on a terminal, else a line at most every 30 s and
+/// at the end.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    enabled: bool,
+    total: u64,
+    done: AtomicUsize,
+    failed: AtomicUsize,
+    start_done: u64,
+    running: Mutex<Vec<String>>,
+    last_line: Mutex<Instant>,
+    started: Instant,
+}
+
+impl Progress {
+    fn new(total: u64, already: u64, enabled: bool) -> Self {
+        let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40.cyan/blue} {pos}/{len} runs  ETA {eta}  {wide_msg}",
+                )
+                .expect("valid template"),
+            );
+            b.set_position(already);
+            b
+        });
+        if enabled && bar.is_none() {
+            eprintln!("sweep: {already}/{total} runs already done");
+        }
+        Progress {
+            bar,
+            enabled,
+            total,
+            done: AtomicUsize::new(already as usize),
+            failed: AtomicUsize::new(0),
+            start_done: already,
+            running: Mutex::new(Vec::new()),
+            last_line: Mutex::new(Instant::now()),
+            started: Instant::now(),
+        }
+    }
+
+    fn message(&self) -> String {
+        self.running.lock().unwrap().join(", ")
+    }
+
+    fn start(&self, name: &str) {
+        self.running.lock().unwrap().push(name.to_string());
+        if let Some(b) = &self.bar {
+            b.set_message(self.message());
+        }
+    }
+
+    fn finish(&self, name: &str, ok: bool) {
+        {
+            let mut running = self.running.lock().unwrap();
+            if let Some(k) = running.iter().position(|n| n == name) {
+                running.remove(k);
+            }
+        }
+        let done = self.done.fetch_add(1, Ordering::SeqCst) as u64 + 1;
+        if !ok {
+            self.failed.fetch_add(1, Ordering::SeqCst);
+            if let Some(b) = &self.bar {
+                b.println(format!("failed: {name}"));
+            } else if self.enabled {
+                eprintln!("sweep: failed: {name}");
+            }
+        }
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            b.set_message(self.message());
+        } else if self.enabled {
+            let mut last = self.last_line.lock().unwrap();
+            if last.elapsed() >= Duration::from_secs(30) || done == self.total {
+                *last = Instant::now();
+                let fresh = done.saturating_sub(self.start_done).max(1);
+                let eta = self.started.elapsed().as_secs_f64() / fresh as f64
+                    * (self.total - done) as f64;
+                let running = self.message();
+                eprintln!(
+                    "sweep: {done}/{} runs done ({} failed), ETA {:.0} s{}{}",
+                    self.total,
+                    self.failed.load(Ordering::SeqCst),
+                    eta,
+                    if running.is_empty() {
+                        ""
+                    } else {
+                        ", running: "
+                    },
+                    running
+                );
+            }
+        }
+    }
+
+    fn done(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_with_message(format!("{} failed", self.failed.load(Ordering::SeqCst)));
+        }
+    }
+}

@@ -1,0 +1,495 @@
+//! The sweep file and its expansion into a plan: the cases (Cartesian product of the axes, in
+//! file order, last axis fastest) and the reference runs they share.
+
+use crate::case::{Case, CaseError};
+use crate::passing::reference_case;
+use serde::Deserialize;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// A sweep file that cannot be used. Every variant names the sweep file; all of them are bad
+/// input (exit code 2) and are reported before anything runs.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("{file}: cannot read")]
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    /// The base case (with `set`) is not a valid case.
+    #[error("{file}: base case")]
+    Base {
+        file: PathBuf,
+        #[source]
+        source: Box<CaseError>,
+    },
+    /// One axis value does not apply to the base case.
+    #[error("{file}: axes.{key} = {value}")]
+    Axis {
+        file: PathBuf,
+        key: String,
+        value: String,
+        #[source]
+        source: Box<CaseError>,
+    },
+    /// Every axis value is valid alone, but this combination is not.
+    #[error("{file}: case {name}")]
+    Combination {
+        file: PathBuf,
+        name: String,
+        #[source]
+        source: Box<CaseError>,
+    },
+    /// A malformed `--shard` or `--jobs` value.
+    #[error("{0}")]
+    Options(String),
+}
+
+/// One swept parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Axis {
+    /// The key as written in the sweep file (`ar`, `fluid.yield_stress`): the results.csv
+    /// column and the case-name component.
+    pub key: String,
+    /// The dotted case path it sets (`scene.ar` for the bare key `ar`).
+    pub path: String,
+    pub values: Vec<AxisValue>,
+}
+
+/// One value of an axis.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisValue {
+    /// TOML text of the value, as given to the case override (`1.3`, `"cpu"`).
+    pub toml: String,
+    /// The value as shown in names and results.csv (strings without quotes).
+    pub label: String,
+}
+
+/// A parsed sweep file.
+#[derive(Clone, Debug)]
+pub struct SweepSpec {
+    /// The sweep file.
+    pub file: PathBuf,
+    /// The base case file (resolved against the sweep file's folder).
+    pub base: PathBuf,
+    /// Text of the base case file.
+    pub base_text: String,
+    /// Overrides applied to every case, before the axis values.
+    pub set: Vec<String>,
+    /// Axes in file order.
+    pub axes: Vec<Axis>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSpec {
+    base: String,
+    #[serde(default)]
+    set: Vec<String>,
+    #[serde(default)]
+    axes: toml::Table,
+}
+
+/// The leaves of the `[axes]` table as (key components, value), in file order. A nested table
+/// (an unquoted dotted key such as `fluid.yield_stress = [...]`) is walked into; toml's own map
+/// is sorted by key, so the order comes from the key spans of a second, spanned parse.
+fn axis_leaves(text: &str, axes: &toml::Table) -> Vec<(Vec<String>, toml::Value)> {
+    fn spans(t: &toml::de::DeTable<'_>, prefix: &[String], out: &mut Vec<(usize, Vec<String>)>) {
+        for (k, v) in t.iter() {
+            let mut path = prefix.to_vec();
+            path.push(k.get_ref().to_string());
+            match v.get_ref() {
+                toml::de::DeValue::Table(sub) => spans(sub, &path, out),
+                _ => out.push((k.span().start, path)),
+            }
+        }
+    }
+    fn values(t: &toml::Table, prefix: &[String], out: &mut Vec<(Vec<String>, toml::Value)>) {
+        for (k, v) in t {
+            let mut path = prefix.to_vec();
+            path.push(k.clone());
+            match v {
+                toml::Value::Table(sub) => values(sub, &path, out),
+                other => out.push((path, other.clone())),
+            }
+        }
+    }
+    let mut leaves = Vec::new();
+    values(axes, &[], &mut leaves);
+    let mut order: Vec<(usize, Vec<String>)> = Vec::new();
+    if let Ok(doc) = toml::de::DeTable::parse(text) {
+        if let Some(toml::de::DeValue::Table(t)) = doc
+            .get_ref()
+            .iter()
+            .find(|(k, _)| k.get_ref() == "axes")
+            .map(|(_, v)| v.get_ref())
+        {
+            spans(t, &[], &mut order);
+        }
+    }
+    let position = |path: &Vec<String>| {
+        order
+            .iter()
+            .find(|(_, p)| p == path)
+            .map_or(usize::MAX, |(s, _)| *s)
+    };
+    leaves.sort_by_key(|(path, _)| position(path));
+    leaves
+}
+
+impl SweepSpec {
+    /// Reads and parses a sweep file (the base case is read but not yet checked).
+    pub fn load(path: &Path) -> Result<SweepSpec, SweepError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SweepError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses sweep text; `path` locates the base case and names the file in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<SweepSpec, SweepError> {
+        let parse_err = |message: String| SweepError::Parse {
+            file: path.to_path_buf(),
+            message,
+        };
+        let raw: RawSpec =
+            toml::from_str(text).map_err(|e| parse_err(e.to_string().trim_end().to_string()))?;
+        let mut axes: Vec<Axis> = Vec::new();
+        for (components, value) in axis_leaves(text, &raw.axes) {
+            let key = components.join(".");
+            let path_of = if components.len() == 1 && !key.contains('.') {
+                format!("scene.{key}")
+            } else {
+                key.clone()
+            };
+            if key.contains('=') || path_of.split('.').any(|c| c.trim().is_empty()) {
+                return Err(parse_err(format!(
+                    "axes: `{key}` is not a dotted case path"
+                )));
+            }
+            if let Some(other) = axes.iter().find(|a| a.path == path_of) {
+                return Err(parse_err(format!(
+                    "axes: `{key}` and `{}` both set `{path_of}`",
+                    other.key
+                )));
+            }
+            let toml::Value::Array(items) = value else {
+                return Err(parse_err(format!(
+                    "axes.{key}: expected an array of values, e.g. {key} = [1.5, 2.0]"
+                )));
+            };
+            if items.is_empty() {
+                return Err(parse_err(format!("axes.{key}: the array is empty")));
+            }
+            let mut values: Vec<AxisValue> = Vec::with_capacity(items.len());
+            for item in items {
+                let v = AxisValue {
+                    toml: item.to_string(),
+                    label: match &item {
+                        toml::Value::String(s) => s.clone(),
+                        other => other.to_string(),
+                    },
+                };
+                if values.iter().any(|w| w.toml == v.toml) {
+                    return Err(parse_err(format!(
+                        "axes.{key}: the value {} is listed twice",
+                        v.toml
+                    )));
+                }
+                values.push(v);
+            }
+            axes.push(Axis {
+                key,
+                path: path_of,
+                values,
+            });
+        }
+        let base = path.parent().unwrap_or(Path::new("")).join(&raw.base);
+        let base_text = std::fs::read_to_string(&base).map_err(|source| SweepError::Base {
+            file: path.to_path_buf(),
+            source: Box::new(CaseError::Io {
+                file: base.clone(),
+                source,
+            }),
+        })?;
+        Ok(SweepSpec {
+            file: path.to_path_buf(),
+            base,
+            base_text,
+            set: raw.set,
+            axes,
+        })
+    }
+
+    /// Number of cases (the product of the axis lengths; 1 without axes).
+    pub fn case_count(&self) -> usize {
+        self.axes.iter().map(|a| a.values.len()).product()
+    }
+
+    /// The value index of each axis for case `index` (mixed radix, last axis fastest).
+    pub fn coordinates(&self, index: usize) -> Vec<usize> {
+        let mut rest = index;
+        let mut c = vec![0; self.axes.len()];
+        for (k, axis) in self.axes.iter().enumerate().rev() {
+            c[k] = rest % axis.values.len();
+            rest /= axis.values.len();
+        }
+        c
+    }
+
+    /// Loads the base case with `set` and `extra` overrides.
+    fn case_with(&self, extra: &[String]) -> Result<Case, CaseError> {
+        let overrides: Vec<String> = self.set.iter().chain(extra).cloned().collect();
+        Case::from_toml_str(&self.base_text, &self.base, &overrides)
+    }
+
+    /// Expands the spec into cases and references, checking every case. Errors name the sweep
+    /// file and, where one value is at fault, its axis key and value.
+    pub fn plan(&self) -> Result<SweepPlan, SweepError> {
+        self.case_with(&[]).map_err(|source| SweepError::Base {
+            file: self.file.clone(),
+            source: Box::new(source),
+        })?;
+        for axis in &self.axes {
+            for v in &axis.values {
+                self.case_with(&[format!("{}={}", axis.path, v.toml)])
+                    .map_err(|source| SweepError::Axis {
+                        file: self.file.clone(),
+                        key: axis.key.clone(),
+                        value: v.toml.clone(),
+                        source: Box::new(source),
+                    })?;
+            }
+        }
+        let n = self.case_count();
+        let mut cases: Vec<PlannedCase> = Vec::with_capacity(n);
+        let mut references: Vec<PlannedReference> = Vec::new();
+        let mut ref_by_text: HashMap<String, usize> = HashMap::new();
+        for index in 0..n {
+            let coords = self.coordinates(index);
+            let values: Vec<(String, String)> = self
+                .axes
+                .iter()
+                .zip(&coords)
+                .map(|(a, &c)| (a.key.clone(), a.values[c].label.clone()))
+                .collect();
+            let overrides: Vec<String> = self
+                .axes
+                .iter()
+                .zip(&coords)
+                .map(|(a, &c)| format!("{}={}", a.path, a.values[c].toml))
+                .collect();
+            let raw_name = case_name(&values);
+            let case = self
+                .case_with(&overrides)
+                .map_err(|source| SweepError::Combination {
+                    file: self.file.clone(),
+                    name: raw_name.clone(),
+                    source: Box::new(source),
+                })?;
+            let text = case_text(&case, &self.file)?;
+            let reference = reference_identity(&case, &self.file).map_err(|source| {
+                SweepError::Combination {
+                    file: self.file.clone(),
+                    name: raw_name.clone(),
+                    source: Box::new(source),
+                }
+            })?;
+            let ref_text = case_text(&reference, &self.file)?;
+            let r = *ref_by_text.entry(ref_text.clone()).or_insert_with(|| {
+                references.push(PlannedReference {
+                    id: short_hash(&ref_text),
+                    hash: full_hash(&ref_text),
+                    case: reference,
+                    text: ref_text,
+                    cases: Vec::new(),
+                });
+                references.len() - 1
+            });
+            references[r].cases.push(index);
+            cases.push(PlannedCase {
+                index,
+                name: raw_name,
+                values,
+                hash: full_hash(&text),
+                case,
+                text,
+                reference: r,
+            });
+        }
+        make_names_unique(&mut cases);
+        // Two reference texts with one short hash would share a folder: lengthen them.
+        let mut seen: HashMap<String, usize> = HashMap::new();
+        for r in &references {
+            *seen.entry(r.id.clone()).or_default() += 1;
+        }
+        for r in &mut references {
+            if seen[&r.id] > 1 {
+                r.id = r.hash.clone();
+            }
+        }
+        Ok(SweepPlan {
+            spec: self.clone(),
+            cases,
+            references,
+        })
+    }
+}
+
+/// A sweep expanded: every case and every distinct reference.
+#[derive(Clone, Debug)]
+pub struct SweepPlan {
+    pub spec: SweepSpec,
+    /// In index order.
+    pub cases: Vec<PlannedCase>,
+    /// In order of first use.
+    pub references: Vec<PlannedReference>,
+}
+
+/// One case of the sweep.
+#[derive(Clone, Debug)]
+pub struct PlannedCase {
+    /// Position in the product (stable while the axes are unchanged).
+    pub index: usize,
+    /// `ar=1.3_phi_s=0.25_gn=67`, sanitised for file names; the folder under `cases/`.
+    pub name: String,
+    /// (axis key, value label), in axis order.
+    pub values: Vec<(String, String)>,
+    pub case: Case,
+    /// Canonical TOML of the case (`toml::to_string`), written to `case.toml`.
+    pub text: String,
+    /// Hash of `text`, stored in result.json: a result of a different case is not reused.
+    pub hash: String,
+    /// Index into [`SweepPlan::references`].
+    pub reference: usize,
+}
+
+/// A reference run (the case without rocks), shared by all cases with the same reference text.
+#[derive(Clone, Debug)]
+pub struct PlannedReference {
+    /// Short hash of `text`: the folder under `references/`.
+    pub id: String,
+    /// Full hash of `text`.
+    pub hash: String,
+    pub case: Case,
+    pub text: String,
+    /// Indices of the cases that use it.
+    pub cases: Vec<usize>,
+}
+
+/// The reference of `case` as it is run and identified: [`reference_case`] (rocks removed,
+/// regenerated, with the rock-geometry fields it does not read reset to their defaults), so
+/// all Ar values at one (φ_s, Gn) share one reference run.
+pub fn reference_identity(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
+    reference_case(case, file)
+}
+
+fn case_text(case: &Case, file: &Path) -> Result<String, SweepError> {
+    toml::to_string(case).map_err(|e| SweepError::Parse {
+        file: file.to_path_buf(),
+        message: format!("internal error: a case cannot be written as TOML: {e}"),
+    })
+}
+
+/// 64-bit FNV-1a of `text` as 16 hex digits (stable across platforms and Rust versions, unlike
+/// `DefaultHasher`).
+pub fn full_hash(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The first 10 hex digits of [`full_hash`].
+pub fn short_hash(text: &str) -> String {
+    full_hash(text)[..10].to_string()
+}
+
+/// `key=value` pairs joined by `_`, sanitised: characters other than ASCII letters, digits and
+/// `. _ = + -` become `-`. Without axes the one case is called `base`. Names longer than 150
+/// characters are cut and end in a hash of the full name.
+pub fn case_name(values: &[(String, String)]) -> String {
+    if values.is_empty() {
+        return "base".into();
+    }
+    let raw = values
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join("_");
+    let mut name: String = raw
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._=+-".contains(c) {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    if name.starts_with('.') {
+        name.insert(0, '_');
+    }
+    if name.len() > 150 {
+        name.truncate(133);
+        name = format!("{name}_{}", short_hash(&raw));
+    }
+    name
+}
+
+/// Sanitising can map two cases onto one name (`a b` and `a/b`): those get `_#<index>`.
+fn make_names_unique(cases: &mut [PlannedCase]) {
+    let mut count: HashMap<String, usize> = HashMap::new();
+    for c in cases.iter() {
+        *count.entry(c.name.clone()).or_default() += 1;
+    }
+    for c in cases.iter_mut() {
+        if count[&c.name] > 1 {
+            c.name = format!("{}_#{}", c.name, c.index);
+        }
+    }
+}
+
+/// `--shard I/N`: run the cases with index % N == I − 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// 1-based.
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub fn contains(&self, case_index: usize) -> bool {
+        case_index % self.count == self.index - 1
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = SweepError;
+    fn from_str(s: &str) -> Result<Self, SweepError> {
+        let bad = || {
+            SweepError::Options(format!(
+                "--shard {s}: expected I/N with 1 ≤ I ≤ N, e.g. 2/4"
+            ))
+        };
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if index == 0 || count == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
