@@ -132,3 +132,62 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
     let again = run_sweep(&spec, &out, &opts, &runner).unwrap();
     assert_eq!((again.cases_run, again.references_run), (0, 0));
 }
+
+/// A rockfill given as a list of fixed discs (not generated): the two rocks of a single channel
+/// leave one throat, found automatically, 16 cells wide. At steady state all the fluid must pass
+/// it: with the section S through the throat's own row, the throat's line integral equals Q_f
+/// to 1e-3 (the same cells, integrated along the segment); with S in the open channel below,
+/// they agree within 5 %, the share the (1 − ε) weight takes from the rocks' partially covered
+/// edge cells, which carry part of the LBM flow there but none in the open channel.
+#[test]
+fn explicit_rockfill_throat_carries_the_section_flux() {
+    let text = r#"
+[domain]
+nx = 48
+ny = 60
+[boundary]
+x = "wall"
+y = "periodic"
+[fluid]
+viscosity = 0.4
+body_force = [0.0, -2e-5]
+[[particles]]
+x = 8.0
+y = 30.0
+radius = 8.0
+fixed = true
+[[particles]]
+x = 40.0
+y = 30.0
+radius = 8.0
+fixed = true
+[flux]
+warmup = 6000
+window = 1000
+windows = 2
+channels = true
+channel_every = 50
+"#;
+    for (section, tol) in [(30.0, 1e-3), (10.0, 0.05)] {
+        let c = case(text, &[&format!("flux.section={section}")]);
+        let (s, stats) = run(&c);
+        let ch = s.channels.expect("channel table");
+        let rock_rock: Vec<_> = ch
+            .iter()
+            .filter(|t| t.between == "rock 0 – rock 1")
+            .collect();
+        assert_eq!(rock_rock.len(), 1, "one throat between the rocks: {ch:?}");
+        let t = rock_rock[0];
+        assert!((t.width - 16.0).abs() < 1e-9, "throat width {}", t.width);
+        let err = (t.q_f - stats.q_f).abs() / stats.q_f;
+        eprintln!(
+            "section y = {section}: throat q_f = {:.5e}, section Q_f = {:.5e}, difference {err:.2e}; {} throats",
+            t.q_f,
+            stats.q_f,
+            ch.len()
+        );
+        assert!(stats.q_f > 0.0);
+        assert!(err < tol, "throat and section fluxes differ by {err:.3}");
+        assert_eq!(t.role, "main");
+    }
+}

@@ -8,6 +8,10 @@ use crate::backend::Solver;
 use crate::scene::generate::{find_throats, Disc, Side, Throat};
 use serde::Serialize;
 
+/// How far the flux line runs into a rock past its surface (cells): covered cells within
+/// about a cell of the surface are only partly solid.
+const ROCK_EDGE: f64 = 1.5;
+
 /// One row of `channels.csv` (lattice units).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ChannelFlux {
@@ -160,14 +164,27 @@ impl ChannelMeter {
             let (nx, ny) = self.grid;
             let eps = solver.particle_solid_fraction().unwrap_or_default();
             for (t, (throat, n)) in self.throats.iter().zip(&self.normals).enumerate() {
-                let len = throat.width;
-                let pieces = (len / 0.5).ceil().max(1.0) as usize;
-                let ds = len / pieces as f64;
+                // Past a rock's surface its partially covered cells still pass fluid, weighted
+                // by (1 − ε): extend the line into each rock (not through a wall) to catch them.
+                let len = throat.width.max(1e-12);
+                let u = [
+                    (throat.p1[0] - throat.p0[0]) / len,
+                    (throat.p1[1] - throat.p0[1]) / len,
+                ];
+                let reach = |side: Side| match side {
+                    Side::Rock(_) => ROCK_EDGE,
+                    _ => 0.0,
+                };
+                let (e0, e1) = (reach(throat.a), reach(throat.b));
+                let start = [throat.p0[0] - e0 * u[0], throat.p0[1] - e0 * u[1]];
+                let total = len + e0 + e1;
+                let pieces = (total / 0.25).ceil().max(1.0) as usize;
+                let ds = total / pieces as f64;
                 let mut q = 0.0;
                 for s in 0..pieces {
-                    let f = (s as f64 + 0.5) / pieces as f64;
-                    let x = throat.p0[0] + f * (throat.p1[0] - throat.p0[0]);
-                    let y = throat.p0[1] + f * (throat.p1[1] - throat.p0[1]);
+                    let f = (s as f64 + 0.5) * ds;
+                    let x = start[0] + f * u[0];
+                    let y = start[1] + f * u[1];
                     let xi = (x.floor().max(0.0) as usize).min(nx - 1);
                     let yi = (y.floor() as i64).rem_euclid(ny as i64) as usize;
                     let cell = xi + nx * yi;

@@ -44,6 +44,7 @@
 //! case. `--merge` ([`merge`]) joins shard files and case results into `results.csv` and makes
 //! the plots ([`plots`]) in `plots/`.
 
+pub mod findings;
 pub mod plots;
 pub mod results;
 pub mod runner;
@@ -182,5 +183,19 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
         rows: report.rows.clone(),
     };
     report.plots = make_plots(&table, &dir.join("plots"))?;
+    write_findings(&table, dir)?;
     Ok(report)
+}
+
+/// Writes `findings.md` (the paper's §4.1 findings checked on `table`) when the table has the
+/// axes they need.
+pub fn write_findings(table: &ResultsTable, dir: &Path) -> anyhow::Result<()> {
+    let f = findings::findings(table);
+    if !f.is_empty() {
+        crate::output::atomic::write_atomic(
+            &dir.join("findings.md"),
+            findings::to_markdown(&f).as_bytes(),
+        )?;
+    }
+    Ok(())
 }

@@ -291,6 +291,7 @@ pub fn run_plan(
             rows: rows.into_inner().unwrap().into_values().collect(),
         };
         report.plots = make_plots(&table, &out.join("plots"))?;
+        super::write_findings(&table, out)?;
     }
     Ok(report)
 }
