@@ -247,8 +247,9 @@ pub fn run(
     let mut progress = Progress::new(total, opts.progress);
     let mut unstable: Option<(u64, BadCell)> = None;
 
+    let mut last_good = 0u64;
     while done < total {
-        let mut n = (total - done).min(r.check_every);
+        let mut n = (total - done).min(r.check_every - done % r.check_every.max(1));
         let particles_every = if has_particles { r.particles_every } else { 0 };
         for every in [
             r.fields_every,
@@ -262,22 +263,39 @@ pub fn run(
         }
         let t = Instant::now();
         solver.advance(n)?;
-        let bad = solver.check(r.max_mach)?;
+        let end = done + n;
+        // The guard (a device sync on the GPU) and the snapshot run every check_every steps
+        // and before anything is written, not after every flux sample.
+        let writes =
+            due(r.particles_every, end) || due(r.fields_every, end) || due(r.frames_every, end);
+        let guard_due = due(r.check_every, end) || end == total || writes;
+        let bad = if guard_due {
+            solver.check(r.max_mach)?
+        } else {
+            None
+        };
         step_time += t.elapsed();
         if bad.is_some() {
-            let (step, cell) = locate_instability(solver, done, n, r.max_mach)?;
+            let (step, cell) = locate_instability(solver, last_good, end - last_good, r.max_mach)?;
             done = step - 1;
             unstable = Some((step, cell));
             break;
         }
-        done += n;
-        solver.snapshot()?;
+        done = end;
+        if guard_due {
+            solver.snapshot()?;
+            last_good = done;
+        }
         if let Some(m) = &mut meter {
             if due(sample_every, done) {
+                // Timed with the stepping: on the GPU the sample's read-back is where the
+                // queued steps finish.
+                let t = Instant::now();
                 m.sample(done, solver)?;
                 if let Some(c) = &mut channel_meter {
                     c.sample(done, solver, due(case.flux.channel_every, done))?;
                 }
+                step_time += t.elapsed();
             }
         }
         if due(r.particles_every, done) {

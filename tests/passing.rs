@@ -191,3 +191,21 @@ channel_every = 50
         assert_eq!(t.role, "main");
     }
 }
+
+/// The shipped sweep files plan without error: the paper's matrix is 135 cases sharing 9
+/// no-rock references (one per (φ_s, Gn)); the porous sweep shares one reference.
+#[test]
+fn shipped_sweeps_plan() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/sweeps");
+    for (file, cases, refs) in [("paper_single_channel.toml", 135, 9), ("porous.toml", 3, 1)] {
+        let plan = rockflow::sweep::SweepSpec::load(&dir.join(file))
+            .unwrap()
+            .plan()
+            .unwrap();
+        assert_eq!(
+            (plan.cases.len(), plan.references.len()),
+            (cases, refs),
+            "{file}"
+        );
+    }
+}
