@@ -197,7 +197,11 @@ channel_every = 50
 #[test]
 fn shipped_sweeps_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/sweeps");
-    for (file, cases, refs) in [("paper_single_channel.toml", 135, 9), ("porous.toml", 3, 1)] {
+    for (file, cases, refs) in [
+        ("paper_single_channel.toml", 135, 9),
+        ("porous.toml", 3, 1),
+        ("hydraulic_baseline.toml", 15, 1),
+    ] {
         let plan = rockflow::sweep::SweepSpec::load(&dir.join(file))
             .unwrap()
             .plan()

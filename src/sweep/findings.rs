@@ -24,6 +24,7 @@ struct Point {
     pf_s: f64,
     pf_f: f64,
     phi_p: f64,
+    jammed: bool,
 }
 
 fn points(table: &ResultsTable) -> Vec<Point> {
@@ -41,6 +42,7 @@ fn points(table: &ResultsTable) -> Vec<Point> {
                 pf_s: p.pf_s,
                 pf_f: p.pf_f,
                 phi_p: p.phi_s_passed,
+                jammed: p.jammed,
             })
         })
         .collect()
@@ -181,6 +183,23 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
         claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
         holds: phis.len() > 1 && pf_at(hi) < pf_at(lo),
         detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
+    });
+
+    // 5b. Jams (no particle crossing over the last windows) appear below Ar ≈ 2 (the paper's
+    // critical Ar, §5).
+    let jam_share = |f: &dyn Fn(&&Point) -> bool| {
+        let sel: Vec<&Point> = pts.iter().filter(|p| f(p)).collect();
+        (sel.iter().filter(|p| p.jammed).count(), sel.len())
+    };
+    let (j_low, n_low) = jam_share(&low);
+    let (j_mid, n_mid) = jam_share(&|p: &&Point| p.ar >= 2.0 && p.ar <= 3.5);
+    let (j_high, n_high) = jam_share(&high);
+    out.push(Finding {
+        claim: "jamming sets in below a critical Ar ≈ 2",
+        holds: j_low > 0 && j_high == 0 && (j_mid as f64) / (n_mid.max(1) as f64) < (j_low as f64) / (n_low.max(1) as f64),
+        detail: format!(
+            "cases flagged jammed (no particle crossed S over the last jam_windows windows): {j_low}/{n_low} at Ar < 2, {j_mid}/{n_mid} at 2 ≤ Ar ≤ 3.5, {j_high}/{n_high} at Ar > 3.5"
+        ),
     });
 
     // 6. Gn has a weak effect: the spread over Gn at fixed (Ar, φ_s) is small next to the
