@@ -152,13 +152,19 @@ const RESULT_COLUMNS: [&str; 18] = [
 /// the given order. Numbers are written in Rust's shortest round-trip form; a failed case has
 /// empty result fields.
 pub fn to_csv(axis_keys: &[String], rows: &[ResultRow]) -> String {
-    let mut out = String::new();
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
     let header: Vec<String> = ["index".to_string(), "name".to_string()]
         .into_iter()
         .chain(axis_keys.iter().cloned())
         .chain(RESULT_COLUMNS.iter().map(|s| s.to_string()))
         .collect();
-    push_record(&mut out, &header);
+    let write = |w: &mut csv::Writer<Vec<u8>>, f: &[String]| {
+        w.write_record(f)
+            .expect("writing CSV to memory cannot fail")
+    };
+    write(&mut w, &header);
     for r in rows {
         let mut f: Vec<String> = vec![r.index.to_string(), r.name.clone()];
         for k in axis_keys {
@@ -189,74 +195,26 @@ pub fn to_csv(axis_keys: &[String], rows: &[ResultRow]) -> String {
             r.reference.clone(),
             r.message.clone(),
         ]);
-        push_record(&mut out, &f);
+        write(&mut w, &f);
     }
-    out
+    let bytes = w.into_inner().expect("in-memory CSV");
+    String::from_utf8(bytes).expect("the fields are UTF-8")
 }
 
-fn push_record(out: &mut String, fields: &[String]) {
-    for (i, f) in fields.iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        if f.contains([',', '"', '\n', '\r']) {
-            out.push('"');
-            out.push_str(&f.replace('"', "\"\""));
-            out.push('"');
-        } else {
-            out.push_str(f);
-        }
-    }
-    out.push('\n');
-}
-
-/// Splits CSV text into records (RFC 4180: quoted fields may hold commas, doubled quotes and
-/// line breaks). Blank lines are skipped.
+/// Splits CSV text into records (RFC 4180, by the `csv` crate: quoted fields may hold commas,
+/// doubled quotes and line breaks). Blank lines are skipped.
 pub fn parse_records(text: &str) -> anyhow::Result<Vec<Vec<String>>> {
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(text.as_bytes());
     let mut records = Vec::new();
-    let mut record: Vec<String> = Vec::new();
-    let mut field = String::new();
-    let mut chars = text.chars().peekable();
-    let mut quoted = false;
-    let mut line = 1;
-    while let Some(c) = chars.next() {
-        if quoted {
-            match c {
-                '"' if chars.peek() == Some(&'"') => {
-                    chars.next();
-                    field.push('"');
-                }
-                '"' => quoted = false,
-                c => {
-                    if c == '\n' {
-                        line += 1;
-                    }
-                    field.push(c)
-                }
-            }
+    for (k, rec) in r.records().enumerate() {
+        let rec = rec.with_context(|| format!("record {}", k + 1))?;
+        if rec.len() == 1 && rec[0].is_empty() {
             continue;
         }
-        match c {
-            '"' if field.is_empty() => quoted = true,
-            ',' => record.push(std::mem::take(&mut field)),
-            '\r' => {}
-            '\n' => {
-                line += 1;
-                record.push(std::mem::take(&mut field));
-                if !(record.len() == 1 && record[0].is_empty()) {
-                    records.push(std::mem::take(&mut record));
-                }
-                record.clear();
-            }
-            c => field.push(c),
-        }
-    }
-    if quoted {
-        bail!("line {line}: unterminated quoted field");
-    }
-    if !field.is_empty() || !record.is_empty() {
-        record.push(field);
-        records.push(record);
+        records.push(rec.iter().map(str::to_string).collect());
     }
     Ok(records)
 }
