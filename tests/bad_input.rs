@@ -115,6 +115,34 @@ fn assert_rejected(what: &str, case: &Path, set: &[&str], must_contain: &[&str])
 fn bad_cases() -> Vec<Bad> {
     vec![
         Bad {
+            name: "generated scene: phi_s out of range",
+            toml: "[scene]\nkind = \"single_channel\"\nphi_s = 0.9\n",
+            set: &[],
+            field: "scene.phi_s",
+            reason: &["0.9", "[0, 0.6]"],
+        },
+        Bad {
+            name: "generated scene: negative gap ratio",
+            toml: "[scene]\nkind = \"single_channel\"\n",
+            set: &["scene.ar=-1"],
+            field: "scene.ar",
+            reason: &["> 0"],
+        },
+        Bad {
+            name: "porous scene: too many narrow channels",
+            toml: "[scene]\nkind = \"porous\"\nwidth = 400\nheight = 300\nnarrow_channels = 30\n",
+            set: &[],
+            field: "scene.narrow_channels",
+            reason: &["30", "0..=18"],
+        },
+        Bad {
+            name: "generated scene in SI units",
+            toml: "[domain]\nunits = \"si\"\ndx = 1e-3\ndt = 1e-3\n[scene]\nkind = \"single_channel\"\n",
+            set: &[],
+            field: "domain.units",
+            reason: &["lattice units"],
+        },
+        Bad {
             name: "unknown key",
             toml: "[fluid]\nviscosty = 0.1\n",
             set: &[],

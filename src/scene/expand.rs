@@ -58,13 +58,21 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             ));
         }
     }
+    // Name the `[scene]` key the generator refused.
     let scene_error = |e: generate::GenerateError| {
-        let kind = match sc.kind {
-            SceneKind::SingleChannel => "single_channel",
-            SceneKind::Porous => "porous",
-            SceneKind::None => "none",
+        use generate::GenerateError as G;
+        let (field, value) = match &e {
+            G::BadParameter { name, value, .. } => (format!("scene.{name}"), value.clone()),
+            G::PhiNotReached { target, .. } => ("scene.phi_s".into(), target.to_string()),
+            G::NarrowChannels { requested, .. } => {
+                ("scene.narrow_channels".into(), requested.to_string())
+            }
         };
-        invalid("scene", format!("kind = \"{kind}\""), e.to_string())
+        let reason = match &e {
+            G::BadParameter { reason, .. } | G::NarrowChannels { reason, .. } => reason.clone(),
+            other => other.to_string(),
+        };
+        invalid(&field, value, reason)
     };
     let g: GeneratedScene = match sc.kind {
         SceneKind::SingleChannel => generate::single_channel(&generate::SingleChannelParams {
