@@ -115,6 +115,20 @@ fn assert_rejected(what: &str, case: &Path, set: &[&str], must_contain: &[&str])
 fn bad_cases() -> Vec<Bad> {
     vec![
         Bad {
+            name: "flux section outside the domain",
+            toml: "[flux]\nwindows = 2\nsection = 500.0\n",
+            set: &[],
+            field: "flux.section",
+            reason: &["inside the domain", "[0, 64)"],
+        },
+        Bad {
+            name: "flux window of zero steps",
+            toml: "[flux]\nwindows = 2\nwindow = 0\n",
+            set: &[],
+            field: "flux.window",
+            reason: &["≥ 1"],
+        },
+        Bad {
             name: "generated scene: phi_s out of range",
             toml: "[scene]\nkind = \"single_channel\"\nphi_s = 0.9\n",
             set: &[],

@@ -361,6 +361,44 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
         }
     }
     validate_particles(case, file, &derived)?;
+    validate_flux(case, file)?;
+    Ok(())
+}
+
+/// `[flux]`: windows, intervals and the section inside the domain (when enabled).
+fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
+    let f = &case.flux;
+    if f.windows == 0 {
+        return Ok(());
+    }
+    for (name, v) in [
+        ("flux.window", f.window),
+        ("flux.sample_every", f.sample_every),
+        ("flux.channel_every", f.channel_every),
+    ] {
+        if v == 0 {
+            return Err(invalid(file, name, v, "must be ≥ 1 when flux.windows > 0"));
+        }
+    }
+    if !(f.channel_max_ar > 0.0 && f.channel_max_ar.is_finite()) {
+        return Err(invalid(
+            file,
+            "flux.channel_max_ar",
+            f.channel_max_ar,
+            "must be finite and > 0",
+        ));
+    }
+    if let Some(y) = f.section {
+        let height = case.domain.ny as f64 * case.domain.dx;
+        if !(y >= 0.0 && y < height) {
+            return Err(invalid(
+                file,
+                "flux.section",
+                y,
+                format!("must lie inside the domain: allowed [0, {height}) (case length units)"),
+            ));
+        }
+    }
     Ok(())
 }
 
