@@ -302,6 +302,11 @@ fn render_chart(
         root.present()?;
     }
 
+    encode_png(buf)
+}
+
+/// PNG bytes of a WIDTH × HEIGHT RGB chart buffer (shared with the sweep plots).
+pub(crate) fn encode_png(buf: Vec<u8>) -> anyhow::Result<Vec<u8>> {
     let image = image::RgbImage::from_raw(WIDTH, HEIGHT, buf)
         .context("internal error: chart buffer has the wrong size")?;
     let mut png = Vec::new();

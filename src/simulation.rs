@@ -249,7 +249,7 @@ pub fn run(
 
     let mut last_good = 0u64;
     while done < total {
-        let mut n = (total - done).min(r.check_every - done % r.check_every.max(1));
+        let mut n = (total - done).min(r.check_every - done % r.check_every);
         let particles_every = if has_particles { r.particles_every } else { 0 };
         for every in [
             r.fields_every,

@@ -141,10 +141,10 @@ pub fn run_flux(
             case_file.display()
         );
     }
-    let case = case.clone().regenerated(case_file)?;
-    let scene = Scene::build(&case, case_file)?;
+    // The case comes generated and validated (Case::load, reference_case).
+    let scene = Scene::build(case, case_file)?;
     let mut solver = create_solver(&scene, backend, case.run.precision)?;
-    let mut summary = simulation::run(&case, &scene, solver.as_mut(), opts)?;
+    let mut summary = simulation::run(case, &scene, solver.as_mut(), opts)?;
     let stats = summary
         .flux
         .clone()

@@ -21,9 +21,9 @@
 //! axis key and value, and the case error.
 //!
 //! # References
-//! A case's reference is [`reference_identity`]: [`crate::passing::reference_case`] (rocks
-//! removed) with the rock-geometry fields `scene.ar` and `scene.narrow_channels` reset, since a
-//! rock-free scene does not read them. Cases whose reference has the same canonical TOML
+//! A case's reference is [`crate::passing::reference_case`]: the rocks removed (a porous
+//! scene: no narrow channel), regenerated, with the single channel's unused `scene.ar` reset.
+//! Cases whose reference has the same canonical TOML
 //! (`toml::to_string`) share one reference run in `references/<hash>/`; the paper's matrix needs
 //! 9, one per (φ_s, Gn). References run first, then the cases, each in `cases/<name>/`.
 //!
@@ -58,7 +58,7 @@ pub use results::{ResultRow, ResultsTable};
 pub use runner::{
     run_plan, run_sweep, CaseRunner, SimulationRunner, SweepOptions, SweepReport, UnstableRun,
 };
-pub use spec::{reference_identity, Shard, SweepError, SweepPlan, SweepSpec};
+pub use spec::{Shard, SweepError, SweepPlan, SweepSpec};
 
 use anyhow::{bail, Context};
 use results::{read_csv, read_json, CaseResult, FailedRun, ERROR_FILE, RESULT_FILE};

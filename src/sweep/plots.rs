@@ -316,11 +316,5 @@ fn render(caption: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> anyho
             .draw()?;
         root.present()?;
     }
-    let image = image::RgbImage::from_raw(WIDTH, HEIGHT, buf)
-        .context("internal error: chart buffer has the wrong size")?;
-    let mut png = Vec::new();
-    image
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .context("PNG encoding failed")?;
-    Ok(png)
+    crate::plot::encode_png(buf)
 }

@@ -292,13 +292,12 @@ impl SweepSpec {
                     source: Box::new(source),
                 })?;
             let text = case_text(&case, &self.file)?;
-            let reference = reference_identity(&case, &self.file).map_err(|source| {
-                SweepError::Combination {
+            let reference =
+                reference_case(&case, &self.file).map_err(|source| SweepError::Combination {
                     file: self.file.clone(),
                     name: raw_name.clone(),
                     source: Box::new(source),
-                }
-            })?;
+                })?;
             let ref_text = case_text(&reference, &self.file)?;
             let r = *ref_by_text.entry(ref_text.clone()).or_insert_with(|| {
                 references.push(PlannedReference {
@@ -379,13 +378,6 @@ pub struct PlannedReference {
     pub text: String,
     /// Indices of the cases that use it.
     pub cases: Vec<usize>,
-}
-
-/// The reference of `case` as it is run and identified: [`reference_case`] (rocks removed,
-/// regenerated, with the rock-geometry fields it does not read reset to their defaults), so
-/// all Ar values at one (φ_s, Gn) share one reference run.
-pub fn reference_identity(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
-    reference_case(case, file)
 }
 
 fn case_text(case: &Case, file: &Path) -> Result<String, SweepError> {

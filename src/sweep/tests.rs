@@ -723,8 +723,8 @@ fn references_of_generated_scenes_ignore_the_rock_geometry() {
     b.scene.ar = 8.0;
     let f = std::path::Path::new("<test>");
     let (ra, rb) = (
-        reference_identity(&a, f).unwrap(),
-        reference_identity(&b, f).unwrap(),
+        crate::passing::reference_case(&a, f).unwrap(),
+        crate::passing::reference_case(&b, f).unwrap(),
     );
     assert_eq!(ra, rb);
     assert!(!ra.scene.rocks);
@@ -735,5 +735,5 @@ fn references_of_generated_scenes_ignore_the_rock_geometry() {
     // Cases that list their own geometry keep everything.
     let mut c = Case::default();
     c.scene.ar = 1.3;
-    assert_eq!(reference_identity(&c, f).unwrap().scene.ar, 1.3);
+    assert_eq!(crate::passing::reference_case(&c, f).unwrap().scene.ar, 1.3);
 }
