@@ -13,6 +13,7 @@ pub mod bench;
 pub mod case;
 pub mod coupling;
 pub mod dem;
+pub mod domain;
 pub mod fluid;
 pub mod gpu;
 pub mod lattice;

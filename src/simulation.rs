@@ -54,6 +54,8 @@ pub struct Summary {
     /// forces and DEM); absent without particles.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub time_split: Option<[f64; 3]>,
+    /// Host–device traffic per step of the run (zeros on the CPU backend).
+    pub transfer: TransferSummary,
     /// Fluxes through the section S, when `[flux]` is enabled.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flux: Option<crate::passing::FluxStats>,
@@ -63,6 +65,42 @@ pub struct Summary {
     /// The passing factor against the no-rock reference (paper Eqs 14–15).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub passing: Option<crate::passing::PassingResult>,
+}
+
+/// `summary.json`'s `transfer`: what crossed the bus per step, averaged over the run's steps
+/// (the guard's replay steps included): the coupled step, the guard, the snapshots and the
+/// flux samples. Counted apart, in bytes over the whole run: the set-up uploads (initial
+/// state, static tables, the first disc states) and the whole-state downloads (field
+/// outputs, the mass, the guard's search for the failing cell).
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct TransferSummary {
+    pub upload_bytes_per_step: f64,
+    pub readback_bytes_per_step: f64,
+    pub submits_per_step: f64,
+    pub syncs_per_step: f64,
+    pub setup_upload_bytes: u64,
+    pub state_readback_bytes: u64,
+}
+
+impl TransferSummary {
+    pub fn new(t: &crate::coupling::TransferCount) -> Self {
+        let steps = t.steps;
+        let per = |v: u64| {
+            if steps > 0 {
+                v as f64 / steps as f64
+            } else {
+                0.0
+            }
+        };
+        Self {
+            upload_bytes_per_step: per(t.run.upload_bytes),
+            readback_bytes_per_step: per(t.run.readback_bytes),
+            submits_per_step: per(t.run.submits),
+            syncs_per_step: per(t.run.syncs),
+            setup_upload_bytes: t.setup.upload_bytes,
+            state_readback_bytes: t.setup.state_bytes + t.run.state_bytes,
+        }
+    }
 }
 
 /// `particles.csv`, appended to a `.partial` file during the run and renamed into place at the
@@ -216,10 +254,10 @@ pub fn run(
     };
     let r = &case.run;
     let has_particles = !scene.particles.is_empty();
-    let mut meter = flux_meter(case, scene, solver);
+    let mut meter = flux_meter(case, scene, solver)?;
     let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
     let mut channel_meter = if meter.is_some() && case.flux.channels {
-        channel_meter(case, scene, solver)
+        channel_meter(case, scene, solver)?
     } else {
         None
     };
@@ -379,6 +417,7 @@ pub fn run(
                 t.dem.as_secs_f64(),
             ]
         }),
+        transfer: TransferSummary::new(&solver.transfer()),
         flux,
         channels,
         passing: None,
@@ -392,11 +431,11 @@ pub fn run(
 fn flux_meter(
     case: &Case,
     scene: &Scene,
-    solver: &dyn Solver,
-) -> Option<crate::passing::flux::FluxMeter> {
+    solver: &mut dyn Solver,
+) -> anyhow::Result<Option<crate::passing::flux::FluxMeter>> {
     let f = &case.flux;
     if f.windows == 0 {
-        return None;
+        return Ok(None);
     }
     let u = &scene.derived.units;
     let ny = scene.geometry.ny;
@@ -405,7 +444,7 @@ fn flux_meter(
     let downstream = if ay > 0.0 { 1.0 } else { -1.0 };
     let period = (case.boundary.y == crate::fluid::BoundaryKind::Periodic).then_some(ny as f64);
     let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
-    Some(crate::passing::flux::FluxMeter::new(
+    crate::passing::flux::FluxMeter::new(
         section,
         ny,
         downstream,
@@ -416,7 +455,8 @@ fn flux_meter(
         f.jam_windows,
         solver,
         &fixed,
-    ))
+    )
+    .map(Some)
 }
 
 /// The throat meter of a case with rocks; throats up to `flux.channel_max_ar` moving-disc
@@ -424,8 +464,8 @@ fn flux_meter(
 fn channel_meter(
     case: &Case,
     scene: &Scene,
-    solver: &dyn Solver,
-) -> Option<crate::passing::channels::ChannelMeter> {
+    solver: &mut dyn Solver,
+) -> anyhow::Result<Option<crate::passing::channels::ChannelMeter>> {
     let moving: Vec<f64> = scene
         .particles
         .iter()

@@ -1,6 +1,7 @@
 //! Validation of a parsed case and the derived lattice parameters printed by `check` and `run`.
 
 use super::{Case, CaseError, InitialKind, Obstacle};
+use crate::domain::Axis;
 use crate::fluid::{BoundaryKind, CollisionKind, FluidModel};
 use crate::units::{UnitSystem, Units};
 use std::path::Path;
@@ -460,17 +461,11 @@ fn validate_particles(
     }
     // Overlaps at start, with the minimum image on periodic axes (a cell list would be faster;
     // this runs once).
-    let wrap = |dv: f64, l: f64, periodic: bool| {
-        if periodic {
-            dv - l * (dv / l).round()
-        } else {
-            dv
-        }
-    };
+    let (x_axis, y_axis) = (Axis::new(lx, b.x), Axis::new(ly, b.y));
     for i in 0..discs.len() {
         for j in i + 1..discs.len() {
-            let dx = wrap(discs[j].0 - discs[i].0, lx, b.x == BoundaryKind::Periodic);
-            let dy = wrap(discs[j].1 - discs[i].1, ly, b.y == BoundaryKind::Periodic);
+            let dx = x_axis.min_image(discs[j].0 - discs[i].0);
+            let dy = y_axis.min_image(discs[j].1 - discs[i].1);
             let gap = (dx * dx + dy * dy).sqrt() - discs[i].2 - discs[j].2;
             if gap < 0.0 && !(case.particles[i].fixed && case.particles[j].fixed) {
                 return Err(invalid(

@@ -57,6 +57,7 @@ pub mod contact;
 pub mod integrate;
 pub mod neighbours;
 
+use crate::domain::{Axis, Periodicity};
 use contact::{Contact, ContactKey, Partner, WallSide};
 use neighbours::CellList;
 
@@ -205,32 +206,23 @@ impl DemDomain {
         ![self.wall_x, self.wall_y][axis]
     }
 
+    /// The box as a `Periodicity` (walls or periods along x and y).
+    pub fn periodicity(&self) -> Periodicity {
+        let axis = |a: usize| Axis {
+            length: self.length(a),
+            periodic: self.periodic(a),
+        };
+        Periodicity::new(axis(0), axis(1))
+    }
+
     /// `to − from`, using the nearest periodic image on periodic axes.
     pub fn separation(&self, from: [f64; 2], to: [f64; 2]) -> [f64; 2] {
-        let mut d = [to[0] - from[0], to[1] - from[1]];
-        for (axis, da) in d.iter_mut().enumerate() {
-            if self.periodic(axis) {
-                let l = self.length(axis);
-                *da -= l * (*da / l).round();
-            }
-        }
-        d
+        self.periodicity().separation(from, to)
     }
 
     /// `p` brought into [0, l) on periodic axes (unchanged on walled axes).
     pub fn wrap(&self, p: [f64; 2]) -> [f64; 2] {
-        let mut q = p;
-        for (axis, qa) in q.iter_mut().enumerate() {
-            if self.periodic(axis) {
-                let l = self.length(axis);
-                *qa = qa.rem_euclid(l);
-                // rem_euclid of a tiny negative number can round up to l itself.
-                if *qa >= l {
-                    *qa = 0.0;
-                }
-            }
-        }
-        q
+        self.periodicity().wrap(p)
     }
 
     /// The walls that exist.

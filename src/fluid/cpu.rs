@@ -165,7 +165,7 @@ fn collide_span<T: Real, const BINGHAM: bool>(
 
 /// The streamed populations of one cell, through walls, periodic sides and solid cells.
 #[inline]
-fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q] {
+pub fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q] {
     let nx = geo.nx;
     let mut f = [T::zero(); Q];
     for i in 0..Q {

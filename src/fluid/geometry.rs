@@ -47,6 +47,15 @@ impl Geometry {
         g
     }
 
+    /// The box [0, nx) × [0, ny) with this geometry's periodic axes.
+    pub fn periodicity(&self) -> crate::domain::Periodicity {
+        use crate::domain::{Axis, Periodicity};
+        Periodicity::new(
+            Axis::new(self.nx as f64, self.boundary_x),
+            Axis::new(self.ny as f64, self.boundary_y),
+        )
+    }
+
     pub fn cells(&self) -> usize {
         self.nx * self.ny
     }

@@ -50,17 +50,6 @@ pub struct Coverage {
     pub overfull_cells: usize,
 }
 
-/// Separation a − b along an axis, minimum image on a periodic one.
-#[inline]
-pub fn separation(a: f64, b: f64, len: f64, kind: BoundaryKind) -> f64 {
-    let d = a - b;
-    if kind == BoundaryKind::Periodic {
-        d - len * (d / len).round()
-    } else {
-        d
-    }
-}
-
 /// Solid fraction of the cell centred at offset (dx, dy) from a disc's centre.
 pub fn solid_fraction(
     dx: f64,
@@ -256,8 +245,8 @@ pub fn collide_covered<T: Real>(
             continue;
         }
         let d = &discs[cell.ids[s] as usize];
-        let rx = separation(cx, d.pos[0], geo.nx as f64, geo.boundary_x);
-        let ry = separation(cy, d.pos[1], geo.ny as f64, geo.boundary_y);
+        // Torque arm: from the disc's centre to the cell's, nearest image.
+        let [rx, ry] = geo.periodicity().separation(d.pos, [cx, cy]);
         let usx = T::lit(d.vel[0] - d.omega * ry);
         let usy = T::lit(d.vel[1] + d.omega * rx);
         let feq_solid = equilibrium_shifted(drho, rho, usx, usy);

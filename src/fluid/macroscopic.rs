@@ -58,12 +58,8 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
                     let f: [f64; Q] = std::array::from_fn(|i| {
                         row[i * nx + x].to_f64_lossless() + W[i] * model.density
                     });
-                    let rho: f64 = f.iter().sum();
-                    let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
-                    let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
+                    let (rho, [ux, uy]) = density_velocity(&f, model.body_force);
                     let (fx, fy) = (rho * ax, rho * ay);
-                    let ux = (jx + 0.5 * fx) / rho;
-                    let uy = (jy + 0.5 * fy) / rho;
                     let pxx =
                         f[1] - f[2] + f[3] - f[4] - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
                     let pxy = f[5] - f[6] + f[7] - f[8] - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
@@ -98,6 +94,17 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
     out
 }
 
+/// ρ and u = (j + F/2)/ρ (Guo's half-force shift, F = ρ a) of one cell's unshifted streamed
+/// populations, in f64: the one place the output fields and the flux probes take them from.
+#[inline]
+pub fn density_velocity(f: &[f64; Q], accel: [f64; 2]) -> (f64, [f64; 2]) {
+    let rho: f64 = f.iter().sum();
+    let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
+    let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
+    let (fx, fy) = (rho * accel[0], rho * accel[1]);
+    (rho, [(jx + 0.5 * fx) / rho, (jy + 0.5 * fy) / rho])
+}
+
 /// Velocity (with the Guo half-force shift) of the cells of row y; zero in solid cells.
 pub fn row_velocity<T: Real>(
     state: &[T],
@@ -108,7 +115,6 @@ pub fn row_velocity<T: Real>(
     let nx = geo.nx;
     let mut row = vec![T::zero(); Q * nx];
     gather_row(state, &mut row, y, geo);
-    let [ax, ay] = model.body_force;
     (0..nx)
         .map(|x| {
             if geo.is_solid(x, y) {
@@ -116,10 +122,7 @@ pub fn row_velocity<T: Real>(
             }
             let f: [f64; Q] =
                 std::array::from_fn(|i| row[i * nx + x].to_f64_lossless() + W[i] * model.density);
-            let rho: f64 = f.iter().sum();
-            let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
-            let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
-            [(jx + 0.5 * rho * ax) / rho, (jy + 0.5 * rho * ay) / rho]
+            density_velocity(&f, model.body_force).1
         })
         .collect()
 }

@@ -19,15 +19,7 @@ use crate::real::Real;
 use bingham::BinghamCoefficients;
 use collision::CollisionParams;
 
-/// Boundary treatment along one axis.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum BoundaryKind {
-    /// Populations leaving one side enter the other.
-    Periodic,
-    /// Half-way bounce-back: a no-slip wall half a cell beyond the last fluid cell.
-    Wall,
-}
+pub use crate::domain::BoundaryKind;
 
 /// The fluid model in lattice units: what every backend needs besides the geometry.
 #[derive(Clone, Debug, PartialEq)]

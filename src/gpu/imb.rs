@@ -194,7 +194,8 @@ impl GpuImb {
         (g1, gr)
     }
 
-    /// Uploads the covered cells (growing the buffers when needed) and the disc kinematics.
+    /// Uploads the covered cells (growing the buffers when needed) and the disc kinematics;
+    /// returns the bytes written.
     pub fn upload(
         &mut self,
         dev: &wgpu::Device,
@@ -202,7 +203,7 @@ impl GpuImb {
         cov: &Coverage,
         discs: &[DiscState],
         geo: &Geometry,
-    ) {
+    ) -> u64 {
         let mut list = Vec::new();
         let mut per_disc: Vec<Vec<u32>> = vec![Vec::new(); self.n_discs];
         for (y, row) in cov.rows.iter().enumerate() {
@@ -284,6 +285,11 @@ impl GpuImb {
             0,
             bytemuck::cast_slice(&[self.count, 0, 0, 0]),
         );
+        (std::mem::size_of_val(list.as_slice())
+            + std::mem::size_of_val(pairs.as_slice())
+            + std::mem::size_of_val(offsets.as_slice())
+            + std::mem::size_of_val(kin.as_slice())
+            + 16) as u64
     }
 
     /// Records the covered-cell pass (after the plain step of parity `current`) and the force

@@ -6,13 +6,13 @@ use super::context::GpuContext;
 use super::imb::GpuImb;
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
 use super::GpuError;
-use crate::backend::{IntoState, Solver, State, TimeSplit};
-use crate::case::Precision;
-use crate::coupling::{ParticleRow, ParticleSystem};
+use crate::case::CouplingCase;
+use crate::coupling::probes::{self, FluxProbe};
+use crate::coupling::{Changed, FluidBackend, StateRef, Transfer};
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
-use crate::fluid::imb::{coverage_fraction, Coverage};
-use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
+use crate::fluid::imb::{rasterize, Coverage, DiscState};
+use crate::fluid::macroscopic::{self, BadCell};
 use crate::fluid::FluidModel;
 use crate::lattice::Q;
 use crate::real::Real;
@@ -20,18 +20,6 @@ use crate::scene::Scene;
 use std::marker::PhantomData;
 
 const BUFFERS: usize = Q / POPS_PER_BUFFER;
-
-/// Builds the GPU solver in the case's precision.
-pub fn create(
-    ctx: GpuContext,
-    scene: &Scene,
-    precision: Precision,
-) -> anyhow::Result<Box<dyn Solver>> {
-    Ok(match precision {
-        Precision::F32 => Box::new(GpuSolver::<f32>::new(ctx, scene)?),
-        Precision::F64 => Box::new(GpuSolver::<f64>::new(ctx, scene)?),
-    })
-}
 
 /// CPU layout `[y][i][x]` → GPU layout: buffer b holds `[i % 3][y][x]` for i = 3b..3b+2.
 fn to_gpu_layout<T: Real>(f: &[T], nx: usize, ny: usize) -> [Vec<T>; BUFFERS] {
@@ -85,12 +73,13 @@ pub struct GpuSolver<T: Real> {
     workgroups: (u32, u32),
     /// The coupled discs, when the scene has any.
     imb: Option<GpuImb>,
-    particles: Option<ParticleSystem>,
+    coupling: CouplingCase,
+    /// The covered cells as last rasterised on the host (uploaded to `imb`).
     coverage: Coverage,
-    particle_snapshot: crate::dem::DemState,
-    /// fluid = GPU step + covered cells + force reduction + readback; coverage = rebuild and
-    /// upload; dem = the DEM substeps on the CPU.
-    split: TimeSplit,
+    /// The last download, in CPU layout.
+    host_state: Vec<T>,
+    probes: Vec<FluxProbe>,
+    transfer: Transfer,
     _real: PhantomData<T>,
 }
 
@@ -160,6 +149,8 @@ impl<T: Real> GpuSolver<T> {
             ctx.queue
                 .write_buffer(&sets[0][b], 0, bytemuck::cast_slice(&init[b]));
         }
+        // Set-up uploads: the initial state, the solid fraction and the parameters.
+        let mut setup_bytes = BUFFERS as u64 * buffer_bytes;
         let solid_data: Vec<f32> = if geo.solid_fraction.is_empty() {
             vec![0.0]
         } else {
@@ -190,6 +181,8 @@ impl<T: Real> GpuSolver<T> {
             bingham[2],
             tol,
         ];
+        setup_bytes += std::mem::size_of_val(solid_data.as_slice()) as u64
+            + std::mem::size_of_val(&params) as u64;
         let params = buffer_init(
             dev,
             "params",
@@ -248,10 +241,7 @@ impl<T: Real> GpuSolver<T> {
             })
         };
         let guard_groups = [guard_group(0), guard_group(1)];
-        let particles = ParticleSystem::from_scene(scene);
-        let mut coverage = Coverage::default();
-        let imb = particles.as_ref().map(|ps| {
-            coverage = ps.coverage(&geo);
+        let imb = (!scene.particles.is_empty()).then(|| {
             let bufs = |c: usize| {
                 [
                     &sets[c][0],
@@ -264,18 +254,13 @@ impl<T: Real> GpuSolver<T> {
                     &params,
                 ]
             };
-            let mut imb = GpuImb::new(
+            GpuImb::new(
                 dev,
                 &collide_source,
                 [bufs(0), bufs(1)],
-                ps.dem.particles.len(),
-            );
-            imb.upload(dev, &ctx.queue, &coverage, &ps.discs(), &geo);
-            imb
+                scene.particles.len(),
+            )
         });
-        let particle_snapshot = particles
-            .as_ref()
-            .map_or_else(Default::default, |p| p.dem.save());
         Ok(Self {
             ctx,
             geometry: geo,
@@ -292,10 +277,14 @@ impl<T: Real> GpuSolver<T> {
             current: 0,
             workgroups,
             imb,
-            particles,
-            coverage,
-            particle_snapshot,
-            split: TimeSplit::default(),
+            coupling: scene.coupling.clone(),
+            coverage: Coverage::default(),
+            host_state: Vec::new(),
+            probes: Vec::new(),
+            transfer: Transfer {
+                upload_bytes: setup_bytes,
+                ..Default::default()
+            },
             _real: PhantomData,
         })
     }
@@ -318,10 +307,9 @@ impl<T: Real> GpuSolver<T> {
         self.ctx.queue.submit([enc.finish()]);
     }
 
-    /// One coupled step: collide–stream, covered cells, force reduction; then the DEM on the
-    /// CPU with the downloaded forces, and the new covered cells uploaded.
-    fn coupled_step(&mut self) -> Result<(), GpuError> {
-        let t0 = std::time::Instant::now();
+    /// One step with the covered cells: collide–stream, the partially saturated collision of
+    /// the covered cells, the per-disc force reduction.
+    fn coupled_step(&mut self) {
         let imb = self.imb.as_ref().expect("coupled");
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
@@ -332,42 +320,18 @@ impl<T: Real> GpuSolver<T> {
             imb.record(&mut pass, self.current);
         }
         self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
         self.current = 1 - self.current;
-        let bytes = self.read_bytes(&imb.disc_force, imb.force_bytes())?;
-        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
-        let forces: Vec<[f64; 3]> = raw
-            .chunks_exact(3)
-            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
-            .collect();
-        let t1 = std::time::Instant::now();
-        let ps = self.particles.as_mut().expect("coupled");
-        let moved = ps.apply_forces(&forces);
-        let t2 = std::time::Instant::now();
-        if moved {
-            self.refresh_coverage();
-        }
-        self.split.record(t0, t1, t2);
-        Ok(())
     }
 
-    /// Rebuilds the covered cells from the disc positions and uploads them with the kinematics.
-    fn refresh_coverage(&mut self) {
-        let (Some(ps), Some(imb)) = (&self.particles, &mut self.imb) else {
-            return;
-        };
-        self.coverage = ps.coverage(&self.geometry);
-        let discs = ps.discs();
-        imb.upload(
-            &self.ctx.device,
-            &self.ctx.queue,
-            &self.coverage,
-            &discs,
-            &self.geometry,
-        );
-    }
-
-    /// Copies `size` bytes of `src` to the host.
-    fn read_bytes(&self, src: &wgpu::Buffer, size: u64) -> Result<Vec<u8>, GpuError> {
+    /// Copies `size` bytes of `src` to the host (one submit and one wait); `state` books them
+    /// as a whole-state download.
+    fn read_bytes(
+        &mut self,
+        src: &wgpu::Buffer,
+        size: u64,
+        state: bool,
+    ) -> Result<Vec<u8>, GpuError> {
         let dev = &self.ctx.device;
         let staging = dev.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
@@ -378,50 +342,53 @@ impl<T: Real> GpuSolver<T> {
         let mut enc = dev.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(src, 0, &staging, 0, size);
         self.ctx.queue.submit([enc.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
-        dev.poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
-        let bytes = staging
-            .get_mapped_range(..)
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .to_vec();
-        staging.unmap();
+        let bytes = map_read(dev, &staging)?;
+        let t = &mut self.transfer;
+        t.submits += 1;
+        t.syncs += 1;
+        if state {
+            t.state_bytes += size;
+        } else {
+            t.readback_bytes += size;
+        }
         Ok(bytes)
     }
 
-    /// The state in CPU layout.
-    pub fn download(&self) -> Result<Vec<T>, GpuError> {
+    /// Downloads the state into `host_state` (CPU layout).
+    fn download_state(&mut self) -> Result<(), GpuError> {
         let mut bufs: [Vec<T>; BUFFERS] = Default::default();
         for (b, buf) in bufs.iter_mut().enumerate() {
-            let bytes = self.read_bytes(&self.sets[self.current][b], self.buffer_bytes)?;
+            let src = self.sets[self.current][b].clone();
+            let bytes = self.read_bytes(&src, self.buffer_bytes, true)?;
             *buf = bytemuck::pod_collect_to_vec(&bytes);
         }
-        Ok(from_gpu_layout(&bufs, self.geometry.nx, self.geometry.ny))
+        self.host_state = from_gpu_layout(&bufs, self.geometry.nx, self.geometry.ny);
+        Ok(())
     }
 
-    fn copy_set(&self, from: &[wgpu::Buffer; BUFFERS], to: &[wgpu::Buffer; BUFFERS]) {
+    fn copy_set(&mut self, from_snapshot: bool) {
+        let (from, to) = if from_snapshot {
+            (&self.snapshot, &self.sets[self.current])
+        } else {
+            (&self.sets[self.current], &self.snapshot)
+        };
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         for b in 0..BUFFERS {
             enc.copy_buffer_to_buffer(&from[b], 0, &to[b], 0, self.buffer_bytes);
         }
         self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
     }
 
     /// Runs the guard kernel; true when some cell failed it.
-    fn guard_flags(&self, mach_limit: f64) -> Result<bool, GpuError> {
+    fn guard_flags(&mut self, mach_limit: f64) -> Result<bool, GpuError> {
         let lim2 = (mach_limit * mach_limit / 3.0) as f32;
         let rho0 = self.model.density as f32;
-        self.ctx.queue.write_buffer(
-            &self.guard_limit,
-            0,
-            bytemuck::cast_slice(&[lim2, rho0, 0.0, 0.0]),
-        );
+        let limit = [lim2, rho0, 0.0, 0.0];
+        self.ctx
+            .queue
+            .write_buffer(&self.guard_limit, 0, bytemuck::cast_slice(&limit));
+        self.transfer.upload_bytes += std::mem::size_of_val(&limit) as u64;
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&self.guard_result, 0, None);
         {
@@ -431,9 +398,30 @@ impl<T: Real> GpuSolver<T> {
             pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
         }
         self.ctx.queue.submit([enc.finish()]);
-        let bytes = self.read_bytes(&self.guard_result, 16)?;
+        self.transfer.submits += 1;
+        let result = self.guard_result.clone();
+        let bytes = self.read_bytes(&result, 16, false)?;
         Ok(bytemuck::pod_read_unaligned::<u32>(&bytes[..4]) != 0)
     }
+}
+
+/// Maps a MAP_READ buffer, waits for the device, and copies its contents out.
+fn map_read(dev: &wgpu::Device, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        let _ = tx.send(r);
+    });
+    dev.poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| GpuError::Readback(e.to_string()))?;
+    rx.recv()
+        .map_err(|e| GpuError::Readback(e.to_string()))?
+        .map_err(|e| GpuError::Readback(e.to_string()))?;
+    let bytes = staging
+        .get_mapped_range(..)
+        .map_err(|e| GpuError::Readback(e.to_string()))?
+        .to_vec();
+    staging.unmap();
+    Ok(bytes)
 }
 
 fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
@@ -482,11 +470,11 @@ pub(crate) fn pipeline_entry(
     })
 }
 
-impl<T: Real + IntoState> Solver for GpuSolver<T> {
-    fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
+impl<T: Real> FluidBackend for GpuSolver<T> {
+    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
         if self.imb.is_some() {
             for _ in 0..steps {
-                self.coupled_step()?;
+                self.coupled_step();
             }
             return Ok(());
         }
@@ -495,81 +483,88 @@ impl<T: Real + IntoState> Solver for GpuSolver<T> {
         while left > 0 {
             let n = left.min(256);
             self.submit_steps(n);
+            self.transfer.submits += 1;
             left -= n;
         }
         Ok(())
     }
-    fn snapshot(&mut self) -> anyhow::Result<()> {
-        self.copy_set(&self.sets[self.current], &self.snapshot);
-        if let Some(ps) = &self.particles {
-            self.particle_snapshot = ps.dem.save();
-        }
-        Ok(())
+    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
+        let imb = self.imb.as_ref().expect("coupled");
+        let (buf, size) = (imb.disc_force.clone(), imb.force_bytes());
+        let bytes = self.read_bytes(&buf, size, false)?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        Ok(raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect())
     }
-    fn restore_snapshot(&mut self) -> anyhow::Result<()> {
-        self.copy_set(&self.snapshot, &self.sets[self.current]);
-        if let Some(ps) = &mut self.particles {
-            ps.dem.restore(&self.particle_snapshot);
-            self.refresh_coverage();
-        }
-        Ok(())
-    }
-    fn particle_rows(&self) -> Vec<ParticleRow> {
-        self.particles.as_ref().map_or(Vec::new(), |p| p.rows())
-    }
-    fn section_flux(&mut self, y: usize, normal: [f64; 2]) -> anyhow::Result<f64> {
-        // The whole state comes back: cheap on the small grids of passing studies, and the
-        // sampling interval (flux.sample_every) bounds the cost.
-        let f = self.download()?;
-        let u = macroscopic::row_velocity(&f, &self.geometry, &self.model, y);
-        let nx = self.geometry.nx;
-        let eps = if self.particles.is_some() {
-            crate::fluid::imb::row_coverage_fraction(&self.coverage, y, nx)
-        } else {
-            vec![0.0; nx]
+    fn cover(&mut self, discs: &[DiscState], _changed: Changed) -> anyhow::Result<()> {
+        let Some(imb) = &mut self.imb else {
+            return Ok(());
         };
-        Ok(macroscopic::row_flux(&u, &eps, normal))
+        self.coverage = rasterize(
+            discs,
+            &self.geometry,
+            self.coupling.solid_fraction,
+            self.coupling.samples,
+        );
+        self.transfer.upload_bytes += imb.upload(
+            &self.ctx.device,
+            &self.ctx.queue,
+            &self.coverage,
+            discs,
+            &self.geometry,
+        );
+        Ok(())
     }
-    fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
-        self.particles
-            .as_ref()
-            .map(|_| coverage_fraction(&self.coverage, self.geometry.nx, self.geometry.ny))
+    fn snapshot(&mut self) -> anyhow::Result<()> {
+        self.copy_set(false);
+        Ok(())
     }
-    fn particle_radii(&self) -> Vec<f64> {
-        self.particles.as_ref().map_or(Vec::new(), |p| {
-            p.dem.particles.iter().map(|q| q.radius).collect()
-        })
+    fn restore(&mut self) -> anyhow::Result<()> {
+        self.copy_set(true);
+        Ok(())
     }
-    fn time_split(&self) -> TimeSplit {
-        self.split
+    fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
+        self.download_state()?;
+        Ok(StateRef::of(&self.host_state))
     }
-    fn check(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
         if !self.guard_flags(mach_limit)? {
             return Ok(None);
         }
-        let f = self.download()?;
+        self.download_state()?;
         Ok(macroscopic::find_instability(
-            &f,
+            &self.host_state,
             &self.geometry,
             self.model.density,
             mach_limit,
         ))
     }
-    fn macroscopic(&mut self) -> anyhow::Result<Macroscopic> {
-        let f = self.download()?;
-        Ok(macroscopic::macroscopic(&f, &self.geometry, &self.model))
+    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        self.probes = probes.to_vec();
+        Ok(())
     }
-    fn total_mass(&mut self) -> anyhow::Result<f64> {
-        Ok(macroscopic::total_mass(
-            &self.download()?,
+    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
+        // The whole state comes back: cheap on the small grids of passing studies, and the
+        // sampling interval (flux.sample_every) bounds the cost.
+        self.download_state()?;
+        let (f, geo, model, cov) = (
+            &self.host_state,
             &self.geometry,
-            self.model.density,
-        ))
+            &self.model,
+            &self.coverage,
+        );
+        Ok(self
+            .probes
+            .iter()
+            .map(|p| probes::evaluate(p, f, geo, model, cov))
+            .collect())
     }
-    fn state(&mut self) -> anyhow::Result<State> {
-        Ok(T::into_state(self.download()?))
+    fn transfer(&self) -> Transfer {
+        self.transfer
     }
-    fn backend(&self) -> &'static str {
+    fn name(&self) -> &'static str {
         "gpu"
     }
     fn adapter(&self) -> String {

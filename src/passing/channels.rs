@@ -5,6 +5,8 @@
 //! "tributary" channels. The normal n points downstream (−y; +x for a vertical throat).
 
 use crate::backend::Solver;
+use crate::coupling::FluxProbe;
+use crate::domain::Axis;
 use crate::scene::generate::{find_throats, Disc, Side, Throat};
 use serde::Serialize;
 
@@ -35,8 +37,9 @@ pub struct ChannelFlux {
 pub struct ChannelMeter {
     throats: Vec<Throat>,
     normals: Vec<[f64; 2]>,
+    /// Each throat's flux probe (index in the solver's probes).
+    probes: Vec<usize>,
     diameter: f64,
-    grid: (usize, usize),
     period_y: Option<f64>,
     warmup: u64,
     last_pos: Vec<Option<[f64; 2]>>,
@@ -58,16 +61,16 @@ fn side_name(s: Side) -> String {
 
 impl ChannelMeter {
     /// `rocks` are the fixed discs (their indices in `fixed` order name the channels);
-    /// throats wider than `max_width` are not channels.
+    /// throats wider than `max_width` are not channels. Registers one flux probe per throat.
     pub fn new(
-        solver: &dyn Solver,
+        solver: &mut dyn Solver,
         fixed: &[bool],
         grid: (usize, usize),
         period_y: bool,
         diameter: f64,
         max_width: f64,
         warmup: u64,
-    ) -> Option<Self> {
+    ) -> anyhow::Result<Option<Self>> {
         let rows = solver.particle_rows();
         let radii = solver.particle_radii();
         let rocks: Vec<Disc> = rows
@@ -82,11 +85,11 @@ impl ChannelMeter {
             })
             .collect();
         if rocks.is_empty() {
-            return None;
+            return Ok(None);
         }
         let (nx, ny) = (grid.0 as f64, grid.1 as f64);
         let throats = find_throats(&rocks, nx, ny, period_y, max_width);
-        let normals = throats
+        let normals: Vec<[f64; 2]> = throats
             .iter()
             .map(|t| {
                 let (tx, ty) = (t.p1[0] - t.p0[0], t.p1[1] - t.p0[1]);
@@ -99,11 +102,19 @@ impl ChannelMeter {
             })
             .collect();
         let k = throats.len();
-        Some(Self {
+        let mut probes = Vec::with_capacity(k);
+        for (t, n) in throats.iter().zip(&normals) {
+            let probe = FluxProbe::Cells {
+                cells: throat_pieces(t, grid),
+                normal: *n,
+            };
+            probes.push(solver.add_probe(probe)?);
+        }
+        Ok(Some(Self {
             throats,
             normals,
+            probes,
             diameter,
-            grid,
             period_y: period_y.then_some(ny),
             warmup,
             last_pos: rows
@@ -117,7 +128,7 @@ impl ChannelMeter {
             solid_area: vec![0.0; k],
             first_counted: None,
             last_counted: 0,
-        })
+        }))
     }
 
     pub fn throat_count(&self) -> usize {
@@ -143,7 +154,7 @@ impl ChannelMeter {
             };
             let mut d = [r.pos[0] - prev[0], r.pos[1] - prev[1]];
             if let Some(p) = self.period_y {
-                d[1] -= p * (d[1] / p).round();
+                d[1] = Axis::periodic(p).min_image(d[1]);
             }
             if counting {
                 for (t, (throat, n)) in self.throats.iter().zip(&self.normals).enumerate() {
@@ -160,39 +171,9 @@ impl ChannelMeter {
             self.last_counted = step;
         }
         if counting && fluid {
-            let m = solver.macroscopic()?;
-            let (nx, ny) = self.grid;
-            let eps = solver.particle_solid_fraction().unwrap_or_default();
-            for (t, (throat, n)) in self.throats.iter().zip(&self.normals).enumerate() {
-                // Past a rock's surface its partially covered cells still pass fluid, weighted
-                // by (1 − ε): extend the line into each rock (not through a wall) to catch them.
-                let len = throat.width.max(1e-12);
-                let u = [
-                    (throat.p1[0] - throat.p0[0]) / len,
-                    (throat.p1[1] - throat.p0[1]) / len,
-                ];
-                let reach = |side: Side| match side {
-                    Side::Rock(_) => ROCK_EDGE,
-                    _ => 0.0,
-                };
-                let (e0, e1) = (reach(throat.a), reach(throat.b));
-                let start = [throat.p0[0] - e0 * u[0], throat.p0[1] - e0 * u[1]];
-                let total = len + e0 + e1;
-                let pieces = (total / 0.25).ceil().max(1.0) as usize;
-                let ds = total / pieces as f64;
-                let mut q = 0.0;
-                for s in 0..pieces {
-                    let f = (s as f64 + 0.5) * ds;
-                    let x = start[0] + f * u[0];
-                    let y = start[1] + f * u[1];
-                    let xi = (x.floor().max(0.0) as usize).min(nx - 1);
-                    let yi = (y.floor() as i64).rem_euclid(ny as i64) as usize;
-                    let cell = xi + nx * yi;
-                    let e = eps.get(cell).copied().unwrap_or(0.0).min(1.0) as f64;
-                    let u = m.velocity[cell];
-                    q += (1.0 - e) * (u[0] * n[0] + u[1] * n[1]) * ds;
-                }
-                self.q_f_sum[t] += q;
+            let q = solver.probe_fluxes()?;
+            for (sum, &p) in self.q_f_sum.iter_mut().zip(&self.probes) {
+                *sum += q[p];
             }
             self.fluid_samples += 1;
         }
@@ -256,6 +237,36 @@ impl ChannelMeter {
         }
         out
     }
+}
+
+/// The cells a throat's flux line samples, with their lengths: the segment between the two
+/// sides, extended past a rock's surface (not through a wall) to catch its partially covered
+/// cells, which still pass fluid weighted by (1 − ε), cut into pieces of at most ¼ cell.
+fn throat_pieces(throat: &Throat, (nx, ny): (usize, usize)) -> Vec<(usize, f64)> {
+    let len = throat.width.max(1e-12);
+    let u = [
+        (throat.p1[0] - throat.p0[0]) / len,
+        (throat.p1[1] - throat.p0[1]) / len,
+    ];
+    let reach = |side: Side| match side {
+        Side::Rock(_) => ROCK_EDGE,
+        _ => 0.0,
+    };
+    let (e0, e1) = (reach(throat.a), reach(throat.b));
+    let start = [throat.p0[0] - e0 * u[0], throat.p0[1] - e0 * u[1]];
+    let total = len + e0 + e1;
+    let pieces = (total / 0.25).ceil().max(1.0) as usize;
+    let ds = total / pieces as f64;
+    (0..pieces)
+        .map(|s| {
+            let f = (s as f64 + 0.5) * ds;
+            let x = start[0] + f * u[0];
+            let y = start[1] + f * u[1];
+            let xi = (x.floor().max(0.0) as usize).min(nx - 1);
+            let yi = (y.floor() as i64).rem_euclid(ny as i64) as usize;
+            (xi + nx * yi, ds)
+        })
+        .collect()
 }
 
 /// Whether the path p → p + d (end excluded) crosses the closed segment a–b.

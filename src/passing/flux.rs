@@ -7,11 +7,12 @@
 
 use super::FluxStats;
 use crate::backend::Solver;
+use crate::coupling::FluxProbe;
+use crate::domain::Axis;
 
 /// Accumulates the per-window fluxes of one run.
 pub struct FluxMeter {
-    /// Row of the section and its line y = row + ½ (cell centres).
-    row: usize,
+    /// The section's line y = row + ½ (cell centres).
     line: f64,
     /// Downstream unit normal of the section (along y).
     normal: [f64; 2],
@@ -20,6 +21,8 @@ pub struct FluxMeter {
     window: u64,
     windows: u64,
     jam_windows: u64,
+    /// The section's flux probe (index in the solver's probes).
+    probe: usize,
     /// Last sampled y of each disc (None for fixed discs).
     last_y: Vec<Option<f64>>,
     areas: Vec<f64>,
@@ -30,7 +33,7 @@ pub struct FluxMeter {
 
 impl FluxMeter {
     /// `section_y` in lattice units; `downstream` = +1 or −1 along y; `period` = the domain
-    /// height when y is periodic.
+    /// height when y is periodic. Registers the section's flux probe with the solver.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         section_y: f64,
@@ -41,21 +44,23 @@ impl FluxMeter {
         window: u64,
         windows: u64,
         jam_windows: u64,
-        solver: &dyn Solver,
+        solver: &mut dyn Solver,
         fixed: &[bool],
-    ) -> Self {
+    ) -> anyhow::Result<Self> {
         let row = (section_y.floor().max(0.0) as usize).min(ny - 1);
         let rows = solver.particle_rows();
         let radii = solver.particle_radii();
-        Self {
-            row,
+        let normal = [0.0, downstream.signum()];
+        let probe = solver.add_probe(FluxProbe::Row { y: row, normal })?;
+        Ok(Self {
             line: row as f64 + 0.5,
-            normal: [0.0, downstream.signum()],
+            normal,
             period,
             warmup,
             window,
             windows,
             jam_windows,
+            probe,
             // Fixed discs never cross.
             last_y: rows
                 .iter()
@@ -66,7 +71,7 @@ impl FluxMeter {
             fluid_sum: vec![0.0; windows as usize],
             fluid_samples: vec![0; windows as usize],
             solid_area: vec![0.0; windows as usize],
-        }
+        })
     }
 
     /// Steps the run must last.
@@ -92,7 +97,7 @@ impl FluxMeter {
             let now = r.pos[1];
             let mut dy = now - prev;
             if let Some(p) = self.period {
-                dy -= p * (dy / p).round();
+                dy = Axis::periodic(p).min_image(dy);
             }
             // Downstream crossings of the line along the unwrapped path prev → prev + dy.
             let crossings = -crossings(prev, prev + dy, self.line, self.period) * self.normal[1];
@@ -102,7 +107,7 @@ impl FluxMeter {
             self.last_y[k] = Some(now);
         }
         if let Some(w) = window {
-            self.fluid_sum[w] += solver.section_flux(self.row, self.normal)?;
+            self.fluid_sum[w] += solver.probe_fluxes()?[self.probe];
             self.fluid_samples[w] += 1;
         }
         Ok(())

@@ -170,11 +170,6 @@ pub fn disc_area_in_rect(disc: &Disc, x0: f64, x1: f64, y0: f64, y1: f64) -> f64
     area
 }
 
-/// Wraps a y difference to the minimum image in (−height/2, height/2].
-pub(crate) fn min_image(dy: f64, height: f64) -> f64 {
-    dy - height * (dy / height).round()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,12 +225,5 @@ mod tests {
         }
         let brute = hits as f64 * (x1 - x0) * (y1 - y0) / (n * n) as f64;
         assert!((disc_area_in_rect(&d, x0, x1, y0, y1) - brute).abs() < 2e-3);
-    }
-
-    #[test]
-    fn min_image_wraps() {
-        assert_eq!(min_image(90.0, 100.0), -10.0);
-        assert_eq!(min_image(-90.0, 100.0), 10.0);
-        assert_eq!(min_image(10.0, 100.0), 10.0);
     }
 }

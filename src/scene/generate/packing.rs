@@ -21,7 +21,8 @@
 //! side walls (and from y = 0/height when y is not periodic) and from obstacles, so that DEM
 //! contacts do not start compressed.
 
-use super::{disc_area_in_rect, min_image, Disc, GenerateError, Rng};
+use super::{disc_area_in_rect, Disc, GenerateError, Rng};
+use crate::domain::Axis;
 use std::f64::consts::PI;
 
 /// Surface-to-surface gap kept between moving discs, cells.
@@ -261,24 +262,19 @@ impl Space {
         (m, self.height - m)
     }
 
-    fn wrap_y(&self, y: f64) -> f64 {
-        if !self.periodic {
-            return y;
-        }
-        let y = y.rem_euclid(self.height);
-        if y >= self.height {
-            y - self.height
-        } else {
-            y
+    fn y_axis(&self) -> Axis {
+        Axis {
+            length: self.height,
+            periodic: self.periodic,
         }
     }
 
+    fn wrap_y(&self, y: f64) -> f64 {
+        self.y_axis().wrap(y)
+    }
+
     fn dy(&self, a: f64, b: f64) -> f64 {
-        if self.periodic {
-            min_image(a - b, self.height)
-        } else {
-            a - b
-        }
+        self.y_axis().min_image(a - b)
     }
 
     /// Whether a disc centred at (x, y) clears the walls and obstacles.
@@ -452,13 +448,11 @@ pub(crate) mod check {
         periodic_y: bool,
     ) {
         let eps = 1e-9;
-        let dy = |a: f64, b: f64| {
-            if periodic_y {
-                min_image(a - b, height)
-            } else {
-                a - b
-            }
+        let y_axis = Axis {
+            length: height,
+            periodic: periodic_y,
         };
+        let dy = |a: f64, b: f64| y_axis.min_image(a - b);
         for (i, p) in discs.iter().enumerate() {
             assert!(
                 p.x - p.radius >= WALL_CLEARANCE - eps

@@ -266,10 +266,10 @@ fn fit_sum(vars: &mut [(f64, f64, f64, bool)], total: f64) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::min_image;
     use super::super::packing::check::assert_valid_packing;
     use super::super::packing::PHI_TOLERANCE;
     use super::*;
+    use crate::domain::Axis;
 
     fn params(narrow_channels: usize, seed: u64) -> PorousParams {
         PorousParams {
@@ -296,7 +296,8 @@ mod tests {
             );
             assert!(a.radius >= 1.5 * d - 1e-9 && a.radius <= 3.0 * d + 1e-9);
             for (j, b) in s.rocks.iter().enumerate().skip(i + 1) {
-                let gap = (a.x - b.x).hypot(min_image(a.y - b.y, h)) - a.radius - b.radius;
+                let gap =
+                    (a.x - b.x).hypot(Axis::periodic(h).min_image(a.y - b.y)) - a.radius - b.radius;
                 assert!(gap > 0.0, "rocks {i} and {j} overlap");
                 if a.y != b.y {
                     assert!(

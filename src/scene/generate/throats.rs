@@ -13,7 +13,8 @@
 //! end `p1` of a throat across y = 0/height lies outside [0, height): it is the image nearest
 //! to `p0`, not wrapped back. Touching or overlapping pairs (w ≤ 0) are not throats.
 
-use super::{min_image, Disc};
+use super::Disc;
+use crate::domain::Axis;
 
 /// One side of a throat.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,13 +53,11 @@ pub fn find_throats(
     periodic_y: bool,
     max_width: f64,
 ) -> Vec<Throat> {
-    let dy = |a: f64, b: f64| {
-        if periodic_y {
-            min_image(a - b, height)
-        } else {
-            a - b
-        }
+    let y_axis = Axis {
+        length: height,
+        periodic: periodic_y,
     };
+    let dy = |a: f64, b: f64| y_axis.min_image(a - b);
     // Whether any rock other than `skip` cuts the disc on the segment p0–p1.
     let blocked = |p0: [f64; 2], p1: [f64; 2], skip: &[usize]| {
         let m = [0.5 * (p0[0] + p1[0]), 0.5 * (p0[1] + p1[1])];

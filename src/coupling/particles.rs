@@ -1,10 +1,11 @@
-//! The coupled step (paper §2): fluid with the discs' immersed boundary → hydrodynamic force
-//! and torque per disc → DEM substeps (contacts, gravity, Eq 8) → new disc positions → new
-//! covered cells for the next fluid step. A scene with only fixed rocks rasterises them once
-//! and runs no DEM; a scene without particles has none of this.
+//! The discs of a scene (paper §2): the DEM that moves them and the fluid's view of them. After
+//! each fluid step the hydrodynamic force and torque per disc drive the DEM substeps (contacts,
+//! gravity, Eq 8); the discs' new states then set the covered cells of the next fluid step. A
+//! scene with only fixed rocks runs no DEM.
 
+use crate::case::CouplingCase;
 use crate::dem::Dem;
-use crate::fluid::imb::{rasterize, total_forces, Coverage, DiscState};
+use crate::fluid::imb::{rasterize, Coverage, DiscState};
 use crate::fluid::Geometry;
 use crate::scene::Scene;
 
@@ -23,7 +24,8 @@ pub struct ParticleRow {
 /// The discs of a scene and how they cover the lattice.
 pub struct ParticleSystem {
     pub dem: Dem,
-    scene_coupling: crate::case::CouplingCase,
+    /// How a disc's cells get their solid fraction ε (shared by both backends).
+    pub coupling: CouplingCase,
     /// Whether any disc can move (else the coverage never changes and no DEM runs).
     pub moving: bool,
 }
@@ -36,11 +38,12 @@ impl ParticleSystem {
         }
         Some(Self {
             dem: Dem::new(scene.particles.clone(), scene.dem.clone(), scene.dem_domain),
-            scene_coupling: scene.coupling.clone(),
+            coupling: scene.coupling.clone(),
             moving: scene.particles.iter().any(|p| !p.fixed),
         })
     }
 
+    /// What the fluid sees of each disc (a fixed rock has no velocity).
     pub fn discs(&self) -> Vec<DiscState> {
         self.dem
             .particles
@@ -54,23 +57,18 @@ impl ParticleSystem {
             .collect()
     }
 
+    /// The covered cells of the discs' current positions (the CPU rasterisation).
     pub fn coverage(&self, geo: &Geometry) -> Coverage {
         rasterize(
             &self.discs(),
             geo,
-            self.scene_coupling.solid_fraction,
-            self.scene_coupling.samples,
+            self.coupling.solid_fraction,
+            self.coupling.samples,
         )
     }
 
-    /// Takes the fluid's forces of the step just done and, when discs move, advances the DEM
-    /// over one fluid step. Returns true when the coverage must be rebuilt.
-    pub fn after_fluid_step(&mut self, coverage: &Coverage) -> bool {
-        let forces = total_forces(coverage, self.dem.particles.len());
-        self.apply_forces(&forces)
-    }
-
-    /// The same with the per-disc (fx, fy, torque) already summed (the GPU reduces them).
+    /// Takes the per-disc (fx, fy, torque) of the fluid step just done and, when discs move,
+    /// advances the DEM over one fluid step. Returns true when the covered cells must move.
     pub fn apply_forces(&mut self, forces: &[[f64; 3]]) -> bool {
         for (p, f) in self.dem.particles.iter_mut().zip(forces) {
             p.hydro_force = [f[0], f[1]];
@@ -96,5 +94,14 @@ impl ParticleSystem {
                 torque: p.hydro_torque,
             })
             .collect()
+    }
+
+    pub fn radii(&self) -> Vec<f64> {
+        self.dem.particles.iter().map(|p| p.radius).collect()
+    }
+
+    /// Which discs are fixed rocks, in order.
+    pub fn fixed(&self) -> Vec<bool> {
+        self.dem.particles.iter().map(|p| p.fixed).collect()
     }
 }

@@ -1,0 +1,95 @@
+//! The rayon CPU fluid backend: `CpuSolver` with the discs' covered cells rasterised on the
+//! host (src/fluid/imb.rs), forces summed from the covered cells, snapshots in host memory.
+
+use crate::case::CouplingCase;
+use crate::coupling::probes::{self, FluxProbe};
+use crate::coupling::{Changed, FluidBackend, StateRef, Transfer};
+use crate::fluid::cpu::CpuSolver;
+use crate::fluid::imb::{rasterize, total_forces, DiscState};
+use crate::fluid::macroscopic::{self, BadCell};
+use crate::fluid::FluidModel;
+use crate::real::Real;
+use crate::scene::Scene;
+
+/// The CPU lattice and its snapshot.
+pub struct CpuFluid<T: Real> {
+    solver: CpuSolver<T>,
+    model: FluidModel,
+    coupling: CouplingCase,
+    snapshot: Vec<T>,
+    probes: Vec<FluxProbe>,
+}
+
+impl<T: Real> CpuFluid<T> {
+    pub fn new(scene: &Scene) -> Self {
+        let solver = CpuSolver::new(scene.geometry.clone(), &scene.derived.model, &scene.initial);
+        let snapshot = solver.state().to_vec();
+        Self {
+            solver,
+            model: scene.derived.model.clone(),
+            coupling: scene.coupling.clone(),
+            snapshot,
+            probes: Vec::new(),
+        }
+    }
+}
+
+impl<T: Real> FluidBackend for CpuFluid<T> {
+    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
+        self.solver.step(steps as usize);
+        Ok(())
+    }
+    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
+        Ok(total_forces(&self.solver.coverage, self.solver.discs.len()))
+    }
+    fn cover(&mut self, discs: &[DiscState], _changed: Changed) -> anyhow::Result<()> {
+        self.solver.discs = discs.to_vec();
+        self.solver.coverage = rasterize(
+            discs,
+            &self.solver.geometry,
+            self.coupling.solid_fraction,
+            self.coupling.samples,
+        );
+        Ok(())
+    }
+    fn snapshot(&mut self) -> anyhow::Result<()> {
+        self.snapshot.copy_from_slice(self.solver.state());
+        Ok(())
+    }
+    fn restore(&mut self) -> anyhow::Result<()> {
+        self.solver.set_state(&self.snapshot);
+        Ok(())
+    }
+    fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
+        Ok(StateRef::of(self.solver.state()))
+    }
+    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+        Ok(macroscopic::find_instability(
+            self.solver.state(),
+            &self.solver.geometry,
+            self.model.density,
+            mach_limit,
+        ))
+    }
+    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        self.probes = probes.to_vec();
+        Ok(())
+    }
+    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
+        let s = &self.solver;
+        Ok(self
+            .probes
+            .iter()
+            .map(|p| probes::evaluate(p, s.state(), &s.geometry, &self.model, &s.coverage))
+            .collect())
+    }
+    fn transfer(&self) -> Transfer {
+        Transfer::default()
+    }
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+    fn adapter(&self) -> String {
+        format!("rayon, {} threads", rayon::current_num_threads())
+    }
+}
