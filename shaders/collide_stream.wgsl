@@ -148,38 +148,45 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             return;
         }
     }
+    // Cells under discs are computed by `covered_main` (generated: false without discs).
+    if (is_covered(cell)) {
+        return;
+    }
     let f = gather(i32(x), i32(y), cell);
     store(cell, collide(f, cell_state(f)));
 }
 
 // ---- Immersed moving boundary (Noble–Torczynski), mirrors src/fluid/imb.rs ----
-// A second entry point run after `main` over the list of covered cells: it recomputes each
-// covered cell from the same input populations with the partially saturated collision and
-// overwrites the plain result, and writes the force each slot's disc received there.
+// The covered cells come from shaders/cover.wgsl, which rasterised the discs on the device:
+// every disc owns a fixed region of `entries` (its bounding box), an entry names the cell it
+// covers with its ε and torque arm, each cell lists up to MAX_SLOTS entries, and the covered
+// cells are listed (the rocks' at covered_cells[0 .. list_count[0]], the moving discs' at
+// covered_cells[F .. F + list_count[1]], F = list_count[2]). With discs, `main` skips the
+// covered cells (is_covered); `covered_main`, run after it, computes each listed cell from the
+// same input populations with the partially saturated collision, and writes the force each
+// slot's disc received there.
+// MAX_SLOTS, DISC_STATE (floats per disc in `disc_state`: x_hi, x_lo, y_hi, y_lo, vx, vy,
+// omega), NO_CELL and NO_PARTICLE come from the generated header.
 
-struct Covered {
+struct Entry {
+    // x + NX·y, or NO_CELL when the region cell is not covered.
     cell: u32,
-    id0: u32,
-    id1: u32,
-    eps0: f32,
-    eps1: f32,
+    disc: u32,
+    eps: f32,
+    // Cell centre minus disc centre (nearest image), lattice units.
+    rx: f32,
+    ry: f32,
 }
 
-struct CoupleParams {
-    count: u32,
-    pad0: u32,
-    pad1: u32,
-    pad2: u32,
-}
-
-const NO_PARTICLE: u32 = 0xffffffffu;
-
-@group(1) @binding(0) var<storage, read> covered: array<Covered>;
-// Per disc: x, y, vx, vy, omega, radius (lattice units).
-@group(1) @binding(1) var<storage, read> discs: array<f32>;
-// Per covered entry: fx, fy, torque of slot 0, then of slot 1.
-@group(1) @binding(2) var<storage, read_write> cell_force: array<f32>;
-@group(1) @binding(3) var<uniform> couple: CoupleParams;
+@group(1) @binding(0) var<storage, read> entries: array<Entry>;
+// Per entry: fx, fy, torque on its disc from its cell (zero when the cell dropped it).
+@group(1) @binding(1) var<storage, read_write> entry_force: array<f32>;
+// Per cell: the rocks' entries, the moving discs' entries.
+@group(1) @binding(2) var<storage, read_write> cell_count: array<u32>;
+@group(1) @binding(3) var<storage, read> cell_slots: array<u32>;
+@group(1) @binding(4) var<storage, read> disc_state: array<f32>;
+@group(1) @binding(5) var<storage, read> covered_cells: array<u32>;
+@group(1) @binding(6) var<storage, read> list_count: array<u32>;
 
 fn feq_shifted(drho: real, rho: real, ux: real, uy: real) -> array<real, 9> {
     let u2 = ux * ux + uy * uy;
@@ -191,85 +198,265 @@ fn feq_shifted(drho: real, rho: real, ux: real, uy: real) -> array<real, 9> {
     return feq;
 }
 
-fn separation(a: f32, b: f32, len: f32, periodic: bool) -> f32 {
-    let d = a - b;
-    if (periodic) {
-        return d - len * round(d / len);
-    }
-    return d;
+// A cell's two slot entries in the CPU's order: by disc index, or, when three or more discs
+// cover the cell, the two of largest ε (ties by index). `n` counts the entries listed.
+struct Slots {
+    e0: u32,
+    e1: u32,
+    n: u32,
 }
 
-@compute @workgroup_size(WG_X, 1, 1)
-fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let e = gid.x;
-    if (e >= couple.count) {
-        return;
-    }
-    let c = covered[e];
-    let cell = c.cell;
-    let x = cell % NX;
-    let y = cell / NX;
-    // Never true (solids are not listed); it keeps the binding layout the same as `main`'s.
-    if (solid[cell] >= 1.0) {
-        return;
-    }
-    let f = gather(i32(x), i32(y), cell);
-    let st = cell_state(f);
-    let fluid = collide(f, st);
-    let drho = st.drho;
-    let rho = st.rho;
-    let ux = st.ux;
-    let uy = st.uy;
-    let s_nu = st.s_nu;
-    let tmh = 1.0 / s_nu - 0.5;
-    let feq_fluid = feq_shifted(drho, rho, ux, uy);
-    var ids = array<u32, 2>(c.id0, c.id1);
-    var eps = array<f32, 2>(c.eps0, c.eps1);
-    var b = array<real, 2>(0.0, 0.0);
-    for (var s = 0u; s < 2u; s++) {
-        if (ids[s] != NO_PARTICLE) {
-            let ep = real(eps[s]);
-            b[s] = ep * tmh / ((1.0 - ep) + tmh);
+// Whether entry a goes before entry b by disc index.
+fn before_by_disc(a: u32, b: u32) -> bool {
+    return entries[a].disc < entries[b].disc;
+}
+
+// Whether entry a goes before entry b by ε descending, then disc index.
+fn before_by_eps(a: u32, b: u32) -> bool {
+    let ea = entries[a].eps;
+    let eb = entries[b].eps;
+    return ea > eb || (ea == eb && before_by_disc(a, b));
+}
+
+fn cell_entries(cell: u32) -> Slots {
+    let n = min(cell_count[2u * cell] + cell_count[2u * cell + 1u], MAX_SLOTS);
+    let base = cell * MAX_SLOTS;
+    var sl = Slots(cell_slots[base], NO_CELL, n);
+    if (n == 2u) {
+        let b = cell_slots[base + 1u];
+        if (before_by_disc(b, sl.e0)) {
+            sl.e1 = sl.e0;
+            sl.e0 = b;
+        } else {
+            sl.e1 = b;
+        }
+    } else if (n > 2u) {
+        // Three or more discs (rare: contacts): the best two by ε, then index.
+        for (var s = 1u; s < n; s++) {
+            let c = cell_slots[base + s];
+            if (before_by_eps(c, sl.e0)) {
+                sl.e1 = sl.e0;
+                sl.e0 = c;
+            } else if (sl.e1 == NO_CELL || before_by_eps(c, sl.e1)) {
+                sl.e1 = c;
+            }
         }
     }
-    let total = b[0] + b[1];
-    if (total > 1.0) {
-        b[0] = b[0] / total;
-        b[1] = b[1] / total;
+    return sl;
+}
+
+// The discs' total solid fraction of a cell over its two slots, capped at 1.
+fn covered_fraction(cell: u32) -> f32 {
+    let sl = cell_entries(cell);
+    if (sl.n == 0u) {
+        return 0.0;
     }
-    let keep = 1.0 - (b[0] + b[1]);
+    var e = entries[sl.e0].eps;
+    if (sl.e1 != NO_CELL) {
+        e += entries[sl.e1].eps;
+    }
+    return min(e, 1.0);
+}
+
+// Thread index in a (possibly 2-D) dispatch of 64-wide workgroups.
+fn flat_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * 64u;
+}
+
+// The listed covered cell of thread i, or NO_CELL: the rocks' list, then the moving discs'.
+fn listed_cell(i: u32) -> u32 {
+    let rocks = list_count[0];
+    if (i < rocks) {
+        return covered_cells[i];
+    }
+    if (i - rocks < list_count[1]) {
+        return covered_cells[list_count[2] + i - rocks];
+    }
+    return NO_CELL;
+}
+
+// The moments of a cell wholly inside one disc: B = 1 for any τ, so neither the fluid
+// collision nor the cell's viscosity is needed.
+fn covered_state(f: array<real, 9>) -> CellState {
+    var drho = f[0];
+    for (var i = 1u; i < 9u; i++) {
+        drho += f[i];
+    }
+    let rho = params.accel.z + drho;
+    let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
+    let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
+    let fx = rho * params.accel.x;
+    let fy = rho * params.accel.y;
+    return CellState(drho, rho, (jx + 0.5 * fx) / rho, (jy + 0.5 * fy) / rho, fx, fy, params.rates.w);
+}
+
+// The partially saturated share of one slot: B·Ω^s_i for its disc's surface velocity at the
+// cell, and the force (fx, fy, torque) on the disc from this cell.
+struct SlotTerm {
+    d: array<real, 9>,
+    force: vec3<f32>,
+}
+
+fn slot_term(f: array<real, 9>, feq_fluid: array<real, 9>, drho: real, rho: real, e: u32, b: real) -> SlotTerm {
+    let en = entries[e];
+    let k = en.disc * DISC_STATE;
+    let omega = disc_state[k + 6u];
+    let usx = real(disc_state[k + 4u] - omega * en.ry);
+    let usy = real(disc_state[k + 5u] + omega * en.rx);
+    let feq_solid = feq_shifted(drho, rho, usx, usy);
+    var t: SlotTerm;
+    var mx: real = 0.0;
+    var my: real = 0.0;
+    for (var i = 0u; i < 9u; i++) {
+        let o = OPP[i];
+        let term = b * (f[o] - f[i] + feq_solid[i] - feq_fluid[o]);
+        t.d[i] = term;
+        mx = mx + term * real(CX[i]);
+        my = my + term * real(CY[i]);
+    }
+    // The shielded share B of the cell's body force goes to the disc (see imb.rs).
+    let ffx = -f32(mx) + f32(b * rho * real(params.accel.x));
+    let ffy = -f32(my) + f32(b * rho * real(params.accel.y));
+    t.force = vec3<f32>(ffx, ffy, en.rx * ffy - en.ry * ffx);
+    return t;
+}
+
+fn write_force(e: u32, force: vec3<f32>) {
+    entry_force[3u * e] = force.x;
+    entry_force[3u * e + 1u] = force.y;
+    entry_force[3u * e + 2u] = force.z;
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let cell = listed_cell(flat_index(gid, groups));
+    // The second test is never true (solids are not covered); it keeps the group-0 layout
+    // the same as `main`'s.
+    if (cell == NO_CELL || solid[cell] >= 1.0) {
+        return;
+    }
+    let sl = cell_entries(cell);
+    let f = gather(i32(cell % NX), i32(cell / NX), cell);
+    let two = sl.e1 != NO_CELL;
+    let eps0 = entries[sl.e0].eps;
+    var eps1: f32 = 0.0;
+    if (two) {
+        eps1 = entries[sl.e1].eps;
+    }
+    if (sl.n > 2u) {
+        // Entries beyond the two slots (three discs on the cell) get no force from it.
+        for (var s = 0u; s < sl.n; s++) {
+            let c = cell_slots[cell * MAX_SLOTS + s];
+            if (c != sl.e0 && c != sl.e1) {
+                write_force(c, vec3<f32>(0.0, 0.0, 0.0));
+            }
+        }
+    }
+    var st: CellState;
+    var fluid = f;
+    if (eps0 >= 1.0 && !two) {
+        st = covered_state(f);
+    } else {
+        st = cell_state(f);
+        fluid = collide(f, st);
+    }
+    let tmh = 1.0 / st.s_nu - 0.5;
+    let feq_fluid = feq_shifted(st.drho, st.rho, st.ux, st.uy);
+    var b0 = real(eps0) * tmh / ((1.0 - real(eps0)) + tmh);
+    var b1: real = 0.0;
+    if (two) {
+        b1 = real(eps1) * tmh / ((1.0 - real(eps1)) + tmh);
+    }
+    let total = b0 + b1;
+    if (total > 1.0) {
+        b0 = b0 / total;
+        b1 = b1 / total;
+    }
+    let keep = 1.0 - (b0 + b1);
     var out: array<real, 9>;
     for (var i = 0u; i < 9u; i++) {
         out[i] = f[i] + keep * (fluid[i] - f[i]);
     }
-    let cx = f32(x) + 0.5;
-    let cy = f32(y) + 0.5;
-    for (var s = 0u; s < 2u; s++) {
-        var force = vec3<f32>(0.0, 0.0, 0.0);
-        if (ids[s] != NO_PARTICLE) {
-            let d = ids[s] * 6u;
-            let rx = separation(cx, discs[d], f32(NX), PERIODIC_X);
-            let ry = separation(cy, discs[d + 1u], f32(NY), PERIODIC_Y);
-            let usx = real(discs[d + 2u] - discs[d + 4u] * ry);
-            let usy = real(discs[d + 3u] + discs[d + 4u] * rx);
-            let feq_solid = feq_shifted(drho, rho, usx, usy);
-            var mx: real = 0.0;
-            var my: real = 0.0;
-            for (var i = 0u; i < 9u; i++) {
-                let o = OPP[i];
-                let term = b[s] * (f[o] - f[i] + feq_solid[i] - feq_fluid[o]);
-                out[i] = out[i] + term;
-                mx = mx + term * real(CX[i]);
-                my = my + term * real(CY[i]);
-            }
-            // The shielded share B of the cell's body force goes to the disc (see imb.rs).
-            let ffx = -f32(mx) + f32(b[s] * rho * real(params.accel.x));
-            let ffy = -f32(my) + f32(b[s] * rho * real(params.accel.y));
-            force = vec3<f32>(ffx, ffy, rx * ffy - ry * ffx);
+    let t0 = slot_term(f, feq_fluid, st.drho, st.rho, sl.e0, b0);
+    for (var i = 0u; i < 9u; i++) {
+        out[i] = out[i] + t0.d[i];
+    }
+    write_force(sl.e0, t0.force);
+    if (two) {
+        let t1 = slot_term(f, feq_fluid, st.drho, st.rho, sl.e1, b1);
+        for (var i = 0u; i < 9u; i++) {
+            out[i] = out[i] + t1.d[i];
         }
-        cell_force[e * 6u + s * 3u] = force.x;
-        cell_force[e * 6u + s * 3u + 1u] = force.y;
-        cell_force[e * 6u + s * 3u + 2u] = force.z;
+        write_force(sl.e1, t1.force);
     }
     store(cell, out);
+    // The moving discs' counts are used up: the next rasterisation starts from zero.
+    cell_count[2u * cell + 1u] = 0u;
+}
+
+// ---- Flux probes (src/coupling/probes.rs): Q = Σ w (1 − ε)·u·n over each probe's cells ----
+
+struct ProbeParams {
+    probes: u32,
+    // 0 when the scene has no discs (the coverage buffers are placeholders).
+    has_discs: u32,
+    pad0: u32,
+    pad1: u32,
+}
+
+// Probe p owns pieces probe_offsets[p] .. probe_offsets[p + 1].
+@group(2) @binding(0) var<storage, read> probe_cells: array<u32>;
+@group(2) @binding(1) var<storage, read> probe_weights: array<real>;
+@group(2) @binding(2) var<storage, read> probe_offsets: array<u32>;
+// Per probe: nx, ny of its normal.
+@group(2) @binding(3) var<storage, read> probe_normals: array<real>;
+@group(2) @binding(4) var<storage, read_write> probe_out: array<real>;
+@group(2) @binding(5) var<uniform> probe_params: ProbeParams;
+
+var<workgroup> probe_partial: array<real, 64>;
+
+// One workgroup per probe; the pieces are summed in a fixed order (strided, then a tree).
+@compute @workgroup_size(64, 1, 1)
+fn probe_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let p = wid.x;
+    var sum: real = 0.0;
+    if (p < probe_params.probes) {
+        let n = vec2<real>(probe_normals[2u * p], probe_normals[2u * p + 1u]);
+        for (var k = probe_offsets[p] + lid; k < probe_offsets[p + 1u]; k += 64u) {
+            let cell = probe_cells[k];
+            var solid_cell = false;
+            if (HAS_SOLIDS) {
+                solid_cell = solid[cell] >= 1.0;
+            }
+            if (solid_cell) {
+                continue;
+            }
+            let f = gather(i32(cell % NX), i32(cell / NX), cell);
+            var drho = f[0];
+            for (var i = 1u; i < 9u; i++) {
+                drho += f[i];
+            }
+            let rho = params.accel.z + drho;
+            let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
+            let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
+            let ux = (jx + 0.5 * rho * params.accel.x) / rho;
+            let uy = (jy + 0.5 * rho * params.accel.y) / rho;
+            var e: real = 0.0;
+            if (probe_params.has_discs != 0u) {
+                e = real(covered_fraction(cell));
+            }
+            sum += (1.0 - e) * (ux * n.x + uy * n.y) * probe_weights[k];
+        }
+    }
+    probe_partial[lid] = sum;
+    workgroupBarrier();
+    for (var half = 32u; half > 0u; half = half / 2u) {
+        if (lid < half) {
+            probe_partial[lid] += probe_partial[lid + half];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u && p < probe_params.probes) {
+        probe_out[p] = probe_partial[0];
+    }
 }

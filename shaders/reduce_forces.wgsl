@@ -1,25 +1,36 @@
-// Sums the per-covered-cell forces of each disc (one thread per disc) over the list of
-// (entry, slot) pairs that belong to it, so a step downloads three floats per disc.
+// Sums each disc's per-entry forces over its region of the covered-cell entries, one thread
+// per disc in entry order (a fixed order, and no workgroup barriers), so a step reads back
+// three floats per disc; and empties the moving discs' covered-cell list for the next step.
 
-@group(0) @binding(0) var<storage, read> cell_force: array<f32>;
-// Disc k owns pairs offsets[k] .. offsets[k + 1] of `pairs` (each entry·2 + slot).
-@group(0) @binding(1) var<storage, read> offsets: array<u32>;
-@group(0) @binding(2) var<storage, read> pairs: array<u32>;
+struct DiscStatic {
+    r_hi: f32,
+    r_lo: f32,
+    offset: u32,
+    side: u32,
+}
+
+@group(0) @binding(0) var<storage, read> entry_force: array<f32>;
+@group(0) @binding(1) var<storage, read> disc_static: array<DiscStatic>;
 // Per disc: fx, fy, torque.
-@group(0) @binding(3) var<storage, read_write> disc_force: array<f32>;
+@group(0) @binding(2) var<storage, read_write> disc_force: array<f32>;
+// The covered-cell list lengths (shaders/cover.wgsl): the moving discs' list is used up.
+@group(0) @binding(3) var<storage, read_write> list_count: array<u32>;
 
 @compute @workgroup_size(64, 1, 1)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let k = gid.x;
-    if (k + 1u >= arrayLength(&offsets)) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let k = gid.x + gid.y * groups.x * 64u;
+    if (k == 0u) {
+        list_count[1] = 0u;
+    }
+    if (k >= arrayLength(&disc_static)) {
         return;
     }
+    let st = disc_static[k];
     var sum = vec3<f32>(0.0, 0.0, 0.0);
-    for (var p = offsets[k]; p < offsets[k + 1u]; p++) {
-        let base = (pairs[p] >> 1u) * 6u + (pairs[p] & 1u) * 3u;
-        sum += vec3<f32>(cell_force[base], cell_force[base + 1u], cell_force[base + 2u]);
+    for (var e = st.offset; e < st.offset + st.side * st.side; e++) {
+        sum += vec3<f32>(entry_force[3u * e], entry_force[3u * e + 1u], entry_force[3u * e + 2u]);
     }
-    disc_force[k * 3u] = sum.x;
-    disc_force[k * 3u + 1u] = sum.y;
-    disc_force[k * 3u + 2u] = sum.z;
+    disc_force[3u * k] = sum.x;
+    disc_force[3u * k + 1u] = sum.y;
+    disc_force[3u * k + 2u] = sum.z;
 }

@@ -187,7 +187,9 @@ pub fn coupled_case(n: usize, count: usize, radius: f64) -> Case {
     c
 }
 
-/// Coupled step cost against the fluid-only step, with the time split, as a Markdown table.
+/// Coupled step cost against the fluid-only step, with the time split and the host–device
+/// traffic per step, as a Markdown table. Each row is the best of three runs of `steps` steps
+/// (the machine may be shared).
 pub fn run_coupled_bench(
     n: usize,
     counts: &[usize],
@@ -196,39 +198,52 @@ pub fn run_coupled_bench(
     backend: BackendChoice,
 ) -> anyhow::Result<String> {
     let mut out = String::new();
-    let _ = writeln!(out, "| backend | particles | MLUPS | ms/step | fluid (gpu: + IMB + readback) ms | covered-cell rebuild + upload ms | forces + DEM ms | × fluid-only |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "| backend | particles | MLUPS | ms/step | fluid (gpu: + rasterise + forces read-back) ms | covered cells (cpu: rasterise; gpu: upload) ms | DEM ms | × fluid-only | upload B/step | read-back B/step | submits/step | syncs/step |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut base = None;
     for &count in std::iter::once(&0).chain(counts) {
         let case = coupled_case(n, count, radius);
         let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
         let mut solver = create_solver(&scene, backend, Precision::F32)?;
         solver.advance(5)?;
-        let before = solver.time_split();
-        let t = Instant::now();
-        solver.advance(steps)?;
-        solver.check(10.0)?; // completes queued GPU work
-        let ms = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
-        let split = solver.time_split();
-        let per = |a: std::time::Duration, b: std::time::Duration| {
-            (a - b).as_secs_f64() * 1e3 / steps as f64
-        };
+        solver.check(10.0)?;
+        let mut best: Option<(f64, [f64; 3], crate::coupling::Transfer)> = None;
+        for _ in 0..3 {
+            let (split0, t0) = (solver.time_split(), solver.transfer().run);
+            let t = Instant::now();
+            solver.advance(steps)?;
+            let traffic = solver.transfer().run - t0;
+            solver.check(10.0)?; // completes queued GPU work
+            let ms = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
+            let split = solver.time_split();
+            let per = |a: std::time::Duration, b: std::time::Duration| {
+                (a - b).as_secs_f64() * 1e3 / steps as f64
+            };
+            let parts = if count == 0 {
+                [ms, 0.0, 0.0]
+            } else {
+                [
+                    per(split.fluid, split0.fluid),
+                    per(split.coverage, split0.coverage),
+                    per(split.dem, split0.dem),
+                ]
+            };
+            if best.as_ref().is_none_or(|b| ms < b.0) {
+                best = Some((ms, parts, traffic));
+            }
+        }
+        let (ms, [fl, cov, dem], tr) = best.expect("three runs");
         let base_ms = *base.get_or_insert(ms);
-        let (fl, cov, dem) = if count == 0 {
-            (ms, 0.0, 0.0)
-        } else {
-            (
-                per(split.fluid, before.fluid),
-                per(split.coverage, before.coverage),
-                per(split.dem, before.dem),
-            )
-        };
-        let split = format!("{fl:.2} | {cov:.2} | {dem:.2}");
+        let per_step = |v: u64| v as f64 / steps as f64;
         let line = format!(
-            "| {} | {count} | {:.1} | {ms:.2} | {split} | {:.2} |",
+            "| {} | {count} | {:.1} | {ms:.2} | {fl:.2} | {cov:.2} | {dem:.2} | {:.2} | {:.0} | {:.0} | {:.2} | {:.2} |",
             solver.backend(),
             scene.geometry.cells() as f64 / ms / 1e3,
-            ms / base_ms
+            ms / base_ms,
+            per_step(tr.upload_bytes),
+            per_step(tr.readback_bytes),
+            per_step(tr.submits),
+            per_step(tr.syncs),
         );
         eprintln!("{line}");
         let _ = writeln!(out, "{line}");

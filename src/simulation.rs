@@ -70,8 +70,8 @@ pub struct Summary {
 /// `summary.json`'s `transfer`: what crossed the bus per step, averaged over the run's steps
 /// (the guard's replay steps included): the coupled step, the guard, the snapshots and the
 /// flux samples. Counted apart, in bytes over the whole run: the set-up uploads (initial
-/// state, static tables, the first disc states) and the whole-state downloads (field
-/// outputs, the mass, the guard's search for the failing cell).
+/// state, static tables, the first disc states, the flux probes) and the whole-state
+/// downloads (field outputs, the mass, the guard's search for the failing cell).
 #[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
 pub struct TransferSummary {
     pub upload_bytes_per_step: f64,

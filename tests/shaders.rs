@@ -1,10 +1,12 @@
 //! Every WGSL shader in `shaders/` parses and validates with naga, with no device: the copy
 //! kernel as it stands, and the kernel templates with every generated header variant
-//! (precision × collision × rheology × walls × solids). A new file in `shaders/` without a
+//! (precision × collision × rheology × walls × solids), and the rasteriser with every
+//! variant (precision × ε method × walls × solids). A new file in `shaders/` without a
 //! generator here fails the test, so no shader ships unvalidated.
 
 use rockflow::gpu::shadergen::{
-    all_variants, collide_stream_source, guard_source, COPY_SHADER, REDUCE_FORCES_SHADER,
+    all_cover_variants, all_variants, collide_stream_source, cover_source, guard_source,
+    COPY_SHADER, REDUCE_FORCES_SHADER,
 };
 
 fn validate(name: &str, source: &str) {
@@ -33,6 +35,12 @@ fn every_shader_and_variant_validates() {
                 validate(&name, REDUCE_FORCES_SHADER);
                 count += 1;
             }
+            "cover.wgsl" => {
+                for v in all_cover_variants() {
+                    validate(&format!("{name} {v:?}"), &cover_source(&v));
+                    count += 1;
+                }
+            }
             "collide_stream.wgsl" | "guard.wgsl" => {
                 for v in all_variants() {
                     let src = if name == "guard.wgsl" {
@@ -47,5 +55,8 @@ fn every_shader_and_variant_validates() {
             other => panic!("shaders/{other} has no generator in this test"),
         }
     }
-    assert_eq!(count, 2 + 2 * all_variants().len());
+    assert_eq!(
+        count,
+        2 + 2 * all_variants().len() + all_cover_variants().len()
+    );
 }

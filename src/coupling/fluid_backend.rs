@@ -70,8 +70,9 @@ pub enum Changed {
 }
 
 /// Bytes and synchronisations between host and device, summed over a run. `state_bytes` are
-/// the whole-state downloads (field outputs, mass, the guard's search for the failing cell),
-/// kept apart from the stepping's own traffic.
+/// the whole-state downloads (field outputs, mass, the guard's search for the failing cell,
+/// coverage checks), kept apart from the stepping's own traffic: their submits and waits are
+/// not counted in `submits` and `syncs`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Transfer {
     /// Host → device bytes (queue writes) of the stepping.

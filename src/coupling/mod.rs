@@ -151,11 +151,25 @@ impl<B: FluidBackend> CoupledSolver<B> {
 
 impl<B: FluidBackend> Solver for CoupledSolver<B> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
-        if self.particles.is_none() {
-            self.fluid.step(steps, false)?;
-        } else {
-            for _ in 0..steps {
-                self.coupled_step()?;
+        match &mut self.particles {
+            None => self.fluid.step(steps, false)?,
+            Some(ps) if !ps.moving => {
+                // Fixed rocks only: the covered cells never change and no DEM runs, so the
+                // steps go as one batch and only the last step's forces (for the outputs) are
+                // needed, exactly as if taken every step.
+                if steps > 0 {
+                    let t0 = Instant::now();
+                    self.fluid.step(steps, true)?;
+                    let forces = self.fluid.disc_forces()?;
+                    let t1 = Instant::now();
+                    ps.apply_forces(&forces);
+                    self.split.record(t0, t1, Instant::now());
+                }
+            }
+            Some(_) => {
+                for _ in 0..steps {
+                    self.coupled_step()?;
+                }
             }
         }
         self.steps += steps;
@@ -229,6 +243,10 @@ impl<B: FluidBackend> Solver for CoupledSolver<B> {
         self.probes.push(probe);
         self.probe_cache = None;
         self.fluid.set_probes(&self.probes)?;
+        if self.steps == 0 {
+            // Probes registered before the first step are part of the set-up.
+            self.setup = self.fluid.transfer();
+        }
         Ok(self.probes.len() - 1)
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {

@@ -10,6 +10,8 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// SHADER_F64 is enabled (f64 precision, and the rasteriser's f64 positions).
+    pub has_f64: bool,
 }
 
 impl GpuContext {
@@ -21,16 +23,17 @@ impl GpuContext {
     }
 
     /// Opens a device on a given adapter with all its limits (so large grids fit) and f64
-    /// when asked.
+    /// whenever the adapter has it (required for f64 precision).
     pub fn from_adapter(adapter: &wgpu::Adapter, precision: Precision) -> Result<Self, GpuError> {
         let info = adapter.get_info();
         let mut features = wgpu::Features::empty();
-        if precision == Precision::F64 {
-            if !adapter.features().contains(wgpu::Features::SHADER_F64) {
-                return Err(GpuError::NoF64 {
-                    adapter: describe(&info),
-                });
-            }
+        let has_f64 = adapter.features().contains(wgpu::Features::SHADER_F64);
+        if precision == Precision::F64 && !has_f64 {
+            return Err(GpuError::NoF64 {
+                adapter: describe(&info),
+            });
+        }
+        if has_f64 {
             features |= wgpu::Features::SHADER_F64;
         }
         let limits = adapter.limits();
@@ -51,6 +54,7 @@ impl GpuContext {
             queue,
             info,
             limits,
+            has_f64,
         })
     }
 

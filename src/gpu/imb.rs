@@ -1,42 +1,58 @@
-//! The immersed moving boundary on the GPU: after the plain collide–stream dispatch, the
-//! `covered_main` entry of the same shader recomputes the listed covered cells with the
-//! partially saturated collision (src/fluid/imb.rs on the CPU), then `reduce_forces` sums
-//! each disc's cell forces, so a step downloads three floats per disc. The covered-cell list
-//! and the disc kinematics are built on the CPU (with the DEM) and uploaded each step.
+//! The immersed moving boundary resident on the GPU. The discs' covered cells are rasterised
+//! on the device (shaders/cover.wgsl, the twin of src/fluid/imb.rs::rasterize) from the disc
+//! states; the plain collide–stream dispatch skips the covered cells and the `covered_main`
+//! entry of the same shader computes them with the partially saturated collision;
+//! `reduce_forces` sums each disc's forces. A step uploads only the moving discs' states
+//! (28 bytes each) and reads back three floats per disc: nothing of the size of the grid or of
+//! the covered cells crosses the bus.
+//!
+//! Layout: disc k owns a fixed region of `side_k²` entries (its bounding box, side from its
+//! radius), the rocks' regions first; so the regions never move and every kernel indexes them
+//! directly. Each cell lists up to `MAX_SLOTS` entries (`cell_count`, `cell_slots`), and the
+//! covered cells are listed for `covered_main`. The rocks are rasterised once.
 
-use super::shadergen::{self, WORKGROUP_X};
-use crate::fluid::imb::{Coverage, DiscState, NO_PARTICLE};
-use crate::fluid::Geometry;
+use super::shadergen::{self, CoverVariant, DISC_STATE, MAX_SLOTS};
+use super::GpuError;
+use crate::coupling::Changed;
+use crate::fluid::imb::{Coverage, CoveredCell, DiscState, NO_PARTICLE};
 
-/// Covered-cell entry as the shader reads it.
+/// A disc's static record as the shaders read it.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CoveredGpu {
-    cell: u32,
-    id0: u32,
-    id1: u32,
-    eps0: f32,
-    eps1: f32,
+struct DiscStatic {
+    r_hi: f32,
+    r_lo: f32,
+    offset: u32,
+    side: u32,
 }
 
-/// GPU buffers and pipelines of the coupling.
-pub struct GpuImb {
-    covered_pipe: wgpu::ComputePipeline,
-    reduce_pipe: wgpu::ComputePipeline,
-    /// covered_main's group 0 for each parity (its own auto layout).
-    groups0: [wgpu::BindGroup; 2],
-    group1: wgpu::BindGroup,
-    reduce_group: wgpu::BindGroup,
-    covered: wgpu::Buffer,
-    discs: wgpu::Buffer,
-    cell_force: wgpu::Buffer,
-    couple: wgpu::Buffer,
-    offsets: wgpu::Buffer,
-    pairs: wgpu::Buffer,
-    pub disc_force: wgpu::Buffer,
-    capacity: usize,
-    count: u32,
-    n_discs: usize,
+/// Bytes per entry (cell, disc, ε, rx, ry).
+const ENTRY_BYTES: u64 = 20;
+/// Bytes per disc of its state (x_hi, x_lo, y_hi, y_lo, vx, vy, ω).
+pub const DISC_STATE_BYTES: u64 = 4 * DISC_STATE as u64;
+/// Bytes per disc of the force read-back (fx, fy, torque).
+pub const FORCE_BYTES: u64 = 12;
+
+/// Side of a disc's region, from the CPU's first cell x0 = ⌊x − R − 1⌋. A cell has ε > 0 only
+/// when its centre is within R + 1/√2 of the disc's along each axis, i.e. xi in
+/// (x − R − 1.21, x + R + 0.21): at most ⌈2R + 2.21⌉ cells from x0. One more absorbs an f32
+/// rounding of x0.
+pub fn region_side(radius: f64) -> u32 {
+    (2.0 * radius + 1.5 + std::f64::consts::FRAC_1_SQRT_2).ceil() as u32 + 1
+}
+
+/// f32 hi + lo parts of a value (hi + lo carries about 48 bits).
+fn split(v: f64) -> [f32; 2] {
+    let hi = v as f32;
+    [hi, (v - hi as f64) as f32]
+}
+
+/// A 2-D grid of workgroups within the per-dimension limit: `n` threads in workgroups of 64,
+/// or with `one_per_item`, `n` workgroups.
+fn dispatch_size(n: u64, one_per_item: bool, max_dim: u32) -> (u32, u32) {
+    let groups = if one_per_item { n } else { n.div_ceil(64) }.max(1);
+    let x = groups.min(max_dim as u64);
+    (x as u32, groups.div_ceil(x) as u32)
 }
 
 fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -48,278 +64,486 @@ fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsage
     })
 }
 
-fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-    wgpu::BindGroupEntry {
-        binding,
-        resource: buf.as_entire_binding(),
+fn group(
+    dev: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    bufs: &[(u32, &wgpu::Buffer)],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = bufs
+        .iter()
+        .map(|&(binding, buf)| wgpu::BindGroupEntry {
+            binding,
+            resource: buf.as_entire_binding(),
+        })
+        .collect();
+    dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
+fn numbered<'a>(bufs: &[&'a wgpu::Buffer]) -> Vec<(u32, &'a wgpu::Buffer)> {
+    bufs.iter()
+        .enumerate()
+        .map(|(b, &x)| (b as u32, x))
+        .collect()
+}
+
+/// Everything `GpuImb::new` needs besides the device.
+pub struct ImbSetup<'a> {
+    pub collide_source: &'a str,
+    /// The collide–stream pipeline (its group 1 reads the cell counts).
+    pub collide: &'a wgpu::ComputePipeline,
+    pub cover: CoverVariant,
+    /// The eight group-0 buffers of the collide–stream step for each parity, binding order.
+    pub step_buffers: [[&'a wgpu::Buffer; 8]; 2],
+    /// The solid fraction buffer (binding 6 of the step).
+    pub solid: &'a wgpu::Buffer,
+    pub radii: &'a [f64],
+    pub fixed: &'a [bool],
+}
+
+/// The static disc table: each disc's region, the rocks' first. Returns the table, the
+/// rocks' entry count F and the total entry count.
+fn regions(radii: &[f64], fixed: &[bool]) -> (Vec<DiscStatic>, u64, u64) {
+    let mut table: Vec<DiscStatic> = radii
+        .iter()
+        .map(|&r| {
+            let [r_hi, r_lo] = split(r);
+            DiscStatic {
+                r_hi,
+                r_lo,
+                offset: 0,
+                side: region_side(r),
+            }
+        })
+        .collect();
+    let mut offset = 0u64;
+    let mut rocks = 0;
+    for pass_fixed in [true, false] {
+        for (d, _) in table
+            .iter_mut()
+            .zip(fixed)
+            .filter(|(_, &f)| f == pass_fixed)
+        {
+            d.offset = offset as u32;
+            offset += d.side as u64 * d.side as u64;
+        }
+        if pass_fixed {
+            rocks = offset;
+        }
     }
+    (table, rocks, offset)
+}
+
+/// The rasteriser's buffers, pipelines and bind groups (shaders/cover.wgsl).
+struct Cover {
+    init_pipe: wgpu::ComputePipeline,
+    clear_pipe: wgpu::ComputePipeline,
+    cover_pipe: wgpu::ComputePipeline,
+    args_pipe: wgpu::ComputePipeline,
+    /// Bound for the rocks' one-time pass and for the moving discs' passes.
+    rocks_group: wgpu::BindGroup,
+    moving_group: wgpu::BindGroup,
+    disc_groups: (u32, u32),
+    rocks_groups: (u32, u32),
+    moving_groups: (u32, u32),
+}
+
+/// GPU buffers and pipelines of the coupling.
+pub struct GpuImb {
+    cover: Cover,
+    covered_pipe: wgpu::ComputePipeline,
+    /// covered_main's group 0 for each parity (its own auto layout), and its group 1.
+    covered_groups0: [wgpu::BindGroup; 2],
+    covered_group1: wgpu::BindGroup,
+    /// The plain step's group 1 (the cell counts it skips covered cells by).
+    main_group1: wgpu::BindGroup,
+    reduce_pipe: wgpu::ComputePipeline,
+    reduce_group: wgpu::BindGroup,
+    pub entries: wgpu::Buffer,
+    pub cell_count: wgpu::Buffer,
+    pub cell_slots: wgpu::Buffer,
+    covered_args: wgpu::Buffer,
+    disc_state: wgpu::Buffer,
+    disc_force: wgpu::Buffer,
+    force_staging: wgpu::Buffer,
+    n_discs: usize,
+    reduce_groups: (u32, u32),
+    /// [start, end) runs of moving discs, the only ones uploaded after a DEM step.
+    moving_runs: Vec<(usize, usize)>,
+    has_rocks: bool,
+    has_moving: bool,
+    /// The regions are not marked and the rocks not rasterised yet.
+    needs_init: bool,
+    /// The moving discs' cells are to be rasterised (their states changed, or the last step
+    /// used up their cell lists).
+    stale: bool,
+    /// The moving discs' cells are rasterised and no step has used them yet.
+    live: bool,
+}
+
+/// The explicit layout the rasteriser's entry points share: bindings 0–6 read–write storage,
+/// 7–9 read-only storage, 10 the uniform parameters, 11 the covered cells' dispatch size.
+fn cover_layout(dev: &wgpu::Device) -> wgpu::BindGroupLayout {
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..12)
+        .map(|binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: if binding == 10 {
+                    wgpu::BufferBindingType::Uniform
+                } else {
+                    wgpu::BufferBindingType::Storage {
+                        read_only: (7..10).contains(&binding),
+                    }
+                },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect();
+    dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("cover"),
+        entries: &entries,
+    })
+}
+
+fn cover_pipelines(
+    dev: &wgpu::Device,
+    v: &CoverVariant,
+    layout: &wgpu::BindGroupLayout,
+) -> [wgpu::ComputePipeline; 4] {
+    let source = shadergen::cover_source(v);
+    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("cover"),
+        source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+    });
+    let shared = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("cover"),
+        bind_group_layouts: &[Some(layout)],
+        immediate_size: 0,
+    });
+    ["init_main", "clear_main", "cover_main", "args_main"].map(|entry_point| {
+        dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry_point),
+            layout: Some(&shared),
+            module: &module,
+            entry_point: Some(entry_point),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    })
 }
 
 impl GpuImb {
-    /// `step_buffers[c]` are the eight group-0 buffers of parity c, in binding order.
+    /// Builds the buffers and pipelines and uploads the static disc table; returns the
+    /// coupling and the bytes uploaded.
     pub fn new(
         dev: &wgpu::Device,
-        collide_source: &str,
-        step_buffers: [[&wgpu::Buffer; 8]; 2],
-        n_discs: usize,
-    ) -> Self {
+        queue: &wgpu::Queue,
+        limits: &wgpu::Limits,
+        s: &ImbSetup,
+    ) -> Result<(Self, u64), GpuError> {
+        let n_discs = s.radii.len();
+        let (table, rocks, n_entries) = regions(s.radii, s.fixed);
+        let cells = s.cover.nx as u64 * s.cover.ny as u64;
+        let none = wgpu::BufferUsages::empty();
+        // The covered cells can be read back for checks (`GpuSolver::download_coverage`).
+        let readable = wgpu::BufferUsages::COPY_SRC;
+        let entries = storage(dev, "cover entries", n_entries * ENTRY_BYTES, readable);
+        let entry_disc = storage(dev, "entry disc", n_entries * 4, none);
+        let entry_force = storage(dev, "entry force", n_entries * 12, none);
+        let cell_count = storage(dev, "cell count", cells * 8, readable);
+        let cell_slots = storage(dev, "cell slots", cells * 4 * MAX_SLOTS as u64, readable);
+        let covered_cells = storage(dev, "covered cells", n_entries * 4, none);
+        let list_count = storage(dev, "covered lists", 16, none);
+        let covered_args = storage(dev, "covered dispatch", 16, wgpu::BufferUsages::INDIRECT);
+        let disc_state = storage(dev, "disc state", n_discs as u64 * DISC_STATE_BYTES, none);
+        let disc_static = storage(dev, "disc static", n_discs as u64 * 16, none);
+        let disc_force = storage(
+            dev,
+            "disc force",
+            n_discs as u64 * FORCE_BYTES,
+            wgpu::BufferUsages::COPY_SRC,
+        );
+        let force_staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("disc force staging"),
+            size: n_discs as u64 * FORCE_BYTES,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let uniform = |label: &str, v: [u32; 4]| {
+            let b = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            queue.write_buffer(&b, 0, bytemuck::cast_slice(&v));
+            b
+        };
+        let (n, r) = (n_entries as u32, rocks as u32);
+        let rocks_params = uniform("cover rocks", [0, r, n_discs as u32, 1]);
+        let moving_params = uniform("cover moving", [r, n - r, n_discs as u32, 0]);
+        queue.write_buffer(&list_count, 0, bytemuck::cast_slice(&[0u32, 0, r, 0]));
+        queue.write_buffer(&disc_static, 0, bytemuck::cast_slice(&table));
+        let uploaded = 3 * 16 + std::mem::size_of_val(table.as_slice()) as u64;
+
+        let layout = cover_layout(dev);
+        let [init_pipe, clear_pipe, cover_pipe, args_pipe] =
+            cover_pipelines(dev, &s.cover, &layout);
+        let cover_bufs = |params: &wgpu::Buffer| {
+            let bufs = [
+                &entries,
+                &entry_disc,
+                &entry_force,
+                &cell_count,
+                &cell_slots,
+                &covered_cells,
+                &list_count,
+                &disc_state,
+                &disc_static,
+                s.solid,
+                params,
+                &covered_args,
+            ];
+            group(dev, "cover", &layout, &numbered(&bufs))
+        };
+        let max_dim = limits.max_compute_workgroups_per_dimension;
+        let cover = Cover {
+            init_pipe,
+            clear_pipe,
+            cover_pipe,
+            args_pipe,
+            rocks_group: cover_bufs(&rocks_params),
+            moving_group: cover_bufs(&moving_params),
+            disc_groups: dispatch_size(n_discs as u64, true, max_dim),
+            rocks_groups: dispatch_size(rocks, false, max_dim),
+            moving_groups: dispatch_size(n_entries - rocks, false, max_dim),
+        };
+
         let covered_pipe =
-            super::solver::pipeline_entry(dev, "covered", collide_source, "covered_main");
+            super::solver::pipeline_entry(dev, "covered", s.collide_source, "covered_main");
+        let layout0 = covered_pipe.get_bind_group_layout(0);
+        let covered_groups0 =
+            [0, 1].map(|c| group(dev, "covered step", &layout0, &numbered(&s.step_buffers[c])));
+        let covered_group1 = group(
+            dev,
+            "covered",
+            &covered_pipe.get_bind_group_layout(1),
+            &numbered(&[
+                &entries,
+                &entry_force,
+                &cell_count,
+                &cell_slots,
+                &disc_state,
+                &covered_cells,
+                &list_count,
+            ]),
+        );
+        let main_group1 = group(
+            dev,
+            "step coverage",
+            &s.collide.get_bind_group_layout(1),
+            &[(2, &cell_count)],
+        );
         let reduce_pipe = super::solver::pipeline_entry(
             dev,
             "reduce_forces",
             shadergen::REDUCE_FORCES_SHADER,
             "main",
         );
-        let layout0 = covered_pipe.get_bind_group_layout(0);
-        let groups0 = [0, 1].map(|c| {
-            let entries: Vec<wgpu::BindGroupEntry> = step_buffers[c]
-                .iter()
-                .enumerate()
-                .map(|(b, buf)| entry(b as u32, buf))
-                .collect();
-            dev.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("covered step"),
-                layout: &layout0,
-                entries: &entries,
-            })
-        });
-        let capacity = 1024;
-        let covered = storage(
+        let reduce_group = group(
             dev,
-            "covered",
-            (capacity * 20) as u64,
-            wgpu::BufferUsages::empty(),
+            "reduce",
+            &reduce_pipe.get_bind_group_layout(0),
+            &numbered(&[&entry_force, &disc_static, &disc_force, &list_count]),
         );
-        let discs = storage(
-            dev,
-            "discs",
-            (n_discs * 24) as u64,
-            wgpu::BufferUsages::empty(),
-        );
-        let cell_force = storage(
-            dev,
-            "cell force",
-            (capacity * 24) as u64,
-            wgpu::BufferUsages::empty(),
-        );
-        let couple = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("couple params"),
-            size: 16,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let offsets = storage(
-            dev,
-            "disc offsets",
-            ((n_discs + 1) * 4) as u64,
-            wgpu::BufferUsages::empty(),
-        );
-        let pairs = storage(
-            dev,
-            "disc pairs",
-            (capacity * 2 * 4) as u64,
-            wgpu::BufferUsages::empty(),
-        );
-        let disc_force = storage(
-            dev,
-            "disc force",
-            (n_discs * 12) as u64,
-            wgpu::BufferUsages::COPY_SRC,
-        );
-        let (group1, reduce_group) = Self::groups(
-            dev,
-            &covered_pipe,
-            &reduce_pipe,
-            &covered,
-            &discs,
-            &cell_force,
-            &couple,
-            &offsets,
-            &pairs,
-            &disc_force,
-        );
-        Self {
-            covered_pipe,
-            reduce_pipe,
-            groups0,
-            group1,
-            reduce_group,
-            covered,
-            discs,
-            cell_force,
-            couple,
-            offsets,
-            pairs,
-            disc_force,
-            capacity,
-            count: 0,
-            n_discs,
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn groups(
-        dev: &wgpu::Device,
-        covered_pipe: &wgpu::ComputePipeline,
-        reduce_pipe: &wgpu::ComputePipeline,
-        covered: &wgpu::Buffer,
-        discs: &wgpu::Buffer,
-        cell_force: &wgpu::Buffer,
-        couple: &wgpu::Buffer,
-        offsets: &wgpu::Buffer,
-        pairs: &wgpu::Buffer,
-        disc_force: &wgpu::Buffer,
-    ) -> (wgpu::BindGroup, wgpu::BindGroup) {
-        let g1 = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("coupling"),
-            layout: &covered_pipe.get_bind_group_layout(1),
-            entries: &[
-                entry(0, covered),
-                entry(1, discs),
-                entry(2, cell_force),
-                entry(3, couple),
-            ],
-        });
-        let gr = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("reduce"),
-            layout: &reduce_pipe.get_bind_group_layout(0),
-            entries: &[
-                entry(0, cell_force),
-                entry(1, offsets),
-                entry(2, pairs),
-                entry(3, disc_force),
-            ],
-        });
-        (g1, gr)
-    }
-
-    /// Uploads the covered cells (growing the buffers when needed) and the disc kinematics;
-    /// returns the bytes written.
-    pub fn upload(
-        &mut self,
-        dev: &wgpu::Device,
-        queue: &wgpu::Queue,
-        cov: &Coverage,
-        discs: &[DiscState],
-        geo: &Geometry,
-    ) -> u64 {
-        let mut list = Vec::new();
-        let mut per_disc: Vec<Vec<u32>> = vec![Vec::new(); self.n_discs];
-        for (y, row) in cov.rows.iter().enumerate() {
-            for c in row {
-                let e = list.len() as u32;
-                list.push(CoveredGpu {
-                    cell: c.x + (geo.nx * y) as u32,
-                    id0: c.ids[0],
-                    id1: c.ids[1],
-                    eps0: c.eps[0],
-                    eps1: c.eps[1],
-                });
-                for s in 0..2 {
-                    if c.ids[s] != NO_PARTICLE {
-                        per_disc[c.ids[s] as usize].push(e * 2 + s as u32);
-                    }
-                }
+        let mut moving_runs: Vec<(usize, usize)> = Vec::new();
+        for (k, _) in s.fixed.iter().enumerate().filter(|(_, &f)| !f) {
+            match moving_runs.last_mut() {
+                Some(run) if run.1 == k => run.1 = k + 1,
+                _ => moving_runs.push((k, k + 1)),
             }
         }
-        if list.len() > self.capacity {
-            self.capacity = list.len().next_power_of_two();
-            self.covered = storage(
-                dev,
-                "covered",
-                (self.capacity * 20) as u64,
-                wgpu::BufferUsages::empty(),
-            );
-            self.cell_force = storage(
-                dev,
-                "cell force",
-                (self.capacity * 24) as u64,
-                wgpu::BufferUsages::empty(),
-            );
-            self.pairs = storage(
-                dev,
-                "disc pairs",
-                (self.capacity * 2 * 4) as u64,
-                wgpu::BufferUsages::empty(),
-            );
-            let (g1, gr) = Self::groups(
-                dev,
-                &self.covered_pipe,
-                &self.reduce_pipe,
-                &self.covered,
-                &self.discs,
-                &self.cell_force,
-                &self.couple,
-                &self.offsets,
-                &self.pairs,
-                &self.disc_force,
-            );
-            self.group1 = g1;
-            self.reduce_group = gr;
+        let imb = Self {
+            cover,
+            covered_pipe,
+            covered_groups0,
+            covered_group1,
+            main_group1,
+            reduce_pipe,
+            reduce_group,
+            entries,
+            cell_count,
+            cell_slots,
+            covered_args,
+            disc_state,
+            disc_force,
+            force_staging,
+            n_discs,
+            reduce_groups: dispatch_size(n_discs as u64, false, max_dim),
+            has_rocks: rocks > 0,
+            has_moving: !moving_runs.is_empty(),
+            moving_runs,
+            needs_init: true,
+            stale: true,
+            live: false,
+        };
+        Ok((imb, uploaded))
+    }
+
+    /// Uploads the states of the discs that changed; returns the bytes written.
+    pub fn upload(&mut self, queue: &wgpu::Queue, discs: &[DiscState], changed: Changed) -> u64 {
+        let record = |d: &DiscState| {
+            let [xh, xl] = split(d.pos[0]);
+            let [yh, yl] = split(d.pos[1]);
+            let v = [d.vel[0] as f32, d.vel[1] as f32, d.omega as f32];
+            [xh, xl, yh, yl, v[0], v[1], v[2]]
+        };
+        let all = [(0, discs.len())];
+        let runs: &[(usize, usize)] = match changed {
+            Changed::All => &all,
+            Changed::Moving => &self.moving_runs,
+        };
+        let mut bytes = 0;
+        for &(a, b) in runs {
+            let data: Vec<[f32; DISC_STATE as usize]> = discs[a..b].iter().map(record).collect();
+            let raw: &[u8] = bytemuck::cast_slice(&data);
+            queue.write_buffer(&self.disc_state, a as u64 * DISC_STATE_BYTES, raw);
+            bytes += raw.len() as u64;
         }
-        let mut offsets = Vec::with_capacity(self.n_discs + 1);
-        let mut pairs = Vec::new();
-        offsets.push(0u32);
-        for d in &per_disc {
-            pairs.extend_from_slice(d);
-            offsets.push(pairs.len() as u32);
+        self.stale = true;
+        bytes
+    }
+
+    /// Records the rasterisation: once the rocks, and the moving discs when they moved.
+    pub fn record_cover(&mut self, pass: &mut wgpu::ComputePass<'_>) {
+        let c = &self.cover;
+        if self.needs_init {
+            pass.set_bind_group(0, &c.rocks_group, &[]);
+            pass.set_pipeline(&c.init_pipe);
+            pass.dispatch_workgroups(c.disc_groups.0, c.disc_groups.1, 1);
+            if self.has_rocks {
+                pass.set_pipeline(&c.cover_pipe);
+                pass.dispatch_workgroups(c.rocks_groups.0, c.rocks_groups.1, 1);
+            }
+            pass.set_pipeline(&c.args_pipe);
+            pass.dispatch_workgroups(1, 1, 1);
+            self.needs_init = false;
         }
-        let kin: Vec<f32> = discs
-            .iter()
-            .flat_map(|d| {
-                [d.pos[0], d.pos[1], d.vel[0], d.vel[1], d.omega, d.radius].map(|v| v as f32)
-            })
-            .collect();
-        self.count = list.len() as u32;
-        if !list.is_empty() {
-            queue.write_buffer(&self.covered, 0, bytemuck::cast_slice(&list));
+        if self.stale && self.has_moving {
+            pass.set_bind_group(0, &c.moving_group, &[]);
+            if self.live {
+                pass.set_pipeline(&c.clear_pipe);
+                pass.dispatch_workgroups(c.moving_groups.0, c.moving_groups.1, 1);
+            }
+            pass.set_pipeline(&c.cover_pipe);
+            pass.dispatch_workgroups(c.moving_groups.0, c.moving_groups.1, 1);
+            pass.set_pipeline(&c.args_pipe);
+            pass.dispatch_workgroups(1, 1, 1);
+            self.live = true;
         }
-        if !pairs.is_empty() {
-            queue.write_buffer(&self.pairs, 0, bytemuck::cast_slice(&pairs));
-        }
-        queue.write_buffer(&self.offsets, 0, bytemuck::cast_slice(&offsets));
-        queue.write_buffer(&self.discs, 0, bytemuck::cast_slice(&kin));
-        queue.write_buffer(
-            &self.couple,
-            0,
-            bytemuck::cast_slice(&[self.count, 0, 0, 0]),
-        );
-        (std::mem::size_of_val(list.as_slice())
-            + std::mem::size_of_val(pairs.as_slice())
-            + std::mem::size_of_val(offsets.as_slice())
-            + std::mem::size_of_val(kin.as_slice())
-            + 16) as u64
+        self.stale = false;
+    }
+
+    /// The plain step's group 1.
+    pub fn main_group1(&self) -> &wgpu::BindGroup {
+        &self.main_group1
     }
 
     /// Records the covered-cell pass (after the plain step of parity `current`) and the force
-    /// reduction.
-    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, current: usize) {
-        if self.count > 0 {
-            pass.set_pipeline(&self.covered_pipe);
-            pass.set_bind_group(0, &self.groups0[current], &[]);
-            pass.set_bind_group(1, &self.group1, &[]);
-            pass.dispatch_workgroups(self.count.div_ceil(WORKGROUP_X), 1, 1);
-        }
+    /// reduction. They use up the moving discs' cell lists: the next step rasterises again.
+    pub fn record_step(&mut self, pass: &mut wgpu::ComputePass<'_>, current: usize) {
+        self.stale = self.has_moving;
+        self.live = false;
+        pass.set_pipeline(&self.covered_pipe);
+        pass.set_bind_group(0, &self.covered_groups0[current], &[]);
+        pass.set_bind_group(1, &self.covered_group1, &[]);
+        pass.dispatch_workgroups_indirect(&self.covered_args, 0);
         pass.set_pipeline(&self.reduce_pipe);
         pass.set_bind_group(0, &self.reduce_group, &[]);
-        pass.dispatch_workgroups((self.n_discs as u32).div_ceil(64).max(1), 1, 1);
+        pass.dispatch_workgroups(self.reduce_groups.0, self.reduce_groups.1, 1);
+    }
+
+    /// Records the copy of the per-disc forces into the staging buffer.
+    pub fn record_force_copy(&self, enc: &mut wgpu::CommandEncoder) {
+        enc.copy_buffer_to_buffer(
+            &self.disc_force,
+            0,
+            &self.force_staging,
+            0,
+            self.force_bytes(),
+        );
+    }
+
+    /// Reads the staged forces (waits for the submission that copied them).
+    pub fn read_forces(&self, dev: &wgpu::Device) -> Result<Vec<[f64; 3]>, GpuError> {
+        let bytes = super::solver::map_read(dev, &self.force_staging)?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        Ok(raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect())
+    }
+
+    /// The covered cells from the raw buffers (`entries`, `cell_count`, `cell_slots` as
+    /// bytes), in the CPU's form: per row, each covered cell's two slots chosen by the CPU's
+    /// rule (by disc index; with three or more discs the two largest ε).
+    pub fn coverage_from(entries: &[u8], counts: &[u8], slots: &[u8], nx: usize) -> Coverage {
+        let entries: Vec<[u32; 5]> = bytemuck::pod_collect_to_vec(entries);
+        let counts: Vec<u32> = bytemuck::pod_collect_to_vec(counts);
+        let slots: Vec<u32> = bytemuck::pod_collect_to_vec(slots);
+        let ny = counts.len() / 2 / nx;
+        let mut cov = Coverage {
+            rows: vec![Vec::new(); ny],
+            overfull_cells: 0,
+        };
+        let m = MAX_SLOTS as usize;
+        for cell in 0..nx * ny {
+            let n = ((counts[2 * cell] + counts[2 * cell + 1]) as usize).min(m);
+            if n == 0 {
+                continue;
+            }
+            let mut listed: Vec<(u32, f32)> = slots[cell * m..cell * m + n]
+                .iter()
+                .map(|&e| {
+                    let en = entries[e as usize];
+                    (en[1], f32::from_bits(en[2]))
+                })
+                .collect();
+            listed.sort_by_key(|l| l.0);
+            if n > 2 {
+                cov.overfull_cells += 1;
+                listed.sort_by(|a, b| b.1.total_cmp(&a.1));
+            }
+            let mut c = CoveredCell {
+                x: (cell % nx) as u32,
+                ids: [NO_PARTICLE; 2],
+                eps: [0.0; 2],
+                force: [[0.0; 3]; 2],
+            };
+            for (s, l) in listed.iter().take(2).enumerate() {
+                c.ids[s] = l.0;
+                c.eps[s] = l.1;
+            }
+            cov.rows[cell / nx].push(c);
+        }
+        cov
     }
 
     pub fn force_bytes(&self) -> u64 {
-        (self.n_discs * 12) as u64
+        self.n_discs as u64 * FORCE_BYTES
     }
 }
 
-/// Bytes per disc in the disc buffer (x, y, vx, vy, ω, R) and per covered-cell entry
-/// (the entry itself and its two force slots).
-const DISC_BYTES: u64 = 24;
-const COVERED_ENTRY_BYTES: u64 = 20 + 24;
-
-/// How many of `radii` (cells) the device's buffers and dispatch limits can hold on a grid of
-/// `cells`: every disc's worst-case covered cells, π(R + 1.5)², must fit one covered list
-/// (rounded up to a power of two, as it grows) and one dispatch; the disc buffers must fit a
-/// storage binding. Returns the count that fits and the first limit hit, if any.
+/// How many of `radii` (cells) the device's buffers can hold on a grid of `cells`: the
+/// entries of every disc's region (side² each) must fit one storage binding, and so must the
+/// per-cell lists. Returns the count that fits and the first limit hit, if any.
 pub fn particle_capacity(
     radii: &[f64],
     cells: usize,
@@ -328,24 +552,23 @@ pub fn particle_capacity(
     let binding = limits
         .max_storage_buffer_binding_size
         .min(limits.max_buffer_size);
-    let max_entries_by_bytes = binding / COVERED_ENTRY_BYTES;
-    let max_entries_by_dispatch =
-        limits.max_compute_workgroups_per_dimension as u64 * WORKGROUP_X as u64;
-    let mut covered = 0u64;
-    for (k, r) in radii.iter().enumerate() {
-        if (k as u64 + 1) * DISC_BYTES > binding {
+    if cells as u64 * 4 * MAX_SLOTS as u64 > binding {
+        return (
+            0,
+            Some(format!(
+                "covered-cell lists of {cells} cells exceed the {binding}-byte binding limit"
+            )),
+        );
+    }
+    let mut entries = 0u64;
+    for (k, &r) in radii.iter().enumerate() {
+        if (k as u64 + 1) * DISC_STATE_BYTES > binding {
             return (k, Some(format!("disc buffer limit {binding} bytes")));
         }
-        if (k as u64 + 1).div_ceil(64) > limits.max_compute_workgroups_per_dimension as u64 {
-            return (k, Some("force-reduction dispatch limit".into()));
-        }
-        covered = (covered + (std::f64::consts::PI * (r + 1.5) * (r + 1.5)).ceil() as u64)
-            .min(cells as u64);
-        if covered.next_power_of_two() > max_entries_by_bytes {
-            return (k, Some(format!("covered-cell list limit {binding} bytes")));
-        }
-        if covered > max_entries_by_dispatch {
-            return (k, Some("covered-cell dispatch limit".into()));
+        let side = region_side(r) as u64;
+        entries += side * side;
+        if entries * ENTRY_BYTES > binding {
+            return (k, Some(format!("covered-cell entry limit {binding} bytes")));
         }
     }
     (radii.len(), None)
@@ -356,20 +579,60 @@ mod capacity_tests {
     use super::*;
 
     #[test]
+    fn region_holds_every_cell_with_solid_fraction() {
+        // Every cell the CPU gives ε > 0 lies in the region from x0 = ⌊x − R − 1⌋, with a
+        // cell to spare (the f32 rounding of x0): checked cell by cell with the CPU's ε.
+        use crate::case::SolidFractionMethod;
+        use crate::fluid::imb::solid_fraction;
+        for r in [0.5, 2.0, 2.5, 4.3, 6.0, 20.0] {
+            let side = region_side(r) as i64;
+            for k in 0..300 {
+                let x = 10.0 + k as f64 * 0.01371;
+                let x0 = (x - r - 1.0).floor() as i64;
+                for xi in x0 - 3..x0 + side + 3 {
+                    let dx = xi as f64 + 0.5 - x;
+                    for m in [SolidFractionMethod::Sampled, SolidFractionMethod::Linear] {
+                        if solid_fraction(dx, 0.0, r, m, 8) > 0.0 {
+                            assert!(
+                                (x0..x0 + side - 1).contains(&xi),
+                                "R = {r}, x = {x}: cell {xi} outside {x0} + {side}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rocks_regions_come_first() {
+        let (table, rocks, total) = regions(&[2.0, 10.0, 2.0], &[false, true, false]);
+        // Sides 8, 24, 8: the rock's 576 entries first, then the moving discs' 64 each.
+        assert_eq!((rocks, total), (576, 576 + 2 * 64));
+        assert_eq!(
+            table.iter().map(|d| d.offset).collect::<Vec<_>>(),
+            [576, 0, 640]
+        );
+    }
+
+    #[test]
     fn capacity_names_the_first_disc_that_does_not_fit() {
         let limits = wgpu::Limits {
             max_storage_buffer_binding_size: 1 << 16,
             max_buffer_size: 1 << 20,
             ..wgpu::Limits::default()
         };
-        // 65 536 / 44 = 1489 entries → 1024 after power-of-two growth; a disc of R = 2 may
-        // cover ⌈π·3.5²⌉ = 39 cells, so 1024 / 39 = 26 discs fit.
+        // A disc of R = 2 owns a region of side ⌈6.21⌉ + 1 = 8: 64 entries of 20 bytes;
+        // 65 536 bytes hold 51 such regions (3 264 entries), not 52.
         let radii = vec![2.0; 100];
-        let (fits, why) = particle_capacity(&radii, 1 << 20, &limits);
-        assert_eq!(fits, 26);
-        assert!(why.unwrap().contains("covered-cell list"));
-        // A small grid bounds the covered cells whatever the disc count.
         let (fits, why) = particle_capacity(&radii, 1000, &limits);
-        assert_eq!((fits, why), (100, None));
+        assert_eq!(fits, 51);
+        assert!(why.unwrap().contains("entry limit"));
+        let (fits, why) = particle_capacity(&radii[..30], 1000, &limits);
+        assert_eq!((fits, why), (30, None));
+        // The cell slots (16 bytes a cell) of an 8 192-cell grid exceed 65 536 bytes.
+        let (fits, why) = particle_capacity(&radii[..1], 8192, &limits);
+        assert_eq!(fits, 0);
+        assert!(why.unwrap().contains("covered-cell lists"));
     }
 }

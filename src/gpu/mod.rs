@@ -3,6 +3,7 @@
 
 pub mod context;
 pub mod imb;
+pub mod probes;
 pub mod shadergen;
 pub mod solver;
 

@@ -3,15 +3,15 @@
 //! collide–stream pipeline, the stability guard, and device-side snapshots.
 
 use super::context::GpuContext;
-use super::imb::GpuImb;
-use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
+use super::imb::{GpuImb, ImbSetup};
+use super::probes::{GpuProbes, ProbeInputs};
+use super::shadergen::{self, CoverVariant, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
 use super::GpuError;
-use crate::case::CouplingCase;
-use crate::coupling::probes::{self, FluxProbe};
-use crate::coupling::{Changed, FluidBackend, StateRef, Transfer};
+use crate::case::SolidFractionMethod;
+use crate::coupling::{Changed, FluidBackend, FluxProbe, StateRef, Transfer};
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
-use crate::fluid::imb::{rasterize, Coverage, DiscState};
+use crate::fluid::imb::{Coverage, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
 use crate::fluid::FluidModel;
 use crate::lattice::Q;
@@ -73,12 +73,17 @@ pub struct GpuSolver<T: Real> {
     workgroups: (u32, u32),
     /// The coupled discs, when the scene has any.
     imb: Option<GpuImb>,
-    coupling: CouplingCase,
-    /// The covered cells as last rasterised on the host (uploaded to `imb`).
-    coverage: Coverage,
+    /// The per-disc forces of the last step were copied for reading.
+    forces_staged: bool,
+    /// The flux probes, once registered.
+    probes: Option<GpuProbes>,
+    collide_source: String,
+    solid: wgpu::Buffer,
+    params: wgpu::Buffer,
     /// The last download, in CPU layout.
     host_state: Vec<T>,
-    probes: Vec<FluxProbe>,
+    /// The guard limit last written.
+    guard_written: Option<f64>,
     transfer: Transfer,
     _real: PhantomData<T>,
 }
@@ -121,8 +126,9 @@ impl<T: Real> GpuSolver<T> {
                 why,
             });
         }
-        let variant =
+        let mut variant =
             ShaderVariant::new(&geo, model.collision, model.is_bingham(), T::WGSL == "f64");
+        variant.discs = !scene.particles.is_empty();
         let dev = &ctx.device;
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
@@ -241,7 +247,8 @@ impl<T: Real> GpuSolver<T> {
             })
         };
         let guard_groups = [guard_group(0), guard_group(1)];
-        let imb = (!scene.particles.is_empty()).then(|| {
+        let mut imb = None;
+        if !scene.particles.is_empty() {
             let bufs = |c: usize| {
                 [
                     &sets[c][0],
@@ -254,13 +261,20 @@ impl<T: Real> GpuSolver<T> {
                     &params,
                 ]
             };
-            GpuImb::new(
-                dev,
-                &collide_source,
-                [bufs(0), bufs(1)],
-                scene.particles.len(),
-            )
-        });
+            let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+            let setup = ImbSetup {
+                collide_source: &collide_source,
+                collide: &collide,
+                cover: cover_variant(&ctx, scene),
+                step_buffers: [bufs(0), bufs(1)],
+                solid: &solid,
+                radii: &radii,
+                fixed: &fixed,
+            };
+            let (i, bytes) = GpuImb::new(dev, &ctx.queue, &ctx.limits, &setup)?;
+            imb = Some(i);
+            setup_bytes += bytes;
+        }
         Ok(Self {
             ctx,
             geometry: geo,
@@ -277,10 +291,13 @@ impl<T: Real> GpuSolver<T> {
             current: 0,
             workgroups,
             imb,
-            coupling: scene.coupling.clone(),
-            coverage: Coverage::default(),
+            forces_staged: false,
+            probes: None,
+            collide_source,
+            solid,
+            params,
             host_state: Vec::new(),
-            probes: Vec::new(),
+            guard_written: None,
             transfer: Transfer {
                 upload_bytes: setup_bytes,
                 ..Default::default()
@@ -307,25 +324,64 @@ impl<T: Real> GpuSolver<T> {
         self.ctx.queue.submit([enc.finish()]);
     }
 
-    /// One step with the covered cells: collide–stream, the partially saturated collision of
-    /// the covered cells, the per-disc force reduction.
-    fn coupled_step(&mut self) {
-        let imb = self.imb.as_ref().expect("coupled");
+    /// `steps` steps with the covered cells in one submission, each: the rasterisation of
+    /// the moving discs, collide–stream, the partially saturated collision of the covered
+    /// cells and the per-disc force reduction; with `forces`, the copy of the last step's
+    /// forces for reading.
+    fn submit_coupled(&mut self, steps: u64, forces: bool) {
+        let imb = self.imb.as_mut().expect("coupled");
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.collide);
-            pass.set_bind_group(0, &self.step_groups[self.current], &[]);
-            pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
-            imb.record(&mut pass, self.current);
+            for _ in 0..steps {
+                imb.record_cover(&mut pass);
+                pass.set_pipeline(&self.collide);
+                pass.set_bind_group(0, &self.step_groups[self.current], &[]);
+                pass.set_bind_group(1, imb.main_group1(), &[]);
+                pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
+                imb.record_step(&mut pass, self.current);
+                self.current = 1 - self.current;
+            }
+        }
+        if forces {
+            imb.record_force_copy(&mut enc);
         }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
-        self.current = 1 - self.current;
+        self.forces_staged = forces;
+    }
+
+    /// The covered cells of the discs' current states as the device rasterised them, in the
+    /// CPU's form (for checks against `fluid::imb::rasterize`; booked as a state download).
+    pub fn download_coverage(&mut self) -> Result<Option<Coverage>, GpuError> {
+        let Some(imb) = &mut self.imb else {
+            return Ok(None);
+        };
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            imb.record_cover(&mut pass);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let bufs = [
+            imb.entries.clone(),
+            imb.cell_count.clone(),
+            imb.cell_slots.clone(),
+        ];
+        let mut raw = Vec::new();
+        for b in &bufs {
+            raw.push(self.read_bytes(b, b.size(), true)?);
+        }
+        Ok(Some(GpuImb::coverage_from(
+            &raw[0],
+            &raw[1],
+            &raw[2],
+            self.geometry.nx,
+        )))
     }
 
     /// Copies `size` bytes of `src` to the host (one submit and one wait); `state` books them
-    /// as a whole-state download.
+    /// as a whole-state download (bytes only, apart from the stepping's traffic).
     fn read_bytes(
         &mut self,
         src: &wgpu::Buffer,
@@ -344,11 +400,11 @@ impl<T: Real> GpuSolver<T> {
         self.ctx.queue.submit([enc.finish()]);
         let bytes = map_read(dev, &staging)?;
         let t = &mut self.transfer;
-        t.submits += 1;
-        t.syncs += 1;
         if state {
             t.state_bytes += size;
         } else {
+            t.submits += 1;
+            t.syncs += 1;
             t.readback_bytes += size;
         }
         Ok(bytes)
@@ -382,13 +438,16 @@ impl<T: Real> GpuSolver<T> {
 
     /// Runs the guard kernel; true when some cell failed it.
     fn guard_flags(&mut self, mach_limit: f64) -> Result<bool, GpuError> {
-        let lim2 = (mach_limit * mach_limit / 3.0) as f32;
-        let rho0 = self.model.density as f32;
-        let limit = [lim2, rho0, 0.0, 0.0];
-        self.ctx
-            .queue
-            .write_buffer(&self.guard_limit, 0, bytemuck::cast_slice(&limit));
-        self.transfer.upload_bytes += std::mem::size_of_val(&limit) as u64;
+        if self.guard_written != Some(mach_limit) {
+            let lim2 = (mach_limit * mach_limit / 3.0) as f32;
+            let rho0 = self.model.density as f32;
+            let limit = [lim2, rho0, 0.0, 0.0];
+            self.ctx
+                .queue
+                .write_buffer(&self.guard_limit, 0, bytemuck::cast_slice(&limit));
+            self.transfer.upload_bytes += std::mem::size_of_val(&limit) as u64;
+            self.guard_written = Some(mach_limit);
+        }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&self.guard_result, 0, None);
         {
@@ -406,7 +465,7 @@ impl<T: Real> GpuSolver<T> {
 }
 
 /// Maps a MAP_READ buffer, waits for the device, and copies its contents out.
-fn map_read(dev: &wgpu::Device, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
+pub(crate) fn map_read(dev: &wgpu::Device, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
     let (tx, rx) = std::sync::mpsc::channel();
     staging.map_async(wgpu::MapMode::Read, .., move |r| {
         let _ = tx.send(r);
@@ -422,6 +481,22 @@ fn map_read(dev: &wgpu::Device, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuEr
         .to_vec();
     staging.unmap();
     Ok(bytes)
+}
+
+/// The rasteriser variant of a scene on this device: f64 positions and ε where the device has
+/// SHADER_F64, so the covered cells match the CPU's to round-off.
+fn cover_variant(ctx: &GpuContext, scene: &Scene) -> CoverVariant {
+    let geo = &scene.geometry;
+    CoverVariant {
+        f64: ctx.has_f64,
+        linear: scene.coupling.solid_fraction == SolidFractionMethod::Linear,
+        samples: scene.coupling.samples as u32,
+        nx: geo.nx as u32,
+        ny: geo.ny as u32,
+        periodic_x: geo.boundary_x == crate::fluid::BoundaryKind::Periodic,
+        periodic_y: geo.boundary_y == crate::fluid::BoundaryKind::Periodic,
+        solids: geo.has_solids(),
+    }
 }
 
 fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
@@ -471,10 +546,13 @@ pub(crate) fn pipeline_entry(
 }
 
 impl<T: Real> FluidBackend for GpuSolver<T> {
-    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
+    fn step(&mut self, steps: u64, forces: bool) -> anyhow::Result<()> {
         if self.imb.is_some() {
-            for _ in 0..steps {
-                self.coupled_step();
+            let mut left = steps;
+            while left > 0 {
+                let n = left.min(256);
+                left -= n;
+                self.submit_coupled(n, forces && left == 0);
             }
             return Ok(());
         }
@@ -490,31 +568,23 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
     }
     fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
         let imb = self.imb.as_ref().expect("coupled");
-        let (buf, size) = (imb.disc_force.clone(), imb.force_bytes());
-        let bytes = self.read_bytes(&buf, size, false)?;
-        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
-        Ok(raw
-            .chunks_exact(3)
-            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
-            .collect())
+        if !self.forces_staged {
+            // Not asked for with the step: copy them now.
+            let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+            imb.record_force_copy(&mut enc);
+            self.ctx.queue.submit([enc.finish()]);
+            self.transfer.submits += 1;
+        }
+        let forces = imb.read_forces(&self.ctx.device)?;
+        self.forces_staged = false;
+        self.transfer.syncs += 1;
+        self.transfer.readback_bytes += imb.force_bytes();
+        Ok(forces)
     }
-    fn cover(&mut self, discs: &[DiscState], _changed: Changed) -> anyhow::Result<()> {
-        let Some(imb) = &mut self.imb else {
-            return Ok(());
-        };
-        self.coverage = rasterize(
-            discs,
-            &self.geometry,
-            self.coupling.solid_fraction,
-            self.coupling.samples,
-        );
-        self.transfer.upload_bytes += imb.upload(
-            &self.ctx.device,
-            &self.ctx.queue,
-            &self.coverage,
-            discs,
-            &self.geometry,
-        );
+    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        if let Some(imb) = &mut self.imb {
+            self.transfer.upload_bytes += imb.upload(&self.ctx.queue, discs, changed);
+        }
         Ok(())
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
@@ -542,24 +612,45 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
         ))
     }
     fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
-        self.probes = probes.to_vec();
+        let inputs = ProbeInputs {
+            sets: [0, 1].map(|c| [&self.sets[c][0], &self.sets[c][1], &self.sets[c][2]]),
+            solid: &self.solid,
+            params: &self.params,
+            imb: self.imb.as_ref(),
+        };
+        let (p, bytes) = GpuProbes::new::<T>(
+            &self.ctx.device,
+            &self.collide_source,
+            &inputs,
+            probes,
+            self.geometry.nx,
+        )?;
+        self.probes = Some(p);
+        self.transfer.upload_bytes += bytes;
         Ok(())
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        // The whole state comes back: cheap on the small grids of passing studies, and the
-        // sampling interval (flux.sample_every) bounds the cost.
-        self.download_state()?;
-        let (f, geo, model, cov) = (
-            &self.host_state,
-            &self.geometry,
-            &self.model,
-            &self.coverage,
-        );
-        Ok(self
-            .probes
-            .iter()
-            .map(|p| probes::evaluate(p, f, geo, model, cov))
-            .collect())
+        let Some(probes) = &self.probes else {
+            return Ok(Vec::new());
+        };
+        // The covered cells of the discs' current states, then the reduction; one number per
+        // probe comes back.
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if let Some(imb) = &mut self.imb {
+                imb.record_cover(&mut pass);
+            }
+            probes.record(&mut pass, self.current);
+        }
+        probes.record_copy(&mut enc);
+        self.ctx.queue.submit([enc.finish()]);
+        let values = probes.read::<T>(&self.ctx.device)?;
+        let t = &mut self.transfer;
+        t.submits += 1;
+        t.syncs += 1;
+        t.readback_bytes += probes.out_bytes();
+        Ok(values)
     }
     fn transfer(&self) -> Transfer {
         self.transfer
