@@ -239,6 +239,122 @@ fn cover_pipelines(
     })
 }
 
+/// The coupling's device buffers.
+struct Buffers {
+    entries: wgpu::Buffer,
+    entry_disc: wgpu::Buffer,
+    entry_force: wgpu::Buffer,
+    cell_count: wgpu::Buffer,
+    cell_slots: wgpu::Buffer,
+    covered_cells: wgpu::Buffer,
+    list_count: wgpu::Buffer,
+    covered_args: wgpu::Buffer,
+    disc_state: wgpu::Buffer,
+    disc_static: wgpu::Buffer,
+    disc_force: wgpu::Buffer,
+    force_staging: wgpu::Buffer,
+}
+
+impl Buffers {
+    fn new(dev: &wgpu::Device, n_entries: u64, cells: u64, n_discs: u64) -> Self {
+        let none = wgpu::BufferUsages::empty();
+        // The covered cells can be read back for checks (`GpuSolver::download_coverage`).
+        let readable = wgpu::BufferUsages::COPY_SRC;
+        Self {
+            entries: storage(dev, "cover entries", n_entries * ENTRY_BYTES, readable),
+            entry_disc: storage(dev, "entry disc", n_entries * 4, none),
+            entry_force: storage(dev, "entry force", n_entries * 12, none),
+            cell_count: storage(dev, "cell count", cells * 8, readable),
+            cell_slots: storage(dev, "cell slots", cells * 4 * MAX_SLOTS as u64, readable),
+            covered_cells: storage(dev, "covered cells", n_entries * 4, none),
+            list_count: storage(dev, "covered lists", 16, none),
+            covered_args: storage(dev, "covered dispatch", 16, wgpu::BufferUsages::INDIRECT),
+            disc_state: storage(dev, "disc state", n_discs * DISC_STATE_BYTES, none),
+            disc_static: storage(dev, "disc static", n_discs * 16, none),
+            disc_force: storage(dev, "disc force", n_discs * FORCE_BYTES, readable),
+            force_staging: dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("disc force staging"),
+                size: n_discs * FORCE_BYTES,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        }
+    }
+}
+
+impl Cover {
+    /// The rasteriser over `b`: the rocks' entries [0, rocks), the moving discs' after; writes
+    /// its parameters and the lists' start; returns it and the bytes uploaded.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        dev: &wgpu::Device,
+        queue: &wgpu::Queue,
+        v: &CoverVariant,
+        b: &Buffers,
+        solid: &wgpu::Buffer,
+        (rocks, n_entries, n_discs): (u64, u64, u64),
+        max_dim: u32,
+    ) -> (Self, u64) {
+        let uniform = |label: &str, v: [u32; 4]| {
+            let buf = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            queue.write_buffer(&buf, 0, bytemuck::cast_slice(&v));
+            buf
+        };
+        let (n, r, d) = (n_entries as u32, rocks as u32, n_discs as u32);
+        let rocks_params = uniform("cover rocks", [0, r, d, 1]);
+        let moving_params = uniform("cover moving", [r, n - r, d, 0]);
+        queue.write_buffer(&b.list_count, 0, bytemuck::cast_slice(&[0u32, 0, r, 0]));
+        let layout = cover_layout(dev);
+        let [init_pipe, clear_pipe, cover_pipe, args_pipe] = cover_pipelines(dev, v, &layout);
+        let bind = |params: &wgpu::Buffer| {
+            let bufs = [
+                &b.entries,
+                &b.entry_disc,
+                &b.entry_force,
+                &b.cell_count,
+                &b.cell_slots,
+                &b.covered_cells,
+                &b.list_count,
+                &b.disc_state,
+                &b.disc_static,
+                solid,
+                params,
+                &b.covered_args,
+            ];
+            group(dev, "cover", &layout, &numbered(&bufs))
+        };
+        let cover = Self {
+            init_pipe,
+            clear_pipe,
+            cover_pipe,
+            args_pipe,
+            rocks_group: bind(&rocks_params),
+            moving_group: bind(&moving_params),
+            disc_groups: dispatch_size(n_discs, true, max_dim),
+            rocks_groups: dispatch_size(rocks, false, max_dim),
+            moving_groups: dispatch_size(n_entries - rocks, false, max_dim),
+        };
+        (cover, 3 * 16)
+    }
+}
+
+/// [start, end) runs of the discs that are not fixed.
+fn moving_runs(fixed: &[bool]) -> Vec<(usize, usize)> {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for (k, _) in fixed.iter().enumerate().filter(|(_, &f)| !f) {
+        match runs.last_mut() {
+            Some(run) if run.1 == k => run.1 = k + 1,
+            _ => runs.push((k, k + 1)),
+        }
+    }
+    runs
+}
+
 impl GpuImb {
     /// Builds the buffers and pipelines and uploads the static disc table; returns the
     /// coupling and the bytes uploaded.
@@ -251,105 +367,38 @@ impl GpuImb {
         let n_discs = s.radii.len();
         let (table, rocks, n_entries) = regions(s.radii, s.fixed);
         let cells = s.cover.nx as u64 * s.cover.ny as u64;
-        let none = wgpu::BufferUsages::empty();
-        // The covered cells can be read back for checks (`GpuSolver::download_coverage`).
-        let readable = wgpu::BufferUsages::COPY_SRC;
-        let entries = storage(dev, "cover entries", n_entries * ENTRY_BYTES, readable);
-        let entry_disc = storage(dev, "entry disc", n_entries * 4, none);
-        let entry_force = storage(dev, "entry force", n_entries * 12, none);
-        let cell_count = storage(dev, "cell count", cells * 8, readable);
-        let cell_slots = storage(dev, "cell slots", cells * 4 * MAX_SLOTS as u64, readable);
-        let covered_cells = storage(dev, "covered cells", n_entries * 4, none);
-        let list_count = storage(dev, "covered lists", 16, none);
-        let covered_args = storage(dev, "covered dispatch", 16, wgpu::BufferUsages::INDIRECT);
-        let disc_state = storage(dev, "disc state", n_discs as u64 * DISC_STATE_BYTES, none);
-        let disc_static = storage(dev, "disc static", n_discs as u64 * 16, none);
-        let disc_force = storage(
-            dev,
-            "disc force",
-            n_discs as u64 * FORCE_BYTES,
-            wgpu::BufferUsages::COPY_SRC,
-        );
-        let force_staging = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("disc force staging"),
-            size: n_discs as u64 * FORCE_BYTES,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let uniform = |label: &str, v: [u32; 4]| {
-            let b = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: 16,
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            queue.write_buffer(&b, 0, bytemuck::cast_slice(&v));
-            b
-        };
-        let (n, r) = (n_entries as u32, rocks as u32);
-        let rocks_params = uniform("cover rocks", [0, r, n_discs as u32, 1]);
-        let moving_params = uniform("cover moving", [r, n - r, n_discs as u32, 0]);
-        queue.write_buffer(&list_count, 0, bytemuck::cast_slice(&[0u32, 0, r, 0]));
-        queue.write_buffer(&disc_static, 0, bytemuck::cast_slice(&table));
-        let uploaded = 3 * 16 + std::mem::size_of_val(table.as_slice()) as u64;
-
-        let layout = cover_layout(dev);
-        let [init_pipe, clear_pipe, cover_pipe, args_pipe] =
-            cover_pipelines(dev, &s.cover, &layout);
-        let cover_bufs = |params: &wgpu::Buffer| {
-            let bufs = [
-                &entries,
-                &entry_disc,
-                &entry_force,
-                &cell_count,
-                &cell_slots,
-                &covered_cells,
-                &list_count,
-                &disc_state,
-                &disc_static,
-                s.solid,
-                params,
-                &covered_args,
-            ];
-            group(dev, "cover", &layout, &numbered(&bufs))
-        };
+        let b = Buffers::new(dev, n_entries, cells, n_discs as u64);
+        queue.write_buffer(&b.disc_static, 0, bytemuck::cast_slice(&table));
         let max_dim = limits.max_compute_workgroups_per_dimension;
-        let cover = Cover {
-            init_pipe,
-            clear_pipe,
-            cover_pipe,
-            args_pipe,
-            rocks_group: cover_bufs(&rocks_params),
-            moving_group: cover_bufs(&moving_params),
-            disc_groups: dispatch_size(n_discs as u64, true, max_dim),
-            rocks_groups: dispatch_size(rocks, false, max_dim),
-            moving_groups: dispatch_size(n_entries - rocks, false, max_dim),
-        };
+        let sizes = (rocks, n_entries, n_discs as u64);
+        let (cover, bytes) = Cover::new(dev, queue, &s.cover, &b, s.solid, sizes, max_dim);
+        let uploaded = bytes + std::mem::size_of_val(table.as_slice()) as u64;
 
         let covered_pipe =
             super::solver::pipeline_entry(dev, "covered", s.collide_source, "covered_main");
         let layout0 = covered_pipe.get_bind_group_layout(0);
         let covered_groups0 =
             [0, 1].map(|c| group(dev, "covered step", &layout0, &numbered(&s.step_buffers[c])));
+        let covered_bufs = [
+            &b.entries,
+            &b.entry_force,
+            &b.cell_count,
+            &b.cell_slots,
+            &b.disc_state,
+            &b.covered_cells,
+            &b.list_count,
+        ];
         let covered_group1 = group(
             dev,
             "covered",
             &covered_pipe.get_bind_group_layout(1),
-            &numbered(&[
-                &entries,
-                &entry_force,
-                &cell_count,
-                &cell_slots,
-                &disc_state,
-                &covered_cells,
-                &list_count,
-            ]),
+            &numbered(&covered_bufs),
         );
         let main_group1 = group(
             dev,
             "step coverage",
             &s.collide.get_bind_group_layout(1),
-            &[(2, &cell_count)],
+            &[(2, &b.cell_count)],
         );
         let reduce_pipe = super::solver::pipeline_entry(
             dev,
@@ -357,19 +406,14 @@ impl GpuImb {
             shadergen::REDUCE_FORCES_SHADER,
             "main",
         );
+        let reduce_bufs = [&b.entry_force, &b.disc_static, &b.disc_force, &b.list_count];
         let reduce_group = group(
             dev,
             "reduce",
             &reduce_pipe.get_bind_group_layout(0),
-            &numbered(&[&entry_force, &disc_static, &disc_force, &list_count]),
+            &numbered(&reduce_bufs),
         );
-        let mut moving_runs: Vec<(usize, usize)> = Vec::new();
-        for (k, _) in s.fixed.iter().enumerate().filter(|(_, &f)| !f) {
-            match moving_runs.last_mut() {
-                Some(run) if run.1 == k => run.1 = k + 1,
-                _ => moving_runs.push((k, k + 1)),
-            }
-        }
+        let runs = moving_runs(s.fixed);
         let imb = Self {
             cover,
             covered_pipe,
@@ -378,18 +422,18 @@ impl GpuImb {
             main_group1,
             reduce_pipe,
             reduce_group,
-            entries,
-            cell_count,
-            cell_slots,
-            covered_args,
-            disc_state,
-            disc_force,
-            force_staging,
+            entries: b.entries,
+            cell_count: b.cell_count,
+            cell_slots: b.cell_slots,
+            covered_args: b.covered_args,
+            disc_state: b.disc_state,
+            disc_force: b.disc_force,
+            force_staging: b.force_staging,
             n_discs,
             reduce_groups: dispatch_size(n_discs as u64, false, max_dim),
             has_rocks: rocks > 0,
-            has_moving: !moving_runs.is_empty(),
-            moving_runs,
+            has_moving: !runs.is_empty(),
+            moving_runs: runs,
             needs_init: true,
             stale: true,
             live: false,

@@ -247,34 +247,18 @@ impl<T: Real> GpuSolver<T> {
             })
         };
         let guard_groups = [guard_group(0), guard_group(1)];
-        let mut imb = None;
-        if !scene.particles.is_empty() {
-            let bufs = |c: usize| {
-                [
-                    &sets[c][0],
-                    &sets[c][1],
-                    &sets[c][2],
-                    &sets[1 - c][0],
-                    &sets[1 - c][1],
-                    &sets[1 - c][2],
-                    &solid,
-                    &params,
-                ]
-            };
-            let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
-            let setup = ImbSetup {
-                collide_source: &collide_source,
-                collide: &collide,
-                cover: cover_variant(&ctx, scene),
-                step_buffers: [bufs(0), bufs(1)],
+        let imb = if scene.particles.is_empty() {
+            None
+        } else {
+            let step = StepBuffers {
+                sets: &sets,
                 solid: &solid,
-                radii: &radii,
-                fixed: &fixed,
+                params: &params,
             };
-            let (i, bytes) = GpuImb::new(dev, &ctx.queue, &ctx.limits, &setup)?;
-            imb = Some(i);
+            let (imb, bytes) = coupling(&ctx, scene, &collide, &collide_source, &step)?;
             setup_bytes += bytes;
-        }
+            Some(imb)
+        };
         Ok(Self {
             ctx,
             geometry: geo,
@@ -481,6 +465,49 @@ pub(crate) fn map_read(dev: &wgpu::Device, staging: &wgpu::Buffer) -> Result<Vec
         .to_vec();
     staging.unmap();
     Ok(bytes)
+}
+
+/// The buffers the collide–stream step binds in group 0.
+struct StepBuffers<'a> {
+    sets: &'a [[wgpu::Buffer; BUFFERS]; 2],
+    solid: &'a wgpu::Buffer,
+    params: &'a wgpu::Buffer,
+}
+
+/// The scene's discs on the device; returns the coupling and the bytes uploaded.
+fn coupling(
+    ctx: &GpuContext,
+    scene: &Scene,
+    collide: &wgpu::ComputePipeline,
+    collide_source: &str,
+    step: &StepBuffers,
+) -> Result<(GpuImb, u64), GpuError> {
+    let sets = step.sets;
+    // Group 0 of parity c: read set c, write set 1 − c, solid fraction, parameters.
+    let bufs = |c: usize| {
+        [
+            &sets[c][0],
+            &sets[c][1],
+            &sets[c][2],
+            &sets[1 - c][0],
+            &sets[1 - c][1],
+            &sets[1 - c][2],
+            step.solid,
+            step.params,
+        ]
+    };
+    let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
+    let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+    let setup = ImbSetup {
+        collide_source,
+        collide,
+        cover: cover_variant(ctx, scene),
+        step_buffers: [bufs(0), bufs(1)],
+        solid: step.solid,
+        radii: &radii,
+        fixed: &fixed,
+    };
+    GpuImb::new(&ctx.device, &ctx.queue, &ctx.limits, &setup)
 }
 
 /// The rasteriser variant of a scene on this device: f64 positions and ε where the device has
