@@ -7,12 +7,15 @@
 //! range or the reason, never a panic or a backtrace. Bad input writes nothing: `run` creates
 //! no output directory, and files a previous run left in `--out` stay byte-identical. Every
 //! shipped case in `cases/` passes `rockflow check`. A disc below 2 cells of radius is a
-//! warning, not an error, and a particle case on `--backend gpu` is refused with a clear
-//! message (the immersed boundary runs on the cpu backend only).
+//! warning, not an error. A grid larger than the GPU adapter's storage-buffer limit is bad input
+//! for `--backend gpu`; that test needs an adapter, fails without one under `CI` or
+//! `ROCKFLOW_REQUIRE_GPU=1`, and elsewhere writes `SKIPPED` to the uncaptured stderr.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+mod common;
 
 /// The exit code for bad input (see `src/main.rs`).
 const BAD_INPUT: i32 = 2;
@@ -569,10 +572,10 @@ fn shipped_cases_pass_check() {
 /// any output is written. Sized from the adapter's own limit (128 MiB on lavapipe).
 #[test]
 fn grid_too_large_for_the_gpu_exits_2() {
-    let Some(adapter) = rockflow::gpu::context::best_adapter(true) else {
-        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+    if !common::gpu_available() {
         return;
-    };
+    }
+    let adapter = rockflow::gpu::context::best_adapter(true).expect("an adapter");
     let limit = adapter.limits().max_storage_buffer_binding_size;
     // Three populations per buffer, f32: 12 bytes per cell per buffer.
     let n = ((limit as f64 / 12.0).sqrt() as usize) + 2;

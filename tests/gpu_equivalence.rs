@@ -1,10 +1,13 @@
 //! CPU vs GPU equivalence: the same case stepped on the rayon path and on wgpu (lavapipe in CI)
-//! gives the same density and velocity to f32 round-off. Grids are odd (37 × 23: not a
-//! multiple of the 64-wide workgroup) and carry walls and a solid obstacle; Newtonian and
-//! Bingham, MRT and BGK, plus f64. Tolerance: 1e-5 relative (f32 round-off, ~1e-7 per
-//! operation, grown over 300 steps of differently ordered and fused arithmetic); f64: 1e-10,
-//! and 1e-7 for f64 Bingham, whose GPU kernel evaluates exp() in f32.
-//! Skips with a visible message only when no adapter at all exists.
+//! gives the same density and velocity to round-off. Grids are odd (37 × 23: not a multiple of
+//! the 64-wide workgroup) and carry walls and a solid obstacle; Newtonian and Bingham, MRT and
+//! BGK, plus f64. Each case has its own bounds on max |Δρ|/ρ and max |Δu|/|u|max after 300
+//! steps, about 3× the value measured on lavapipe (10× more on a hardware adapter, see
+//! `common::gpu_round_off_slack`): f32 differs by ~1e-7 (differently ordered and fused
+//! arithmetic), f64 by ~1e-15, and f64 Bingham by ~1e-9, since its GPU kernel evaluates exp()
+//! in f32. A doubled round-off difference fails the test.
+//! Runs under its own harness (`harness = false`): without an adapter every test FAILS where
+//! `CI` or `ROCKFLOW_REQUIRE_GPU=1` is set, and is reported as skipped in the summary elsewhere.
 
 mod common;
 use common::*;
@@ -29,7 +32,19 @@ radius = 4.2
 steps = 300
 "#;
 
-fn compare(overrides: &[&str], tol: f64) {
+/// Bounds on max |Δρ|/ρ and max |Δu|/|u|max.
+struct Tol {
+    rho: f64,
+    u: f64,
+}
+
+impl Tol {
+    const fn new(rho: f64, u: f64) -> Self {
+        Self { rho, u }
+    }
+}
+
+fn compare(overrides: &[&str], tol: Tol) {
     let c = case(CASE, overrides);
     let (_, mut cpu) = solver(&c, BackendChoice::Cpu);
     let (_, mut gpu) = solver(&c, BackendChoice::Gpu);
@@ -46,47 +61,59 @@ fn compare(overrides: &[&str], tol: f64) {
             du = du.max((a.velocity[k][d] - b.velocity[k][d]).abs() / umax);
         }
     }
+    let slack = gpu_round_off_slack();
+    let (tr, tu) = (tol.rho * slack, tol.u * slack);
     eprintln!(
-        "{overrides:?}: max |Δρ|/ρ = {drho:.2e}, max |Δu|/|u|max = {du:.2e} ({})",
+        "{overrides:?}: max |Δρ|/ρ = {drho:.2e} (< {tr:.1e}), max |Δu|/|u|max = {du:.2e} (< {tu:.1e}) ({})",
         gpu.adapter()
     );
     assert!(
-        drho < tol && du < tol,
-        "{overrides:?}: Δρ {drho:.2e}, Δu {du:.2e} > {tol:e}"
+        drho < tr && du < tu,
+        "{overrides:?} on {}: Δρ {drho:.2e} (bound {tr:.1e}), Δu {du:.2e} (bound {tu:.1e})",
+        gpu.adapter()
     );
 }
 
-#[test]
+const BINGHAM: [&str; 2] = ["fluid.yield_stress=2e-5", "fluid.regularization=1e4"];
+
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[(
+        "cpu_and_gpu_agree_to_round_off",
+        cpu_and_gpu_agree_to_round_off,
+    )])
+}
+
+// Measured values: lavapipe (llvmpipe, Mesa 22.3.6, LLVM 15) vs the CPU backend, identical
+// with 1, 2 and 8 rayon threads; each bound is 3.0–3.1× its measurement.
 fn cpu_and_gpu_agree_to_round_off() {
-    if !gpu_available() {
-        return;
-    }
-    for collision in ["mrt", "bgk"] {
-        let coll = format!("run.collision=\"{collision}\"");
-        compare(&[&coll], 1e-5);
-        compare(
-            &[&coll, "fluid.yield_stress=2e-5", "fluid.regularization=1e4"],
-            1e-5,
-        );
-    }
+    let mrt = "run.collision=\"mrt\"";
+    let bgk = "run.collision=\"bgk\"";
+    // measured Δρ 7.2e-10, Δu 2.2e-7
+    compare(&[mrt], Tol::new(2.2e-9, 6.6e-7));
+    // measured Δρ 6.7e-10, Δu 1.8e-7
+    compare(&[mrt, BINGHAM[0], BINGHAM[1]], Tol::new(2.0e-9, 5.5e-7));
+    // measured Δρ 1.2e-9, Δu 2.7e-7
+    compare(&[bgk], Tol::new(3.6e-9, 8.1e-7));
+    // measured Δρ 7.3e-10, Δu 2.7e-7
+    compare(&[bgk, BINGHAM[0], BINGHAM[1]], Tol::new(2.2e-9, 8.2e-7));
+    // measured Δρ 1.2e-9, Δu 3.0e-7
     compare(
         &[
             "boundary.x=\"wall\"",
             "boundary.y=\"periodic\"",
             "fluid.body_force=[3e-6,2e-5]",
-            "fluid.yield_stress=2e-5",
-            "fluid.regularization=1e4",
+            BINGHAM[0],
+            BINGHAM[1],
         ],
-        1e-5,
+        Tol::new(3.5e-9, 9.1e-7),
     );
-    compare(&["run.precision=\"f64\""], 1e-10);
-    // f64 kernels evaluate exp() in f32 (SPIR-V has no f64 exp): 1e-7 relative in ν_app.
+    // f64: measured Δρ 2.2e-16 (1 ulp of ρ ≈ 1), Δu 3.8e-15 (~35 unit round-offs of umax,
+    // grown over 300 steps); bounds 3 ulp and 3×.
+    compare(&["run.precision=\"f64\""], Tol::new(6.7e-16, 1.2e-14));
+    // f64 kernels evaluate exp() in f32 (SPIR-V has no f64 exp), ~6e-8 relative in ν_app:
+    // measured Δρ 4.5e-12, Δu 3.6e-9.
     compare(
-        &[
-            "run.precision=\"f64\"",
-            "fluid.yield_stress=2e-5",
-            "fluid.regularization=1e4",
-        ],
-        1e-7,
+        &["run.precision=\"f64\"", BINGHAM[0], BINGHAM[1]],
+        Tol::new(1.4e-11, 1.1e-8),
     );
 }

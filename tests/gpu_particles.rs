@@ -1,9 +1,13 @@
 //! CPU vs GPU equivalence of the coupled step (lavapipe in CI): a moving disc settling past a
 //! fixed rock in a walled box on an odd grid (41 × 67, not a workgroup multiple), MRT and
-//! Bingham, BGK with linear ε. After 400 coupled steps the disc's velocity agrees to 1e-5 relative and its
-//! position to 1e-6 cells: both backends solve the same equations in f32, and the remaining
-//! difference is round-off (FMA, summation order, f32 disc kinematics on the GPU) fed back
-//! through the DEM each step. Skips with a visible message only when no adapter exists.
+//! Bingham, BGK with linear ε. After 400 coupled steps the disc's velocity (|Δv|/|v|), position
+//! (|Δx| in cells) and hydrodynamic force (|ΔF|/|F|) agree within about 3× the difference
+//! measured on lavapipe (10× more on a hardware adapter, see `common::gpu_round_off_slack`):
+//! both backends solve the same equations in f32, and the remaining difference is round-off
+//! (FMA, summation order, f32 disc kinematics on the GPU) fed back through the DEM each step.
+//! The command line runs a particle case on `--backend gpu` end to end.
+//! Runs under its own harness (`harness = false`): without an adapter every test FAILS where
+//! `CI` or `ROCKFLOW_REQUIRE_GPU=1` is set, and is reported as skipped in the summary elsewhere.
 
 mod common;
 use common::*;
@@ -33,7 +37,20 @@ gravity = [0.0, -2e-5]
 stiffness_normal = 1.0
 "#;
 
-fn compare(overrides: &[&str]) {
+/// Bounds on |Δv|/|v|, |Δx| (cells) and |ΔF|/|F| of the moving disc.
+struct Tol {
+    v: f64,
+    x: f64,
+    f: f64,
+}
+
+impl Tol {
+    const fn new(v: f64, x: f64, f: f64) -> Self {
+        Self { v, x, f }
+    }
+}
+
+fn compare(overrides: &[&str], tol: Tol) {
     let c = case(CASE, overrides);
     let (_, mut cpu) = solver(&c, BackendChoice::Cpu);
     let (_, mut gpu) = solver(&c, BackendChoice::Gpu);
@@ -42,39 +59,59 @@ fn compare(overrides: &[&str]) {
     let (a, b) = (cpu.particle_rows()[0], gpu.particle_rows()[0]);
     let speed = a.vel[0].hypot(a.vel[1]);
     assert!(speed > 1e-4, "the disc must move: {speed}");
+    let force = a.force[0].hypot(a.force[1]);
+    assert!(force > 0.0, "the fluid must push the disc: |F| = {force}");
     let dv = (a.vel[0] - b.vel[0]).hypot(a.vel[1] - b.vel[1]) / speed;
     let dx = (a.pos[0] - b.pos[0]).hypot(a.pos[1] - b.pos[1]);
-    let df =
-        (a.force[0] - b.force[0]).hypot(a.force[1] - b.force[1]) / a.force[0].hypot(a.force[1]);
+    let df = (a.force[0] - b.force[0]).hypot(a.force[1] - b.force[1]) / force;
+    let slack = gpu_round_off_slack();
+    let (tv, tx, tf) = (tol.v * slack, tol.x * slack, tol.f * slack);
     eprintln!(
-        "{overrides:?}: |Δv|/|v| = {dv:.2e}, |Δx| = {dx:.2e} cells, |ΔF|/|F| = {df:.2e} ({})",
+        "{overrides:?}: |Δv|/|v| = {dv:.2e} (< {tv:.1e}), |Δx| = {dx:.2e} cells (< {tx:.1e}), \
+         |ΔF|/|F| = {df:.2e} (< {tf:.1e}), |F| = {force:.2e} ({})",
         gpu.adapter()
     );
     assert!(
-        dv < 1e-5 && dx < 1e-6,
-        "{overrides:?}: Δv {dv:.2e}, Δx {dx:.2e}"
+        dv < tv && dx < tx && df < tf,
+        "{overrides:?} on {}: Δv {dv:.2e} (bound {tv:.1e}), Δx {dx:.2e} (bound {tx:.1e}), \
+         ΔF {df:.2e} (bound {tf:.1e})",
+        gpu.adapter()
     );
 }
 
-#[test]
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[
+        ("coupled_cpu_and_gpu_agree", coupled_cpu_and_gpu_agree),
+        (
+            "particle_case_runs_on_the_gpu_backend",
+            particle_case_runs_on_the_gpu_backend,
+        ),
+    ])
+}
+
+// Measured values: lavapipe (llvmpipe, Mesa 22.3.6, LLVM 15) vs the CPU backend, identical
+// with 1, 2 and 8 rayon threads; each bound is 2.8–3.1× its measurement. The force is the
+// instantaneous sum over the covered cells, so it differs more than the integrated v and x.
 fn coupled_cpu_and_gpu_agree() {
-    if !gpu_available() {
-        return;
-    }
-    compare(&[]);
-    compare(&["fluid.yield_stress=2e-6", "fluid.regularization=1e5"]);
-    compare(&[
-        "coupling.solid_fraction=\"linear\"",
-        "run.collision=\"bgk\"",
-    ]);
+    // measured Δv 3.1e-8, Δx 3.4e-10 cells, ΔF 2.3e-6
+    compare(&[], Tol::new(9.3e-8, 1.0e-9, 7.0e-6));
+    // measured Δv 5.2e-8, Δx 3.5e-10 cells, ΔF 3.5e-6
+    compare(
+        &["fluid.yield_stress=2e-6", "fluid.regularization=1e5"],
+        Tol::new(1.5e-7, 1.1e-9, 1.0e-5),
+    );
+    // measured Δv 1.1e-8, Δx 1.6e-9 cells, ΔF 1.3e-6
+    compare(
+        &[
+            "coupling.solid_fraction=\"linear\"",
+            "run.collision=\"bgk\"",
+        ],
+        Tol::new(3.2e-8, 4.8e-9, 3.8e-6),
+    );
 }
 
 /// The command line runs a particle case on the gpu backend end to end.
-#[test]
 fn particle_case_runs_on_the_gpu_backend() {
-    if !gpu_available() {
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
     let case = dir.path().join("case.toml");
     std::fs::write(&case, CASE.replace("[dem]", "[run]\nsteps = 20\n[dem]")).unwrap();

@@ -1,51 +1,132 @@
 //! Every WGSL shader in `shaders/` parses and validates with naga, with no device: the copy
-//! kernel as it stands, and the kernel templates with every generated header variant
-//! (precision × collision × rheology × walls × solids). A new file in `shaders/` without a
-//! generator here fails the test, so no shader ships unvalidated.
+//! and force-reduction kernels as they stand, and the kernel templates with every generated
+//! header variant (precision × collision × rheology × walls × solids, all 48 of them). A new
+//! file in `shaders/` without a generator here fails the test, so no shader ships unvalidated.
+//! f32 variants validate without the f64 capability (they run on adapters without
+//! SHADER_F64) and f64 variants do compute in f64. Each module has the compute entry points
+//! the solver binds, with the workgroup size its dispatch assumes. The validator itself is
+//! shown to reject broken shaders, so a pass means something.
 
 use rockflow::gpu::shadergen::{
-    all_variants, collide_stream_source, guard_source, COPY_SHADER, REDUCE_FORCES_SHADER,
+    all_variants, collide_stream_source, guard_source, ShaderVariant, COLLIDE_STREAM_TEMPLATE,
+    COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
 };
 
-fn validate(name: &str, source: &str) {
+fn try_validate(source: &str, caps: naga::valid::Capabilities) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(source)
-        .unwrap_or_else(|e| panic!("{name}: parse error:\n{}", e.emit_to_string(source)));
-    naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::all(),
-    )
-    .validate(&module)
-    .unwrap_or_else(|e| panic!("{name}: validation error:\n{}", e.emit_to_string(source)));
+        .map_err(|e| format!("parse error:\n{}", e.emit_to_string(source)))?;
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+        .validate(&module)
+        .map_err(|e| format!("validation error:\n{}", e.emit_to_string(source)))?;
+    Ok(module)
+}
+
+/// Validates with the capabilities the solver asks the device for: f64 only for f64 kernels.
+fn validate(name: &str, source: &str, f64: bool) -> naga::Module {
+    let mut caps = naga::valid::Capabilities::all();
+    if !f64 {
+        caps.remove(naga::valid::Capabilities::FLOAT64);
+    }
+    try_validate(source, caps).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// The module has a compute entry point `entry` of workgroup size [x, 1, 1].
+fn assert_entry(name: &str, module: &naga::Module, entry: &str, x: u32) {
+    let ep = module
+        .entry_points
+        .iter()
+        .find(|e| e.name == entry)
+        .unwrap_or_else(|| panic!("{name}: no entry point `{entry}` (the solver binds it)"));
+    assert_eq!(ep.stage, naga::ShaderStage::Compute, "{name}: {entry}");
+    assert_eq!(
+        ep.workgroup_size,
+        [x, 1, 1],
+        "{name}: {entry} workgroup size"
+    );
+}
+
+/// Whether the module declares any 64-bit float type.
+fn uses_f64(module: &naga::Module) -> bool {
+    module.types.iter().any(|(_, t)| {
+        matches!(t.inner,
+            naga::TypeInner::Scalar(s) | naga::TypeInner::Vector { scalar: s, .. }
+                if s.kind == naga::ScalarKind::Float && s.width == 8)
+    })
+}
+
+fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) {
+    let module = validate(&format!("{name} {v:?}"), source, v.f64);
+    for e in entries {
+        // The solver dispatches ⌈nx / WORKGROUP_X⌉ × ny groups (src/gpu/solver.rs) and the
+        // covered-cell pass ⌈count / WORKGROUP_X⌉ (src/gpu/imb.rs).
+        assert_entry(name, &module, e, WORKGROUP_X);
+    }
+    assert_eq!(
+        uses_f64(&module),
+        v.f64,
+        "{name} {v:?}: precision of the kernel"
+    );
 }
 
 #[test]
 fn every_shader_and_variant_validates() {
+    let variants = all_variants();
+    // 2 precisions × 2 collisions × 2 rheologies × 3 wall layouts × 2 solid settings, distinct.
+    assert_eq!(variants.len(), 48);
+    for (i, a) in variants.iter().enumerate() {
+        assert!(
+            variants[..i].iter().all(|b| b != a),
+            "variant {a:?} listed twice"
+        );
+    }
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     let mut count = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let name = entry.unwrap().file_name().into_string().unwrap();
         match name.as_str() {
             "copy.wgsl" => {
-                validate(&name, COPY_SHADER);
+                // The bandwidth probe dispatches ⌈vec4s / 256⌉ groups (src/gpu/solver.rs).
+                assert_entry(&name, &validate(&name, COPY_SHADER, false), "main", 256);
                 count += 1;
             }
             "reduce_forces.wgsl" => {
-                validate(&name, REDUCE_FORCES_SHADER);
+                // One thread per disc, ⌈discs / 64⌉ groups (src/gpu/imb.rs).
+                let m = validate(&name, REDUCE_FORCES_SHADER, false);
+                assert_entry(&name, &m, "main", 64);
                 count += 1;
             }
-            "collide_stream.wgsl" | "guard.wgsl" => {
-                for v in all_variants() {
-                    let src = if name == "guard.wgsl" {
-                        guard_source(&v)
-                    } else {
-                        collide_stream_source(&v)
-                    };
-                    validate(&format!("{name} {v:?}"), &src);
+            "collide_stream.wgsl" => {
+                for v in &variants {
+                    let src = collide_stream_source(v);
+                    check_variant(&name, &src, v, &["main", "covered_main"]);
+                    count += 1;
+                }
+            }
+            "guard.wgsl" => {
+                for v in &variants {
+                    check_variant(&name, &guard_source(v), v, &["main"]);
                     count += 1;
                 }
             }
             other => panic!("shaders/{other} has no generator in this test"),
         }
     }
-    assert_eq!(count, 2 + 2 * all_variants().len());
+    assert_eq!(count, 2 + 2 * variants.len(), "a shader file is missing");
+}
+
+/// The validator rejects what the solver could not compile: a template without its generated
+/// header, a type error, and an f64 kernel where the f64 capability is absent.
+#[test]
+fn validation_rejects_broken_shaders() {
+    let caps = naga::valid::Capabilities::all();
+    let no_f64 = caps - naga::valid::Capabilities::FLOAT64;
+    let err = try_validate(COLLIDE_STREAM_TEMPLATE, caps).expect_err("template alone");
+    assert!(err.contains("real") || err.contains("NX"), "{err}");
+    let bad_type = "@compute @workgroup_size(1) fn main() { let x: f32 = 1u; }";
+    assert!(try_validate(bad_type, caps).is_err(), "u32 assigned to f32");
+    let v = all_variants().into_iter().find(|v| v.f64).unwrap();
+    assert!(
+        try_validate(&collide_stream_source(&v), no_f64).is_err(),
+        "an f64 kernel needs the f64 capability"
+    );
 }

@@ -51,11 +51,166 @@ pub fn rel_l2(a: &[f64], b: &[f64]) -> f64 {
     (num / den).sqrt()
 }
 
-/// Whether a GPU adapter exists (lavapipe counts); tests print why they skip otherwise.
-pub fn gpu_available() -> bool {
-    let ok = rockflow::gpu::context::best_adapter(true).is_some();
-    if !ok {
-        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+/// Why a missing GPU adapter is a failure here, or `None` where a skip is allowed: in CI (`CI`
+/// set to any non-empty value) or with `ROCKFLOW_REQUIRE_GPU=1` (`.ci/run` sets it) no GPU test
+/// may pass unrun.
+pub fn gpu_required_by() -> Option<&'static str> {
+    let set = |k: &str| std::env::var(k).is_ok_and(|v| !v.is_empty());
+    if std::env::var("ROCKFLOW_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        Some("ROCKFLOW_REQUIRE_GPU=1")
+    } else if set("CI") {
+        Some("CI")
+    } else {
+        None
     }
-    ok
+}
+
+/// The adapter the GPU backend takes (`best_adapter(true)`: hardware first, lavapipe counts),
+/// probed once per test binary.
+pub fn gpu_adapter_info() -> Option<wgpu::AdapterInfo> {
+    static INFO: std::sync::OnceLock<Option<wgpu::AdapterInfo>> = std::sync::OnceLock::new();
+    INFO.get_or_init(|| rockflow::gpu::context::best_adapter(true).map(|a| a.get_info()))
+        .clone()
+}
+
+/// The GPU-test rule. With an adapter: true. Without one: panics where [`gpu_required_by`]
+/// says so, naming the variable; elsewhere returns false after writing `SKIPPED <test>` to the
+/// real stderr, which libtest does not capture, so the skip shows in the test output.
+pub fn gpu_available() -> bool {
+    if gpu_adapter_info().is_some() {
+        return true;
+    }
+    let test = std::thread::current()
+        .name()
+        .unwrap_or("a GPU test")
+        .to_string();
+    if let Some(var) = gpu_required_by() {
+        panic!(
+            "{test}: no wgpu adapter, and {var} is set, so GPU tests must run: install \
+             mesa-vulkan-drivers (lavapipe, software Vulkan) or a GPU driver"
+        );
+    }
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr().lock(),
+        "SKIPPED {test}: no wgpu adapter (install mesa-vulkan-drivers for lavapipe; \
+         CI or ROCKFLOW_REQUIRE_GPU=1 makes this a failure)"
+    );
+    false
+}
+
+/// Slack of a CPU–GPU round-off tolerance: the bounds are 3× what lavapipe measured; a hardware
+/// adapter gets 10× more, since WGSL lets it divide to 2.5 ulp and take exp to 3 + 2|x| ulp
+/// (WGSL spec, "Floating Point Accuracy") and no hardware GPU was measured here.
+pub fn gpu_round_off_slack() -> f64 {
+    match gpu_adapter_info() {
+        Some(info) if info.device_type == wgpu::DeviceType::Cpu => 1.0,
+        _ => 10.0,
+    }
+}
+
+/// A GPU test of a `harness = false` target: its name and body.
+pub type GpuTest = (&'static str, fn());
+
+/// `main` of a GPU test target with `harness = false`: runs the tests libtest-style (name
+/// filters, `--exact`, `--skip`, `--list`; other flags such as `--nocapture` are accepted and
+/// ignored, nothing is captured) and reports each as ok, FAILED or skipped, with skips counted
+/// in the summary line. Each test first applies [`gpu_available`], so without an adapter it
+/// fails in CI and is skipped elsewhere. Exit code 101 on any failure, as libtest.
+pub fn gpu_test_main(tests: &[GpuTest]) -> std::process::ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (mut filters, mut skips) = (Vec::new(), Vec::new());
+    let (mut exact, mut list, mut ignored_only) = (false, false, false);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--exact" => exact = true,
+            "--list" => list = true,
+            "--ignored" => ignored_only = true,
+            "--skip" => skips.extend(it.next().cloned()),
+            "--test-threads" | "--format" | "--color" | "--logfile" | "-Z" | "--shuffle-seed" => {
+                it.next();
+            }
+            f if f.starts_with('-') => {}
+            f => filters.push(f.to_string()),
+        }
+    }
+    let matches = |name: &str, pat: &str| {
+        if exact {
+            name == pat
+        } else {
+            name.contains(pat)
+        }
+    };
+    let selected: Vec<&GpuTest> = tests
+        .iter()
+        .filter(|(name, _)| {
+            !ignored_only
+                && (filters.is_empty() || filters.iter().any(|f| matches(name, f)))
+                && !skips.iter().any(|s| matches(name, s))
+        })
+        .collect();
+    if list {
+        for (name, _) in &selected {
+            println!("{name}: test");
+        }
+        return std::process::ExitCode::SUCCESS;
+    }
+    let plural = |n: usize| if n == 1 { "" } else { "s" };
+    println!(
+        "\nrunning {} test{}",
+        selected.len(),
+        plural(selected.len())
+    );
+    let (mut passed, mut skipped, mut failed) = (0, 0, Vec::new());
+    for &&(name, body) in &selected {
+        let outcome = std::thread::Builder::new()
+            .name(name.to_string())
+            .spawn(move || {
+                if gpu_available() {
+                    body();
+                    true
+                } else {
+                    false
+                }
+            })
+            .expect("spawn test thread")
+            .join();
+        match outcome {
+            Ok(true) => {
+                passed += 1;
+                println!("test {name} ... ok");
+            }
+            Ok(false) => {
+                skipped += 1;
+                println!("test {name} ... skipped (no wgpu adapter)");
+            }
+            Err(_) => {
+                failed.push(name);
+                println!("test {name} ... FAILED");
+            }
+        }
+    }
+    if !failed.is_empty() {
+        println!("\nfailures:");
+        for name in &failed {
+            println!("    {name}");
+        }
+    }
+    let why = if skipped > 0 {
+        " (no wgpu adapter: install mesa-vulkan-drivers; CI or ROCKFLOW_REQUIRE_GPU=1 fails instead)"
+    } else {
+        ""
+    };
+    println!(
+        "\ntest result: {}. {passed} passed; {} failed; {skipped} skipped{why}; {} filtered out\n",
+        if failed.is_empty() { "ok" } else { "FAILED" },
+        failed.len(),
+        tests.len() - selected.len()
+    );
+    if failed.is_empty() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(101)
+    }
 }
