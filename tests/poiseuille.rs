@@ -1,7 +1,9 @@
 //! Plane Poiseuille flow between half-way bounce-back walls against the analytic solutions:
 //! Newtonian (parabola), Papanastasiou–Bingham (the exact solution of the regularised model,
 //! integrated numerically) and ideal Bingham (plug of half-width τ0/G), the last within the
-//! regularisation error expected for M = m·G·H/μ_p.
+//! regularisation error predicted to leading order in 1/M, M = m·G·H/μ_p. For both operators
+//! and both precisions: f32 is as accurate as f64, and for Bingham flow BGK is about 35x less
+//! accurate than MRT.
 
 mod common;
 use common::*;
@@ -16,8 +18,12 @@ fn newtonian_analytic(ny: usize, g: f64, nu: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Newtonian Poiseuille (H = 41, τ = 0.8) for both operators in both precisions: the L2 error
+/// against the parabola, and f32 as accurate as f64 (the shifted populations keep f32's
+/// round-off below the lattice error).
 #[test]
-fn newtonian_poiseuille_l2_error_below_1e_3() {
+fn newtonian_poiseuille_accuracy_per_operator_and_precision() {
+    let mut runs = Vec::new();
     for (collision, precision) in [
         ("mrt", "f32"),
         ("bgk", "f32"),
@@ -41,7 +47,27 @@ fn newtonian_poiseuille_l2_error_below_1e_3() {
             u[ny / 2],
             exact[ny / 2]
         );
+        // Measured 4.3e-4 (MRT f32), 4.5e-4 (BGK f32), 3.8e-4 (MRT f64), 4.2e-4 (BGK f64),
+        // CPU; bound 2.2x to 2.6x.
         assert!(err < 1e-3, "{collision} {precision}: L2 error {err:.3e}");
+        runs.push((collision, precision, err, u));
+    }
+    for collision in ["mrt", "bgk"] {
+        let run = |p: &str| runs.iter().find(|r| r.0 == collision && r.1 == p).unwrap();
+        let (e32, e64) = (run("f32").2, run("f64").2);
+        let roundoff = rel_l2(&run("f32").3, &run("f64").3);
+        let gap = (e32 - e64).abs() / e64;
+        eprintln!(
+            "{collision}: f32 {e32:.3e} vs f64 {e64:.3e}: |Δerr|/err_f64 {gap:.3}, \
+             f32 round-off ‖u32 − u64‖/‖u64‖ {roundoff:.2e}"
+        );
+        // Measured |Δerr|/err_f64 0.13 (MRT), 0.067 (BGK), CPU; bound 2.3x.
+        assert!(gap < 0.3, "{collision}: f32 {e32:.3e} vs f64 {e64:.3e}");
+        // Measured 5.7e-5 (MRT), 3.4e-5 (BGK), CPU; bound 3x (below the lattice error 3.8e-4).
+        assert!(
+            roundoff < 1.7e-4,
+            "{collision}: f32 round-off {roundoff:.3e}"
+        );
     }
 }
 
@@ -78,6 +104,28 @@ fn regularised_analytic(ny: usize, g: f64, mu_p: f64, tau0: f64, m: f64) -> Vec<
         .collect()
 }
 
+/// Leading order in 1/m of the regularised solution's excess over ideal Bingham, at the cell
+/// centres. With z = m γ̇, B = τ0 m/μ_p and ξ = (s − y0) m G/μ_p, the momentum balance
+/// μ_p γ̇ + τ0 (1 − e^{−mγ̇}) = G s reads z − B e^{−z} = ξ. The excess shear rate integrates
+/// to exactly y0/m over the half-channel (∫ (z − max(ξ, 0)) dξ = B), and for B ≫ 1 it sits in
+/// the plug, where 1 − e^{−z} = s/y0: Δu(s) = (y0/m) F(s/y0), F(σ) = (1 − σ)(1 − ln(1 − σ)),
+/// and Δu = 0 in the yielded layers (their share is O(ln² B / B)). Relative to the ideal
+/// profile this is C/M with M = m G H/μ_p; C = 0.875 for y0/H = 1/8 (continuum integral).
+fn regularisation_excess(ny: usize, g: f64, tau0: f64, m: f64) -> Vec<f64> {
+    let h = ny as f64 / 2.0;
+    let y0 = tau0 / g;
+    (0..ny)
+        .map(|y| {
+            let sigma = (y as f64 + 0.5 - h).abs() / y0;
+            if sigma < 1.0 {
+                y0 / m * (1.0 - sigma) * (1.0 - (1.0 - sigma).ln())
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 /// Ideal Bingham: plug of half-width y0 = τ0/G.
 fn ideal_bingham(ny: usize, g: f64, mu_p: f64, tau0: f64) -> Vec<f64> {
     let h = ny as f64 / 2.0;
@@ -90,6 +138,9 @@ fn ideal_bingham(ny: usize, g: f64, mu_p: f64, tau0: f64) -> Vec<f64> {
         .collect()
 }
 
+/// MRT Bingham Poiseuille at m = 1e4 and 1e5 (M = 64 and 640) against the exact regularised
+/// solution, and against ideal Bingham within the regularisation error predicted to leading
+/// order in 1/M (see `regularisation_excess`).
 #[test]
 fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
     let mut ideal_errors = Vec::new();
@@ -106,20 +157,29 @@ fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
         let u = ux_profile(&fields, nx, ny);
         let exact = regularised_analytic(ny, g, mu_p, f.yield_stress, m);
         let ideal = ideal_bingham(ny, g, mu_p, f.yield_stress);
+        let excess = regularisation_excess(ny, g, f.yield_stress, m);
+        let predicted = excess.iter().map(|d| d * d).sum::<f64>().sqrt()
+            / ideal.iter().map(|u| u * u).sum::<f64>().sqrt();
         let err_reg = rel_l2(&u, &exact);
         let err_ideal = rel_l2(&u, &ideal);
         let reg_vs_ideal = rel_l2(&exact, &ideal);
         let big_m = m * g * ny as f64 / mu_p;
         eprintln!(
-            "m = {m:e} (M = {big_m:.0}): LBM vs regularised {err_reg:.2e}, LBM vs ideal {err_ideal:.2e}, \
-             regularised vs ideal {reg_vs_ideal:.2e}, 1.2/M = {:.2e}",
-            1.2 / big_m
+            "m = {m:e} (M = {big_m:.0}): LBM vs regularised {err_reg:.2e}, LBM vs ideal {err_ideal:.2e} \
+             ({:.3}/M), regularised vs ideal {reg_vs_ideal:.2e} ({:.3}/M), leading order {predicted:.2e} \
+             ({:.3}/M): LBM/predicted − 1 = {:+.3}",
+            err_ideal * big_m,
+            reg_vs_ideal * big_m,
+            predicted * big_m,
+            err_ideal / predicted - 1.0
         );
-        assert!(err_reg < 2e-3, "m = {m}: vs regularised {err_reg:.3e}");
-        // The regularisation error plus the lattice error of the Newtonian case (4e-4).
+        // Measured 2.1e-4 at both m (CPU); bound 2.9x.
+        assert!(err_reg < 6e-4, "m = {m}: vs regularised {err_reg:.3e}");
+        // Measured LBM/predicted − 1 = +0.056 (M = 64: the O(ln² B/B) terms, B = 8), +0.028
+        // (M = 640, B = 80), CPU; bound 2.7x.
         assert!(
-            err_ideal < 1.2 / big_m + 1e-3,
-            "m = {m}: vs ideal {err_ideal:.3e} > 1.2/M + 1e-3"
+            (err_ideal / predicted - 1.0).abs() < 0.15,
+            "m = {m}: vs ideal {err_ideal:.3e}, leading-order regularisation error {predicted:.3e}"
         );
         ideal_errors.push(err_ideal);
     }
@@ -130,9 +190,9 @@ fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
 }
 
 /// The accuracy half of the speed/accuracy table: MRT in either precision reproduces the
-/// regularised Bingham solution (m = 1e5, M = 640) within 2e-3. BGK relaxes every moment at
-/// the plug's τ ≈ 25, where its steady state carries a τ-dependent error (the reason the paper
-/// uses MRT); it is held to 2e-2 and must stay less accurate than MRT.
+/// regularised Bingham solution (m = 1e5, M = 640). BGK relaxes every moment at the plug's
+/// τ ≈ 25, where its steady state carries a τ-dependent error (the reason the paper uses
+/// MRT): it is about 35x less accurate than MRT, in both precisions. f32 is as accurate as f64.
 #[test]
 fn bingham_poiseuille_accuracy_per_operator_and_precision() {
     let mut errors = Vec::new();
@@ -153,23 +213,29 @@ fn bingham_poiseuille_accuracy_per_operator_and_precision() {
             let (_, fields) = run_cpu(&c, 60000);
             let err = rel_l2(&ux_profile(&fields, nx, ny), &exact);
             eprintln!("{collision} {precision}: Bingham L2 vs regularised {err:.2e}");
-            let tol = if collision == "mrt" { 2e-3 } else { 2e-2 };
+            // Measured (CPU): MRT 2.1e-4 (f32 and f64), bound 2.8x; BGK 7.5e-3 (f32),
+            // 7.6e-3 (f64), bound 2.6x.
+            let tol = if collision == "mrt" { 6e-4 } else { 2e-2 };
             assert!(err < tol, "{collision} {precision}: {err:.3e}");
-            errors.push((collision, err));
+            errors.push((collision, precision, err));
         }
     }
-    let worst_mrt = errors
-        .iter()
-        .filter(|e| e.0 == "mrt")
-        .map(|e| e.1)
-        .fold(0.0, f64::max);
-    let best_bgk = errors
-        .iter()
-        .filter(|e| e.0 == "bgk")
-        .map(|e| e.1)
-        .fold(1.0, f64::min);
-    assert!(
-        worst_mrt < best_bgk,
-        "MRT {worst_mrt:.2e} should beat BGK {best_bgk:.2e}"
-    );
+    let err = |c: &str, p: &str| errors.iter().find(|e| e.0 == c && e.1 == p).unwrap().2;
+    for precision in ["f32", "f64"] {
+        let ratio = err("bgk", precision) / err("mrt", precision);
+        eprintln!("{precision}: BGK/MRT error ratio {ratio:.1}");
+        // Measured 35.3 (f32), 35.6 (f64), CPU (README: "about 35x"); band 3x either side.
+        assert!(
+            (12.0..105.0).contains(&ratio),
+            "{precision}: BGK/MRT error ratio {ratio:.1}"
+        );
+    }
+    for collision in ["mrt", "bgk"] {
+        let (e32, e64) = (err(collision, "f32"), err(collision, "f64"));
+        let gap = (e32 - e64).abs() / e64;
+        eprintln!("{collision}: Bingham f32 {e32:.3e} vs f64 {e64:.3e}: |Δerr|/err_f64 {gap:.3}");
+        // Measured 0.008 (MRT), 0.017 (BGK), CPU; bound 3x.
+        let tol = if collision == "mrt" { 0.025 } else { 0.05 };
+        assert!(gap < tol, "{collision}: f32 {e32:.3e} vs f64 {e64:.3e}");
+    }
 }

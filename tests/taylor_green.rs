@@ -1,5 +1,5 @@
 //! Taylor–Green vortex decay: the kinetic energy of the shipped case decays as
-//! exp(−2ν(kx² + ky²) t); the measured rate matches within 1 %, for MRT and BGK.
+//! exp(−2ν(kx² + ky²) t); the measured rate matches within 4.5e-4 (MRT) and 1.5e-4 (BGK).
 
 mod common;
 use common::*;
@@ -9,7 +9,7 @@ fn kinetic_energy(m: &rockflow::fluid::macroscopic::Macroscopic) -> f64 {
 }
 
 #[test]
-fn decay_rate_within_one_percent() {
+fn decay_rate_matches_the_analytic_rate() {
     for collision in ["mrt", "bgk"] {
         let c = shipped(
             "taylor_green.toml",
@@ -28,6 +28,8 @@ fn decay_rate_within_one_percent() {
         let rate = (e1 / e2).ln() / (t2 - t1) as f64;
         let rel = (rate - expected).abs() / expected;
         eprintln!("{collision}: decay rate {rate:.6e}, analytic {expected:.6e}, error {rel:.2e}");
-        assert!(rel < 0.01, "{collision}: decay rate off by {rel:.3e}");
+        // Measured 1.45e-4 (MRT), 4.8e-5 (BGK), CPU; bound 3x.
+        let tol = if collision == "mrt" { 4.5e-4 } else { 1.5e-4 };
+        assert!(rel < tol, "{collision}: decay rate off by {rel:.3e}");
     }
 }
