@@ -1,6 +1,9 @@
 //! Guarantees of the output files: `.vti` files read back with the exact
 //! grid geometry, array names, component counts and values (f32-rounded
-//! for F32, bit-exact for F64); non-finite data is refused with an error
+//! for F32, bit-exact for F64), and their appended block, decoded here
+//! independently of the reader, holds each array as VTK lays out cell data
+//! (a UInt64 byte count, then little-endian values, x fastest, components
+//! interleaved); non-finite data is refused with an error
 //! naming the array and without touching an existing file; PNG frames are
 //! upscaled and oriented with the domain's top row at the image's top;
 //! atomic writes replace old content completely.
@@ -100,6 +103,70 @@ fn vti_header_is_what_paraview_expects() {
         assert!(text.contains(needle), "missing {needle}");
     }
     assert!(bytes.ends_with(b"</AppendedData>\n</VTKFile>\n"));
+}
+
+/// The appended block decoded by hand (not by `read_vti`): for each array in file order, a
+/// little-endian UInt64 byte count and then the values, cell x + nx·y with components
+/// interleaved, which is VTK's cell-data order (x fastest). Origin and spacing are written
+/// so that they parse back to the same f64.
+#[test]
+fn vti_appended_data_is_vtk_cell_order() {
+    for precision in [Precision::F32, Precision::F64] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.vti");
+        let fields = sample(precision);
+        write_vti(&path, &fields).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        let (s, [ox, oy]) = (fields.spacing, fields.origin);
+        assert!(
+            text.contains(&format!(
+                r#"Origin="{ox:?} {oy:?} 0" Spacing="{s:?} {s:?} {s:?}""#
+            )),
+            "origin and spacing"
+        );
+        let open = b"<AppendedData encoding=\"raw\">";
+        let at = bytes
+            .windows(open.len())
+            .position(|w| w == open)
+            .expect("appended data");
+        let underscore = at + bytes[at..].iter().position(|&b| b == b'_').unwrap();
+        let mut pos = underscore + 1;
+        let size = match precision {
+            Precision::F32 => 4,
+            Precision::F64 => 8,
+        };
+        for a in &fields.arrays {
+            let count = u64::from_le_bytes(bytes[pos..pos + 8].try_into().unwrap()) as usize;
+            pos += 8;
+            assert_eq!(count, NX * NY * a.components * size, "array {}", a.name);
+            for y in 0..NY {
+                for x in 0..NX {
+                    for c in 0..a.components {
+                        let k = (x + NX * y) * a.components + c;
+                        let raw = &bytes[pos + k * size..pos + (k + 1) * size];
+                        let (got, want) = match precision {
+                            Precision::F32 => (
+                                f64::from(f32::from_le_bytes(raw.try_into().unwrap())),
+                                f64::from(a.data[k] as f32),
+                            ),
+                            Precision::F64 => {
+                                (f64::from_le_bytes(raw.try_into().unwrap()), a.data[k])
+                            }
+                        };
+                        assert_eq!(
+                            got.to_bits(),
+                            want.to_bits(),
+                            "{} cell ({x}, {y}) component {c}",
+                            a.name
+                        );
+                    }
+                }
+            }
+            pos += count;
+        }
+        assert_eq!(&bytes[pos..], b"\n  </AppendedData>\n</VTKFile>\n");
+    }
 }
 
 fn dir_entries(dir: &Path) -> Vec<String> {

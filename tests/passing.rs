@@ -1,8 +1,14 @@
-//! Passing-ability guarantees (paper §4.1): the fluid flux the section meter reports equals
-//! the analytic plane-Poiseuille flux G·W³/(12 μ) of the empty channel (tolerance 2 %: the
-//! half-way bounce-back wall and the development time), and a tiny single-channel pair passes
-//! more through a wide gap than through a narrow one, against a reference whose flux is
-//! positive and finite.
+//! Passing-ability guarantees (paper §4.1):
+//! - the fluid flux the section meter reports in the empty single channel is the analytic
+//!   slit flux G·W³/(12 μ), corrected by three stated analytic terms (the midpoint sum over the
+//!   cells, the half-way bounce-back slip of the MRT scheme, the Bingham plug), to 6e-7 in f64
+//!   and 6e-5 in f32;
+//! - on an explicit rockfill, the throat's line integral equals the section meter on the same
+//!   row to f64 round-off, and the open channel below carries 0–5 % more than the throat's
+//!   (1 − ε)-weighted integral (the rocks' partially covered edge cells);
+//! - a tiny single-channel pair through the real sweep runner: the wide gap (Ar = 6) passes
+//!   most of the reference flux and the narrow one (Ar = 1.3) almost none and jams, against a
+//!   reference whose flux is positive and finite; a rerun reruns nothing.
 
 mod common;
 use common::*;
@@ -54,10 +60,34 @@ fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
     .unwrap()
 }
 
+/// The flux the meter should report in the empty channel (per unit depth, ρ = 1): the slit
+/// flux Q = G·W³/(12 ν) times 1 plus three terms:
+/// - 1/(2W²): the meter sums u at the cell centres x + ½, x = 0..W, between walls at 0 and W;
+///   for a parabola that midpoint sum exceeds the integral by −Σu''/24 = G·W/(24 ν);
+/// - (16Λ − 3)/(2W²): the slip u_s = (16Λ − 3)·G/(24 ν) that the half-way bounce-back leaves
+///   on the two-relaxation-time (here MRT: s_ν, s_q) Poiseuille solution, zero at the "magic"
+///   Λ = (1/s_ν − ½)(1/s_q − ½) = 3/16 (He et al., J. Stat. Phys. 87, 115 (1997) for BGK;
+///   Ginzburg & d'Humières, Phys. Rev. E 68, 066614 (2003) for TRT/MRT); checked on this
+///   code: for s_q = 0.8, 1.2, 1.52 and 1.9 the flux moves with this term to within 4e-6;
+/// - −3/2·b + ½·b³, b = τ0/(G·W/2): the Bingham plug of half-width τ0/G (Bird, Stewart &
+///   Lightfoot, Transport Phenomena, Bingham slit flow), exact here for Papanastasiou m = 1e8.
+fn expected_channel_flux(c: &rockflow::case::Case) -> f64 {
+    let g = -c.fluid.body_force[1] * c.fluid.density;
+    let (w, nu) = (c.domain.nx as f64, c.fluid.viscosity);
+    let lambda = 3.0 * nu * (1.0 / c.fluid.s_q - 0.5);
+    let b = c.fluid.yield_stress / (g * w / 2.0);
+    let q = g * w.powi(3) / (12.0 * nu);
+    q * (1.0 + 1.0 / (2.0 * w * w) + (16.0 * lambda - 3.0) / (2.0 * w * w) - 1.5 * b
+        + 0.5 * b.powi(3))
+}
+
 #[test]
 fn empty_channel_flux_is_plane_poiseuille() {
-    // No rocks, no particles: Q = a·W³/(12 ν) per unit depth (ρ = 1).
-    let c = case(
+    use rockflow::case::Precision;
+    // No rocks, no particles. The flow is steady after 8000 steps (ν = 0.4, W = 48: the
+    // slowest mode decays as exp(−π²νt/W²), e^−14 by then; 16k and 32k steps give the same
+    // flux to all digits).
+    let base = case(
         TINY,
         &[
             "scene.rocks=false",
@@ -66,17 +96,38 @@ fn empty_channel_flux_is_plane_poiseuille() {
             "flux.windows=2",
         ],
     );
-    let (_, stats) = run(&c);
-    let a = -c.fluid.body_force[1];
-    let (w, nu) = (c.domain.nx as f64, c.fluid.viscosity);
-    let expected = a * w.powi(3) / (12.0 * nu);
-    let err = (stats.q_f - expected).abs() / expected;
-    eprintln!(
-        "Q_f = {:.5e}, Poiseuille {expected:.5e}, error {err:.2e}",
-        stats.q_f
+    assert!(
+        base.fluid.yield_stress > 0.0,
+        "the scene's mortar is Bingham"
     );
-    assert!(err < 0.02, "flux off by {err:.3}");
-    assert_eq!(stats.q_s, 0.0);
+    let mut newtonian = base.clone();
+    newtonian.fluid.yield_stress = 0.0;
+    // Relative error vs expected_channel_flux:
+    // f64: measured −2.1e-7 (Newtonian), −1.7e-7 (Bingham); bound 6e-7 (3×).
+    // f32 (the default state): measured +2.5e-5 (Newtonian), +2.0e-5 (Bingham): the f32
+    // round-off of the stored populations; bound 6e-5 (3×). For scale, the raw slit flux is
+    // off by −4.4e-4 (Bingham −1.4e-3, slip +7.4e-4, midpoint sum +2.2e-4).
+    for (name, fluid_of, precision, tol) in [
+        ("Newtonian, f64", &newtonian, Precision::F64, 6e-7),
+        ("Bingham, f64", &base, Precision::F64, 6e-7),
+        ("Newtonian, f32", &newtonian, Precision::F32, 6e-5),
+        ("Bingham, f32", &base, Precision::F32, 6e-5),
+    ] {
+        let mut c = fluid_of.clone();
+        c.run.precision = precision;
+        let (_, stats) = run(&c);
+        let expected = expected_channel_flux(&c);
+        let err = (stats.q_f - expected) / expected;
+        let a = -c.fluid.body_force[1];
+        let raw = a * (c.domain.nx as f64).powi(3) / (12.0 * c.fluid.viscosity);
+        eprintln!(
+            "{name}: Q_f = {:.9e}, expected {expected:.9e}, error {err:.2e} (raw slit flux {:.2e})",
+            stats.q_f,
+            (stats.q_f - raw) / raw
+        );
+        assert!(err.abs() < tol, "{name}: flux off by {err:.3e}");
+        assert_eq!(stats.q_s, 0.0);
+    }
 }
 
 /// The issue's CI pair, through the real sweep runner: one shared no-rock reference, Ar well
@@ -123,22 +174,35 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
     }
     let (wide, narrow) = (&pf[0], &pf[1]);
     assert_eq!((wide.0, narrow.0), (6.0, 1.3));
+    // Both cases share the one reference.
+    assert_eq!((wide.1.q_s0, wide.1.q_f0), (narrow.1.q_s0, narrow.1.q_f0));
+    // The wide gap passes most of the flux but not all (the rocks narrow the channel):
+    // measured PF = 0.861, so 1 − PF = 0.139; bound 1 − PF < 0.42 (3×).
     assert!(
-        wide.1.pf > narrow.1.pf,
-        "PF(Ar 6) = {} must exceed PF(Ar 1.3) = {}",
-        wide.1.pf,
-        narrow.1.pf
+        wide.1.pf < 1.0 && 1.0 - wide.1.pf < 0.42,
+        "PF(Ar 6) = {}",
+        wide.1.pf
+    );
+    assert!(!wide.1.jammed, "particles keep passing at Ar = 6");
+    // The narrow gap (7.8 cells for 6-cell particles, below the paper's critical Ar ≈ 2)
+    // passes almost nothing and jams: measured PF = 0.014; bound 0.042 (3×).
+    assert!(narrow.1.pf < 0.042, "PF(Ar 1.3) = {}", narrow.1.pf);
+    assert!(
+        narrow.1.jammed,
+        "no particle crosses at Ar = 1.3 late in the run"
     );
     let again = run_sweep(&spec, &out, &opts, &runner).unwrap();
     assert_eq!((again.cases_run, again.references_run), (0, 0));
 }
 
 /// A rockfill given as a list of fixed discs (not generated): the two rocks of a single channel
-/// leave one throat, found automatically, 16 cells wide. At steady state all the fluid must pass
-/// it: with the section S through the throat's own row, the throat's line integral equals Q_f
-/// to 1e-3 (the same cells, integrated along the segment); with S in the open channel below,
-/// they agree within 5 %, the share the (1 − ε) weight takes from the rocks' partially covered
-/// edge cells, which carry part of the LBM flow there but none in the open channel.
+/// leave one throat, found automatically, 16 cells wide. All the fluid passes it:
+/// - with the section S through the throat's own row and both meters sampling the same steps,
+///   the throat's line integral (76 pieces of ¼ cell) and the section's row sum add the same
+///   (1 − ε)·u of the same cells, so they agree to f64 round-off;
+/// - with S in the open channel below, S carries 0–5 % more than the throat's integral: the
+///   rocks' partially covered edge cells still carry LBM flow, which the (1 − ε) weight
+///   counts only in part, and there are no such cells in the open channel.
 #[test]
 fn explicit_rockfill_throat_carries_the_section_flux() {
     let text = r#"
@@ -166,9 +230,17 @@ warmup = 6000
 window = 1000
 windows = 2
 channels = true
-channel_every = 50
+channel_every = 10
+sample_every = 10
 "#;
-    for (section, tol) in [(30.0, 1e-3), (10.0, 0.05)] {
+    // Same row: measured 2.4e-16; bound 1e-14, the f64 summation bound N·u = 76 × 1.1e-16
+    // for terms of one sign (Higham, Accuracy and Stability of Numerical Algorithms, §4.2).
+    // (With the channel meter sampling every 50 steps instead, the two differ by 3.6e-6: the
+    // flow still drifts by ~1e-3 per 6000 steps.)
+    // Below: the gap (Q_S − q_throat)/Q_S measured 2.87 % after 6000–8000 steps; it shrinks
+    // slowly as the flow in the edge cells decays (3.0 % at 2000 steps, 2.0 % at 56 000).
+    // Bound 5 % (1.7×).
+    for (section, lo, hi) in [(30.0, -1e-14, 1e-14), (10.0, 0.0, 0.05)] {
         let c = case(text, &[&format!("flux.section={section}")]);
         let (s, stats) = run(&c);
         let ch = s.channels.expect("channel table");
@@ -179,15 +251,18 @@ channel_every = 50
         assert_eq!(rock_rock.len(), 1, "one throat between the rocks: {ch:?}");
         let t = rock_rock[0];
         assert!((t.width - 16.0).abs() < 1e-9, "throat width {}", t.width);
-        let err = (t.q_f - stats.q_f).abs() / stats.q_f;
+        let gap = (stats.q_f - t.q_f) / stats.q_f;
         eprintln!(
-            "section y = {section}: throat q_f = {:.5e}, section Q_f = {:.5e}, difference {err:.2e}; {} throats",
+            "section y = {section}: throat q_f = {:.9e}, section Q_f = {:.9e}, gap {gap:.2e}; {} throats",
             t.q_f,
             stats.q_f,
             ch.len()
         );
         assert!(stats.q_f > 0.0);
-        assert!(err < tol, "throat and section fluxes differ by {err:.3}");
+        assert!(
+            gap > lo && gap < hi,
+            "section y = {section}: (Q_S − q_throat)/Q_S = {gap:.3e}, outside ({lo}, {hi})"
+        );
         assert_eq!(t.role, "main");
     }
 }

@@ -2,8 +2,9 @@
 //! steps with known trajectories (one settling with constant acceleration, one oscillating
 //! sideways), written in the `{:e}` notation the simulator uses. The four charts must exist,
 //! decode as PNGs of the documented size, and actually show something: more than one colour, and
-//! pixels in each of the two series' colours. Bad inputs (missing file, missing column, no rows)
-//! must fail with an error that names the file.
+//! pixels in each of the two series' colours. A second run over existing charts rewrites every
+//! one of them with the new data. Bad inputs (missing file, missing column, no rows) must fail
+//! with an error that names the file.
 
 use std::collections::HashSet;
 use std::fmt::Write as _;
@@ -15,8 +16,13 @@ const HEADER: &str = "step,time,id,x,y,vx,vy,omega,fx,fy,torque";
 
 /// Two particles, ids 3 and 8, 50 steps of dt = 1e-3.
 fn synthetic_csv() -> String {
+    synthetic_csv_of(50)
+}
+
+/// The same trajectories over `steps` output steps.
+fn synthetic_csv_of(steps: u32) -> String {
     let mut s = format!("{HEADER}\n");
-    for step in 0..50u32 {
+    for step in 0..steps {
         let t = f64::from(step) * 1e-3;
         // Particle 3 settles from y = 0.05 with a = -9.81 and drifts slowly in x.
         let (x3, y3, vx3, vy3) = (0.02 + 0.01 * t, 0.05 - 0.5 * 9.81 * t * t, 0.01, -9.81 * t);
@@ -93,14 +99,56 @@ fn writes_four_nonblank_charts() {
     assert_eq!(entries, ["vx_t.png", "vy_t.png", "x_t.png", "y_t.png"]);
 }
 
+/// Every chart of a second run replaces the file already there. Each old file is first
+/// overwritten with a sentinel that is not a PNG; after the run, every chart must be a valid
+/// PNG, byte-identical to the same data drawn into an empty folder (the new data: 30 steps
+/// instead of 50, so every chart's time axis differs from the first run's).
 #[test]
 fn second_run_overwrites() {
     let dir = tempfile::tempdir().unwrap();
-    let csv = dir.path().join("particles.csv");
-    std::fs::write(&csv, synthetic_csv()).unwrap();
-    let first = plot_particles(&csv, dir.path()).unwrap();
-    let second = plot_particles(&csv, dir.path()).unwrap();
-    assert_eq!(first, second);
+    let out = dir.path().join("plots");
+    let old_csv = dir.path().join("old.csv");
+    std::fs::write(&old_csv, synthetic_csv()).unwrap();
+    let new_csv = dir.path().join("new.csv");
+    std::fs::write(&new_csv, synthetic_csv_of(30)).unwrap();
+
+    let first = plot_particles(&old_csv, &out).unwrap();
+    let old_bytes: Vec<Vec<u8>> = first.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    // The new data drawn into a fresh folder: what each rewritten chart must be.
+    let fresh = plot_particles(&new_csv, &dir.path().join("fresh")).unwrap();
+    let new_bytes: Vec<Vec<u8>> = fresh.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    const SENTINEL: &[u8] = b"stale chart, not a PNG";
+    for (path, (old, new)) in first.iter().zip(old_bytes.iter().zip(&new_bytes)) {
+        assert_ne!(
+            old,
+            new,
+            "{}: old and new data draw the same chart",
+            path.display()
+        );
+        std::fs::write(path, SENTINEL).unwrap();
+    }
+
+    let second = plot_particles(&new_csv, &out).unwrap();
+    assert_eq!(first, second, "the same paths, in the same order");
+    for (path, new) in second.iter().zip(&new_bytes) {
+        let bytes = std::fs::read(path).unwrap();
+        assert_ne!(bytes, SENTINEL, "{} was not rewritten", path.display());
+        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+            .unwrap_or_else(|e| panic!("{}: not a PNG after the rerun: {e}", path.display()))
+            .to_rgb8();
+        assert_eq!(img.dimensions(), (WIDTH, HEIGHT), "{}", path.display());
+        assert!(
+            &bytes == new,
+            "{}: the rewritten chart is not the new data's",
+            path.display()
+        );
+    }
+    let mut entries: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    entries.sort();
+    assert_eq!(entries, ["vx_t.png", "vy_t.png", "x_t.png", "y_t.png"]);
 }
 
 fn error_of(csv: &Path) -> String {

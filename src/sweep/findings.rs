@@ -253,12 +253,521 @@ pub fn to_markdown(findings: &[Finding]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::slope;
+    //! Each rule of [`findings`] on synthetic results: a paper-like table for which every
+    //! finding holds, and for each rule's thresholds a pair of variants just inside and just
+    //! outside them, for which that finding (and only that one) holds or fails.
+
+    use super::*;
+    use crate::passing::PassingResult;
 
     #[test]
     fn least_squares_slope() {
         assert!((slope(&[(1.0, 2.0), (2.0, 4.0), (3.0, 6.0)]) - 2.0).abs() < 1e-12);
         assert!((slope(&[(1.0, 1.0), (2.0, 0.0), (3.0, 1.0)])).abs() < 1e-12);
         assert!(slope(&[(1.0, 1.0)]).is_nan());
+        assert!(slope(&[(2.0, 1.0), (2.0, 3.0)]).is_nan(), "one distinct x");
+        // Not through the origin: y = 5 − 0.5 x.
+        assert!((slope(&[(0.0, 5.0), (4.0, 3.0), (10.0, 0.0)]) + 0.5).abs() < 1e-12);
+    }
+
+    const AR: [f64; 10] = [1.3, 1.5, 1.7, 1.9, 2.5, 3.0, 4.0, 6.0, 8.0, 10.0];
+    const PHI: [f64; 2] = [0.25, 0.46];
+    const GN: [f64; 2] = [67.0, 266.0];
+
+    /// The claims, in the order `findings` reports them.
+    const CLAIMS: [&str; 7] = [
+        "PF → 1 as Ar → 10",
+        "PF decreases as Ar falls, with a markedly steeper drop below Ar ≈ 2",
+        "φ_s^p stays close to φ_s for Ar > 3.5 and is clearly lower for Ar < 2",
+        "PF_s falls faster than PF_f below Ar = 2",
+        "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
+        "jamming sets in below a critical Ar ≈ 2",
+        "the pressure gradient Gn has a weak effect on PF",
+    ];
+
+    /// Synthetic results. PF(Ar) is `pf10 + k_high (Ar − 10)` for Ar ≥ 2 and falls with slope
+    /// `k_low` below 2 (unless `pf_of` gives a value), then `phi_off` is added at the largest
+    /// φ_s below Ar = 2 and ±`gn_half` at the largest / smallest Gn. φ_s^p = r·φ_s with
+    /// r = `r_high` for Ar ≥ 2 and `r_low` (or `r_low_of`) below; PF_s = PF·φ_s^p.
+    #[derive(Clone, Copy)]
+    struct Model {
+        pf10: f64,
+        k_high: f64,
+        k_low: f64,
+        pf_of: fn(f64) -> Option<f64>,
+        phi_off: f64,
+        gn_half: f64,
+        r_high: f64,
+        r_low: f64,
+        r_low_of: fn(f64) -> Option<f64>,
+        jammed: fn(f64, f64, f64) -> bool,
+    }
+
+    /// Every finding holds: PF = 1 at Ar = 10, 0.8 at Ar = 2, slope 0.025 above 2 and 1.0
+    /// below, φ_s^p/φ_s = 1 above 2 and 0.5 below, 0.05 lower PF at φ_s = 0.46 below 2, a
+    /// ±0.005 Gn effect, jams at Ar < 1.6 only.
+    const BASE: Model = Model {
+        pf10: 1.0,
+        k_high: 0.025,
+        k_low: 1.0,
+        pf_of: |_| None,
+        phi_off: -0.05,
+        gn_half: 0.005,
+        r_high: 1.0,
+        r_low: 0.5,
+        r_low_of: |_| None,
+        jammed: |ar, _, _| ar < 1.6,
+    };
+
+    impl Model {
+        fn pf(&self, ar: f64, phi: f64, gn: f64) -> f64 {
+            let pf2 = self.pf10 - 8.0 * self.k_high;
+            let mut v = match (self.pf_of)(ar) {
+                Some(v) => v,
+                None if ar >= 2.0 => pf2 + self.k_high * (ar - 2.0),
+                None => pf2 - self.k_low * (2.0 - ar),
+            };
+            if ar < 2.0 && phi == PHI[1] {
+                v += self.phi_off;
+            }
+            v + if gn == GN[1] {
+                self.gn_half
+            } else {
+                -self.gn_half
+            }
+        }
+        fn ratio(&self, ar: f64) -> f64 {
+            if ar >= 2.0 {
+                self.r_high
+            } else {
+                (self.r_low_of)(ar).unwrap_or(self.r_low)
+            }
+        }
+        fn row(&self, index: usize, ar: f64, phi: f64, gn: f64) -> ResultRow {
+            let pf = self.pf(ar, phi, gn);
+            let phi_p = phi * self.ratio(ar);
+            ResultRow {
+                index,
+                name: format!("ar={ar}_phi_s={phi}_gn={gn}"),
+                axes: vec![
+                    ("ar".into(), format!("{ar}")),
+                    ("phi_s".into(), format!("{phi}")),
+                    ("gn".into(), format!("{gn}")),
+                ],
+                passing: Some(PassingResult {
+                    pf,
+                    pf_s: pf * phi_p,
+                    pf_f: pf * (1.0 - phi_p),
+                    phi_s_passed: phi_p,
+                    jammed: (self.jammed)(ar, phi, gn),
+                    ..Default::default()
+                }),
+                status: "ok".into(),
+                seconds: 1.0,
+                reference: "ref".into(),
+                message: String::new(),
+            }
+        }
+        fn table_over(&self, phis: &[f64]) -> ResultsTable {
+            let mut rows = Vec::new();
+            for &ar in &AR {
+                for &phi in phis {
+                    for &gn in &GN {
+                        rows.push(self.row(rows.len(), ar, phi, gn));
+                    }
+                }
+            }
+            ResultsTable {
+                axis_keys: vec!["ar".into(), "phi_s".into(), "gn".into()],
+                rows,
+            }
+        }
+        fn table(&self) -> ResultsTable {
+            self.table_over(&PHI)
+        }
+    }
+
+    /// The findings of `table`, with their claims checked; the indices of those that fail.
+    fn failing(table: &ResultsTable) -> (Vec<Finding>, Vec<usize>) {
+        let f = findings(table);
+        let claims: Vec<&str> = f.iter().map(|x| x.claim).collect();
+        assert_eq!(claims, CLAIMS);
+        let bad = (0..f.len()).filter(|&i| !f[i].holds).collect();
+        (f, bad)
+    }
+
+    #[test]
+    fn every_finding_holds_on_the_paper_like_table() {
+        let (f, bad) = failing(&BASE.table());
+        assert!(bad.is_empty(), "{f:#?}");
+        // The details carry the data's numbers.
+        assert!(
+            f[0].detail.contains("mean PF = 1.000 at Ar = 10"),
+            "{}",
+            f[0].detail
+        );
+        assert!(f[0].detail.contains("0.950 at Ar = 8"), "{}", f[0].detail);
+        assert!(
+            f[1].detail
+                .contains("1.000 over Ar < 2, 0.025 over Ar > 3.5"),
+            "{}",
+            f[1].detail
+        );
+        assert!(
+            f[2].detail
+                .contains("1.000 over Ar > 3.5, 0.500 over Ar < 2"),
+            "{}",
+            f[2].detail
+        );
+        assert!(
+            f[4].detail.contains("φ_s = 0.25: 0.400, φ_s = 0.46: 0.350"),
+            "{}",
+            f[4].detail
+        );
+        assert!(
+            f[5].detail
+                .contains("8/16 at Ar < 2, 0/8 at 2 ≤ Ar ≤ 3.5, 0/16 at Ar > 3.5"),
+            "{}",
+            f[5].detail
+        );
+        assert!(f[6].detail.contains("= 0.010;"), "{}", f[6].detail);
+        assert!(f[6].detail.contains("= 0.925 (rule"), "{}", f[6].detail);
+    }
+
+    /// For each rule, variants of [`BASE`] on either side of each of its thresholds: the rule
+    /// must give the expected answer and every other finding must still hold (so each variant
+    /// tests its rule alone).
+    #[test]
+    fn each_rule_holds_and_fails_on_its_own_thresholds() {
+        let low_shape = |ar: f64| {
+            [(1.3, 0.01), (1.5, 0.02), (1.7, 0.03), (1.9, 0.8)]
+                .iter()
+                .find(|p| p.0 == ar)
+                .map(|p| p.1)
+        };
+        let cases: Vec<(&str, usize, bool, Model)> = vec![
+            // 0: |mean PF at the largest Ar − 1| < 0.1 and mean PF at the next Ar > 0.5.
+            ("PF(10) = 1.09", 0, true, Model { pf10: 1.09, ..BASE }),
+            ("PF(10) = 1.11", 0, false, Model { pf10: 1.11, ..BASE }),
+            ("PF(10) = 0.91", 0, true, Model { pf10: 0.91, ..BASE }),
+            ("PF(10) = 0.89", 0, false, Model { pf10: 0.89, ..BASE }),
+            (
+                "PF(8) = 0.51",
+                0,
+                true,
+                Model {
+                    pf_of: |ar| (ar == 8.0).then_some(0.51),
+                    ..BASE
+                },
+            ),
+            (
+                "PF(8) = 0.49",
+                0,
+                false,
+                Model {
+                    pf_of: |ar| (ar == 8.0).then_some(0.49),
+                    ..BASE
+                },
+            ),
+            // 1: overall slope > 0, and the Ar < 2 slope > 2 × max(Ar > 3.5 slope, 0).
+            (
+                "slopes 0.0525 / 0.025",
+                1,
+                true,
+                Model {
+                    k_low: 0.0525,
+                    ..BASE
+                },
+            ),
+            (
+                "slopes 0.0475 / 0.025",
+                1,
+                false,
+                Model {
+                    k_low: 0.0475,
+                    ..BASE
+                },
+            ),
+            (
+                "Ar < 2 slope +0.005, Ar > 3.5 slope −0.01",
+                1,
+                true,
+                Model {
+                    k_high: -0.01,
+                    pf_of: |ar| (ar < 2.0).then_some(0.3 + 0.005 * (ar - 2.0)),
+                    ..BASE
+                },
+            ),
+            (
+                "Ar < 2 slope −0.005, Ar > 3.5 slope −0.01",
+                1,
+                false,
+                Model {
+                    k_high: -0.01,
+                    pf_of: |ar| (ar < 2.0).then_some(0.3 - 0.005 * (ar - 2.0)),
+                    ..BASE
+                },
+            ),
+            (
+                "falls below 2 but rises overall as Ar falls",
+                1,
+                false,
+                Model {
+                    k_high: -0.05,
+                    k_low: 0.05,
+                    ..BASE
+                },
+            ),
+            // 2: |r over Ar > 3.5 − 1| < 0.2 and r over Ar < 2 < that − 0.2 (r = φ_s^p/φ_s).
+            (
+                "r_high = 1.19",
+                2,
+                true,
+                Model {
+                    r_high: 1.19,
+                    ..BASE
+                },
+            ),
+            (
+                "r_high = 1.21",
+                2,
+                false,
+                Model {
+                    r_high: 1.21,
+                    ..BASE
+                },
+            ),
+            (
+                "r_high = 0.81",
+                2,
+                true,
+                Model {
+                    r_high: 0.81,
+                    r_low: 0.6,
+                    ..BASE
+                },
+            ),
+            (
+                "r_high = 0.79",
+                2,
+                false,
+                Model {
+                    r_high: 0.79,
+                    r_low: 0.55,
+                    ..BASE
+                },
+            ),
+            (
+                "r_low = 0.79",
+                2,
+                true,
+                Model {
+                    r_low: 0.79,
+                    ..BASE
+                },
+            ),
+            (
+                "r_low = 0.81",
+                2,
+                false,
+                Model {
+                    r_low: 0.81,
+                    ..BASE
+                },
+            ),
+            // 3: PF_s keeps less of its Ar > 3.5 mean below 2 than PF_f does. The mean
+            // φ_s^p/φ_s below 2 stays low (rule 2 holds) while the PF-weighted φ_s^p there
+            // crosses φ_s, which decides this rule.
+            (
+                "PF-weighted φ_s^p below 2 under φ_s",
+                3,
+                true,
+                Model {
+                    pf_of: low_shape,
+                    r_low: 0.0,
+                    r_low_of: |ar| (ar == 1.9).then_some(0.8),
+                    ..BASE
+                },
+            ),
+            (
+                "PF-weighted φ_s^p below 2 over φ_s",
+                3,
+                false,
+                Model {
+                    pf_of: low_shape,
+                    r_low: 0.0,
+                    r_low_of: |ar| (ar == 1.9).then_some(1.2),
+                    ..BASE
+                },
+            ),
+            // 4: mean PF below 2 lower at the largest φ_s than at the smallest.
+            (
+                "φ_s = 0.46 lower by 0.01",
+                4,
+                true,
+                Model {
+                    phi_off: -0.01,
+                    ..BASE
+                },
+            ),
+            (
+                "φ_s = 0.46 higher by 0.01",
+                4,
+                false,
+                Model {
+                    phi_off: 0.01,
+                    ..BASE
+                },
+            ),
+            // 5: jams below 2, none above 3.5, a smaller jammed share at 2 ≤ Ar ≤ 3.5.
+            (
+                "no jam",
+                5,
+                false,
+                Model {
+                    jammed: |_, _, _| false,
+                    ..BASE
+                },
+            ),
+            (
+                "one jam at Ar = 4",
+                5,
+                false,
+                Model {
+                    jammed: |ar, phi, gn| ar < 1.6 || (ar == 4.0 && phi == 0.25 && gn == 67.0),
+                    ..BASE
+                },
+            ),
+            (
+                "3 of 8 jammed at Ar = 2.5 (below 2: 8 of 16)",
+                5,
+                true,
+                Model {
+                    jammed: |ar, phi, gn| ar < 1.6 || (ar == 2.5 && !(phi == 0.46 && gn == 266.0)),
+                    ..BASE
+                },
+            ),
+            (
+                "4 of 8 jammed at Ar = 2.5 (below 2: 8 of 16)",
+                5,
+                false,
+                Model {
+                    jammed: |ar, _, _| ar < 1.6 || ar == 2.5,
+                    ..BASE
+                },
+            ),
+            // 6: mean PF range over Gn < ¼ of the mean PF range over Ar (here 0.925).
+            (
+                "Gn range 0.22",
+                6,
+                true,
+                Model {
+                    gn_half: 0.11,
+                    ..BASE
+                },
+            ),
+            (
+                "Gn range 0.24",
+                6,
+                false,
+                Model {
+                    gn_half: 0.12,
+                    ..BASE
+                },
+            ),
+        ];
+        for (name, rule, holds, model) in cases {
+            let (f, bad) = failing(&model.table());
+            let want: Vec<usize> = if holds { vec![] } else { vec![rule] };
+            assert_eq!(
+                bad,
+                want,
+                "{name}: expected finding {rule} ({}) to {}, the others to hold\n{f:#?}",
+                CLAIMS[rule],
+                if holds { "hold" } else { "fail" }
+            );
+        }
+    }
+
+    #[test]
+    fn one_phi_value_cannot_show_the_phi_effect() {
+        let (f, bad) = failing(&BASE.table_over(&[0.25]));
+        assert_eq!(bad, [4], "{f:#?}");
+    }
+
+    /// Failed cases, rows without passing results and rows lacking an axis are left out; the
+    /// axes may be named `scene.ar` etc.; without usable rows there are no findings.
+    #[test]
+    fn only_ok_rows_with_the_three_axes_count() {
+        let base = BASE.table();
+        let expected = findings(&base);
+        let mut t = base.clone();
+        // Outliers that would break findings 0, 3 and 6 if counted.
+        let mut failed = BASE.row(t.rows.len(), 10.0, 0.25, 67.0);
+        failed.status = "error".into();
+        failed.passing.as_mut().unwrap().pf = 50.0;
+        t.rows.push(failed);
+        let mut unstable = BASE.row(t.rows.len(), 1.3, 0.25, 67.0);
+        unstable.status = "unstable".into();
+        unstable.passing.as_mut().unwrap().pf_s = 9.0;
+        t.rows.push(unstable);
+        let mut no_result = BASE.row(t.rows.len(), 4.0, 0.25, 67.0);
+        no_result.passing = None;
+        t.rows.push(no_result);
+        let mut no_gn = BASE.row(t.rows.len(), 4.0, 0.25, 133.0);
+        no_gn.axes.retain(|(k, _)| k != "gn");
+        no_gn.passing.as_mut().unwrap().pf = 7.0;
+        t.rows.push(no_gn);
+        assert_eq!(findings(&t), expected);
+
+        let mut scene = base.clone();
+        for r in &mut scene.rows {
+            for (k, _) in &mut r.axes {
+                *k = format!("scene.{k}");
+            }
+        }
+        assert_eq!(findings(&scene), expected);
+
+        let mut none_ok = base.clone();
+        for r in &mut none_ok.rows {
+            r.status = "error".into();
+        }
+        assert!(findings(&none_ok).is_empty());
+        let mut no_phi = base;
+        for r in &mut no_phi.rows {
+            r.axes.retain(|(k, _)| k != "phi_s");
+        }
+        assert!(findings(&no_phi).is_empty());
+    }
+
+    #[test]
+    fn markdown_marks_each_finding() {
+        let (f, _) = failing(
+            &Model {
+                phi_off: 0.01,
+                ..BASE
+            }
+            .table(),
+        );
+        let md = to_markdown(&f);
+        let lines: Vec<&str> = md
+            .lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| finding"))
+            .collect();
+        assert_eq!(lines.len(), 7, "{md}");
+        for (line, finding) in lines.iter().zip(&f) {
+            assert!(
+                line.starts_with(&format!("| {} | ", finding.claim)),
+                "{line}"
+            );
+            let mark = if finding.holds {
+                " | yes | "
+            } else {
+                " | **no** | "
+            };
+            assert!(line.contains(mark), "{line}");
+            assert!(line.ends_with(&format!("{} |", finding.detail)), "{line}");
+        }
+        assert!(lines[4].contains("**no**") && !lines[0].contains("**no**"));
     }
 }

@@ -143,8 +143,9 @@ fn expected_pf(ar: f64, phi_s: f64, gn: f64) -> f64 {
     (f.q_s + f.q_f) / (r.q_s + r.q_f)
 }
 
-/// The same results up to the last bits (serde_json's float parsing is not exactly
-/// round-trip, so a value read back from result.json may differ in the last place).
+/// The same results up to the last bit: serde_json's default float parsing is best-effort, not
+/// exactly round-trip, so a value read back from result.json may differ in the last place.
+/// Measured ≤ 1.8e-16 (one ulp); bound 2ε = 4.4e-16 (2.4×).
 fn assert_same_pf(a: &ResultRow, b: &ResultRow) {
     let (p, q) = (a.passing.as_ref().unwrap(), b.passing.as_ref().unwrap());
     for (x, y) in [
@@ -156,7 +157,7 @@ fn assert_same_pf(a: &ResultRow, b: &ResultRow) {
         (p.pf_s_window_std, q.pf_s_window_std),
         (p.pf_f_window_std, q.pf_f_window_std),
     ] {
-        approx::assert_relative_eq!(x, y, max_relative = 1e-14);
+        approx::assert_relative_eq!(x, y, max_relative = 2.0 * f64::EPSILON);
     }
     assert_eq!((p.windows, p.jammed), (q.windows, q.jammed));
 }
@@ -363,11 +364,23 @@ fn shared_references_run_once_and_feed_their_cases() {
             r.axis_f64("gn").unwrap(),
         );
         let p = r.passing.as_ref().unwrap();
-        approx::assert_relative_eq!(p.pf, expected_pf(ar, phi, gn), max_relative = 1e-12);
-        approx::assert_relative_eq!(p.pf, p.pf_s + p.pf_f, max_relative = 1e-12);
+        // (q_s + q_f)/q0 against itself (measured: bit-equal) and against q_s/q0 + q_f/q0
+        // (measured 1.5e-16): positive terms, each side within 2 roundings (u = ε/2) of the
+        // exact value, so within 4u = 2ε of each other.
+        approx::assert_relative_eq!(
+            p.pf,
+            expected_pf(ar, phi, gn),
+            max_relative = 2.0 * f64::EPSILON
+        );
+        approx::assert_relative_eq!(p.pf, p.pf_s + p.pf_f, max_relative = 2.0 * f64::EPSILON);
         assert_eq!(p.windows, 2);
         assert!(p.pf_window_std > 0.0);
     }
+    // findings.md: the §4.1 findings of exactly this table.
+    assert_eq!(
+        std::fs::read_to_string(out.join("findings.md")).unwrap(),
+        findings::to_markdown(&findings::findings(&table))
+    );
     // Row 4 is ar=4.0, phi_s=0.25, gn=67.
     assert_eq!(table.rows[4].name, "ar=4.0_phi_s=0.25_gn=67");
     let result: CaseResult =
@@ -642,6 +655,10 @@ fn plots_degrade_when_axes_are_missing_or_single() {
         .notes
         .iter()
         .any(|n| n.contains("no `gn` axis")));
+    assert!(
+        !out.join("findings.md").exists(),
+        "the findings need the phi_s and gn axes"
+    );
     // A single Ar: no plots, a note, no panic.
     let (dir, spec) = setup("ar = [2.0]\nphi_s = [0.25, 0.46]\n");
     let out = dir.path().join("out");
