@@ -1,11 +1,12 @@
 //! The DEM contact law against analytic results, in lattice units: the restitution of a
 //! head-on collision matches the exact solution of the linear spring–dashpot with a
-//! repulsive-only (clamped) normal force, for equal and unequal masses; a disc launched
-//! sliding on a floor decelerates at μ g and ends rolling without slip at v0/(1 + I/(m R²))
-//! = 2 v0/3 with ω = −v/R; the tangential force never exceeds μ F_n in glancing impacts;
-//! and a column of discs dropped on the floor comes to rest with the overlap bounded by the
-//! stiffness recipe of the `dem` module docs and its kinetic energy gone. Each tolerance is
-//! stated at its assertion.
+//! repulsive-only (clamped) normal force, and the unclamped law the textbook
+//! exp(−πζ/√(1−ζ²)), for equal and unequal masses; a disc launched sliding on a floor
+//! decelerates at μ g and ends rolling without slip at v0/(1 + I/(m R²)) = 2 v0/3 with
+//! ω = −v/R (exact up to round-off); the tangential force never exceeds μ F_n in glancing
+//! impacts; and a column of discs dropped on the floor comes to rest with its overlap well
+//! inside the 1 % the stiffness recipe of the `dem` module docs targets and its kinetic
+//! energy decayed to round-off. Each tolerance is stated at its assertion.
 
 use rockflow::dem::contact::{self, Partner};
 use rockflow::dem::{Dem, DemDomain, DemParams, Particle};
@@ -89,23 +90,32 @@ fn head_on_with(
 
 #[test]
 fn head_on_restitution_matches_the_clamped_spring_dashpot() {
-    for zeta in [0.1, 0.3, 0.6] {
+    // (ζ, bound on |e/e_exact − 1|, bound on |e_unequal/e_equal − 1|): the O(dt) integrator
+    // error at 400 steps per contact, measured (equal, unequal masses) −6.9e-4, −3.6e-5 at
+    // ζ = 0.1; +1.3e-3, −1.2e-3 at 0.3; −6.8e-3, −6.3e-3 at 0.6; mass-ratio differences
+    // 6.6e-4, 2.5e-3, 5.1e-4. Bounds ≈ 3× the larger.
+    for (zeta, tol, tol_mass) in [(0.1, 2e-3, 2e-3), (0.3, 4e-3, 7.5e-3), (0.6, 2e-2, 1.5e-3)] {
         let exact = clamped_restitution(zeta);
         let equal = head_on(zeta, (5.0, 2.0), (5.0, 2.0));
         let unequal = head_on(zeta, (3.0, 2.5), (6.0, 1.5));
         eprintln!(
             "ζ = {zeta}: e equal {equal:.5}, unequal {unequal:.5}, clamped exact {exact:.5}, \
-             textbook exp(-πζ/√(1-ζ²)) {:.5}",
-            textbook_restitution(zeta)
+             textbook exp(-πζ/√(1-ζ²)) {:.5}; errors {:.2e}, {:.2e}, mass ratio {:.2e}",
+            textbook_restitution(zeta),
+            equal / exact - 1.0,
+            unequal / exact - 1.0,
+            unequal / equal - 1.0
         );
-        // 2 %: the O(dt) integrator error at 400 steps per contact is below 1 %.
         for e in [equal, unequal] {
-            assert!((e / exact - 1.0).abs() < 0.02, "ζ = {zeta}: e = {e}");
+            assert!((e / exact - 1.0).abs() < tol, "ζ = {zeta}: e = {e}");
             // The clamp only removes the attractive tail, so e is above the textbook value.
             assert!(e > textbook_restitution(zeta));
         }
         // e depends on ζ only, not on the masses.
-        assert!((unequal / equal - 1.0).abs() < 0.02);
+        assert!(
+            (unequal / equal - 1.0).abs() < tol_mass,
+            "ζ = {zeta}: e {unequal} (unequal masses) vs {equal} (equal)"
+        );
     }
 }
 
@@ -165,16 +175,27 @@ fn sliding_disc_decelerates_at_mu_g_and_ends_rolling_at_two_thirds_v0() {
     let v_ratio = d.vel[0] / v0;
     let roll = d.omega * radius / d.vel[0];
     eprintln!(
-        "deceleration / (μ g) = {decel_ratio:.5}, slip time / analytic = {slip_ratio:.5}, \
-         final v / v0 = {v_ratio:.5} (2/3 expected), ω R / v = {roll:.5}"
+        "deceleration / (μ g) − 1 = {:.3e}, slip time / analytic − 1 = {:.3e}, \
+         final v / (2/3 v0) − 1 = {:.3e}, ω R / v + 1 = {:.3e}; dt / t_slip = {:.2e}, {} steps",
+        decel_ratio - 1.0,
+        slip_ratio - 1.0,
+        v_ratio / (2.0 / 3.0) - 1.0,
+        roll + 1.0,
+        dt / t_slip,
+        (t / dt).round()
     );
-    // 2 %: the static overlap keeps F_n = m g to within the small normal ringing.
-    assert!((decel_ratio - 1.0).abs() < 0.02, "{decel_ratio}");
-    assert!((slip_ratio - 1.0).abs() < 0.02, "{slip_ratio}");
-    // 2 %: angular momentum about the contact point is conserved exactly by contact forces.
-    assert!((v_ratio / (2.0 / 3.0) - 1.0).abs() < 0.02, "{v_ratio}");
-    // Rolling to +x on a floor below is clockwise: ω = −v/R.
-    assert!((roll + 1.0).abs() < 0.02, "{roll}");
+    // Exact up to round-off: starting at the static overlap keeps F_n = m g with no ringing,
+    // and semi-implicit Euler integrates the constant μ F_n exactly (measured 3e-14).
+    // 1e-9 leaves room for round-off growth over the 2550 steps.
+    assert!((decel_ratio - 1.0).abs() < 1e-9, "{decel_ratio}");
+    // Slip ends on a whole step: the detected time is within dt/t_slip = 2.35e-3 of the
+    // analytic one; measured 8.6e-4, bound ≈ 3×.
+    assert!((slip_ratio - 1.0).abs() < 2.6e-3, "{slip_ratio}");
+    // Exact up to round-off: contact forces conserve angular momentum about the contact
+    // point step by step, m v R + I ω (measured 9e-15); 1e-9 as above.
+    assert!((v_ratio / (2.0 / 3.0) - 1.0).abs() < 1e-9, "{v_ratio}");
+    // Rolling to +x on a floor below is clockwise: ω = −v/R (measured exact; 1e-9 as above).
+    assert!((roll + 1.0).abs() < 1e-9, "{roll}");
 }
 
 /// Runs a glancing collision and checks |F_t| ≤ μ F_n and F_t ⊥ n on every contact of every
@@ -300,31 +321,42 @@ fn dropped_column_comes_to_rest_with_small_overlap() {
         .filter(|c| matches!(c.key.partner, Partner::Wall(_)))
         .count();
     eprintln!(
-        "k_n = {k_n:.1}, substeps {}, peak overlap/R {peak:.5}, final {final_overlap:.5}, \
+        "k_n = {k_n:.1}, substeps {}, peak overlap/R {peak:.4e}, final {final_overlap:.4e}, \
          KE final/peak {:.3e}, KE / released PE {:.3e}, max speed {speed:.3e}, wall contacts \
          {on_walls}",
         dem.params.substeps,
         ke / ke_peak,
         ke / released
     );
-    // The recipe targets 1 %; the damped impacts stay below it.
-    assert!(peak < 0.01, "peak overlap ratio {peak}");
-    assert!(final_overlap < 0.01, "final overlap ratio {final_overlap}");
-    // At rest: the kinetic energy is a vanishing fraction of the energy released by the fall.
-    assert!(ke < 1e-8 * released, "KE {ke} vs released {released}");
+    // The recipe targets 1 % for the worst case (a fall from the top onto the whole column's
+    // weight); the actual impacts are slower. Measured peak 1.70e-3, at rest 1.21e-5 (the
+    // walls carry most of the zigzag's weight); bounds ≈ 3×, inside the recipe's 1 %.
+    assert!(peak < 5.1e-3, "peak overlap ratio {peak}");
+    assert!(
+        final_overlap < 3.6e-5,
+        "final overlap ratio {final_overlap}"
+    );
+    // At rest: the kinetic energy decays to round-off (measured 2.2e-23 of the energy the fall
+    // released). 1e-20: that floor moves with the order of the floating-point operations.
+    assert!(ke < 1e-20 * released, "KE {ke} vs released {released}");
     assert!(released > 0.0 && on_walls > 0);
 }
 
 /// With `normal_force = "linear"` (Eq 6 exactly as written, no clamp) the restitution is the
-/// textbook e = exp(−πζ/√(1−ζ²)), within 2 %, for equal and unequal masses.
+/// textbook e = exp(−πζ/√(1−ζ²)) for equal and unequal masses.
 #[test]
 fn head_on_restitution_of_the_linear_law_is_textbook() {
-    for zeta in [0.1, 0.3, 0.6] {
+    // The O(dt) error at 400 steps per contact, measured (both mass pairs) −3.7e-4 at
+    // ζ = 0.1, +1.4e-3 and −3.6e-3 at 0.3, −1.7e-2 at 0.6; bounds ≈ 3×.
+    for (zeta, tol) in [(0.1, 1.1e-3), (0.3, 1.1e-2), (0.6, 5e-2)] {
         let expected = textbook_restitution(zeta);
         for (a, b) in [((5.0, 2.0), (5.0, 2.0)), ((3.0, 2.5), (6.0, 1.5))] {
             let e = head_on_with(zeta, a, b, rockflow::dem::NormalForce::Linear);
-            eprintln!("linear law, ζ = {zeta}: e = {e:.5}, textbook {expected:.5}");
-            assert!((e / expected - 1.0).abs() < 0.02, "ζ = {zeta}: e = {e}");
+            eprintln!(
+                "linear law, ζ = {zeta}: e = {e:.5}, textbook {expected:.5}, error {:.2e}",
+                e / expected - 1.0
+            );
+            assert!((e / expected - 1.0).abs() < tol, "ζ = {zeta}: e = {e}");
         }
     }
 }
