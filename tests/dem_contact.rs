@@ -360,3 +360,33 @@ fn head_on_restitution_of_the_linear_law_is_textbook() {
         }
     }
 }
+
+/// The DEM's kinetic energy is Σ ½ m |v|² + ½ I ω² over the moving discs, with m = ρπR² and
+/// I = ½ m R² for a uniform disc; fixed rocks carry none.
+#[test]
+fn kinetic_energy_is_translational_plus_rotational_of_moving_discs() {
+    let mut a = Particle::new([10.0, 10.0], 3.0, 2.0);
+    a.vel = [0.01, -0.02];
+    a.omega = 0.005;
+    let mut b = Particle::new([30.0, 10.0], 2.0, 1.5);
+    b.vel = [-0.03, 0.0];
+    let mut rock = Particle::new([20.0, 30.0], 4.0, 1.0);
+    rock.fixed = true;
+    rock.vel = [1.0, 1.0];
+    rock.omega = 1.0;
+    let dem = Dem::new(
+        vec![a, b, rock],
+        params(1.0, 0.1, 0.5, 0.0),
+        open_box(40.0, 40.0),
+    );
+    let disc = |rho: f64, r: f64, v: [f64; 2], w: f64| {
+        let m = rho * PI * r * r;
+        0.5 * m * (v[0] * v[0] + v[1] * v[1]) + 0.5 * (0.5 * m * r * r) * w * w
+    };
+    let want = disc(2.0, 3.0, [0.01, -0.02], 0.005) + disc(1.5, 2.0, [-0.03, 0.0], 0.0);
+    let got = dem.kinetic_energy();
+    assert!(
+        (got - want).abs() <= 4.0 * f64::EPSILON * want,
+        "{got} vs {want}"
+    );
+}
