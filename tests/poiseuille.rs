@@ -239,3 +239,46 @@ fn bingham_poiseuille_accuracy_per_operator_and_precision() {
         assert!(gap < tol, "{collision}: f32 {e32:.3e} vs f64 {e64:.3e}");
     }
 }
+
+/// Solid obstacle cells bounce back half-way exactly like the boundary walls: the same channel
+/// built from two solid rows (rectangle obstacles, periodic in y) gives the boundary-wall
+/// profile to f64 round-off, and so the parabola within the wall test's tolerance. This is the
+/// test of the solid-link bounce-back of the CPU row kernel (`fluid::cpu::gather_row`).
+#[test]
+fn solid_rows_bounce_back_like_walls() {
+    let walls = shipped("poiseuille_newtonian.toml", &["run.precision=\"f64\""]);
+    let ny = walls.domain.ny;
+    let solid = shipped(
+        "poiseuille_newtonian.toml",
+        &[
+            "run.precision=\"f64\"",
+            "boundary.y=\"periodic\"",
+            &format!("domain.ny={}", ny + 2),
+            "obstacles.0.shape=\"rectangle\"",
+            "obstacles.0.x0=0",
+            "obstacles.0.y0=0",
+            "obstacles.0.x1=16",
+            "obstacles.0.y1=1",
+            "obstacles.1.shape=\"rectangle\"",
+            "obstacles.1.x0=0",
+            &format!("obstacles.1.y0={}", ny + 1),
+            "obstacles.1.x1=16",
+            &format!("obstacles.1.y1={}", ny + 2),
+        ],
+    );
+    let nx = walls.domain.nx;
+    let steps = 20000;
+    let (_, mw) = run_cpu(&walls, steps);
+    let (_, ms) = run_cpu(&solid, steps);
+    let uw = ux_profile(&mw, nx, ny);
+    let us: Vec<f64> = ux_profile(&ms, nx, ny + 2)[1..=ny].to_vec();
+    let diff = rel_l2(&us, &uw);
+    let exact = newtonian_analytic(ny, walls.fluid.body_force[0], walls.fluid.viscosity);
+    let err = rel_l2(&us, &exact);
+    eprintln!("solid rows vs walls: {diff:.2e}; vs parabola {err:.3e}");
+    // The two bounce-backs are the same arithmetic: measured 0 (bitwise equal, CPU); the bound
+    // allows a few ulp of reordering.
+    assert!(diff < 1e-14, "solid rows differ from walls by {diff:.3e}");
+    // The wall test's bound; measured 3.87e-4 (MRT f64, 20 000 steps), 2.6x.
+    assert!(err < 1e-3, "solid-row channel vs parabola {err:.3e}");
+}

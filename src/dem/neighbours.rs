@@ -273,22 +273,39 @@ mod tests {
     #[test]
     fn cell_list_pairs_with_rocks_walls_and_few_bins() {
         let mut rng = Rng(12345);
-        for domain in [
-            DemDomain {
-                lx: 120.0,
-                ly: 90.0,
-                wall_x: true,
-                wall_y: false,
-            },
+        // Moving radii of 1–2 cells and, below one cell, 0.3–0.6: a rock's search reach
+        // R + R_ref must hold for both (a product R·R_ref would fall short below R_ref = 1).
+        for (domain, radii) in [
+            (
+                DemDomain {
+                    lx: 120.0,
+                    ly: 90.0,
+                    wall_x: true,
+                    wall_y: false,
+                },
+                (1.0, 2.0),
+            ),
+            (
+                DemDomain {
+                    lx: 60.0,
+                    ly: 45.0,
+                    wall_x: false,
+                    wall_y: true,
+                },
+                (0.3, 0.6),
+            ),
             // Two bins across x and one across y: periodic neighbours must not repeat.
-            DemDomain {
-                lx: 17.0,
-                ly: 9.0,
-                wall_x: false,
-                wall_y: false,
-            },
+            (
+                DemDomain {
+                    lx: 17.0,
+                    ly: 9.0,
+                    wall_x: false,
+                    wall_y: false,
+                },
+                (1.0, 2.0),
+            ),
         ] {
-            let mut ps = random_discs(&mut rng, 300, &domain, (1.0, 2.0));
+            let mut ps = random_discs(&mut rng, 300, &domain, radii);
             // Fixed small discs and big rocks, some straddling the periodic edges.
             for p in ps.iter_mut().step_by(7) {
                 p.fixed = true;
