@@ -110,7 +110,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
             "gpu" => match &gpu {
                 Some((bw, _)) => (BackendChoice::Gpu, *bw),
                 None => {
-                    eprintln!("bench: no GPU adapter, skipping gpu");
+                    crate::errln!("bench: no GPU adapter, skipping gpu");
                     continue;
                 }
             },
@@ -124,7 +124,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                         let (mlups, _) = match measure(&case, choice, seconds) {
                             Ok(r) => r,
                             Err(e) => {
-                                eprintln!("bench: {b} {n}² {precision:?}: {e:#}");
+                                crate::errln!("bench: {b} {n}² {precision:?}: {e:#}");
                                 continue;
                             }
                         };
@@ -143,7 +143,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                             if bingham { "bingham" } else { "newtonian" },
                             100.0 * gbs * 1e9 / bw
                         );
-                        eprintln!("{line}");
+                        crate::errln!("{line}");
                         let _ = writeln!(out, "{line}");
                     }
                 }
@@ -230,7 +230,7 @@ pub fn run_coupled_bench(
             scene.geometry.cells() as f64 / ms / 1e3,
             ms / base_ms
         );
-        eprintln!("{line}");
+        crate::errln!("{line}");
         let _ = writeln!(out, "{line}");
     }
     Ok(out)

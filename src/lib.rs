@@ -11,6 +11,7 @@
 pub mod backend;
 pub mod bench;
 pub mod case;
+pub mod console;
 pub mod coupling;
 pub mod dem;
 pub mod fluid;

@@ -31,8 +31,8 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
-        /// Overrides run.steps.
-        #[arg(long)]
+        /// Overrides run.steps (not for a [flux] case, whose length is set by its windows).
+        #[arg(long, value_name = "N", allow_hyphen_values = true, value_parser = parse_steps)]
         steps: Option<u64>,
         /// Override any case field: --set fluid.yield_stress=2e-6 (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -101,6 +101,18 @@ enum Command {
     },
 }
 
+/// `--steps N`: a whole number in [0, 2^53], named with its range when it is not one.
+fn parse_steps(s: &str) -> Result<u64, String> {
+    let max = rockflow::case::MAX_STEPS;
+    match s.trim().parse::<u64>() {
+        Ok(n) if n <= max => Ok(n),
+        _ => Err(format!(
+            "`{}` is not a step count: allowed a whole number in [0, {max}]",
+            rockflow::case::messages::clip(s)
+        )),
+    }
+}
+
 /// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run.
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -109,6 +121,10 @@ fn main() -> ExitCode {
         Err(e) => {
             let bad_input = e.downcast_ref::<CaseError>().is_some()
                 || e.downcast_ref::<rockflow::sweep::SweepError>().is_some()
+                || e.downcast_ref::<rockflow::output::out_dir::OutDirError>()
+                    .is_some()
+                || e.downcast_ref::<rockflow::sweep::lock::SweepLocked>()
+                    .is_some()
                 || matches!(
                     e.downcast_ref::<GpuError>(),
                     Some(
@@ -117,7 +133,7 @@ fn main() -> ExitCode {
                             | GpuError::TooManyParticles { .. }
                     )
                 );
-            eprintln!("error: {e:#}");
+            rockflow::errln!("error: {e:#}");
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
@@ -130,9 +146,9 @@ fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)>
 }
 
 fn print_derived(scene: &Scene) {
-    eprintln!("{}", scene.derived.report());
+    rockflow::errln!("{}", scene.derived.report());
     for w in &scene.derived.warnings {
-        eprintln!("warning: {w}");
+        rockflow::errln!("warning: {w}");
     }
 }
 
@@ -148,7 +164,7 @@ fn run_passing(
     let reference = if passing::has_rocks(c) {
         let rc = passing::reference_case(c, case)?;
         let dir = out.join("reference");
-        eprintln!(
+        rockflow::errln!(
             "reference run ({} moving discs) → {}",
             rc.particles.iter().filter(|p| !p.fixed).count(),
             dir.display()
@@ -171,7 +187,7 @@ fn run_passing(
     } else {
         None
     };
-    eprintln!("running {} → {}", case.display(), out.display());
+    rockflow::errln!("running {} → {}", case.display(), out.display());
     let (summary, _) = passing::run_flux(
         c,
         case,
@@ -188,7 +204,7 @@ fn run_passing(
 
 /// The end-of-run line, with the fluxes and passing factor when there are any.
 fn report(summary: &simulation::Summary) {
-    eprintln!(
+    rockflow::errln!(
         "{}: {} steps in {:.2} s, {:.1} MLUPS, max |u| = {:.4e}, mass drift {:.2e}",
         match summary.status {
             Status::Completed => "completed",
@@ -202,7 +218,7 @@ fn report(summary: &simulation::Summary) {
         summary.mass_relative_drift
     );
     if let Some(f) = &summary.flux {
-        eprintln!(
+        rockflow::errln!(
             "fluxes through S (lattice units, {} windows): Q_f = {:.4e}, Q_s = {:.4e}, φ_s = {:.3}",
             f.q_f_windows.len(),
             f.q_f,
@@ -210,11 +226,11 @@ fn report(summary: &simulation::Summary) {
             f.phi_s_reached
         );
         if f.jammed {
-            eprintln!("JAMMED: no particle crossed S over the last windows");
+            rockflow::errln!("JAMMED: no particle crossed S over the last windows");
         }
     }
     if let Some(p) = &summary.passing {
-        eprintln!(
+        rockflow::errln!(
             "passing factor PF = {:.3} (PF_s = {:.3}, PF_f = {:.3}, window std {:.3}), φ_s^p = {:.3}",
             p.pf, p.pf_s, p.pf_f, p.pf_window_std, p.phi_s_passed
         );
@@ -225,13 +241,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { case, set } => {
             let (c, scene) = load(&case, &set)?;
-            println!(
+            rockflow::outln!(
                 "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
                 case.display(),
                 c.domain.nx,
                 c.domain.ny,
                 scene.geometry.fluid_cells(),
-                c.run.steps,
+                c.total_steps(),
                 c.domain.units
             );
             print_derived(&scene);
@@ -249,6 +265,19 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 set.push(format!("run.steps={s}"));
             }
             let (mut c, scene) = load(&case, &set)?;
+            if let (Some(n), true) = (steps, c.flux.windows > 0) {
+                return Err(CaseError::Invalid {
+                    file: case.clone(),
+                    field: "--steps".into(),
+                    value: n.to_string(),
+                    reason: format!(
+                        "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
+                        c.total_steps()
+                    ),
+                }
+                .into());
+            }
+            rockflow::output::out_dir::check(&out)?;
             if let Some(b) = backend {
                 c.run.backend = b;
             }
@@ -272,7 +301,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                             .into(),
                             _ => e,
                         })?;
-                eprintln!(
+                rockflow::errln!(
                     "running {} on {} [{}], {}×{} cells, {} steps → {}",
                     case.display(),
                     solver.backend(),
@@ -287,7 +316,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             report(&summary);
             if summary.status == Status::Unstable {
-                eprintln!("error: {}", summary.message);
+                rockflow::errln!("error: {}", summary.message);
                 return Ok(ExitCode::from(3));
             }
             Ok(ExitCode::SUCCESS)
@@ -299,7 +328,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .join("plots")
             });
             for p in rockflow::plot::plot_particles(&csv, &out)? {
-                println!("{}", p.display());
+                rockflow::outln!("{}", p.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -315,19 +344,19 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Info => {
             let adapters = rockflow::gpu::context::adapters();
             if adapters.is_empty() {
-                println!("no GPU adapters found; the cpu backend will be used");
+                rockflow::outln!("no GPU adapters found; the cpu backend will be used");
             }
             for a in adapters {
                 let info = a.get_info();
                 let f = a.features();
                 let l = a.limits();
-                println!("{}", rockflow::gpu::context::describe(&info));
-                println!(
+                rockflow::outln!("{}", rockflow::gpu::context::describe(&info));
+                rockflow::outln!(
                     "  f64: {}, timestamps: {}",
                     f.contains(wgpu::Features::SHADER_F64),
                     f.contains(wgpu::Features::TIMESTAMP_QUERY)
                 );
-                println!(
+                rockflow::outln!(
                     "  max storage buffer binding {} MiB, max buffer {} MiB, storage buffers per stage {}, workgroups per dim {}",
                     l.max_storage_buffer_binding_size >> 20,
                     l.max_buffer_size >> 20,
@@ -364,7 +393,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 rockflow::bench::run_bench(&sizes, &backends, seconds)?
             };
-            println!("{table}");
+            rockflow::outln!("{table}");
             if let Some(p) = markdown {
                 rockflow::output::atomic::write_atomic(&p, table.as_bytes())?;
             }
@@ -386,16 +415,16 @@ fn sweep(
     use rockflow::sweep;
     let print_plots = |p: &sweep::PlotReport| {
         for n in &p.notes {
-            eprintln!("note: {n}");
+            rockflow::errln!("note: {n}");
         }
         for f in &p.written {
-            println!("{}", f.display());
+            rockflow::outln!("{}", f.display());
         }
     };
     if let Some(dir) = merge {
         let m = sweep::merge(&dir)?;
         let failed: Vec<_> = m.failed().collect();
-        eprintln!(
+        rockflow::errln!(
             "merged {} cases from {} shard files and the case folders into {} ({} failed)",
             m.rows.len(),
             m.sources.len(),
@@ -403,10 +432,10 @@ fn sweep(
             failed.len()
         );
         for r in &failed {
-            eprintln!("  {} {}: {}", r.status, r.name, r.message);
+            rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);
         }
         if !m.missing.is_empty() {
-            eprintln!(
+            rockflow::errln!(
                 "warning: no result for case indices {:?} (shards not run or not finished)",
                 m.missing
             );
@@ -425,7 +454,7 @@ fn sweep(
     };
     let runner = sweep::SimulationRunner { backend };
     let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;
-    eprintln!(
+    rockflow::errln!(
         "sweep{}: {} cases ({} run, {} already done), {} references ({} run, {} already done) → {}",
         shard.map_or(String::new(), |s| format!(" shard {s}")),
         report.cases,
@@ -437,13 +466,13 @@ fn sweep(
         report.results_csv.display()
     );
     for (id, msg) in &report.failed_references {
-        eprintln!("  reference {id} failed: {msg}");
+        rockflow::errln!("  reference {id} failed: {msg}");
     }
     for r in &report.failed {
-        eprintln!("  {} {}: {}", r.status, r.name, r.message);
+        rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);
     }
     if shard.is_some() {
-        eprintln!(
+        rockflow::errln!(
             "plots: run `rockflow sweep --merge {}` once every shard is done",
             out.display()
         );

@@ -2,9 +2,11 @@
 
 use crate::backend::Solver;
 use crate::case::Case;
+use crate::dem::guard::{check_discs, BadDisc, DiscSample};
 use crate::fluid::macroscopic::BadCell;
 use crate::output::atomic::write_json_atomic;
 use crate::output::writer::FieldWriter;
+use crate::output::OutputError;
 use crate::output::Precision as OutPrecision;
 use crate::scene::Scene;
 use serde::Serialize;
@@ -50,6 +52,9 @@ pub struct Summary {
     pub unstable_cell: Option<[usize; 2]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unstable_step: Option<u64>,
+    /// The disc that failed the particle guard (`dem::guard`), when one did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unstable_disc: Option<usize>,
     /// Seconds of the coupled step's parts (fluid incl. covered cells / coverage rebuild /
     /// forces and DEM); absent without particles.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -77,10 +82,10 @@ impl ParticleCsv {
     fn new(out_dir: &std::path::Path, enabled: bool) -> anyhow::Result<Self> {
         let partial = out_dir.join("particles.csv.partial");
         let file = if enabled {
-            std::fs::create_dir_all(out_dir)?;
-            let mut f = std::io::BufWriter::new(std::fs::File::create(&partial)?);
+            let err = |e| OutputError::io(&partial, e);
+            let mut f = std::io::BufWriter::new(std::fs::File::create(&partial).map_err(err)?);
             use std::io::Write;
-            writeln!(f, "step,time,id,x,y,vx,vy,omega,fx,fy,torque")?;
+            writeln!(f, "step,time,id,x,y,vx,vy,omega,fx,fy,torque").map_err(err)?;
             Some(f)
         } else {
             None
@@ -102,10 +107,8 @@ impl ParticleCsv {
         if let Some(f) = &mut self.file {
             let t = u.to_case_time(step as f64);
             for r in rows {
-                writeln!(
-                    f,
-                    "{step},{t:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
-                    r.id,
+                let v = [
+                    t,
                     u.to_case_length(r.pos[0]),
                     u.to_case_length(r.pos[1]),
                     u.to_case_velocity(r.vel[0]),
@@ -113,8 +116,28 @@ impl ParticleCsv {
                     u.to_case_rate(r.omega),
                     u.to_case_force(r.force[0]),
                     u.to_case_force(r.force[1]),
-                    u.to_case_torque(r.torque)
-                )?;
+                    u.to_case_torque(r.torque),
+                ];
+                // The guard passed these rows; a value that overflows in case units is still
+                // never written.
+                if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                    return Err(OutputError::format(
+                        &self.partial,
+                        format!(
+                            "step {step}, disc {}: column {} is {} in case units; nothing non-finite is written",
+                            r.id,
+                            ["time", "x", "y", "vx", "vy", "omega", "fx", "fy", "torque"][k],
+                            v[k]
+                        ),
+                    )
+                    .into());
+                }
+                writeln!(
+                    f,
+                    "{step},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+                    v[0], r.id, v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8]
+                )
+                .map_err(|e| OutputError::io(&self.partial, e))?;
             }
         }
         Ok(())
@@ -123,9 +146,10 @@ impl ParticleCsv {
     fn finish(mut self) -> anyhow::Result<()> {
         if let Some(mut f) = self.file.take() {
             use std::io::Write;
-            f.flush()?;
+            f.flush().map_err(|e| OutputError::io(&self.partial, e))?;
             drop(f);
-            std::fs::rename(&self.partial, &self.final_path)?;
+            std::fs::rename(&self.partial, &self.final_path)
+                .map_err(|e| OutputError::io(&self.final_path, e))?;
         }
         Ok(())
     }
@@ -174,7 +198,7 @@ impl Progress {
         } else if self.enabled
             && (self.last_line.elapsed() > Duration::from_secs(10) || done == self.total)
         {
-            eprintln!(
+            crate::errln!(
                 "step {done}/{} ({:.0}%), {mlups:.1} MLUPS",
                 self.total,
                 100.0 * done as f64 / self.total.max(1) as f64
@@ -201,6 +225,9 @@ pub fn run(
     let start = Instant::now();
     let geo = &scene.geometry;
     let d = &scene.derived;
+    std::fs::create_dir_all(&opts.out_dir).map_err(|e| OutputError::io(&opts.out_dir, e))?;
+    crate::output::out_dir::remove_stale(&opts.out_dir)?;
+    let discs = DiscGuard::new(scene);
     let writer = FieldWriter {
         out_dir: opts.out_dir.clone(),
         nx: geo.nx,
@@ -245,7 +272,7 @@ pub fn run(
     let mut done = 0u64;
     let mut step_time = Duration::ZERO;
     let mut progress = Progress::new(total, opts.progress);
-    let mut unstable: Option<(u64, BadCell)> = None;
+    let mut unstable: Option<(u64, Fault)> = None;
 
     let mut last_good = 0u64;
     while done < total {
@@ -270,15 +297,16 @@ pub fn run(
             due(r.particles_every, end) || due(r.fields_every, end) || due(r.frames_every, end);
         let guard_due = due(r.check_every, end) || end == total || writes;
         let bad = if guard_due {
-            solver.check(r.max_mach)?
+            guard(solver, &discs, r.max_mach)?
         } else {
             None
         };
         step_time += t.elapsed();
         if bad.is_some() {
-            let (step, cell) = locate_instability(solver, last_good, end - last_good, r.max_mach)?;
+            let (step, fault) =
+                locate_instability(solver, &discs, last_good, end - last_good, r.max_mach)?;
             done = step - 1;
-            unstable = Some((step, cell));
+            unstable = Some((step, fault));
             break;
         }
         done = end;
@@ -332,14 +360,15 @@ pub fn run(
         write_channels_csv(&opts.out_dir, ch)?;
     }
     let mass1 = solver.total_mass()?;
-    let (status, message, cell, ustep) = match &unstable {
+    let (status, message, cell, disc, ustep) = match &unstable {
         None => (
             Status::Completed,
             format!("completed {done} steps"),
             None,
             None,
+            None,
         ),
-        Some((step, bad)) => (
+        Some((step, Fault::Cell(bad))) => (
             Status::Unstable,
             format!(
                 "unstable at step {step}, cell (x={}, y={}): {}; fields of step {} (the last good one) were written",
@@ -349,6 +378,19 @@ pub fn run(
                 step - 1
             ),
             Some([bad.x, bad.y]),
+            None,
+            Some(*step),
+        ),
+        Some((step, Fault::Disc(bad))) => (
+            Status::Unstable,
+            format!(
+                "unstable at step {step}, disc {}: {}; fields and particles of step {} (the last good one) were written",
+                bad.id,
+                bad.cause,
+                step - 1
+            ),
+            None,
+            Some(bad.id),
             Some(*step),
         ),
     };
@@ -371,6 +413,7 @@ pub fn run(
         max_mach: m.max_speed() / (1.0f64 / 3.0).sqrt(),
         unstable_cell: cell,
         unstable_step: ustep,
+        unstable_disc: disc,
         time_split: has_particles.then(|| {
             let t = solver.time_split();
             [
@@ -544,18 +587,72 @@ fn mlups(cells: usize, steps: u64, t: Duration) -> f64 {
     }
 }
 
+/// Why a run stopped as unstable: a fluid cell or a disc.
+#[derive(Clone, Debug)]
+enum Fault {
+    Cell(BadCell),
+    Disc(BadDisc),
+}
+
+/// What the particle guard needs besides the solver's disc rows: the domain and which discs
+/// are fixed (empty without particles).
+struct DiscGuard {
+    domain: crate::dem::DemDomain,
+    fixed: Vec<bool>,
+}
+
+impl DiscGuard {
+    fn new(scene: &Scene) -> Self {
+        Self {
+            domain: scene.dem_domain,
+            fixed: scene.particles.iter().map(|p| p.fixed).collect(),
+        }
+    }
+}
+
+/// Both guards: the discs first (a disc that blows up drags the fluid with it, and naming the
+/// disc is the useful diagnosis), then the fluid cells.
+fn guard(
+    solver: &mut dyn Solver,
+    discs: &DiscGuard,
+    mach_limit: f64,
+) -> anyhow::Result<Option<Fault>> {
+    if !discs.fixed.is_empty() {
+        let samples: Vec<DiscSample> = solver
+            .particle_rows()
+            .iter()
+            .zip(solver.particle_radii())
+            .zip(&discs.fixed)
+            .map(|((r, radius), &fixed)| DiscSample {
+                pos: r.pos,
+                vel: r.vel,
+                omega: r.omega,
+                force: r.force,
+                torque: r.torque,
+                radius,
+                fixed,
+            })
+            .collect();
+        if let Some(bad) = check_discs(&samples, &discs.domain, mach_limit) {
+            return Ok(Some(Fault::Disc(bad)));
+        }
+    }
+    Ok(solver.check(mach_limit)?.map(Fault::Cell))
+}
+
 /// Replays from the last good snapshot one step at a time to name the exact failing step and
-/// cell, then leaves the solver at the last good state.
+/// cell or disc, then leaves the solver at the last good state.
 fn locate_instability(
     solver: &mut dyn Solver,
+    discs: &DiscGuard,
     good_step: u64,
     window: u64,
     mach_limit: f64,
-) -> anyhow::Result<(u64, BadCell)> {
+) -> anyhow::Result<(u64, Fault)> {
     solver.restore_snapshot()?;
     for k in 1..=window {
         solver.advance(1)?;
-        if let Some(bad) = solver.check(mach_limit)? {
+        if let Some(bad) = guard(solver, discs, mach_limit)? {
             // The snapshot holds step good_step + k − 1, the last good one.
             solver.restore_snapshot()?;
             return Ok((good_step + k, bad));

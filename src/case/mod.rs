@@ -2,11 +2,13 @@
 //! overrides, and validation with errors that name the file, the field and the allowed range.
 //! The key reference for users is `docs/case-format.md`.
 
+pub mod memory;
+pub mod messages;
 mod overrides;
 mod validate;
 
 pub use overrides::apply_override;
-pub use validate::{derived_parameters, DerivedParameters};
+pub use validate::{derived_parameters, DerivedParameters, MAX_CELLS, MAX_FLUX_WINDOWS, MAX_STEPS};
 
 use crate::fluid::{BoundaryKind, CollisionKind};
 use crate::units::UnitSystem;
@@ -24,14 +26,14 @@ pub enum CaseError {
     },
     #[error("{file}: {message}")]
     Parse { file: PathBuf, message: String },
-    #[error("{file}: `{field}` = {value}: {reason}")]
+    #[error("{file}: `{field}` = {}: {reason}", messages::clip(.value))]
     Invalid {
         file: PathBuf,
         field: String,
         value: String,
         reason: String,
     },
-    #[error("{file}: --set {arg}: {reason}")]
+    #[error("{file}: --set {}: {reason}", messages::clip(.arg))]
     Override {
         file: PathBuf,
         arg: String,
@@ -457,7 +459,7 @@ impl Case {
     pub fn from_toml_str(text: &str, path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
         let mut table: toml::Table = toml::from_str(text).map_err(|e| CaseError::Parse {
             file: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
+            message: messages::toml_syntax(text, &e),
         })?;
         for arg in overrides {
             apply_override(&mut table, arg).map_err(|reason| CaseError::Override {
@@ -466,11 +468,32 @@ impl Case {
                 reason,
             })?;
         }
-        let case: Case = Case::deserialize(table).map_err(|e| CaseError::Parse {
-            file: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let case: Case = serde_path_to_error::deserialize(table.clone()).map_err(
+            |e: serde_path_to_error::Error<toml::de::Error>| CaseError::Parse {
+                file: path.to_path_buf(),
+                message: messages::deserialize_error(
+                    &table,
+                    &e.path().to_string(),
+                    e.inner().message().trim_end(),
+                ),
+            },
+        )?;
         case.regenerated(path)
+    }
+
+    /// Steps the run lasts: `flux.warmup + flux.window × flux.windows` with `[flux]` windows
+    /// (`run.steps` is then unused), else `run.steps`. Saturates; validation keeps it at most
+    /// [`MAX_STEPS`].
+    pub fn total_steps(&self) -> u64 {
+        let f = &self.flux;
+        if f.windows > 0 {
+            f.window
+                .checked_mul(f.windows)
+                .and_then(|w| w.checked_add(f.warmup))
+                .unwrap_or(u64::MAX)
+        } else {
+            self.run.steps
+        }
     }
 
     /// Generates the `[scene]` (when it has a kind) into domain, fluid and particles, then

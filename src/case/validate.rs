@@ -13,6 +13,13 @@ pub const WARN_SHEAR_RATE_RELAXATION: f64 = 1.9;
 pub const MAX_CELLS: usize = 1 << 30;
 /// The paper's Papanastasiou parameter, in lattice time units, used when none is given.
 pub const DEFAULT_REGULARIZATION_LATTICE: f64 = 1e8;
+/// Longest run (steps), 2^53: beyond it step numbers are no longer exact as f64 (the `time`
+/// column of particles.csv). All step arithmetic stays below u64::MAX with it.
+pub const MAX_STEPS: u64 = 1 << 53;
+/// Most `[flux]` windows (each keeps three f64 accumulators; the paper uses 30).
+pub const MAX_FLUX_WINDOWS: u64 = 1_000_000;
+/// Lattice speed of sound c_s = 1/√3.
+const CS: f64 = 0.577_350_269_189_625_8;
 
 /// Lattice parameters derived from a case, with warnings about their safety.
 #[derive(Clone, Debug)]
@@ -29,6 +36,8 @@ pub struct DerivedParameters {
     pub max_speed_estimate: Option<f64>,
     /// That speed over c_s.
     pub max_mach_estimate: Option<f64>,
+    /// The estimate ignores the rocks that narrow the channel: an upper bound, not a warning.
+    pub speed_is_upper_bound: bool,
     pub warnings: Vec<String>,
 }
 
@@ -57,6 +66,11 @@ impl DerivedParameters {
             m.body_force[0], m.body_force[1]
         );
         match (self.max_speed_estimate, self.max_mach_estimate) {
+            (Some(u), Some(ma)) if self.speed_is_upper_bound => {
+                s += &format!(
+                    "\n  max speed upper bound {u:.4e} lu, Mach {ma:.4} (wall-to-wall Poiseuille; the rocks narrow the flow, so the run is slower)"
+                )
+            }
             (Some(u), Some(ma)) => s += &format!("\n  max speed estimate {u:.4e} lu, Mach {ma:.4}"),
             _ => s += "\n  max speed estimate: n/a (no walls bound the forced flow)",
         }
@@ -138,7 +152,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
     }
     let max_speed_estimate = forced.map(|u| u.max(initial_speed));
     let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
-    if let Some(ma) = max_mach_estimate {
+    // Rocks (obstacles or fixed discs) narrow the channel the wall-to-wall Poiseuille bound
+    // assumes: the bound then only holds as an upper bound (porous_n4: bound Mach 3.6, run
+    // Ma ≈ 0.02), so it is reported as one and does not warn. A forced periodic flow past
+    // rocks is held by them and does not accelerate without bound.
+    let has_rocks = !case.obstacles.is_empty() || case.particles.iter().any(|p| p.fixed);
+    if has_rocks {
+        // Reported by `report` as an upper bound.
+    } else if let Some(ma) = max_mach_estimate {
         if ma > 0.3 {
             warnings.push(format!(
                 "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
@@ -149,7 +170,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
                 ma * ma
             ));
         }
-    } else if case.obstacles.is_empty() {
+    } else {
         warnings.push(
             "the body force acts along a periodic direction with no walls across it: the flow accelerates without bound"
                 .into(),
@@ -184,6 +205,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         s_nu_min,
         max_speed_estimate,
         max_mach_estimate,
+        speed_is_upper_bound: has_rocks,
         warnings,
     }
 }
@@ -219,6 +241,17 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             "domain.nx × domain.ny",
             d.nx as u128 * d.ny as u128,
             format!("grid too large: at most {MAX_CELLS} cells"),
+        ));
+    }
+    let discs = case.particles.len() as u128;
+    if let Err(reason) =
+        super::memory::check_fits(d.nx as u128 * d.ny as u128, discs, case.run.precision)
+    {
+        return Err(invalid(
+            file,
+            "domain.nx × domain.ny",
+            format!("{} × {}", d.nx, d.ny),
+            reason,
         ));
     }
     positive(file, "domain.dx", d.dx)?;
@@ -266,6 +299,14 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
         }
     }
     let r = &case.run;
+    if r.steps > MAX_STEPS {
+        return Err(invalid(
+            file,
+            "run.steps",
+            r.steps,
+            format!("must lie in [0, {MAX_STEPS}] (2^53)"),
+        ));
+    }
     if r.check_every == 0 {
         return Err(invalid(file, "run.check_every", 0, "must be ≥ 1"));
     }
@@ -310,6 +351,7 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             ),
         ));
     }
+    validate_initial_speed(case, file, &derived)?;
     let (lx, ly) = (u.to_case_length(d.nx as f64), u.to_case_length(d.ny as f64));
     let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
     for (k, ob) in case.obstacles.iter().enumerate() {
@@ -365,11 +407,83 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     Ok(())
 }
 
-/// `[flux]`: windows, intervals and the section inside the domain (when enabled).
+/// The initial flow and the discs' initial velocities below the Mach limit: a faster start is
+/// bad input, not an instability at step 0.
+fn validate_initial_speed(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let u = &derived.units;
+    let limit = case.run.max_mach;
+    let allowed = || {
+        format!(
+            "the speed is above the Mach limit run.max_mach = {limit}: allowed at most {:.6e} {} (|u| ≤ max_mach · c_s)",
+            u.to_case_velocity(limit * CS),
+            u.unit_name("velocity")
+        )
+    };
+    let i = &case.initial;
+    let (field, speed, shown) = match i.kind {
+        InitialKind::Uniform => (
+            "initial.velocity",
+            i.velocity[0].hypot(i.velocity[1]),
+            format!("[{}, {}]", i.velocity[0], i.velocity[1]),
+        ),
+        InitialKind::TaylorGreen => (
+            "initial.amplitude",
+            i.amplitude.abs(),
+            i.amplitude.to_string(),
+        ),
+    };
+    if u.velocity(speed) / CS > limit {
+        return Err(invalid(file, field, shown, allowed()));
+    }
+    for (k, p) in case.particles.iter().enumerate() {
+        if !p.fixed && u.velocity(p.vx.hypot(p.vy)) / CS > limit {
+            return Err(invalid(
+                file,
+                format!("particles[{k}].vx, particles[{k}].vy"),
+                format!("({}, {})", p.vx, p.vy),
+                allowed(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `[flux]`: windows, intervals and the section inside the domain (when enabled); the run
+/// length warmup + window × windows in checked arithmetic (at most [`MAX_STEPS`]).
 fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
     let f = &case.flux;
     if f.windows == 0 {
         return Ok(());
+    }
+    if f.windows > MAX_FLUX_WINDOWS {
+        return Err(invalid(
+            file,
+            "flux.windows",
+            f.windows,
+            format!("must lie in [0, {MAX_FLUX_WINDOWS}]"),
+        ));
+    }
+    let total = f
+        .window
+        .checked_mul(f.windows)
+        .and_then(|w| w.checked_add(f.warmup));
+    if total.is_none_or(|t| t > MAX_STEPS) {
+        return Err(invalid(
+            file,
+            "flux.window",
+            f.window,
+            format!(
+                "the run lasts flux.warmup + flux.window × flux.windows = {} + {} × {} steps{}: allowed at most {MAX_STEPS} (2^53)",
+                f.warmup,
+                f.window,
+                f.windows,
+                total.map_or(" (beyond 2^64)".to_string(), |t| format!(" = {t}"))
+            ),
+        ));
     }
     for (name, v) in [
         ("flux.window", f.window),

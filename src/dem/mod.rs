@@ -54,6 +54,7 @@
 //! ```
 
 pub mod contact;
+pub mod guard;
 pub mod integrate;
 pub mod neighbours;
 

@@ -2,16 +2,18 @@
 //! write that both go through so a crash never leaves a truncated file.
 
 pub mod atomic;
+pub mod out_dir;
 pub mod png;
 pub mod vti;
 pub mod writer;
 
 use std::path::{Path, PathBuf};
 
-/// Output errors carry the file path.
+/// Output errors carry the file path. The I/O variant shows the path and leaves the OS
+/// error to its source, so `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: PathBuf,
         #[source]

@@ -58,6 +58,7 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             ));
         }
     }
+    check_scene_memory(&sc, case.run.precision, &invalid)?;
     // Name the `[scene]` key the generator refused.
     let scene_error = |e: generate::GenerateError| {
         use generate::GenerateError as G;
@@ -128,4 +129,39 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         .chain(g.particles.iter().map(|d| disc(d, false)))
         .collect();
     Ok(())
+}
+
+/// Refuses a scene whose cells or discs would not fit in the available memory before the
+/// generator allocates anything (32769 × 32768 cells aborted in the allocator before). The
+/// discs are counted as the disc-sized bins of the packing grid, width · height / d², an
+/// upper bound on the discs it can place.
+fn check_scene_memory(
+    sc: &crate::case::SceneCase,
+    precision: crate::case::Precision,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> Result<(), CaseError> {
+    let cells = sc.width as u128 * sc.height as u128;
+    let field = "scene.width × scene.height";
+    let value = format!("{} × {}", sc.width, sc.height);
+    if cells > crate::case::MAX_CELLS as u128 {
+        return Err(invalid(
+            field,
+            value,
+            format!(
+                "{cells} cells: at most {} cells (about {:.0} GiB at {} B per cell)",
+                crate::case::MAX_CELLS,
+                cells as f64 * crate::case::memory::bytes_per_cell(precision) as f64
+                    / (1u64 << 30) as f64,
+                crate::case::memory::bytes_per_cell(precision)
+            ),
+        ));
+    }
+    let d = sc.particle_diameter;
+    let discs = if d.is_finite() && d > 0.0 {
+        (cells as f64 / (d * d)).min(1e30) as u128
+    } else {
+        0
+    };
+    crate::case::memory::check_fits(cells, discs, precision)
+        .map_err(|reason| invalid(field, value, reason))
 }

@@ -32,7 +32,8 @@
 //! canonical case text. A run whose result.json parses and matches its case is not rerun, so a
 //! killed sweep, started again, continues where it stopped; a changed base case or `set` reruns
 //! what it changed. Anything else (no result.json, a failed run's `error.json`) is rerun from
-//! an emptied folder. A reference runs in `references/.partial/<id>-<pid>-<n>/` and is moved
+//! an emptied folder. A sweep holds a lock file in its folder ([`lock`]): a second sweep into
+//! a folder that a live sweep holds refuses at once and deletes nothing. A reference runs in `references/.partial/<id>-<pid>-<n>/` and is moved
 //! into place when done, so shards sharing an output folder may both run one reference (the
 //! later keeps the earlier's result), but never write into one folder. A killed sweep may leave
 //! folders in `references/.partial/`; they can be deleted while no sweep runs.
@@ -45,6 +46,7 @@
 //! the plots ([`plots`]) in `plots/`.
 
 pub mod findings;
+pub mod lock;
 pub mod plots;
 pub mod results;
 pub mod runner;

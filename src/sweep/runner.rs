@@ -175,6 +175,8 @@ pub fn run_plan(
     needed.sort_unstable();
     needed.dedup();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    // Before anything in the folder is touched: a live sweep there keeps it.
+    let _lock = super::lock::acquire(out, opts.shard)?;
     let base_file = plan.spec.base.as_path();
 
     let mut report = SweepReport {
@@ -590,7 +592,7 @@ impl Progress {
             b
         });
         if enabled && bar.is_none() {
-            eprintln!("sweep: {already}/{total} runs already done");
+            crate::errln!("sweep: {already}/{total} runs already done");
         }
         Progress {
             bar,
@@ -629,7 +631,7 @@ impl Progress {
             if let Some(b) = &self.bar {
                 b.println(format!("failed: {name}"));
             } else if self.enabled {
-                eprintln!("sweep: failed: {name}");
+                crate::errln!("sweep: failed: {name}");
             }
         }
         if let Some(b) = &self.bar {
@@ -643,7 +645,7 @@ impl Progress {
                 let eta = self.started.elapsed().as_secs_f64() / fresh as f64
                     * (self.total - done) as f64;
                 let running = self.message();
-                eprintln!(
+                crate::errln!(
                     "sweep: {done}/{} runs done ({} failed), ETA {:.0} s{}{}",
                     self.total,
                     self.failed.load(Ordering::SeqCst),
