@@ -112,6 +112,9 @@ impl Units {
     pub fn to_case_rate(&self, r: f64) -> f64 {
         r / self.dt
     }
+    pub fn to_case_acceleration(&self, a: f64) -> f64 {
+        a * self.dx / (self.dt * self.dt)
+    }
 
     /// Name of a quantity's unit in this system, for messages.
     pub fn unit_name(&self, quantity: &str) -> &'static str {

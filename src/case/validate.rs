@@ -18,6 +18,20 @@ pub const DEFAULT_REGULARIZATION_LATTICE: f64 = 1e8;
 pub const MAX_STEPS: u64 = 1 << 53;
 /// Most `[flux]` windows (each keeps three f64 accumulators; the paper uses 30).
 pub const MAX_FLUX_WINDOWS: u64 = 1_000_000;
+/// Lattice reference density ρ0 (`fluid.density` in lattice units) and SI density bounds:
+/// far from 1 the populations w·ρ0 overflow or underflow f32 (found by tests/fuzz_cases.rs:
+/// ρ0 = 1e308 and 1e-320 wrote NaN fields).
+pub const LATTICE_DENSITY_RANGE: (f64, f64) = (1e-3, 1e3);
+/// kg/m³: from gases to beyond osmium (2.3e4).
+pub const SI_DENSITY_RANGE: (f64, f64) = (1e-3, 1e5);
+/// SI cell size (m) and time step (s): nanometre to kilometre cells, picosecond to kilosecond
+/// steps, so every case-unit output stays inside f32.
+pub const SI_DX_RANGE: (f64, f64) = (1e-9, 1e3);
+pub const SI_DT_RANGE: (f64, f64) = (1e-12, 1e3);
+/// Largest lattice apparent viscosity (plastic, or zero-shear Bingham ν_p + τ0·m/ρ): τ ≈ 3e8.
+/// The paper's m = 1e8 gives about 200. Beyond, s_ν underflows the collision's arithmetic
+/// (scene.plastic_viscosity = 1e308 wrote NaN viscosities).
+pub const MAX_LATTICE_VISCOSITY: f64 = 1e8;
 /// Lattice speed of sound c_s = 1/√3.
 const CS: f64 = 0.577_350_269_189_625_8;
 
@@ -218,6 +232,25 @@ fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
     }
 }
 
+fn in_range(
+    file: &Path,
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Result<(), CaseError> {
+    if v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(invalid(
+            file,
+            field,
+            v,
+            format!("must lie in [{lo:e}, {hi:e}] {unit}"),
+        ))
+    }
+}
+
 fn finite(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
     if v.is_finite() {
         Ok(())
@@ -256,6 +289,10 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     }
     positive(file, "domain.dx", d.dx)?;
     positive(file, "domain.dt", d.dt)?;
+    if d.units == UnitSystem::Si {
+        in_range(file, "domain.dx", d.dx, SI_DX_RANGE, "m")?;
+        in_range(file, "domain.dt", d.dt, SI_DT_RANGE, "s")?;
+    }
     if d.units == UnitSystem::Lattice && (d.dx != 1.0 || d.dt != 1.0) {
         return Err(invalid(
             file,
@@ -270,6 +307,16 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     }
     let f = &case.fluid;
     positive(file, "fluid.density", f.density)?;
+    match d.units {
+        UnitSystem::Lattice => in_range(
+            file,
+            "fluid.density",
+            f.density,
+            LATTICE_DENSITY_RANGE,
+            "(lattice ρ0)",
+        )?,
+        UnitSystem::Si => in_range(file, "fluid.density", f.density, SI_DENSITY_RANGE, "kg/m³")?,
+    }
     positive(file, "fluid.viscosity", f.viscosity)?;
     if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
         return Err(invalid(
@@ -335,6 +382,49 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
 
     let derived = derived_parameters(case);
     let u = &derived.units;
+    let m = &derived.model;
+    let generated = if case.scene.kind != super::SceneKind::None {
+        " (set by the [scene] from its plastic_viscosity, yield_stress, regularization and gn)"
+    } else {
+        ""
+    };
+    if !(m.max_apparent_viscosity() <= MAX_LATTICE_VISCOSITY) {
+        return Err(invalid(
+            file,
+            if m.plastic_viscosity > MAX_LATTICE_VISCOSITY {
+                "fluid.viscosity"
+            } else {
+                "fluid.yield_stress"
+            },
+            if m.plastic_viscosity > MAX_LATTICE_VISCOSITY {
+                f.viscosity
+            } else {
+                f.yield_stress
+            },
+            format!(
+                "gives a lattice apparent viscosity of {:.3e} (ν_p + τ0·m/ρ): allowed at most {MAX_LATTICE_VISCOSITY:e}{generated}",
+                m.max_apparent_viscosity()
+            ),
+        ));
+    }
+    // One step of the body force must not carry the fluid past the Mach limit: the output
+    // velocity u = (j + a/2)/ρ is supersonic from step 0 otherwise (scene.gn = 1e308 wrote a
+    // velocity beyond f32).
+    let a_max = case.run.max_mach * CS;
+    for (k, a) in m.body_force.iter().enumerate() {
+        if a.abs() > a_max {
+            return Err(invalid(
+                file,
+                format!("fluid.body_force[{k}]"),
+                f.body_force[k],
+                format!(
+                    "accelerates the fluid past the Mach limit within one step: allowed |a| ≤ run.max_mach · c_s = {:.4e} {}{generated}",
+                    u.to_case_acceleration(a_max),
+                    u.unit_name("acceleration")
+                ),
+            ));
+        }
+    }
     if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
         let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
         return Err(invalid(
