@@ -14,9 +14,13 @@ use std::path::Path;
 
 /// Runs `toml` on the CPU into a temporary folder.
 fn run(toml: &str) -> (Summary, tempfile::TempDir) {
+    run_on(toml, BackendChoice::Cpu)
+}
+
+fn run_on(toml: &str, backend: BackendChoice) -> (Summary, tempfile::TempDir) {
     let case = Case::from_toml_str(toml, Path::new("<guard>"), &[]).expect("valid case");
     let scene = Scene::build(&case, Path::new("<guard>")).expect("scene");
-    let mut solver = create_solver(&scene, BackendChoice::Cpu, case.run.precision).unwrap();
+    let mut solver = create_solver(&scene, backend, case.run.precision).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let opts = RunOptions {
         out_dir: dir.path().to_path_buf(),
@@ -109,6 +113,19 @@ fn discs_driven_through_each_other_are_named() {
     // closing distance exceeds 12 + 2 = 14 cells: step 71 at the closing speed 0.2 (measured
     // 71, 53 % of the radius).
     let (s, dir) = run(&collision(1e-6));
+    let step = assert_unstable(&s, dir.path(), 0, "overlaps disc 1");
+    assert!((71..76).contains(&step), "step {step}");
+}
+
+#[test]
+fn the_guard_and_its_replay_work_on_the_gpu_backend() {
+    // The guard reads the solver's disc rows, so it is the same on both backends; the replay
+    // restores the GPU's populations and the DEM state. lavapipe where no GPU exists.
+    if rockflow::gpu::context::best_adapter(true).is_none() {
+        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    let (s, dir) = run_on(&collision(1e-6), BackendChoice::Gpu);
     let step = assert_unstable(&s, dir.path(), 0, "overlaps disc 1");
     assert!((71..76).contains(&step), "step {step}");
 }

@@ -239,7 +239,7 @@ fn in_range(
     (lo, hi): (f64, f64),
     unit: &str,
 ) -> Result<(), CaseError> {
-    if v >= lo && v <= hi {
+    if (lo..=hi).contains(&v) {
         Ok(())
     } else {
         Err(invalid(
@@ -388,7 +388,8 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     } else {
         ""
     };
-    if !(m.max_apparent_viscosity() <= MAX_LATTICE_VISCOSITY) {
+    let nu_app = m.max_apparent_viscosity();
+    if nu_app.is_nan() || nu_app > MAX_LATTICE_VISCOSITY {
         return Err(invalid(
             file,
             if m.plastic_viscosity > MAX_LATTICE_VISCOSITY {
