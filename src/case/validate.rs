@@ -13,6 +13,27 @@ pub const WARN_SHEAR_RATE_RELAXATION: f64 = 1.9;
 pub const MAX_CELLS: usize = 1 << 30;
 /// The paper's Papanastasiou parameter, in lattice time units, used when none is given.
 pub const DEFAULT_REGULARIZATION_LATTICE: f64 = 1e8;
+/// Longest run (steps), 2^53: beyond it step numbers are no longer exact as f64 (the `time`
+/// column of particles.csv). All step arithmetic stays below u64::MAX with it.
+pub const MAX_STEPS: u64 = 1 << 53;
+/// Most `[flux]` windows (each keeps three f64 accumulators; the paper uses 30).
+pub const MAX_FLUX_WINDOWS: u64 = 1_000_000;
+/// Lattice reference density ρ0 (`fluid.density` in lattice units) and SI density bounds:
+/// far from 1 the populations w·ρ0 overflow or underflow f32 (found by tests/fuzz_cases.rs:
+/// ρ0 = 1e308 and 1e-320 wrote NaN fields).
+pub const LATTICE_DENSITY_RANGE: (f64, f64) = (1e-3, 1e3);
+/// kg/m³: from gases to beyond osmium (2.3e4).
+pub const SI_DENSITY_RANGE: (f64, f64) = (1e-3, 1e5);
+/// SI cell size (m) and time step (s): nanometre to kilometre cells, picosecond to kilosecond
+/// steps, so every case-unit output stays inside f32.
+pub const SI_DX_RANGE: (f64, f64) = (1e-9, 1e3);
+pub const SI_DT_RANGE: (f64, f64) = (1e-12, 1e3);
+/// Largest lattice apparent viscosity (plastic, or zero-shear Bingham ν_p + τ0·m/ρ): τ ≈ 3e8.
+/// The paper's m = 1e8 gives about 200. Beyond, s_ν underflows the collision's arithmetic
+/// (scene.plastic_viscosity = 1e308 wrote NaN viscosities).
+pub const MAX_LATTICE_VISCOSITY: f64 = 1e8;
+/// Lattice speed of sound c_s = 1/√3.
+const CS: f64 = 0.577_350_269_189_625_8;
 
 /// Lattice parameters derived from a case, with warnings about their safety.
 #[derive(Clone, Debug)]
@@ -29,6 +50,8 @@ pub struct DerivedParameters {
     pub max_speed_estimate: Option<f64>,
     /// That speed over c_s.
     pub max_mach_estimate: Option<f64>,
+    /// The estimate ignores the rocks that narrow the channel: an upper bound, not a warning.
+    pub speed_is_upper_bound: bool,
     pub warnings: Vec<String>,
 }
 
@@ -57,6 +80,11 @@ impl DerivedParameters {
             m.body_force[0], m.body_force[1]
         );
         match (self.max_speed_estimate, self.max_mach_estimate) {
+            (Some(u), Some(ma)) if self.speed_is_upper_bound => {
+                s += &format!(
+                    "\n  max speed upper bound {u:.4e} lu, Mach {ma:.4} (wall-to-wall Poiseuille; the rocks narrow the flow, so the run is slower)"
+                )
+            }
             (Some(u), Some(ma)) => s += &format!("\n  max speed estimate {u:.4e} lu, Mach {ma:.4}"),
             _ => s += "\n  max speed estimate: n/a (no walls bound the forced flow)",
         }
@@ -138,7 +166,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
     }
     let max_speed_estimate = forced.map(|u| u.max(initial_speed));
     let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
-    if let Some(ma) = max_mach_estimate {
+    // Rocks (obstacles or fixed discs) narrow the channel the wall-to-wall Poiseuille bound
+    // assumes: the bound then only holds as an upper bound (porous_n4: bound Mach 3.6, run
+    // Ma ≈ 0.02), so it is reported as one and does not warn. A forced periodic flow past
+    // rocks is held by them and does not accelerate without bound.
+    let has_rocks = !case.obstacles.is_empty() || case.particles.iter().any(|p| p.fixed);
+    if has_rocks {
+        // Reported by `report` as an upper bound.
+    } else if let Some(ma) = max_mach_estimate {
         if ma > 0.3 {
             warnings.push(format!(
                 "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
@@ -149,7 +184,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
                 ma * ma
             ));
         }
-    } else if case.obstacles.is_empty() {
+    } else {
         warnings.push(
             "the body force acts along a periodic direction with no walls across it: the flow accelerates without bound"
                 .into(),
@@ -184,6 +219,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         s_nu_min,
         max_speed_estimate,
         max_mach_estimate,
+        speed_is_upper_bound: has_rocks,
         warnings,
     }
 }
@@ -193,6 +229,25 @@ fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
         Ok(())
     } else {
         Err(invalid(file, field, v, "must be a finite number > 0"))
+    }
+}
+
+fn in_range(
+    file: &Path,
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Result<(), CaseError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(
+            file,
+            field,
+            v,
+            format!("must lie in [{lo:e}, {hi:e}] {unit}"),
+        ))
     }
 }
 
@@ -221,8 +276,23 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             format!("grid too large: at most {MAX_CELLS} cells"),
         ));
     }
+    let discs = case.particles.len() as u128;
+    if let Err(reason) =
+        super::memory::check_fits(d.nx as u128 * d.ny as u128, discs, case.run.precision)
+    {
+        return Err(invalid(
+            file,
+            "domain.nx × domain.ny",
+            format!("{} × {}", d.nx, d.ny),
+            reason,
+        ));
+    }
     positive(file, "domain.dx", d.dx)?;
     positive(file, "domain.dt", d.dt)?;
+    if d.units == UnitSystem::Si {
+        in_range(file, "domain.dx", d.dx, SI_DX_RANGE, "m")?;
+        in_range(file, "domain.dt", d.dt, SI_DT_RANGE, "s")?;
+    }
     if d.units == UnitSystem::Lattice && (d.dx != 1.0 || d.dt != 1.0) {
         return Err(invalid(
             file,
@@ -237,6 +307,16 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     }
     let f = &case.fluid;
     positive(file, "fluid.density", f.density)?;
+    match d.units {
+        UnitSystem::Lattice => in_range(
+            file,
+            "fluid.density",
+            f.density,
+            LATTICE_DENSITY_RANGE,
+            "(lattice ρ0)",
+        )?,
+        UnitSystem::Si => in_range(file, "fluid.density", f.density, SI_DENSITY_RANGE, "kg/m³")?,
+    }
     positive(file, "fluid.viscosity", f.viscosity)?;
     if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
         return Err(invalid(
@@ -266,6 +346,14 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
         }
     }
     let r = &case.run;
+    if r.steps > MAX_STEPS {
+        return Err(invalid(
+            file,
+            "run.steps",
+            r.steps,
+            format!("must lie in [0, {MAX_STEPS}] (2^53)"),
+        ));
+    }
     if r.check_every == 0 {
         return Err(invalid(file, "run.check_every", 0, "must be ≥ 1"));
     }
@@ -294,6 +382,50 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
 
     let derived = derived_parameters(case);
     let u = &derived.units;
+    let m = &derived.model;
+    let generated = if case.scene.kind != super::SceneKind::None {
+        " (set by the [scene] from its plastic_viscosity, yield_stress, regularization and gn)"
+    } else {
+        ""
+    };
+    let nu_app = m.max_apparent_viscosity();
+    if nu_app.is_nan() || nu_app > MAX_LATTICE_VISCOSITY {
+        return Err(invalid(
+            file,
+            if m.plastic_viscosity > MAX_LATTICE_VISCOSITY {
+                "fluid.viscosity"
+            } else {
+                "fluid.yield_stress"
+            },
+            if m.plastic_viscosity > MAX_LATTICE_VISCOSITY {
+                f.viscosity
+            } else {
+                f.yield_stress
+            },
+            format!(
+                "gives a lattice apparent viscosity of {:.3e} (ν_p + τ0·m/ρ): allowed at most {MAX_LATTICE_VISCOSITY:e}{generated}",
+                m.max_apparent_viscosity()
+            ),
+        ));
+    }
+    // One step of the body force must not carry the fluid past the Mach limit: the output
+    // velocity u = (j + a/2)/ρ is supersonic from step 0 otherwise (scene.gn = 1e308 wrote a
+    // velocity beyond f32).
+    let a_max = case.run.max_mach * CS;
+    for (k, a) in m.body_force.iter().enumerate() {
+        if a.abs() > a_max {
+            return Err(invalid(
+                file,
+                format!("fluid.body_force[{k}]"),
+                f.body_force[k],
+                format!(
+                    "accelerates the fluid past the Mach limit within one step: allowed |a| ≤ run.max_mach · c_s = {:.4e} {}{generated}",
+                    u.to_case_acceleration(a_max),
+                    u.unit_name("acceleration")
+                ),
+            ));
+        }
+    }
     if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
         let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
         return Err(invalid(
@@ -310,6 +442,7 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             ),
         ));
     }
+    validate_initial_speed(case, file, &derived)?;
     let (lx, ly) = (u.to_case_length(d.nx as f64), u.to_case_length(d.ny as f64));
     let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
     for (k, ob) in case.obstacles.iter().enumerate() {
@@ -365,11 +498,83 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     Ok(())
 }
 
-/// `[flux]`: windows, intervals and the section inside the domain (when enabled).
+/// The initial flow and the discs' initial velocities below the Mach limit: a faster start is
+/// bad input, not an instability at step 0.
+fn validate_initial_speed(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let u = &derived.units;
+    let limit = case.run.max_mach;
+    let allowed = || {
+        format!(
+            "the speed is above the Mach limit run.max_mach = {limit}: allowed at most {:.6e} {} (|u| ≤ max_mach · c_s)",
+            u.to_case_velocity(limit * CS),
+            u.unit_name("velocity")
+        )
+    };
+    let i = &case.initial;
+    let (field, speed, shown) = match i.kind {
+        InitialKind::Uniform => (
+            "initial.velocity",
+            i.velocity[0].hypot(i.velocity[1]),
+            format!("[{}, {}]", i.velocity[0], i.velocity[1]),
+        ),
+        InitialKind::TaylorGreen => (
+            "initial.amplitude",
+            i.amplitude.abs(),
+            i.amplitude.to_string(),
+        ),
+    };
+    if u.velocity(speed) / CS > limit {
+        return Err(invalid(file, field, shown, allowed()));
+    }
+    for (k, p) in case.particles.iter().enumerate() {
+        if !p.fixed && u.velocity(p.vx.hypot(p.vy)) / CS > limit {
+            return Err(invalid(
+                file,
+                format!("particles[{k}].vx, particles[{k}].vy"),
+                format!("({}, {})", p.vx, p.vy),
+                allowed(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `[flux]`: windows, intervals and the section inside the domain (when enabled); the run
+/// length warmup + window × windows in checked arithmetic (at most [`MAX_STEPS`]).
 fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
     let f = &case.flux;
     if f.windows == 0 {
         return Ok(());
+    }
+    if f.windows > MAX_FLUX_WINDOWS {
+        return Err(invalid(
+            file,
+            "flux.windows",
+            f.windows,
+            format!("must lie in [0, {MAX_FLUX_WINDOWS}]"),
+        ));
+    }
+    let total = f
+        .window
+        .checked_mul(f.windows)
+        .and_then(|w| w.checked_add(f.warmup));
+    if total.is_none_or(|t| t > MAX_STEPS) {
+        return Err(invalid(
+            file,
+            "flux.window",
+            f.window,
+            format!(
+                "the run lasts flux.warmup + flux.window × flux.windows = {} + {} × {} steps{}: allowed at most {MAX_STEPS} (2^53)",
+                f.warmup,
+                f.window,
+                f.windows,
+                total.map_or(" (beyond 2^64)".to_string(), |t| format!(" = {t}"))
+            ),
+        ));
     }
     for (name, v) in [
         ("flux.window", f.window),
