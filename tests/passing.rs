@@ -288,3 +288,47 @@ fn shipped_sweeps_plan() {
         );
     }
 }
+
+/// The section flux Σ(1 − ε)u·n of a uniform flow is the width times the velocity, at any
+/// fluid density: a uniform flow in a periodic box stays uniform (Galilean invariance of the
+/// collision), and the meter's velocity is j/ρ, not j (densities 0.5 and 2 tell them apart).
+/// f64 state: round-off only.
+#[test]
+fn uniform_flow_flux_is_width_times_velocity_at_any_density() {
+    for density in [0.5, 2.0] {
+        let c = case(
+            &format!(
+                r#"
+[domain]
+units = "lattice"
+nx = 12
+ny = 10
+[boundary]
+x = "periodic"
+y = "periodic"
+[fluid]
+density = {density}
+viscosity = 0.1
+[initial]
+kind = "uniform"
+velocity = [0.01, 0.05]
+[run]
+steps = 20
+precision = "f64"
+"#
+            ),
+            &[],
+        );
+        let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);
+        s.advance(20).unwrap();
+        for (normal, u) in [([0.0, 1.0], 0.05), ([0.0, -1.0], -0.05)] {
+            let q = s.section_flux(5, normal).unwrap();
+            let want = 12.0 * u;
+            // f64 round-off of Σ over 12 cells of (j + F/2)/ρ: a few ulp, bound 1e-13.
+            assert!(
+                ((q - want) / want).abs() < 1e-13,
+                "density {density}: flux {q} vs {want}"
+            );
+        }
+    }
+}

@@ -282,3 +282,27 @@ fn solid_rows_bounce_back_like_walls() {
     // The wall test's bound; measured 3.87e-4 (MRT f64, 20 000 steps), 2.6x.
     assert!(err < 1e-3, "solid-row channel vs parabola {err:.3e}");
 }
+
+/// The output shear rate (from the non-equilibrium second moments, paper Eq 5) is the
+/// analytic |du/dy| = (g/ν)|y − H/2| of Newtonian Poiseuille flow, and the output viscosity is
+/// ν: the per-cell strain rate the rheology sees, checked on the fields a user reads.
+#[test]
+fn shear_rate_and_viscosity_fields_match_poiseuille() {
+    let c = shipped("poiseuille_newtonian.toml", &["run.precision=\"f64\""]);
+    let (nx, ny) = (c.domain.nx, c.domain.ny);
+    let (g, nu) = (c.fluid.body_force[0], c.fluid.viscosity);
+    let (_, m) = run_cpu(&c, 20000);
+    let rate: Vec<f64> = (0..ny).map(|y| m.shear_rate[y * nx]).collect();
+    let exact: Vec<f64> = (0..ny)
+        .map(|y| g / nu * (y as f64 + 0.5 - ny as f64 / 2.0).abs())
+        .collect();
+    let err = rel_l2(&rate, &exact);
+    let visc = (0..ny)
+        .map(|y| (m.viscosity[y * nx] - nu).abs() / nu)
+        .fold(0.0, f64::max);
+    eprintln!("shear rate L2 error {err:.3e}, viscosity max error {visc:.2e}");
+    // Measured 7.9e-6 (MRT f64, CPU); bound 3x.
+    assert!(err < 2.4e-5, "shear rate L2 error {err:.3e}");
+    // Measured 0: a Newtonian cell's viscosity is ν itself; the bound is round-off.
+    assert!(visc < 1e-12, "viscosity field off by {visc:.3e}");
+}
