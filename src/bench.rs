@@ -16,7 +16,7 @@ pub fn bench_case(n: usize, precision: Precision, collision: CollisionKind, bing
     c.domain.nx = n;
     c.domain.ny = n;
     c.boundary.y = BoundaryKind::Wall;
-    c.fluid.viscosity = 0.1;
+    c.fluid.viscosity = Some(0.1);
     c.fluid.body_force = [1e-6 * (256.0 / n as f64).powi(2), 0.0];
     if bingham {
         // Plug half-width a quarter of the half-channel: τ0 = G·H/8.
@@ -159,7 +159,7 @@ pub fn coupled_case(n: usize, count: usize, radius: f64) -> Case {
     let mut c = Case::default();
     c.domain.nx = n;
     c.domain.ny = n;
-    c.fluid.viscosity = 0.1;
+    c.fluid.viscosity = Some(0.1);
     c.dem.gravity = [0.0, -1e-5];
     c.dem.stiffness_normal = 10.0;
     c.dem.stiffness_tangential = 5.0;

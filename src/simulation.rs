@@ -211,7 +211,7 @@ pub fn run(
             crate::case::Precision::F64 => OutPrecision::F64,
         },
         solid_fraction: geo.solid_fraction.clone(),
-        bingham: d.model.is_bingham(),
+        has_yield_stress: d.model.rheology.yield_stress() > 0.0,
         discs: Vec::new(),
     };
     let r = &case.run;

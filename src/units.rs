@@ -66,6 +66,12 @@ impl Units {
     pub fn kinematic_viscosity(&self, nu: f64) -> f64 {
         nu * self.dt / (self.dx * self.dx)
     }
+    /// Herschel–Bulkley consistency K (Pa·sⁿ) of a fluid of density ρ (case units) → the
+    /// lattice kinematic consistency K/ρ0: K γ̇ⁿ is a stress, so K/ρ scales as dx²·dt^(n−2).
+    /// For n = 1 this is `kinematic_viscosity(K/ρ)` operation for operation.
+    pub fn kinematic_consistency(&self, k: f64, flow_index: f64, rho: f64) -> f64 {
+        (k / rho) * self.dt.powf(2.0 - flow_index) / (self.dx * self.dx)
+    }
     /// Acceleration → lattice acceleration.
     pub fn acceleration(&self, a: f64) -> f64 {
         a * self.dt * self.dt / self.dx
@@ -113,6 +119,11 @@ impl Units {
         r / self.dt
     }
 
+    /// Lattice kinematic consistency → K (Pa·sⁿ) of a fluid of density ρ (case units).
+    pub fn to_case_consistency(&self, k: f64, flow_index: f64, rho: f64) -> f64 {
+        k * rho * self.dx * self.dx / self.dt.powf(2.0 - flow_index)
+    }
+
     /// Name of a quantity's unit in this system, for messages.
     pub fn unit_name(&self, quantity: &str) -> &'static str {
         match (self.system, quantity) {
@@ -125,6 +136,7 @@ impl Units {
             (UnitSystem::Si, "density") => "kg/m³",
             (UnitSystem::Si, "acceleration") => "m/s²",
             (UnitSystem::Si, "rate") => "1/s",
+            (UnitSystem::Si, "consistency") => "Pa·sⁿ",
             (UnitSystem::Si, _) => "SI",
         }
     }
@@ -143,5 +155,27 @@ mod tests {
         let rt = u.to_case_velocity(u.velocity(0.013));
         assert!((rt - 0.013).abs() < 1e-15);
         assert!((u.stress(1000.0 * 0.2 * 0.2) - u.velocity(0.2).powi(2)).abs() < 1e-15);
+    }
+
+    /// K γ̇ⁿ converts as a stress: lattice (K/ρ0)·(γ̇ dt)ⁿ = stress(K γ̇ⁿ)/ρ0, here for a
+    /// shear-thinning mortar (K = 12 Pa·s^0.6, ρ = 2200 kg/m³, γ̇ = 7/s); n = 1 is the viscosity
+    /// conversion exactly.
+    #[test]
+    fn consistency_converts_as_a_stress() {
+        let u = Units::si(1e-3, 2e-4, 2200.0);
+        let (k, n, gamma) = (12.0, 0.6, 7.0);
+        let lattice = u.kinematic_consistency(k, n, 2200.0) * u.rate(gamma).powf(n);
+        let expect = u.stress(k * gamma.powf(n)) / u.density(2200.0);
+        assert!(
+            (lattice - expect).abs() < 1e-12 * expect,
+            "{lattice} vs {expect}"
+        );
+        let back = u.to_case_consistency(u.kinematic_consistency(k, n, 2200.0), n, 2200.0);
+        assert!((back - k).abs() < 1e-12 * k);
+        let nu = 0.01;
+        assert_eq!(
+            u.kinematic_consistency(2200.0 * nu, 1.0, 2200.0).to_bits(),
+            u.kinematic_viscosity(nu).to_bits()
+        );
     }
 }

@@ -7,8 +7,10 @@
 mod common;
 use common::*;
 use proptest::prelude::*;
-use rockflow::fluid::bingham::BinghamCoefficients;
 use rockflow::fluid::collision::{collide, to_moments, CollisionKind, CollisionParams};
+use rockflow::fluid::rheology::bingham::BinghamCoefficients;
+use rockflow::fluid::rheology::herschel_bulkley::{HerschelBulkley, HerschelBulkleyCoefficients};
+use rockflow::fluid::rheology::newtonian::NewtonianRate;
 use rockflow::output::vti::read_vti;
 use std::process::Command;
 
@@ -17,17 +19,26 @@ proptest! {
     fn collision_conserves_mass_and_momentum(
         f in proptest::array::uniform9(0.01f64..0.5),
         ax in -1e-3f64..1e-3, ay in -1e-3f64..1e-3,
-        s_nu in 0.05f64..1.95, mrt in any::<bool>(), bingham in any::<bool>(),
+        s_nu in 0.05f64..1.95, mrt in any::<bool>(), law in 0..3u8,
     ) {
         let p = CollisionParams {
             kind: if mrt { CollisionKind::Mrt } else { CollisionKind::Bgk },
             s_e: 1.1, s_eps: 1.0, s_q: 1.2, s_nu,
             accel: [ax, ay],
             rho0: 0.0,
-            bingham: bingham.then(|| BinghamCoefficients::new(0.1, 1e-4, 1e4)),
         };
         let mut g = f;
-        if bingham { collide::<f64, true>(&mut g, &p) } else { collide::<f64, false>(&mut g, &p) }
+        match law {
+            0 => collide(&mut g, &p, &NewtonianRate { s_nu }),
+            1 => collide(&mut g, &p, &BinghamCoefficients::new(0.1, 1e-4, 1e4)),
+            _ => {
+                let hb = HerschelBulkley {
+                    consistency: 0.02, flow_index: 0.6, yield_stress: 1e-4,
+                    regularization: 1e4, max_viscosity: Some(20.0),
+                };
+                collide(&mut g, &p, &HerschelBulkleyCoefficients::new(&hb))
+            }
+        }
         let (m0, m1) = (to_moments(&f), to_moments(&g));
         prop_assert!((m1[0] - m0[0]).abs() < 1e-14);
         prop_assert!((m1[3] - m0[3] - m0[0] * ax).abs() < 1e-14);

@@ -1,7 +1,7 @@
 //! CPU vs GPU equivalence: the same case stepped on the rayon path and on wgpu (lavapipe in CI)
 //! gives the same density and velocity to f32 round-off. Grids are odd (37 × 23: not a
 //! multiple of the 64-wide workgroup) and carry walls and a solid obstacle; Newtonian and
-//! Bingham, MRT and BGK, plus f64. Tolerance: 1e-5 relative (f32 round-off, ~1e-7 per
+//! Bingham, MRT and BGK, plus f64; Herschel–Bulkley (n = 0.6 capped, n = 1.5). Tolerance: 1e-5 relative (f32 round-off, ~1e-7 per
 //! operation, grown over 300 steps of differently ordered and fused arithmetic); f64: 1e-10,
 //! and 1e-7 for f64 Bingham, whose GPU kernel evaluates exp() in f32.
 //! Skips with a visible message only when no adapter at all exists.
@@ -30,7 +30,11 @@ steps = 300
 "#;
 
 fn compare(overrides: &[&str], tol: f64) {
-    let c = case(CASE, overrides);
+    compare_case(CASE, overrides, tol);
+}
+
+fn compare_case(text: &str, overrides: &[&str], tol: f64) {
+    let c = case(text, overrides);
     let (_, mut cpu) = solver(&c, BackendChoice::Cpu);
     let (_, mut gpu) = solver(&c, BackendChoice::Gpu);
     cpu.advance(c.run.steps).unwrap();
@@ -89,4 +93,51 @@ fn cpu_and_gpu_agree_to_round_off() {
         ],
         1e-7,
     );
+}
+
+/// The CASE channel with a Herschel–Bulkley mortar (no `viscosity`: K replaces it).
+const HB_CASE: &str = r#"
+[domain]
+nx = 37
+ny = 23
+[boundary]
+x = "periodic"
+y = "wall"
+[fluid]
+model = "herschel_bulkley"
+yield_stress = 2e-5
+regularization = 1e4
+body_force = [2e-5, 3e-6]
+[[obstacles]]
+shape = "circle"
+x = 12.3
+y = 10.7
+radius = 4.2
+[run]
+steps = 300
+"#;
+
+#[test]
+fn cpu_and_gpu_agree_for_herschel_bulkley() {
+    if !gpu_available() {
+        return;
+    }
+    for collision in ["mrt", "bgk"] {
+        let coll = format!("run.collision=\"{collision}\"");
+        compare_case(
+            HB_CASE,
+            &[
+                &coll,
+                "fluid.flow_index=0.6",
+                "fluid.consistency=1e-2",
+                "fluid.max_viscosity=5.0",
+            ],
+            1e-5,
+        );
+        compare_case(
+            HB_CASE,
+            &[&coll, "fluid.flow_index=1.5", "fluid.consistency=2.0"],
+            1e-5,
+        );
+    }
 }

@@ -68,7 +68,7 @@ fn empty_channel_flux_is_plane_poiseuille() {
     );
     let (_, stats) = run(&c);
     let a = -c.fluid.body_force[1];
-    let (w, nu) = (c.domain.nx as f64, c.fluid.viscosity);
+    let (w, nu) = (c.domain.nx as f64, c.fluid.plastic_viscosity());
     let expected = a * w.powi(3) / (12.0 * nu);
     let err = (stats.q_f - expected).abs() / expected;
     eprintln!(

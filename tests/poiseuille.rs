@@ -34,7 +34,7 @@ fn newtonian_poiseuille_l2_error_below_1e_3() {
         let (nx, ny) = (c.domain.nx, c.domain.ny);
         let (_, m) = run_cpu(&c, 40000);
         let u = ux_profile(&m, nx, ny);
-        let exact = newtonian_analytic(ny, c.fluid.body_force[0], c.fluid.viscosity);
+        let exact = newtonian_analytic(ny, c.fluid.body_force[0], c.fluid.plastic_viscosity());
         let err = rel_l2(&u, &exact);
         eprintln!(
             "{collision} {precision}: L2 error {err:.3e}, centre {:.6e} vs {:.6e}",
@@ -101,7 +101,7 @@ fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
         let (nx, ny) = (c.domain.nx, c.domain.ny);
         let f = &c.fluid;
         let g = f.body_force[0] * f.density;
-        let mu_p = f.viscosity * f.density;
+        let mu_p = f.plastic_viscosity() * f.density;
         let (_, fields) = run_cpu(&c, steps);
         let u = ux_profile(&fields, nx, ny);
         let exact = regularised_analytic(ny, g, mu_p, f.yield_stress, m);
@@ -149,7 +149,13 @@ fn bingham_poiseuille_accuracy_per_operator_and_precision() {
             let (nx, ny) = (c.domain.nx, c.domain.ny);
             let f = &c.fluid;
             let m = f.regularization.unwrap();
-            let exact = regularised_analytic(ny, f.body_force[0], f.viscosity, f.yield_stress, m);
+            let exact = regularised_analytic(
+                ny,
+                f.body_force[0],
+                f.plastic_viscosity(),
+                f.yield_stress,
+                m,
+            );
             let (_, fields) = run_cpu(&c, 60000);
             let err = rel_l2(&ux_profile(&fields, nx, ny), &exact);
             eprintln!("{collision} {precision}: Bingham L2 vs regularised {err:.2e}");

@@ -16,7 +16,7 @@ fn decay_rate_within_one_percent() {
             &[&format!("run.collision=\"{collision}\"")],
         );
         let (nx, ny) = (c.domain.nx as f64, c.domain.ny as f64);
-        let nu = c.fluid.viscosity;
+        let nu = c.fluid.plastic_viscosity();
         let k2 = (2.0 * std::f64::consts::PI).powi(2) * (1.0 / (nx * nx) + 1.0 / (ny * ny));
         let expected = 2.0 * nu * k2;
         let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);

@@ -8,6 +8,7 @@ mod validate;
 pub use overrides::apply_override;
 pub use validate::{derived_parameters, DerivedParameters};
 
+use crate::fluid::rheology::RheologyKind;
 use crate::fluid::{BoundaryKind, CollisionKind};
 use crate::units::UnitSystem;
 use serde::{Deserialize, Serialize};
@@ -309,18 +310,29 @@ impl Default for Boundary {
     }
 }
 
-/// `[fluid]`: the mortar (Papanastasiou–Bingham; Newtonian when yield_stress = 0).
+/// `[fluid]`: the mortar: Newtonian, Papanastasiou–Bingham or Herschel–Bulkley.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Fluid {
+    /// "newtonian", "bingham" or "herschel_bulkley". None (the keys before `model` existed):
+    /// Bingham when yield_stress > 0, else Newtonian.
+    pub model: Option<RheologyKind>,
     /// Density (kg/m³ in SI; the lattice density ρ0 in lattice units).
     pub density: f64,
-    /// Plastic kinematic viscosity ν_p (m²/s in SI).
-    pub viscosity: f64,
-    /// Yield stress τ0 (Pa in SI); 0 = Newtonian.
+    /// Plastic kinematic viscosity ν_p (m²/s in SI); default 1/6. Not used by
+    /// herschel_bulkley, whose plastic term is `consistency`.
+    pub viscosity: Option<f64>,
+    /// Yield stress τ0 (Pa in SI); 0 = Newtonian unless a model says otherwise.
     pub yield_stress: f64,
     /// Papanastasiou regularisation m (s in SI); default 1e8 time steps, the paper's value.
     pub regularization: Option<f64>,
+    /// Herschel–Bulkley consistency K (Pa·sⁿ in SI): τ = K|γ̇|ⁿ + τ0(1 − e^(−m|γ̇|)).
+    pub consistency: Option<f64>,
+    /// Herschel–Bulkley flow index n, in [0.2, 2].
+    pub flow_index: Option<f64>,
+    /// Herschel–Bulkley cap on the apparent kinematic viscosity (m²/s in SI); required for
+    /// flow_index < 1, where the law's viscosity is unbounded at zero shear.
+    pub max_viscosity: Option<f64>,
     /// Body acceleration on the fluid [ax, ay] (m/s² in SI): gravity or a pressure gradient
     /// G = ρ·a.
     pub body_force: [f64; 2],
@@ -335,15 +347,38 @@ pub struct Fluid {
 impl Default for Fluid {
     fn default() -> Self {
         Self {
+            model: None,
             density: 1.0,
-            viscosity: 1.0 / 6.0,
+            viscosity: None,
             yield_stress: 0.0,
             regularization: None,
+            consistency: None,
+            flow_index: None,
+            max_viscosity: None,
             body_force: [0.0, 0.0],
             s_e: 1.1,
             s_eps: 1.0,
             s_q: 1.2,
         }
+    }
+}
+
+impl Fluid {
+    /// `viscosity` when none is given.
+    pub const DEFAULT_VISCOSITY: f64 = 1.0 / 6.0;
+
+    /// ν_p as given or its default (case units).
+    pub fn plastic_viscosity(&self) -> f64 {
+        self.viscosity.unwrap_or(Self::DEFAULT_VISCOSITY)
+    }
+
+    /// The rheology the case asks for: `model`, or from `yield_stress` when it has none.
+    pub fn rheology_kind(&self) -> RheologyKind {
+        self.model.unwrap_or(if self.yield_stress > 0.0 {
+            RheologyKind::Bingham
+        } else {
+            RheologyKind::Newtonian
+        })
     }
 }
 

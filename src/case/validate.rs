@@ -1,6 +1,8 @@
 //! Validation of a parsed case and the derived lattice parameters printed by `check` and `run`.
 
-use super::{Case, CaseError, InitialKind, Obstacle};
+use super::{Case, CaseError, Fluid, InitialKind, Obstacle};
+use crate::fluid::rheology::herschel_bulkley::{HerschelBulkley, FLOW_INDEX_RANGE};
+use crate::fluid::rheology::{Rheology, RheologyKind};
 use crate::fluid::{BoundaryKind, CollisionKind, FluidModel};
 use crate::units::{UnitSystem, Units};
 use std::path::Path;
@@ -21,15 +23,73 @@ pub struct DerivedParameters {
     pub model: FluidModel,
     /// τ of the plastic viscosity.
     pub tau: f64,
-    /// s_ν of the plastic viscosity (the largest s_ν the run sees).
+    /// s_ν of the plastic viscosity (the largest s_ν the run sees; Herschel–Bulkley: at the
+    /// smallest apparent viscosity up to the shear rate `shear_rate_limit`).
     pub s_nu_max: f64,
-    /// s_ν at the zero-shear apparent viscosity (Bingham), else equal to s_nu_max.
+    /// s_ν at the largest apparent viscosity (Bingham: at zero shear), else equal to s_nu_max.
     pub s_nu_min: f64,
+    /// Largest apparent viscosity (lattice).
+    pub max_apparent_viscosity: f64,
     /// Estimated largest lattice speed, when one can be estimated.
     pub max_speed_estimate: Option<f64>,
     /// That speed over c_s.
     pub max_mach_estimate: Option<f64>,
+    /// `run.max_mach`, which bounds the shear rates a run can carry.
+    pub max_mach_limit: f64,
     pub warnings: Vec<String>,
+}
+
+/// The largest shear rate a run that passes the stability guard can carry (lattice): the
+/// largest speed the guard lets through, max_mach·c_s, across one cell. Herschel–Bulkley's
+/// apparent viscosity is checked over |γ̇| ≤ this.
+pub fn shear_rate_limit(max_mach: f64) -> f64 {
+    max_mach * (1.0f64 / 3.0).sqrt()
+}
+
+/// The case's rheology in lattice units and the plastic viscosity ν_p (Herschel–Bulkley: the
+/// smallest apparent viscosity up to the shear-rate limit). Herschel–Bulkley with n = 1 and
+/// no cap is Bingham (μ_p = K), and with τ0 = 0 too Newtonian: the cheaper law is taken, and
+/// gives the same results bit for bit when K/ρ reproduces ν_p exactly (it does for ρ = 1).
+/// Returns (ν_p, rheology, largest apparent viscosity).
+fn rheology_of(f: &Fluid, units: &Units, rho0: f64, gamma_max: f64) -> (f64, Rheology, f64) {
+    let regularization = f
+        .regularization
+        .map(|m| units.time(m))
+        .unwrap_or(DEFAULT_REGULARIZATION_LATTICE);
+    let yield_stress = units.stress(f.yield_stress);
+    let bingham = |nu_p: f64| {
+        if yield_stress > 0.0 {
+            let rheology = Rheology::Bingham {
+                yield_stress,
+                regularization,
+            };
+            (nu_p, rheology, nu_p + yield_stress * regularization / rho0)
+        } else {
+            (nu_p, Rheology::Newtonian, nu_p)
+        }
+    };
+    match f.rheology_kind() {
+        RheologyKind::Newtonian | RheologyKind::Bingham => {
+            bingham(units.kinematic_viscosity(f.plastic_viscosity()))
+        }
+        RheologyKind::HerschelBulkley => {
+            // Validation has checked both are present; placeholders keep `check` total.
+            let n = f.flow_index.unwrap_or(1.0);
+            let k = units.kinematic_consistency(f.consistency.unwrap_or(1.0), n, f.density);
+            if n == 1.0 && f.max_viscosity.is_none() {
+                return bingham(k);
+            }
+            let hb = HerschelBulkley {
+                consistency: k,
+                flow_index: n,
+                yield_stress,
+                regularization,
+                max_viscosity: f.max_viscosity.map(|v| units.kinematic_viscosity(v)),
+            };
+            let (lo, hi) = hb.viscosity_range(rho0, gamma_max);
+            (lo, Rheology::HerschelBulkley(hb), hi)
+        }
+    }
 }
 
 impl DerivedParameters {
@@ -41,16 +101,39 @@ impl DerivedParameters {
             "  lattice: ν_p = {:.4e}, τ = {:.4}, s_ν = {:.4}",
             m.plastic_viscosity, self.tau, self.s_nu_max
         );
-        if m.is_bingham() {
-            s += &format!(
-                "\n  Bingham: τ0 = {:.4e}, m = {:.4e}, ν_app ∈ [{:.4e}, {:.4e}], s_ν ∈ [{:.4e}, {:.4}]",
-                m.yield_stress,
-                m.regularization,
-                m.plastic_viscosity,
-                m.max_apparent_viscosity(),
-                self.s_nu_min,
-                self.s_nu_max
-            );
+        match &m.rheology {
+            Rheology::Newtonian => {}
+            Rheology::Bingham {
+                yield_stress,
+                regularization,
+            } => {
+                s += &format!(
+                    "\n  Bingham: τ0 = {:.4e}, m = {:.4e}, ν_app ∈ [{:.4e}, {:.4e}], s_ν ∈ [{:.4e}, {:.4}]",
+                    yield_stress,
+                    regularization,
+                    m.plastic_viscosity,
+                    self.max_apparent_viscosity,
+                    self.s_nu_min,
+                    self.s_nu_max
+                );
+            }
+            Rheology::HerschelBulkley(hb) => {
+                s += &format!(
+                    "\n  Herschel–Bulkley: K/ρ0 = {:.4e}, n = {}, τ0 = {:.4e}, m = {:.4e}, ν_max = {}, \
+                     ν_app ∈ [{:.4e}, {:.4e}] for |γ̇| ≤ {:.3}, s_ν ∈ [{:.4e}, {:.4}]",
+                    hb.consistency,
+                    hb.flow_index,
+                    hb.yield_stress,
+                    hb.regularization,
+                    hb.max_viscosity
+                        .map_or("none".to_string(), |v| format!("{v:.4e}")),
+                    m.plastic_viscosity,
+                    self.max_apparent_viscosity,
+                    shear_rate_limit(self.max_mach_limit),
+                    self.s_nu_min,
+                    self.s_nu_max
+                );
+            }
         }
         s += &format!(
             "\n  body force (lattice): [{:.4e}, {:.4e}]",
@@ -86,16 +169,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         UnitSystem::Lattice => Units::lattice(),
         UnitSystem::Si => Units::si(d.dx, d.dt, f.density),
     };
-    let regularization = f
-        .regularization
-        .map(|m| units.time(m))
-        .unwrap_or(DEFAULT_REGULARIZATION_LATTICE);
+    let density = units.density(f.density);
+    let (plastic_viscosity, rheology, max_apparent_viscosity) =
+        rheology_of(f, &units, density, shear_rate_limit(case.run.max_mach));
     let model = FluidModel {
         collision: case.run.collision,
-        density: units.density(f.density),
-        plastic_viscosity: units.kinematic_viscosity(f.viscosity),
-        yield_stress: units.stress(f.yield_stress),
-        regularization,
+        density,
+        plastic_viscosity,
+        rheology,
         body_force: [
             units.acceleration(f.body_force[0]),
             units.acceleration(f.body_force[1]),
@@ -106,7 +187,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
     };
     let tau = model.tau_plastic();
     let s_nu_max = 1.0 / tau;
-    let s_nu_min = 1.0 / (3.0 * model.max_apparent_viscosity() + 0.5);
+    let s_nu_min = 1.0 / (3.0 * max_apparent_viscosity + 0.5);
     let mut warnings = Vec::new();
 
     let initial_speed = match case.initial.kind {
@@ -160,7 +241,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
         ));
     }
-    if case.run.collision == CollisionKind::Bgk && model.is_bingham() && s_nu_min < 0.2 {
+    if case.run.collision == CollisionKind::Bgk && model.is_non_newtonian() && s_nu_min < 0.2 {
         warnings.push(format!(
             "BGK relaxes every moment at the unyielded τ = {:.1}: its error grows with τ \
              (Bingham Poiseuille: 35× the MRT error at τ = 25); prefer collision = \"mrt\"",
@@ -182,8 +263,10 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         tau,
         s_nu_max,
         s_nu_min,
+        max_apparent_viscosity,
         max_speed_estimate,
         max_mach_estimate,
+        max_mach_limit: case.run.max_mach,
         warnings,
     }
 }
@@ -237,18 +320,7 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     }
     let f = &case.fluid;
     positive(file, "fluid.density", f.density)?;
-    positive(file, "fluid.viscosity", f.viscosity)?;
-    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
-        return Err(invalid(
-            file,
-            "fluid.yield_stress",
-            f.yield_stress,
-            "must be finite and ≥ 0",
-        ));
-    }
-    if let Some(m) = f.regularization {
-        positive(file, "fluid.regularization", m)?;
-    }
+    validate_rheology(f, file)?;
     finite(file, "fluid.body_force[0]", f.body_force[0])?;
     finite(file, "fluid.body_force[1]", f.body_force[1])?;
     for (name, s) in [
@@ -294,12 +366,30 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
 
     let derived = derived_parameters(case);
     let u = &derived.units;
+    if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION
+        && f.rheology_kind() == RheologyKind::HerschelBulkley
+    {
+        return Err(invalid(
+            file,
+            "fluid.consistency",
+            f.consistency.unwrap_or(0.0),
+            format!(
+                "the apparent viscosity falls to ν = {:.4e} (lattice) for shear rates up to {:.3} \
+                 per step (run.max_mach · c_s per cell), giving s_ν = {:.4} ≥ {MAX_SHEAR_RATE_RELAXATION}: \
+                 too close to τ = 1/2 to run stably; raise the consistency or the yield stress, or \
+                 refine dx or enlarge dt",
+                derived.model.plastic_viscosity,
+                shear_rate_limit(case.run.max_mach),
+                derived.s_nu_max
+            ),
+        ));
+    }
     if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
         let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
         return Err(invalid(
             file,
             "fluid.viscosity",
-            f.viscosity,
+            f.plastic_viscosity(),
             format!(
                 "gives τ = {:.5} (s_ν = {:.4}), too close to 1/2 to run stably; need ν ≥ {:.4e} {} \
                  (lattice ν ≥ {nu_min_lattice:.4e}): raise the viscosity, refine dx or enlarge dt",
@@ -363,6 +453,100 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     validate_particles(case, file, &derived)?;
     validate_flux(case, file)?;
     Ok(())
+}
+
+/// `[fluid]`'s rheology keys: which the model uses, each in its range.
+fn validate_rheology(f: &Fluid, file: &Path) -> Result<(), CaseError> {
+    let kind = f.rheology_kind();
+    let model = format!("model = \"{}\"", kind.name());
+    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
+        return Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be finite and ≥ 0",
+        ));
+    }
+    if let Some(m) = f.regularization {
+        positive(file, "fluid.regularization", m)?;
+    }
+    if kind != RheologyKind::HerschelBulkley {
+        positive(file, "fluid.viscosity", f.plastic_viscosity())?;
+        for (name, v) in [
+            ("fluid.consistency", f.consistency),
+            ("fluid.flow_index", f.flow_index),
+            ("fluid.max_viscosity", f.max_viscosity),
+        ] {
+            if let Some(v) = v {
+                return Err(invalid(
+                    file,
+                    name,
+                    v,
+                    format!("only used by model = \"herschel_bulkley\" (this fluid is {model})"),
+                ));
+            }
+        }
+    }
+    match kind {
+        RheologyKind::Newtonian if f.yield_stress != 0.0 => Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be 0 for model = \"newtonian\" (use model = \"bingham\" or \"herschel_bulkley\")",
+        )),
+        RheologyKind::Bingham if f.yield_stress <= 0.0 => Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be > 0 for model = \"bingham\" (0 is the Newtonian fluid)",
+        )),
+        RheologyKind::HerschelBulkley => validate_herschel_bulkley(f, file),
+        _ => Ok(()),
+    }
+}
+
+/// Herschel–Bulkley: K and n present and in range, no `viscosity`, the cap where n < 1.
+fn validate_herschel_bulkley(f: &Fluid, file: &Path) -> Result<(), CaseError> {
+    if let Some(v) = f.viscosity {
+        return Err(invalid(
+            file,
+            "fluid.viscosity",
+            v,
+            "not used by model = \"herschel_bulkley\", whose plastic term is \
+             consistency·|γ̇|^flow_index: remove it (n = 1, K = ρ·viscosity is Bingham)",
+        ));
+    }
+    let missing = |name: &str, what: &str| invalid(file, name, "missing", what.to_string());
+    let k = f.consistency.ok_or_else(|| {
+        missing(
+            "fluid.consistency",
+            "required for model = \"herschel_bulkley\": K in τ = K|γ̇|ⁿ + τ0(1 − e^(−m|γ̇|)) (Pa·sⁿ in SI), finite and > 0",
+        )
+    })?;
+    positive(file, "fluid.consistency", k)?;
+    let n = f.flow_index.ok_or_else(|| {
+        missing(
+            "fluid.flow_index",
+            "required for model = \"herschel_bulkley\": n, allowed [0.2, 2]",
+        )
+    })?;
+    let (lo, hi) = FLOW_INDEX_RANGE;
+    if !(n.is_finite() && (lo..=hi).contains(&n)) {
+        return Err(invalid(
+            file,
+            "fluid.flow_index",
+            n,
+            format!("allowed [{lo}, {hi}]"),
+        ));
+    }
+    match f.max_viscosity {
+        Some(v) => positive(file, "fluid.max_viscosity", v),
+        None if n < 1.0 => Err(missing(
+            "fluid.max_viscosity",
+            "required when fluid.flow_index < 1: the apparent viscosity K|γ̇|^(n−1) is unbounded at zero shear (m²/s in SI, finite and > 0)",
+        )),
+        None => Ok(()),
+    }
 }
 
 /// `[flux]`: windows, intervals and the section inside the domain (when enabled).

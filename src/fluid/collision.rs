@@ -11,7 +11,7 @@
 //! single-rate special case written in velocity space because it is cheaper, which is the point
 //! of offering it. The GPU shader generator emits exactly this arithmetic.
 
-use super::bingham::{relaxation_rate, BinghamCoefficients};
+use super::rheology::ShearLaw;
 use crate::lattice::{C, M, M_ROW_NORM2, Q, W};
 use crate::real::Real;
 
@@ -33,14 +33,13 @@ pub struct CollisionParams<T> {
     pub s_eps: T,
     /// Relaxation rate of the heat-flux moments q.
     pub s_q: T,
-    /// Shear relaxation rate for the (plastic) viscosity: 1/(3ν_p + 1/2).
+    /// Shear relaxation rate of the plastic viscosity, 1/(3ν_p + 1/2): the rate of a Newtonian
+    /// fluid (a shear-dependent rheology solves its own per cell).
     pub s_nu: T,
     /// Body acceleration on the fluid; the force density is ρ·a.
     pub accel: [T; 2],
     /// Reference density ρ0 of the population shift.
     pub rho0: T,
-    /// Present only when the yield stress is positive: the viscosity is then solved per cell.
-    pub bingham: Option<BinghamCoefficients<T>>,
 }
 
 /// Density deviation, density and velocity (with the Guo half-force shift) of a cell's shifted
@@ -125,18 +124,23 @@ pub fn equilibrium<T: Real>(rho: T, ux: T, uy: T) -> [T; Q] {
     equilibrium_shifted(rho, rho, ux, uy)
 }
 
-/// Collides one cell in place; dispatches on the operator. `BINGHAM` selects the per-cell
-/// viscosity solve at compile time so the Newtonian path carries none of it.
+/// Collides one cell in place; dispatches on the operator. The rheology `R` is a type, so
+/// the Newtonian path (`SHEAR_DEPENDENT = false`) carries no viscosity solve at all.
 #[inline(always)]
-pub fn collide<T: Real, const BINGHAM: bool>(f: &mut [T; Q], p: &CollisionParams<T>) {
-    let s_nu = match (&p.bingham, BINGHAM) {
-        (Some(k), true) => {
-            let (rho, pxx, pxy) = shear_inputs(f, p);
-            relaxation_rate(rho, pxx, pxy, k).0
-        }
-        _ => p.s_nu,
-    };
+pub fn collide<T: Real, R: ShearLaw<T>>(f: &mut [T; Q], p: &CollisionParams<T>, law: &R) {
+    let s_nu = cell_rate(f, p, law);
     collide_with_rate(f, p, s_nu);
+}
+
+/// The shear relaxation rate of a cell under law `R` (p.s_nu for a Newtonian fluid).
+#[inline(always)]
+pub fn cell_rate<T: Real, R: ShearLaw<T>>(f: &[T; Q], p: &CollisionParams<T>, law: &R) -> T {
+    if R::SHEAR_DEPENDENT {
+        let (rho, pxx, pxy) = shear_inputs(f, p);
+        law.relaxation_rate(rho, pxx, pxy).0
+    } else {
+        p.s_nu
+    }
 }
 
 /// Collides one cell with a given shear relaxation rate s_ν.
@@ -157,7 +161,7 @@ pub fn cell_velocity<T: Real>(f: &[T; Q], p: &CollisionParams<T>) -> (T, T, T, T
 
 /// (ρ, p'xx, p'xy): what the yield solve needs. The non-equilibrium second moments with the
 /// Guo half-force correction, m − m^eq + ½ M F̄ on the pxx and pxy rows (the same numbers
-/// for MRT and BGK), so the Bingham rate can be solved apart from the collision.
+/// for MRT and BGK), so the rheology's rate can be solved apart from the collision.
 #[inline(always)]
 pub fn shear_inputs<T: Real>(f: &[T; Q], p: &CollisionParams<T>) -> (T, T, T) {
     let (_, rho, ux, uy, fx, fy) = macroscopic(f, p.accel, p.rho0);
@@ -242,8 +246,14 @@ pub fn collide_bgk<T: Real>(f: &mut [T; Q], p: &CollisionParams<T>, s: T) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fluid::rheology::bingham::BinghamCoefficients;
+    use crate::fluid::rheology::newtonian::NewtonianRate;
 
-    fn params(kind: CollisionKind, bingham: bool) -> CollisionParams<f64> {
+    fn bingham_law() -> BinghamCoefficients<f64> {
+        BinghamCoefficients::new(0.1, 1e-4, 1e3)
+    }
+
+    fn params(kind: CollisionKind) -> CollisionParams<f64> {
         CollisionParams {
             kind,
             s_e: 1.1,
@@ -253,7 +263,6 @@ mod tests {
             accel: [1e-4, -2e-4],
             // ρ0 = 0: the populations below are plain (unshifted) ones.
             rho0: 0.0,
-            bingham: bingham.then(|| BinghamCoefficients::new(0.1, 1e-4, 1e3)),
         }
     }
 
@@ -263,12 +272,12 @@ mod tests {
         let f0: [f64; Q] = [0.44, 0.11, 0.12, 0.10, 0.115, 0.028, 0.026, 0.027, 0.029];
         for kind in [CollisionKind::Mrt, CollisionKind::Bgk] {
             for bingham in [false, true] {
-                let p = params(kind, bingham);
+                let p = params(kind);
                 let mut f = f0;
                 if bingham {
-                    collide::<f64, true>(&mut f, &p);
+                    collide(&mut f, &p, &bingham_law());
                 } else {
-                    collide::<f64, false>(&mut f, &p);
+                    collide(&mut f, &p, &NewtonianRate { s_nu: p.s_nu });
                 }
                 let m0 = to_moments(&f0);
                 let m1 = to_moments(&f);
@@ -283,7 +292,7 @@ mod tests {
     #[test]
     fn mrt_with_equal_rates_is_bgk() {
         let f0: [f64; Q] = [0.44, 0.11, 0.12, 0.10, 0.115, 0.028, 0.026, 0.027, 0.029];
-        let mut p = params(CollisionKind::Mrt, false);
+        let mut p = params(CollisionKind::Mrt);
         p.s_e = p.s_nu;
         p.s_eps = p.s_nu;
         p.s_q = p.s_nu;
@@ -301,15 +310,15 @@ mod tests {
     fn shifted_storage_is_the_same_collision() {
         let f0: [f64; Q] = [0.44, 0.11, 0.12, 0.10, 0.115, 0.028, 0.026, 0.027, 0.029];
         for kind in [CollisionKind::Mrt, CollisionKind::Bgk] {
-            let plain_p = params(kind, true);
+            let plain_p = params(kind);
             let mut plain = f0;
-            collide::<f64, true>(&mut plain, &plain_p);
+            collide(&mut plain, &plain_p, &bingham_law());
             let shifted_p = CollisionParams {
                 rho0: 1.0,
                 ..plain_p
             };
             let mut shifted: [f64; Q] = std::array::from_fn(|i| f0[i] - W[i]);
-            collide::<f64, true>(&mut shifted, &shifted_p);
+            collide(&mut shifted, &shifted_p, &bingham_law());
             for i in 0..Q {
                 assert!((shifted[i] + W[i] - plain[i]).abs() < 1e-15, "{kind:?} {i}");
             }

@@ -7,10 +7,10 @@
 //! solids take a general per-cell path. The stored state is post-collision, exactly as on the
 //! GPU, so the two can be compared directly.
 
-use super::bingham::relaxation_rate;
-use super::collision::{collide_with_rate, shear_inputs, CollisionParams};
+use super::collision::{cell_rate, collide_with_rate, shear_inputs, CollisionParams};
 use super::geometry::Geometry;
 use super::imb::{collide_covered, Coverage, CoveredCell, DiscState};
+use super::rheology::{RheologyKernel, ShearLaw};
 use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
 use crate::lattice::{C, OPPOSITE, Q};
@@ -66,30 +66,32 @@ pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
 /// so one portable binary still runs the vectorised loop 8 floats wide. Measured on this
 /// project's 2-core Xeon, 512² MRT f32: 130 MLUPS with the SSE2 baseline, 201 with AVX2.
 #[inline(always)]
-fn collide_span_dispatch<T: Real, const BINGHAM: bool>(
+fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
+    law: &R,
     wide: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` is true only when avx2 and fma were detected on this processor.
-        unsafe { collide_span_avx2::<T, BINGHAM>(input, out, p) };
+        unsafe { collide_span_avx2(input, out, p, law) };
         return;
     }
     let _ = wide;
-    collide_span::<T, BINGHAM>(input, out, p);
+    collide_span(input, out, p, law);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn collide_span_avx2<T: Real, const BINGHAM: bool>(
+unsafe fn collide_span_avx2<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
+    law: &R,
 ) {
-    collide_span::<T, BINGHAM>(input, out, p);
+    collide_span(input, out, p, law);
 }
 
 /// Whether the wide (AVX2 + FMA) kernel can run here.
@@ -104,18 +106,19 @@ fn wide_simd_available() -> bool {
     }
 }
 
-/// Cells per block of the Bingham passes (stack buffers).
+/// Cells per block of the shear-dependent passes (stack buffers).
 const BLOCK: usize = 256;
 
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
-/// (all slices of one length). A Bingham span runs in three passes per block, so the two heavy
-/// ones stay vectorisable: gather the yield inputs, solve each cell's s_ν (scalar: a Newton
-/// loop with exp), collide with those rates.
+/// (all slices of one length). A shear-dependent span runs in three passes per block, so the
+/// two heavy ones stay vectorisable: gather the yield inputs, solve each cell's s_ν (scalar: a
+/// Newton loop with exp), collide with those rates.
 #[inline(always)]
-fn collide_span<T: Real, const BINGHAM: bool>(
+fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
     p: &CollisionParams<T>,
+    law: &R,
 ) {
     let len = input[0].len();
     // Re-slice everything to exactly `len`, so the compiler drops the bounds checks and
@@ -129,35 +132,32 @@ fn collide_span<T: Real, const BINGHAM: bool>(
         f
     };
     let out: [&mut [T]; Q] = out.each_mut().map(|o| &mut o[..len]);
-    match (&p.bingham, BINGHAM) {
-        (Some(k), true) => {
-            let mut inputs = [(T::zero(), T::zero(), T::zero()); BLOCK];
-            let mut rates = [T::zero(); BLOCK];
-            for start in (0..len).step_by(BLOCK) {
-                let n = BLOCK.min(len - start);
-                for b in 0..n {
-                    inputs[b] = shear_inputs(&load(start + b), p);
-                }
-                for b in 0..n {
-                    let (rho, pxx, pxy) = inputs[b];
-                    rates[b] = relaxation_rate(rho, pxx, pxy, k).0;
-                }
-                for b in 0..n {
-                    let mut f = load(start + b);
-                    collide_with_rate(&mut f, p, rates[b]);
-                    for i in 0..Q {
-                        out[i][start + b] = f[i];
-                    }
+    if R::SHEAR_DEPENDENT {
+        let mut inputs = [(T::zero(), T::zero(), T::zero()); BLOCK];
+        let mut rates = [T::zero(); BLOCK];
+        for start in (0..len).step_by(BLOCK) {
+            let n = BLOCK.min(len - start);
+            for b in 0..n {
+                inputs[b] = shear_inputs(&load(start + b), p);
+            }
+            for b in 0..n {
+                let (rho, pxx, pxy) = inputs[b];
+                rates[b] = law.relaxation_rate(rho, pxx, pxy).0;
+            }
+            for b in 0..n {
+                let mut f = load(start + b);
+                collide_with_rate(&mut f, p, rates[b]);
+                for i in 0..Q {
+                    out[i][start + b] = f[i];
                 }
             }
         }
-        _ => {
-            for x in 0..len {
-                let mut f = load(x);
-                collide_with_rate(&mut f, p, p.s_nu);
-                for i in 0..Q {
-                    out[i][x] = f[i];
-                }
+    } else {
+        for x in 0..len {
+            let mut f = load(x);
+            collide_with_rate(&mut f, p, p.s_nu);
+            for i in 0..Q {
+                out[i][x] = f[i];
             }
         }
     }
@@ -181,12 +181,13 @@ fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q]
 /// Interior cells read their upstream values straight from shifted source slices (no gather
 /// copy); the two edge cells and the cells next to solids take the general path.
 #[allow(clippy::too_many_arguments)]
-fn stream_collide_row<T: Real, const BINGHAM: bool>(
+fn stream_collide_row<T: Real, R: ShearLaw<T>>(
     src: &[T],
     out: &mut [T],
     y: usize,
     geo: &Geometry,
     p: &CollisionParams<T>,
+    law: &R,
     wide: bool,
     covered: &mut [CoveredCell],
     discs: &[DiscState],
@@ -207,7 +208,7 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
         let mut it = out.chunks_exact_mut(nx);
         let mut bulk: [&mut [T]; Q] =
             std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
-        collide_span_dispatch::<T, BINGHAM>(&input, &mut bulk, p, wide);
+        collide_span_dispatch(&input, &mut bulk, p, law, wide);
     }
     let edges = [0, nx - 1];
     let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };
@@ -217,7 +218,7 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
         .chain(geo.link_cells[y].iter().map(|&x| x as usize));
     for x in special {
         let mut f = gather_cell(src, geo, x, y);
-        super::collision::collide::<T, BINGHAM>(&mut f, p);
+        super::collision::collide(&mut f, p, law);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
@@ -226,14 +227,11 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
     for cell in covered.iter_mut() {
         let x = cell.x as usize;
         let mut f = gather_cell(src, geo, x, y);
-        let s_nu = match (&p.bingham, BINGHAM) {
-            // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
-            _ if cell.fully_covered() => p.s_nu,
-            (Some(k), true) => {
-                let (rho, pxx, pxy) = shear_inputs(&f, p);
-                relaxation_rate(rho, pxx, pxy, k).0
-            }
-            _ => p.s_nu,
+        // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
+        let s_nu = if cell.fully_covered() {
+            p.s_nu
+        } else {
+            cell_rate(&f, p, law)
         };
         collide_covered(&mut f, p, s_nu, cell, y, discs, geo);
         for i in 0..Q {
@@ -251,6 +249,7 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
 pub struct CpuSolver<T: Real> {
     pub geometry: Geometry,
     params: CollisionParams<T>,
+    law: RheologyKernel<T>,
     f: Vec<T>,
     scratch: Vec<T>,
     wide_simd: bool,
@@ -268,6 +267,7 @@ impl<T: Real> CpuSolver<T> {
         let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
+            law: model.rheology_kernel(),
             geometry: geometry.clone(),
             f,
             scratch,
@@ -290,19 +290,23 @@ impl<T: Real> CpuSolver<T> {
     }
 
     fn step_once(&mut self) {
+        match self.law {
+            RheologyKernel::Newtonian(law) => self.step_with(&law),
+            RheologyKernel::Bingham(law) => self.step_with(&law),
+            RheologyKernel::HerschelBulkley(law) => self.step_with(&law),
+        }
+    }
+
+    /// One step with the rheology as a type, so each law gets its own kernels.
+    fn step_with<R: ShearLaw<T>>(&mut self, law: &R) {
         let nx = self.geometry.nx;
         let geo = &self.geometry;
         let p = &self.params;
         let src = &self.f;
-        let bingham = p.bingham.is_some();
         let wide = self.wide_simd;
         let discs = &self.discs;
         let update = |(y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
-            if bingham {
-                stream_collide_row::<T, true>(src, row, y, geo, p, wide, covered, discs);
-            } else {
-                stream_collide_row::<T, false>(src, row, y, geo, p, wide, covered, discs);
-            }
+            stream_collide_row(src, row, y, geo, p, law, wide, covered, discs);
         };
         let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
         let cov = &mut self.coverage.rows;

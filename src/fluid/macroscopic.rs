@@ -2,7 +2,6 @@
 //! apparent viscosity and the yielded map for outputs, total mass, and the stability guard.
 //! Both backends hand their state to these functions, so outputs are computed one way only.
 
-use super::bingham::{apparent_viscosity, relaxation_rate, BinghamCoefficients};
 use super::cpu::gather_row;
 use super::geometry::Geometry;
 use super::FluidModel;
@@ -38,11 +37,8 @@ type CellFields = (f64, [f64; 2], f64, f64, bool, bool);
 /// non-equilibrium second moments.
 pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> Macroscopic {
     let (nx, ny) = (geo.nx, geo.ny);
-    let k = BinghamCoefficients::<f64>::new(
-        model.plastic_viscosity,
-        model.yield_stress,
-        model.regularization,
-    );
+    let law = model.rheology_kernel::<f64>();
+    let tau0 = model.rheology.yield_stress();
     let s_plastic = 1.0 / model.tau_plastic();
     let [ax, ay] = model.body_force;
     let rows: Vec<Vec<CellFields>> = (0..ny)
@@ -67,16 +63,13 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
                     let pxx =
                         f[1] - f[2] + f[3] - f[4] - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
                     let pxy = f[5] - f[6] + f[7] - f[8] - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
-                    let (gamma, nu, yielded) = if model.is_bingham() {
-                        let (_, gamma) = relaxation_rate(rho, pxx, pxy, &k);
-                        let nu = apparent_viscosity(
-                            model.plastic_viscosity,
-                            model.yield_stress,
-                            model.regularization,
-                            rho,
-                            gamma,
-                        );
-                        (gamma, nu, rho * nu * gamma > model.yield_stress)
+                    let (gamma, nu, yielded) = if model.is_non_newtonian() {
+                        let (_, gamma) = law.relaxation_rate(rho, pxx, pxy);
+                        let nu =
+                            model
+                                .rheology
+                                .apparent_viscosity(model.plastic_viscosity, rho, gamma);
+                        (gamma, nu, rho * nu * gamma > tau0)
                     } else {
                         let amp = 3.0 / rho * (0.25 * pxx * pxx + pxy * pxy).sqrt();
                         (s_plastic * amp, model.plastic_viscosity, true)

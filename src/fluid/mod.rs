@@ -1,23 +1,23 @@
 //! The fluid (mortar): D2Q9 lattice Boltzmann on the CPU, and the pieces both backends share.
 //!
-//! `collision` and `bingham` are the per-cell equations of the paper, `geometry` the domain's
-//! walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
+//! `collision` and `rheology` (one file per law: Newtonian, Bingham, Herschel–Bulkley) are the
+//! per-cell equations of the paper, `geometry` the domain's walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
 //! distribution state (used for outputs of both backends and for the stability guard).
 
-pub mod bingham;
 pub mod collision;
 pub mod cpu;
 pub mod geometry;
 pub mod imb;
 pub mod macroscopic;
+pub mod rheology;
 pub mod stream_store;
 
 pub use collision::CollisionKind;
 pub use geometry::Geometry;
 
 use crate::real::Real;
-use bingham::BinghamCoefficients;
 use collision::CollisionParams;
+use rheology::{Rheology, RheologyKernel};
 
 /// Boundary treatment along one axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -35,12 +35,12 @@ pub struct FluidModel {
     pub collision: CollisionKind,
     /// Reference density ρ0 (initial density of the fluid).
     pub density: f64,
-    /// Plastic kinematic viscosity ν_p (the Newtonian viscosity when τ0 = 0).
+    /// Plastic kinematic viscosity ν_p: the Newtonian viscosity, Bingham's μ_p/ρ0; for
+    /// Herschel–Bulkley the smallest apparent viscosity the law reaches (validation), which
+    /// only the fully covered cells of the immersed boundary use (B = 1 whatever τ).
     pub plastic_viscosity: f64,
-    /// Yield stress τ0; zero means Newtonian and skips all viscosity work.
-    pub yield_stress: f64,
-    /// Papanastasiou regularisation m.
-    pub regularization: f64,
+    /// The law of the apparent viscosity (Newtonian skips all viscosity work).
+    pub rheology: Rheology,
     /// Body acceleration [ax, ay].
     pub body_force: [f64; 2],
     /// MRT relaxation rates of the non-hydrodynamic moments.
@@ -50,8 +50,9 @@ pub struct FluidModel {
 }
 
 impl FluidModel {
-    pub fn is_bingham(&self) -> bool {
-        self.yield_stress > 0.0
+    /// Whether the viscosity is solved per cell (every law but the Newtonian one).
+    pub fn is_non_newtonian(&self) -> bool {
+        self.rheology.is_shear_dependent()
     }
 
     /// Relaxation time τ = 3ν + 1/2 of the plastic viscosity.
@@ -59,9 +60,9 @@ impl FluidModel {
         3.0 * self.plastic_viscosity + 0.5
     }
 
-    /// Largest apparent viscosity the regularised model can reach (zero shear): ν_p + τ0 m / ρ0.
-    pub fn max_apparent_viscosity(&self) -> f64 {
-        self.plastic_viscosity + self.yield_stress * self.regularization / self.density
+    /// The rheology's coefficients in precision T.
+    pub fn rheology_kernel<T: Real>(&self) -> RheologyKernel<T> {
+        self.rheology.kernel(self.plastic_viscosity)
     }
 
     /// Kernel parameters in precision T.
@@ -79,13 +80,6 @@ impl FluidModel {
             s_nu: T::lit(s_nu),
             accel: [T::lit(self.body_force[0]), T::lit(self.body_force[1])],
             rho0: T::lit(self.density),
-            bingham: self.is_bingham().then(|| {
-                BinghamCoefficients::new(
-                    self.plastic_viscosity,
-                    self.yield_stress,
-                    self.regularization,
-                )
-            }),
         }
     }
 }

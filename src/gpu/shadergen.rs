@@ -4,11 +4,13 @@
 //!
 //! Scene features are compile-time constants of the header, so a kernel carries no code for
 //! what its scene lacks: no solid lookups without obstacles, no viscosity solve for a
-//! Newtonian fluid, no wrap logic across walls.
+//! Newtonian fluid, no wrap logic across walls. The rheology's WGSL (kept beside its Rust in
+//! `src/fluid/rheology/`) goes in only for the scene's own law.
 
-use crate::fluid::bingham::{NEWTON_MAX_ITERATIONS, SERIES_THRESHOLD};
-use crate::fluid::{BoundaryKind, CollisionKind, Geometry};
+use crate::fluid::rheology::{self, RheologyKind};
+use crate::fluid::{BoundaryKind, CollisionKind, FluidModel, Geometry};
 use crate::lattice::{C, M, M_ROW_NORM2, OPPOSITE, Q, W};
+use crate::real::Real;
 use std::fmt::Write;
 
 /// Threads per workgroup along x.
@@ -27,7 +29,7 @@ pub const REDUCE_FORCES_SHADER: &str = include_str!("../../shaders/reduce_forces
 pub struct ShaderVariant {
     pub f64: bool,
     pub collision: CollisionKind,
-    pub bingham: bool,
+    pub rheology: RheologyKind,
     pub wall_x: bool,
     pub wall_y: bool,
     pub solids: bool,
@@ -36,11 +38,16 @@ pub struct ShaderVariant {
 }
 
 impl ShaderVariant {
-    pub fn new(geo: &Geometry, collision: CollisionKind, bingham: bool, f64: bool) -> Self {
+    pub fn new(
+        geo: &Geometry,
+        collision: CollisionKind,
+        rheology: RheologyKind,
+        f64: bool,
+    ) -> Self {
         Self {
             f64,
             collision,
-            bingham,
+            rheology,
             wall_x: geo.boundary_x == BoundaryKind::Wall,
             wall_y: geo.boundary_y == BoundaryKind::Wall,
             solids: geo.has_solids(),
@@ -61,8 +68,7 @@ impl ShaderVariant {
 }
 
 fn real_lit(x: f64) -> String {
-    // `{:?}` always prints a decimal point or exponent, so WGSL reads an abstract float.
-    format!("{x:?}")
+    rheology::wgsl_real(x)
 }
 
 /// The generated header for a variant.
@@ -77,7 +83,6 @@ pub fn header(v: &ShaderVariant) -> String {
     let _ = writeln!(s, "const NX: u32 = {}u;", v.nx);
     let _ = writeln!(s, "const NY: u32 = {}u;", v.ny);
     let _ = writeln!(s, "const WG_X: u32 = {WORKGROUP_X}u;");
-    let _ = writeln!(s, "const BINGHAM: bool = {};", v.bingham);
     let _ = writeln!(
         s,
         "const MRT: bool = {};",
@@ -86,15 +91,6 @@ pub fn header(v: &ShaderVariant) -> String {
     let _ = writeln!(s, "const HAS_SOLIDS: bool = {};", v.solids);
     let _ = writeln!(s, "const PERIODIC_X: bool = {};", !v.wall_x);
     let _ = writeln!(s, "const PERIODIC_Y: bool = {};", !v.wall_y);
-    let _ = writeln!(
-        s,
-        "const NEWTON_MAX_ITERATIONS: u32 = {NEWTON_MAX_ITERATIONS}u;"
-    );
-    let _ = writeln!(
-        s,
-        "const SERIES_THRESHOLD: real = {};",
-        real_lit(SERIES_THRESHOLD)
-    );
     let join = |it: &mut dyn Iterator<Item = String>| it.collect::<Vec<_>>().join(", ");
     let _ = writeln!(
         s,
@@ -116,18 +112,40 @@ pub fn header(v: &ShaderVariant) -> String {
         "const OPP = array<u32, 9>({});",
         join(&mut OPPOSITE.iter().map(|o| format!("{o}u")))
     );
-    // exp is 32-bit only in SPIR-V's GLSL.std.450; f64 kernels evaluate it in f32 (it only
-    // enters the viscosity, where 1e-7 relative is far below the model's own error).
-    if v.f64 {
-        let _ = writeln!(
-            s,
-            "fn exp_r(x: real) -> real {{ return real(exp(f32(x))); }}"
-        );
-    } else {
-        let _ = writeln!(s, "fn exp_r(x: real) -> real {{ return exp(x); }}");
+    // exp and log are 32-bit only in SPIR-V's GLSL.std.450; f64 kernels evaluate them in f32
+    // (they only enter the viscosity, where 1e-7 relative is far below the model's own error).
+    for f in ["exp", "log"] {
+        if v.f64 {
+            let _ = writeln!(
+                s,
+                "fn {f}_r(x: real) -> real {{ return real({f}(f32(x))); }}"
+            );
+        } else {
+            let _ = writeln!(s, "fn {f}_r(x: real) -> real {{ return {f}(x); }}");
+        }
     }
+    // The rheology's eight coefficients (RheologyKernel::gpu_coefficients).
+    s += "struct Rheo {\n    p0: vec4<real>,\n    p1: vec4<real>,\n}\n";
     s += &moment_functions();
     s
+}
+
+/// The uniform of the collide–stream kernel, in the order of its `Params` struct: the MRT
+/// rates and s_ν of the plastic viscosity, (ax, ay, ρ0, 0), the rheology's coefficients.
+pub fn collide_params<T: Real>(model: &FluidModel) -> Vec<T> {
+    let p = model.collision_params::<T>();
+    let mut out = vec![
+        p.s_e,
+        p.s_eps,
+        p.s_q,
+        p.s_nu,
+        p.accel[0],
+        p.accel[1],
+        p.rho0,
+        T::zero(),
+    ];
+    out.extend(model.rheology_kernel::<T>().gpu_coefficients());
+    out
 }
 
 /// to_moments / from_moments unrolled from M (with M⁻¹ = Mᵀ diag(1/|row|²)), summing in the
@@ -249,8 +267,9 @@ fn load_state_function(v: &ShaderVariant) -> String {
 /// The collide–stream kernel of a variant.
 pub fn collide_stream_source(v: &ShaderVariant) -> String {
     format!(
-        "{}{}\n{COLLIDE_STREAM_TEMPLATE}",
+        "{}{}{}\n{COLLIDE_STREAM_TEMPLATE}",
         header(v),
+        rheology::wgsl(v.rheology),
         stream_functions(v)
     )
 }
@@ -265,13 +284,17 @@ pub fn all_variants() -> Vec<ShaderVariant> {
     let mut out = Vec::new();
     for f64 in [false, true] {
         for collision in [CollisionKind::Mrt, CollisionKind::Bgk] {
-            for bingham in [false, true] {
+            for rheology in [
+                RheologyKind::Newtonian,
+                RheologyKind::Bingham,
+                RheologyKind::HerschelBulkley,
+            ] {
                 for (wall_x, wall_y) in [(false, false), (false, true), (true, true)] {
                     for solids in [false, true] {
                         out.push(ShaderVariant {
                             f64,
                             collision,
-                            bingham,
+                            rheology,
                             wall_x,
                             wall_y,
                             solids,

@@ -132,8 +132,12 @@ impl<T: Real> GpuSolver<T> {
                 why,
             });
         }
-        let variant =
-            ShaderVariant::new(&geo, model.collision, model.is_bingham(), T::WGSL == "f64");
+        let variant = ShaderVariant::new(
+            &geo,
+            model.collision,
+            model.rheology.kind(),
+            T::WGSL == "f64",
+        );
         let dev = &ctx.device;
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
@@ -171,25 +175,7 @@ impl<T: Real> GpuSolver<T> {
             bytemuck::cast_slice(&solid_data),
             wgpu::BufferUsages::STORAGE,
         );
-        let p = model.collision_params::<T>();
-        let bingham = p
-            .bingham
-            .map_or([T::zero(); 3], |k| [k.a, k.b_times_rho, k.m]);
-        let tol = T::lit(crate::fluid::bingham::NEWTON_TOLERANCE_EPS) * T::epsilon();
-        let params: [T; 12] = [
-            p.s_e,
-            p.s_eps,
-            p.s_q,
-            p.s_nu,
-            p.accel[0],
-            p.accel[1],
-            p.rho0,
-            T::zero(),
-            bingham[0],
-            bingham[1],
-            bingham[2],
-            tol,
-        ];
+        let params = shadergen::collide_params::<T>(&model);
         let params = buffer_init(
             dev,
             "params",

@@ -14,8 +14,8 @@ pub struct FieldWriter {
     pub precision: Precision,
     /// Lattice solid fraction per cell (empty when none).
     pub solid_fraction: Vec<f32>,
-    /// Whether the yielded map means anything (Bingham fluid).
-    pub bingham: bool,
+    /// Whether the yielded map means anything (a fluid with a yield stress).
+    pub has_yield_stress: bool,
     /// Discs to outline on the frames (x, y, radius in cells).
     pub discs: Vec<png::Disc>,
 }
@@ -104,7 +104,7 @@ impl FieldWriter {
             (0.0, if vmax > 0.0 { vmax } else { 1.0 }),
             &self.discs,
         )?;
-        if self.bingham {
+        if self.has_yield_stress {
             png::write_yielded_png_with_discs(
                 &frame_path(&dir, "yielded", step),
                 self.nx,

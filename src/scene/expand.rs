@@ -104,10 +104,17 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
     case.boundary.x = BoundaryKind::Wall;
     case.boundary.y = BoundaryKind::Periodic;
     let rho = 1.0;
-    case.fluid.density = rho;
-    case.fluid.viscosity = sc.plastic_viscosity / rho;
-    case.fluid.yield_stress = sc.yield_stress;
-    case.fluid.regularization = Some(sc.regularization);
+    // The generated fluid is the paper's Bingham mortar, whatever [fluid] said.
+    case.fluid = crate::case::Fluid {
+        density: rho,
+        viscosity: Some(sc.plastic_viscosity / rho),
+        yield_stress: sc.yield_stress,
+        regularization: Some(sc.regularization),
+        s_e: case.fluid.s_e,
+        s_eps: case.fluid.s_eps,
+        s_q: case.fluid.s_q,
+        ..Default::default()
+    };
     // Gn = G·d/τ0 (Eq 11); the gradient G drives the flow down (−y) as a body force G/ρ.
     let gradient = sc.gn * sc.yield_stress / sc.particle_diameter;
     case.fluid.body_force = [0.0, -gradient / rho];

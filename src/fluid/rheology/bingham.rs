@@ -13,7 +13,10 @@
 //! z₀ = max(c/(a+b), (c−b)/a) climbs monotonically to the unique root. The deviatoric part of
 //! the strain rate is used (the trace, relaxed by s_e, is the bulk mode of a nearly incompressible
 //! fluid and carries no shear), so simple shear u_x = Γy gives |γ̇| = Γ exactly.
+//!
+//! Its WGSL twin is `bingham.wgsl` (after the shared `series.wgsl`).
 
+use super::{stress_amplitude, wgsl_real, ShearLaw};
 use crate::real::Real;
 
 /// Most Newton iterations of the local yield solve; shared with the WGSL generator. Far from
@@ -56,7 +59,7 @@ pub fn one_minus_exp_over_z<T: Real>(z: T) -> T {
 
 /// The same with e^{−z} already computed (the Newton step needs it anyway).
 #[inline(always)]
-fn one_minus_exp_over_z_with<T: Real>(z: T, exp_minus_z: T) -> T {
+pub fn one_minus_exp_over_z_with<T: Real>(z: T, exp_minus_z: T) -> T {
     if z < T::lit(SERIES_THRESHOLD) {
         T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0)))
     } else {
@@ -91,12 +94,47 @@ pub fn relaxation_rate<T: Real>(
     pxy_neq: T,
     k: &BinghamCoefficients<T>,
 ) -> (T, T) {
-    let inv_rho = T::one() / rho;
-    let amp = T::lit(3.0) * inv_rho * (T::lit(0.25) * pxx_neq * pxx_neq + pxy_neq * pxy_neq).sqrt();
+    let (amp, inv_rho) = stress_amplitude(rho, pxx_neq, pxy_neq);
     let b = k.b_times_rho * inv_rho;
     let z = solve_z(k.a, b, k.m * amp);
     let s = T::one() / (k.a + b * one_minus_exp_over_z(z));
     (s, z / k.m)
+}
+
+impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
+    const SHEAR_DEPENDENT: bool = true;
+
+    #[inline(always)]
+    fn relaxation_rate(&self, rho: T, pxx_neq: T, pxy_neq: T) -> (T, T) {
+        relaxation_rate(rho, pxx_neq, pxy_neq, self)
+    }
+}
+
+impl<T: Real> BinghamCoefficients<T> {
+    /// WGSL coefficients: p0 = (a, 3τ0 m, m, Newton tolerance), p1 unused.
+    pub fn gpu_coefficients(&self) -> [T; 8] {
+        let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
+        let z = T::zero();
+        [self.a, self.b_times_rho, self.m, tol, z, z, z, z]
+    }
+}
+
+/// The series helper both yield-stress laws use, with its threshold.
+pub fn series_wgsl() -> String {
+    format!(
+        "const SERIES_THRESHOLD: real = {};\n{}",
+        wgsl_real(SERIES_THRESHOLD),
+        include_str!("series.wgsl")
+    )
+}
+
+/// The law's WGSL, with the Newton constants of this file.
+pub fn wgsl() -> String {
+    format!(
+        "{}const NEWTON_MAX_ITERATIONS: u32 = {NEWTON_MAX_ITERATIONS}u;\n{}",
+        series_wgsl(),
+        include_str!("bingham.wgsl")
+    )
 }
 
 /// Apparent kinematic viscosity ν_app = ν_p + τ0 (1 − e^{−m γ̇}) / (ρ γ̇) (paper Eq 4 divided by

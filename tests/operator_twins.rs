@@ -1,0 +1,254 @@
+//! Per-operator twin tests: each rheology's WGSL (`src/fluid/rheology/*.wgsl`, as the shader
+//! generator emits it) against its Rust function, on random cells, on whatever adapter exists
+//! (lavapipe in CI). A tiny compute kernel maps a buffer of (ρ, p'xx, p'xy) to (s_ν, |γ̇|).
+//! A drift shows at the operator, not after hundreds of steps of a whole run.
+//!
+//! Agreement "within f32 round-off": |GPU − Rust f32| ≤ C·(κ + 1)·ε_f32·|value| per cell, with
+//! κ the cell's condition number (the relative change of |γ̇| per relative change of the
+//! stress amplitude, measured on the f64 law) and C = ULPS below. Near the yield surface |γ̇|
+//! is ill-conditioned (κ up to ~b/(a ln(b/a))), where a few-ulp difference between the GPU's
+//! exp and the CPU's is amplified; elsewhere κ ≈ 1 and the bound is C ulp. s_ν = |γ̇|/A has
+//! the same conditioning.
+//! Skips with a visible message only when no adapter at all exists.
+
+mod common;
+use common::gpu_available;
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rockflow::case::Precision;
+use rockflow::fluid::rheology::herschel_bulkley::HerschelBulkley;
+use rockflow::fluid::rheology::{self, Rheology, RheologyKernel};
+use rockflow::fluid::{BoundaryKind, CollisionKind, Geometry};
+use rockflow::gpu::context::GpuContext;
+use rockflow::gpu::shadergen::{header, ShaderVariant};
+use wgpu::util::DeviceExt;
+
+const KERNEL: &str = r#"
+@group(0) @binding(0) var<storage, read> cells: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read_write> result: array<vec2<f32>>;
+@group(0) @binding(2) var<uniform> coefficients: Rheo;
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x;
+    if (k >= arrayLength(&cells)) {
+        return;
+    }
+    let c = cells[k];
+    result[k] = shear_relaxation(c.x, c.y, c.z, coefficients);
+}
+"#;
+
+/// Runs the rheology's WGSL over `cells` (ρ, p'xx, p'xy, 0) and returns (s_ν, |γ̇|) per cell.
+fn run_on_gpu(
+    ctx: &GpuContext,
+    law: &Rheology,
+    cells: &[[f32; 4]],
+    coefficients: [f32; 8],
+) -> Vec<[f32; 2]> {
+    let geo = Geometry::new(
+        8,
+        8,
+        BoundaryKind::Periodic,
+        BoundaryKind::Periodic,
+        Vec::new(),
+    );
+    let variant = ShaderVariant::new(&geo, CollisionKind::Mrt, law.kind(), false);
+    let source = format!("{}{}{KERNEL}", header(&variant), rheology::wgsl(law.kind()));
+    let dev = &ctx.device;
+    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("twin"),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pipe = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("twin"),
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let input = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("cells"),
+        contents: bytemuck::cast_slice(cells),
+        usage: wgpu::BufferUsages::STORAGE,
+    });
+    let bytes = (cells.len() * 8) as u64;
+    let output = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("result"),
+        size: bytes,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let uniform = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("coefficients"),
+        contents: bytemuck::cast_slice(&coefficients),
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("staging"),
+        size: bytes,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("twin"),
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: input.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: output.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: uniform.as_entire_binding(),
+            },
+        ],
+    });
+    let mut enc = dev.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups((cells.len() as u32).div_ceil(64), 1, 1);
+    }
+    enc.copy_buffer_to_buffer(&output, 0, &staging, 0, bytes);
+    ctx.queue.submit([enc.finish()]);
+    staging.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
+    dev.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+    let out: Vec<[f32; 2]> = bytemuck::pod_collect_to_vec(&staging.get_mapped_range(..).unwrap());
+    out
+}
+
+/// Random cells: ρ in [0.95, 1.05], |p'| log-uniform over 1e-10..1e-2 (z from ≪ 1 to ≫ 1 for
+/// every law below), random signs and stress direction.
+fn random_cells(n: usize) -> Vec<[f32; 4]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let mut uniform = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    (0..n)
+        .map(|k| {
+            if k == 0 {
+                return [1.0, 0.0, 0.0, 0.0]; // no stress at all
+            }
+            let rho = 0.95 + 0.1 * uniform();
+            let mag = 10f64.powf(-10.0 + 8.0 * uniform());
+            let angle = std::f64::consts::TAU * uniform();
+            [
+                rho as f32,
+                (2.0 * mag * angle.cos()) as f32,
+                (mag * angle.sin()) as f32,
+                0.0,
+            ]
+        })
+        .collect()
+}
+
+fn laws() -> Vec<(&'static str, Rheology, f64)> {
+    let hb = |n: f64, k: f64, tau0: f64, cap: Option<f64>| {
+        Rheology::HerschelBulkley(HerschelBulkley {
+            consistency: k,
+            flow_index: n,
+            yield_stress: tau0,
+            regularization: 1e5,
+            max_viscosity: cap,
+        })
+    };
+    vec![
+        ("newtonian", Rheology::Newtonian, 0.1),
+        (
+            "bingham m = 1e5",
+            Rheology::Bingham {
+                yield_stress: 8e-5,
+                regularization: 1e5,
+            },
+            0.1,
+        ),
+        (
+            "bingham m = 1e8 (the paper's)",
+            Rheology::Bingham {
+                yield_stress: 2e-6,
+                regularization: 1e8,
+            },
+            0.4,
+        ),
+        (
+            "herschel_bulkley n = 0.6, capped",
+            hb(0.6, 9e-3, 8e-5, Some(10.0)),
+            0.1,
+        ),
+        ("herschel_bulkley n = 1.5", hb(1.5, 2.0, 8e-5, None), 0.1),
+        (
+            "herschel_bulkley n = 0.3, power law",
+            hb(0.3, 1e-3, 0.0, Some(50.0)),
+            0.1,
+        ),
+    ]
+}
+
+/// Allowed deviation in units of κ-scaled f32 epsilon (see the module doc). Measured on
+/// lavapipe (llvmpipe, Mesa 22.3.6): the worst cell uses 0.72 of this bound (46 ulp·(κ + 1)),
+/// Bingham and n = 1.5 Herschel–Bulkley just above the series threshold z = 1e-2, where
+/// 1 − e^{−z} cancels two digits of the exp difference; max relative deviation 1.1e-5.
+const ULPS: f64 = 64.0;
+
+/// Relative change of the f64 |γ̇| when the stress amplitude grows by a relative 1e-6.
+fn condition(k64: &RheologyKernel<f64>, c: &[f32; 4]) -> f64 {
+    let (rho, pxx, pxy) = (c[0] as f64, c[1] as f64, c[2] as f64);
+    let g = k64.relaxation_rate(rho, pxx, pxy).1;
+    let h = 1e-6;
+    let gh = k64.relaxation_rate(rho, pxx * (1.0 + h), pxy * (1.0 + h)).1;
+    if g > 0.0 {
+        ((gh - g) / g / h).abs()
+    } else {
+        1.0
+    }
+}
+
+#[test]
+fn every_rheology_wgsl_matches_its_rust_twin() {
+    if !gpu_available() {
+        return;
+    }
+    let ctx = GpuContext::new(true, Precision::F32).expect("adapter");
+    let cells = random_cells(4096);
+    for (name, law, nu_p) in laws() {
+        let k32: RheologyKernel<f32> = law.kernel(nu_p);
+        let k64: RheologyKernel<f64> = law.kernel(nu_p);
+        let gpu = run_on_gpu(&ctx, &law, &cells, k32.gpu_coefficients());
+        let (mut worst, mut worst_ratio, mut worst_kappa) = ([0.0f64; 2], 0.0f64, 0.0f64);
+        for (c, g) in cells.iter().zip(&gpu) {
+            let r32 = k32.relaxation_rate(c[0], c[1], c[2]);
+            let r64 = k64.relaxation_rate(c[0] as f64, c[1] as f64, c[2] as f64);
+            for (j, (a, b)) in [(r32.0, r64.0), (r32.1, r64.1)].into_iter().enumerate() {
+                let gv = g[j] as f64;
+                let (a, b) = (a as f64, b);
+                assert!(
+                    gv.is_finite(),
+                    "{name}: GPU output {j} not finite for {c:?}"
+                );
+                let scale = b.abs().max(1e-30);
+                let kappa = condition(&k64, c);
+                let bound = ULPS * (kappa + 1.0) * f32::EPSILON as f64 * scale;
+                let dev = (gv - a).abs();
+                worst[j] = worst[j].max(dev / scale);
+                worst_ratio = worst_ratio.max(dev / bound);
+                worst_kappa = worst_kappa.max(kappa);
+                assert!(
+                    dev <= bound,
+                    "{name}, cell {c:?}, output {j} (0 = s_ν, 1 = |γ̇|): GPU {gv:e} vs Rust f32 {a:e} \
+                     (f64 {b:e}): |Δ| {dev:.2e} > bound {bound:.2e}"
+                );
+            }
+        }
+        eprintln!(
+            "{name}: max relative |GPU − Rust f32|: s_ν {:.2e}, |γ̇| {:.2e}; worst / bound {worst_ratio:.3}, max κ {worst_kappa:.1} ({})",
+            worst[0],
+            worst[1],
+            ctx.describe()
+        );
+    }
+}
