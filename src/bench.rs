@@ -235,3 +235,57 @@ pub fn run_coupled_bench(
     }
     Ok(out)
 }
+
+/// Newtonian, Bingham with the SIMD-lane yield solve and Bingham with the scalar solve (CPU,
+/// MRT f32), stepped in interleaved rounds of about 0.2 s each for `seconds` per size; each
+/// figure is the best round. Interleaving and best-of keep the ratios meaningful when other
+/// work loads the machine. Returns a Markdown table.
+pub fn run_rheology_bench(sizes: &[usize], seconds: f64) -> anyhow::Result<String> {
+    use crate::fluid::rheology::bingham::SCALAR_ENV;
+    let mut out = String::new();
+    let _ = writeln!(out, "| grid | newtonian MLUPS | bingham (lanes) MLUPS | bingham (scalar) MLUPS | lanes / newtonian | scalar / newtonian | lanes / scalar |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    for &n in sizes {
+        let build = |bingham: bool, scalar: bool| -> anyhow::Result<_> {
+            let case = bench_case(n, Precision::F32, CollisionKind::Mrt, bingham);
+            let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
+            if scalar {
+                std::env::set_var(SCALAR_ENV, "1");
+            }
+            let solver = create_solver(&scene, BackendChoice::Cpu, Precision::F32);
+            std::env::remove_var(SCALAR_ENV);
+            let mut solver = solver?;
+            solver.advance(3)?;
+            Ok(solver)
+        };
+        let mut solvers = [
+            build(false, false)?,
+            build(true, false)?,
+            build(true, true)?,
+        ];
+        let cells = (n * n) as f64;
+        let batch = ((4e6 / cells) as u64).max(1);
+        let mut best = [0.0f64; 3];
+        let t = Instant::now();
+        while t.elapsed().as_secs_f64() < seconds || best.contains(&0.0) {
+            for (k, s) in solvers.iter_mut().enumerate() {
+                let r = Instant::now();
+                s.advance(batch)?;
+                let mlups = cells * batch as f64 / r.elapsed().as_secs_f64() / 1e6;
+                best[k] = best[k].max(mlups);
+            }
+        }
+        let line = format!(
+            "| {n}² | {:.1} | {:.1} | {:.1} | {:.0}% | {:.0}% | {:.2}× |",
+            best[0],
+            best[1],
+            best[2],
+            100.0 * best[1] / best[0],
+            100.0 * best[2] / best[0],
+            best[1] / best[2]
+        );
+        eprintln!("{line}");
+        let _ = writeln!(out, "{line}");
+    }
+    Ok(out)
+}

@@ -73,6 +73,11 @@ enum Command {
         /// Instead: the coupled fluid–particle step at 512² with 100, 1 000 and 10 000 discs.
         #[arg(long)]
         coupled: bool,
+        /// Instead: CPU MRT f32 Newtonian, Bingham (SIMD-lane yield solve) and Bingham (scalar
+        /// solve) at each size, stepped in interleaved rounds in one process, best round each:
+        /// the ratios hold on a loaded machine.
+        #[arg(long)]
+        rheology: bool,
     },
     /// Run a parameter sweep (docs/sweep-format.md), or merge the results of its shards.
     Sweep {
@@ -343,8 +348,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             seconds,
             markdown,
             coupled,
+            rheology,
         } => {
-            let table = if coupled {
+            let table = if rheology {
+                rockflow::bench::run_rheology_bench(&sizes, seconds)?
+            } else if coupled {
                 let mut t = String::new();
                 for b in &backends {
                     let choice = match b.as_str() {

@@ -19,6 +19,8 @@ pub trait Real:
     fn lit(x: f64) -> Self;
     /// Widens to f64 for diagnostics and output.
     fn to_f64_lossless(self) -> f64;
+    /// e^x for x ≤ 0, branch-free so a loop over lanes vectorises (`rheology::lanes`).
+    fn exp_lane(self) -> Self;
 }
 
 impl Real for f32 {
@@ -29,6 +31,10 @@ impl Real for f32 {
     fn to_f64_lossless(self) -> f64 {
         self as f64
     }
+    #[inline(always)]
+    fn exp_lane(self) -> Self {
+        crate::fluid::rheology::lanes::exp_f32(self)
+    }
 }
 
 impl Real for f64 {
@@ -38,5 +44,9 @@ impl Real for f64 {
     }
     fn to_f64_lossless(self) -> f64 {
         self
+    }
+    #[inline(always)]
+    fn exp_lane(self) -> Self {
+        crate::fluid::rheology::lanes::exp_f64(self)
     }
 }

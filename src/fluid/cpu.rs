@@ -111,8 +111,8 @@ const BLOCK: usize = 256;
 
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
 /// (all slices of one length). A shear-dependent span runs in three passes per block, so the
-/// two heavy ones stay vectorisable: gather the yield inputs, solve each cell's s_ν (scalar: a
-/// Newton loop with exp), collide with those rates.
+/// two heavy ones stay vectorisable: gather the yield inputs as columns, solve the block's s_ν
+/// (Bingham: in SIMD lanes, `rheology::lanes`), collide with those rates.
 #[inline(always)]
 fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
@@ -133,17 +133,16 @@ fn collide_span<T: Real, R: ShearLaw<T>>(
     };
     let out: [&mut [T]; Q] = out.each_mut().map(|o| &mut o[..len]);
     if R::SHEAR_DEPENDENT {
-        let mut inputs = [(T::zero(), T::zero(), T::zero()); BLOCK];
+        let mut rho = [T::zero(); BLOCK];
+        let mut pxx = [T::zero(); BLOCK];
+        let mut pxy = [T::zero(); BLOCK];
         let mut rates = [T::zero(); BLOCK];
         for start in (0..len).step_by(BLOCK) {
             let n = BLOCK.min(len - start);
             for b in 0..n {
-                inputs[b] = shear_inputs(&load(start + b), p);
+                (rho[b], pxx[b], pxy[b]) = shear_inputs(&load(start + b), p);
             }
-            for b in 0..n {
-                let (rho, pxx, pxy) = inputs[b];
-                rates[b] = law.relaxation_rate(rho, pxx, pxy).0;
-            }
+            law.relaxation_rates(&rho[..n], &pxx[..n], &pxy[..n], &mut rates[..n]);
             for b in 0..n {
                 let mut f = load(start + b);
                 collide_with_rate(&mut f, p, rates[b]);
@@ -267,7 +266,11 @@ impl<T: Real> CpuSolver<T> {
         let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
-            law: model.rheology_kernel(),
+            law: if std::env::var_os(super::rheology::bingham::SCALAR_ENV).is_some() {
+                model.rheology_kernel().with_scalar_solve()
+            } else {
+                model.rheology_kernel()
+            },
             geometry: geometry.clone(),
             f,
             scratch,

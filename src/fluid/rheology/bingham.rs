@@ -16,6 +16,7 @@
 //!
 //! Its WGSL twin is `bingham.wgsl` (after the shared `series.wgsl`).
 
+use super::lanes::LANES;
 use super::{stress_amplitude, wgsl_real, ShearLaw};
 use crate::real::Real;
 
@@ -39,6 +40,8 @@ pub struct BinghamCoefficients<T> {
     pub b_times_rho: T,
     /// Regularisation parameter m (lattice time units).
     pub m: T,
+    /// Blocks of cells are solved in SIMD lanes (default); false: the scalar solve per cell.
+    pub lanes: bool,
 }
 
 impl<T: Real> BinghamCoefficients<T> {
@@ -47,6 +50,7 @@ impl<T: Real> BinghamCoefficients<T> {
             a: T::lit(3.0 * plastic_viscosity + 0.5),
             b_times_rho: T::lit(3.0 * yield_stress * regularization),
             m: T::lit(regularization),
+            lanes: true,
         }
     }
 }
@@ -108,6 +112,79 @@ impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
     fn relaxation_rate(&self, rho: T, pxx_neq: T, pxy_neq: T) -> (T, T) {
         relaxation_rate(rho, pxx_neq, pxy_neq, self)
     }
+
+    /// The vectorised solve, [`LANES`] cells at a time; a short tail is padded.
+    #[inline(always)]
+    fn relaxation_rates(&self, rho: &[T], pxx_neq: &[T], pxy_neq: &[T], s_nu: &mut [T]) {
+        if !self.lanes {
+            for k in 0..s_nu.len() {
+                s_nu[k] = relaxation_rate(rho[k], pxx_neq[k], pxy_neq[k], self).0;
+            }
+            return;
+        }
+        let n = s_nu.len();
+        let mut start = 0;
+        while start < n {
+            let len = LANES.min(n - start);
+            let pad = |col: &[T], fill: T| -> [T; LANES] {
+                std::array::from_fn(|l| if l < len { col[start + l] } else { fill })
+            };
+            let out = relaxation_rates_lanes(
+                &pad(rho, T::one()),
+                &pad(pxx_neq, T::zero()),
+                &pad(pxy_neq, T::zero()),
+                self,
+            );
+            s_nu[start..start + len].copy_from_slice(&out[..len]);
+            start += len;
+        }
+    }
+}
+
+/// Set this environment variable to make the CPU solver use the scalar yield solve in its
+/// bulk kernels (read when a solver is built; for comparisons and benchmarks).
+pub const SCALAR_ENV: &str = "ROCKFLOW_SCALAR_YIELD";
+
+/// The yield solve of [`LANES`] cells at once: the scalar [`solve_z`] operation for operation,
+/// with [`Real::exp_lane`] for exp and lane masks for the stopping test (a lane stops where the
+/// scalar loop would break; the group runs until every lane has). Returns s_ν per lane.
+#[inline(always)]
+pub fn relaxation_rates_lanes<T: Real>(
+    rho: &[T; LANES],
+    pxx_neq: &[T; LANES],
+    pxy_neq: &[T; LANES],
+    k: &BinghamCoefficients<T>,
+) -> [T; LANES] {
+    let a = k.a;
+    let mut b = [T::zero(); LANES];
+    let mut c = [T::zero(); LANES];
+    let mut z = [T::zero(); LANES];
+    for l in 0..LANES {
+        let (amp, inv_rho) = stress_amplitude(rho[l], pxx_neq[l], pxy_neq[l]);
+        b[l] = k.b_times_rho * inv_rho;
+        c[l] = k.m * amp;
+        z[l] = (c[l] / (a + b[l])).max((c[l] - b[l]) / a);
+    }
+    let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
+    let mut done = [false; LANES];
+    for _ in 0..NEWTON_MAX_ITERATIONS {
+        for l in 0..LANES {
+            let e = (-z[l]).exp_lane();
+            let phi = a * z[l] + b[l] * z[l] * one_minus_exp_over_z_with(z[l], e) - c[l];
+            let step = phi / (a + b[l] * e);
+            let next = z[l] - step;
+            let converged = step.abs() <= tol * next;
+            z[l] = if done[l] { z[l] } else { next };
+            done[l] |= converged;
+        }
+        if done.iter().all(|&d| d) {
+            break;
+        }
+    }
+    std::array::from_fn(|l| {
+        let omz = one_minus_exp_over_z_with(z[l], (-z[l]).exp_lane());
+        T::one() / (a + b[l] * omz)
+    })
 }
 
 impl<T: Real> BinghamCoefficients<T> {
@@ -188,6 +265,57 @@ mod tests {
                 "{gamma}: {s_solved} vs {s}"
             );
             assert!((g_solved - gamma).abs() < 1e-10 * gamma);
+        }
+    }
+
+    /// The lane solve agrees with the scalar one within 1e-6 relative over the whole range of
+    /// stress (z from 1e-9 to 1e5, through the yield surface), for the parameters of every
+    /// shipped Bingham case and the bench; f64 lanes to 1e-12. f32 measured: see the message.
+    #[test]
+    fn lanes_agree_with_the_scalar_solve() {
+        // (ν_p, τ0, m) of poiseuille_bingham, settling_bingham, the scenes, the bench at 1024².
+        let sets = [
+            (0.1, 8e-5, 1e5),
+            (0.1, 7e-6, 1e6),
+            (0.4, 2e-6, 1e8),
+            (0.1, 8e-6, 1e5),
+        ];
+        for (nu_p, tau0, m) in sets {
+            let k32 = BinghamCoefficients::<f32>::new(nu_p, tau0, m);
+            let k64 = BinghamCoefficients::<f64>::new(nu_p, tau0, m);
+            let (mut worst32, mut worst64) = (0.0f64, 0.0f64);
+            // |p'xy| from far inside the plug to far beyond the yield stress.
+            let cells: Vec<(f64, f64, f64)> = (0..=400)
+                .map(|i| {
+                    let p = tau0 * 10f64.powf(-8.0 + 12.0 * i as f64 / 400.0);
+                    (1.0 + 0.03 * ((i % 7) as f64 - 3.0) / 3.0, 0.4 * p, -p)
+                })
+                .chain(std::iter::once((1.0, 0.0, 0.0)))
+                .collect();
+            for group in cells.chunks(LANES) {
+                let col = |f: &dyn Fn(&(f64, f64, f64)) -> f64| -> [f64; LANES] {
+                    std::array::from_fn(|l| group.get(l).map_or(0.0, f))
+                };
+                let (r, xx, xy) = (col(&|c| c.0), col(&|c| c.1), col(&|c| c.2));
+                let r = r.map(|v| if v == 0.0 { 1.0 } else { v });
+                let lanes64 = relaxation_rates_lanes(&r, &xx, &xy, &k64);
+                let lanes32 = relaxation_rates_lanes(
+                    &r.map(|v| v as f32),
+                    &xx.map(|v| v as f32),
+                    &xy.map(|v| v as f32),
+                    &k32,
+                );
+                for l in 0..group.len() {
+                    let s64 = relaxation_rate(r[l], xx[l], xy[l], &k64).0;
+                    let s32 =
+                        relaxation_rate(r[l] as f32, xx[l] as f32, xy[l] as f32, &k32).0 as f64;
+                    worst64 = worst64.max((lanes64[l] - s64).abs() / s64);
+                    worst32 = worst32.max((lanes32[l] as f64 - s32).abs() / s32);
+                }
+            }
+            eprintln!("ν_p {nu_p}, τ0 {tau0}, m {m}: lanes vs scalar, f32 {worst32:.2e}, f64 {worst64:.2e}");
+            assert!(worst32 < 1e-6, "f32 lanes differ by {worst32:e}");
+            assert!(worst64 < 1e-12, "f64 lanes differ by {worst64:e}");
         }
     }
 

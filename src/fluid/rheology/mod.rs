@@ -15,6 +15,7 @@
 
 pub mod bingham;
 pub mod herschel_bulkley;
+pub mod lanes;
 pub mod newtonian;
 
 use crate::real::Real;
@@ -124,6 +125,15 @@ pub trait ShearLaw<T: Real>: Copy + Send + Sync {
     const SHEAR_DEPENDENT: bool;
     /// The shear relaxation rate and the strain-rate magnitude of a cell.
     fn relaxation_rate(&self, rho: T, pxx_neq: T, pxy_neq: T) -> (T, T);
+
+    /// s_ν of a block of cells given as columns (all of one length): the bulk kernel's path.
+    /// A law may solve it in SIMD lanes (Bingham does); the default is the scalar solve.
+    #[inline(always)]
+    fn relaxation_rates(&self, rho: &[T], pxx_neq: &[T], pxy_neq: &[T], s_nu: &mut [T]) {
+        for k in 0..s_nu.len() {
+            s_nu[k] = self.relaxation_rate(rho[k], pxx_neq[k], pxy_neq[k]).0;
+        }
+    }
 }
 
 /// A rheology's coefficients in the solver's precision; backends dispatch on it once per step
@@ -177,6 +187,15 @@ impl<T: Real> RheologyKernel<T> {
             RheologyKernel::Bingham(r) => r.gpu_coefficients(),
             RheologyKernel::HerschelBulkley(r) => r.gpu_coefficients(),
         }
+    }
+
+    /// The same law with the scalar per-cell solve in the bulk kernels too (laws without a
+    /// lane solve are unchanged).
+    pub fn with_scalar_solve(mut self) -> Self {
+        if let RheologyKernel::Bingham(k) = &mut self {
+            k.lanes = false;
+        }
+        self
     }
 
     /// (s_ν, |γ̇|) through whichever law this is (scalar; for tests and outputs).

@@ -1,0 +1,53 @@
+//! The vectorised (SIMD-lane) Bingham yield solve of the CPU bulk kernels against the scalar
+//! per-cell solve on every shipped Bingham case: after N steps (particles and rocks included),
+//! max |Δu| / |u|max and max |Δρ|/ρ < 1e-6. `ROCKFLOW_SCALAR_YIELD` selects the scalar solve
+//! when a solver is built; this file has one test so nothing else reads the variable meanwhile.
+
+mod common;
+use common::*;
+use rockflow::case::BackendChoice;
+use rockflow::fluid::rheology::bingham::SCALAR_ENV;
+
+#[test]
+fn lanes_equal_the_scalar_solve_on_the_shipped_bingham_cases() {
+    let cases: [(&str, u64, &[&str]); 7] = [
+        ("poiseuille_bingham.toml", 3000, &[]),
+        ("poiseuille_bingham.toml", 3000, &["run.precision=\"f64\""]),
+        ("settling_bingham.toml", 400, &[]),
+        ("channel_obstacles.toml", 400, &[]),
+        ("single_channel.toml", 400, &[]),
+        ("porous_n4.toml", 100, &[]),
+        ("dkt_bingham.toml", 100, &[]),
+    ];
+    for (name, steps, set) in cases {
+        let c = shipped(name, set);
+        assert!(c.fluid.yield_stress > 0.0, "{name} is a Bingham case");
+        let run = |scalar: bool| {
+            if scalar {
+                std::env::set_var(SCALAR_ENV, "1");
+            } else {
+                std::env::remove_var(SCALAR_ENV);
+            }
+            let (_, mut s) = solver(&c, BackendChoice::Cpu);
+            std::env::remove_var(SCALAR_ENV);
+            s.advance(steps).unwrap();
+            s.macroscopic().unwrap()
+        };
+        let (lanes, scalar) = (run(false), run(true));
+        let umax = scalar.max_speed();
+        assert!(umax > 0.0, "{name}: the flow must move");
+        let mut du: f64 = 0.0;
+        let mut drho: f64 = 0.0;
+        for k in 0..scalar.density.len() {
+            drho = drho.max((lanes.density[k] - scalar.density[k]).abs() / scalar.density[k]);
+            for d in 0..2 {
+                du = du.max((lanes.velocity[k][d] - scalar.velocity[k][d]).abs() / umax);
+            }
+        }
+        eprintln!("{name} {set:?}, {steps} steps: max |Δu|/|u|max {du:.2e}, max |Δρ|/ρ {drho:.2e}");
+        assert!(
+            du < 1e-6 && drho < 1e-6,
+            "{name}: Δu {du:.2e}, Δρ {drho:.2e}"
+        );
+    }
+}
