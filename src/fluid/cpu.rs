@@ -69,6 +69,7 @@ pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
 fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
     law: &R,
     wide: bool,
@@ -76,11 +77,11 @@ fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` is true only when avx2 and fma were detected on this processor.
-        unsafe { collide_span_avx2(input, out, p, law) };
+        unsafe { collide_span_avx2(input, out, rates, p, law) };
         return;
     }
     let _ = wide;
-    collide_span(input, out, p, law);
+    collide_span(input, out, rates, p, law);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -88,10 +89,11 @@ fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
 unsafe fn collide_span_avx2<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
     law: &R,
 ) {
-    collide_span(input, out, p, law);
+    collide_span(input, out, rates, p, law);
 }
 
 /// Whether the wide (AVX2 + FMA) kernel can run here.
@@ -112,11 +114,13 @@ const BLOCK: usize = 256;
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
 /// (all slices of one length). A shear-dependent span runs in three passes per block, so the
 /// two heavy ones stay vectorisable: gather the yield inputs as columns, solve the block's s_ν
-/// (Bingham: in SIMD lanes, `rheology::lanes`), collide with those rates.
+/// (Bingham: in SIMD lanes, `rheology::lanes`) into `rates`, collide with those rates. The
+/// covered cells reuse both (a Newtonian span leaves `rates` alone: its rate is p.s_nu).
 #[inline(always)]
 fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
     law: &R,
 ) {
@@ -136,16 +140,17 @@ fn collide_span<T: Real, R: ShearLaw<T>>(
         let mut rho = [T::zero(); BLOCK];
         let mut pxx = [T::zero(); BLOCK];
         let mut pxy = [T::zero(); BLOCK];
-        let mut rates = [T::zero(); BLOCK];
+        let rates = &mut rates[..len];
         for start in (0..len).step_by(BLOCK) {
             let n = BLOCK.min(len - start);
             for b in 0..n {
                 (rho[b], pxx[b], pxy[b]) = shear_inputs(&load(start + b), p);
             }
-            law.relaxation_rates(&rho[..n], &pxx[..n], &pxy[..n], &mut rates[..n]);
+            let block_rates = &mut rates[start..start + n];
+            law.relaxation_rates(&rho[..n], &pxx[..n], &pxy[..n], block_rates);
             for b in 0..n {
                 let mut f = load(start + b);
-                collide_with_rate(&mut f, p, rates[b]);
+                collide_with_rate(&mut f, p, block_rates[b]);
                 for i in 0..Q {
                     out[i][start + b] = f[i];
                 }
@@ -178,11 +183,14 @@ fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q]
 
 /// One row of the fused step: pull-stream and collide row y of `src` into `out` (Q·nx).
 /// Interior cells read their upstream values straight from shifted source slices (no gather
-/// copy); the two edge cells and the cells next to solids take the general path.
+/// copy); the two edge cells and the cells next to solids take the general path. Cells under
+/// discs then take the partially saturated collision, reusing the plain collision and the
+/// shear rate the row computed for them (`rates`, length nx, scratch).
 #[allow(clippy::too_many_arguments)]
 fn stream_collide_row<T: Real, R: ShearLaw<T>>(
     src: &[T],
     out: &mut [T],
+    rates: &mut [T],
     y: usize,
     geo: &Geometry,
     p: &CollisionParams<T>,
@@ -193,8 +201,9 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
 ) {
     let (nx, ny) = (geo.nx, geo.ny);
     let row = |yy: usize, i: usize| &src[(yy * Q + i) * nx..(yy * Q + i + 1) * nx];
-    if nx > 2 {
-        let input: [&[T]; Q] = std::array::from_fn(|i| {
+    // The streamed populations of interior cells x = 1..nx−1 (at index x − 1).
+    let input: Option<[&[T]; Q]> = (nx > 2).then(|| {
+        std::array::from_fn(|i| {
             let ys = y as i64 - C[i][1] as i64;
             if (ys < 0 || ys >= ny as i64) && geo.boundary_y == BoundaryKind::Wall {
                 // Through a wall: bounce back the opposite population of the cell itself.
@@ -203,11 +212,13 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
             let ys = ys.rem_euclid(ny as i64) as usize;
             let start = (1 - C[i][0]) as usize;
             &row(ys, i)[start..start + nx - 2]
-        });
+        })
+    });
+    if let Some(input) = &input {
         let mut it = out.chunks_exact_mut(nx);
         let mut bulk: [&mut [T]; Q] =
             std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
-        collide_span_dispatch(&input, &mut bulk, p, law, wide);
+        collide_span_dispatch(input, &mut bulk, &mut rates[1..nx - 1], p, law, wide);
     }
     let edges = [0, nx - 1];
     let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };
@@ -217,22 +228,32 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
         .chain(geo.link_cells[y].iter().map(|&x| x as usize));
     for x in special {
         let mut f = gather_cell(src, geo, x, y);
-        super::collision::collide(&mut f, p, law);
+        rates[x] = cell_rate(&f, p, law);
+        collide_with_rate(&mut f, p, rates[x]);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
     }
-    // Cells under discs: the partially saturated collision overwrites the plain one.
+    // Cells under discs: the partially saturated collision overwrites the plain one, which
+    // every fluid cell of the row now holds, with its rate in `rates`.
+    let links = &geo.link_cells[y];
     for cell in covered.iter_mut() {
         let x = cell.x as usize;
-        let mut f = gather_cell(src, geo, x, y);
+        let mut f = match &input {
+            // Interior cells without solid links: the bulk kernel's streamed values.
+            Some(input) if x >= 1 && x + 1 < nx && links.binary_search(&cell.x).is_err() => {
+                std::array::from_fn(|i| input[i][x - 1])
+            }
+            _ => gather_cell(src, geo, x, y),
+        };
+        let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
         // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
-        let s_nu = if cell.fully_covered() {
+        let s_nu = if cell.fully_covered() || !R::SHEAR_DEPENDENT {
             p.s_nu
         } else {
-            cell_rate(&f, p, law)
+            rates[x]
         };
-        collide_covered(&mut f, p, s_nu, cell, y, discs, geo);
+        collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
@@ -251,6 +272,8 @@ pub struct CpuSolver<T: Real> {
     law: RheologyKernel<T>,
     f: Vec<T>,
     scratch: Vec<T>,
+    /// Per-row shear relaxation rates (serial stepping; rayon tasks keep their own).
+    rates: Vec<T>,
     wide_simd: bool,
     streaming_stores: bool,
     /// Cells under discs, per row (all rows empty without particles).
@@ -274,6 +297,7 @@ impl<T: Real> CpuSolver<T> {
             geometry: geometry.clone(),
             f,
             scratch,
+            rates: vec![T::zero(); geometry.nx],
             wide_simd: wide_simd_available(),
             streaming_stores: std::env::var_os("ROCKFLOW_NO_STREAMING").is_none()
                 && 2 * f_bytes > STREAMING_ABOVE_BYTES,
@@ -308,18 +332,21 @@ impl<T: Real> CpuSolver<T> {
         let src = &self.f;
         let wide = self.wide_simd;
         let discs = &self.discs;
-        let update = |(y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
-            stream_collide_row(src, row, y, geo, p, law, wide, covered, discs);
-        };
+        let update =
+            |rates: &mut Vec<T>,
+             (y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
+                stream_collide_row(src, row, rates, y, geo, p, law, wide, covered, discs);
+            };
         let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
         let cov = &mut self.coverage.rows;
         // Small grids are dominated by thread hand-off: run them on the calling thread.
         if geo.cells() < SERIAL_BELOW_CELLS {
+            let rates = &mut self.rates;
             self.scratch
                 .chunks_mut(Q * nx)
                 .zip(cov.iter_mut())
                 .enumerate()
-                .for_each(update);
+                .for_each(|row| update(rates, row));
         } else if self.streaming_stores {
             // Grids beyond the caches: build each row in a per-thread buffer, then stream it
             // out so the destination is never read first.
@@ -329,9 +356,9 @@ impl<T: Real> CpuSolver<T> {
                 .with_min_len(rows_per_task)
                 .enumerate()
                 .for_each_init(
-                    || vec![T::zero(); Q * nx],
-                    |buf, (y, (row, covered))| {
-                        update((y, (buf.as_mut_slice(), covered)));
+                    || (vec![T::zero(); Q * nx], vec![T::zero(); nx]),
+                    |(buf, rates), (y, (row, covered))| {
+                        update(rates, (y, (buf.as_mut_slice(), covered)));
                         copy_streaming(bytemuck::cast_slice_mut(row), bytemuck::cast_slice(buf));
                     },
                 );
@@ -341,7 +368,7 @@ impl<T: Real> CpuSolver<T> {
                 .zip(cov.par_iter_mut())
                 .with_min_len(rows_per_task)
                 .enumerate()
-                .for_each(update);
+                .for_each_init(|| vec![T::zero(); nx], update);
         }
         std::mem::swap(&mut self.f, &mut self.scratch);
     }

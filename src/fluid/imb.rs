@@ -12,7 +12,7 @@
 //! the cell with weight 1 − ΣB only, so the disc takes the shielded share), and its torque the
 //! sum of (x − X_k) × that cell force.
 
-use super::collision::{cell_velocity, collide_with_rate, equilibrium_shifted, CollisionParams};
+use super::collision::{cell_velocity, equilibrium_shifted, CollisionParams};
 use super::geometry::Geometry;
 use super::BoundaryKind;
 use crate::case::SolidFractionMethod;
@@ -106,7 +106,7 @@ pub fn rasterize(
 ) -> Coverage {
     let (nx, ny) = (geo.nx as i64, geo.ny as i64);
     // Each disc's cells, bucketed by row; rows are then merged independently (no global sort).
-    let per_disc = |(k, d): (usize, &DiscState)| {
+    let per_disc = |k: usize, d: &DiscState, sink: &mut dyn FnMut(usize, u32, u32, f32)| {
         let reach = d.radius + 1.0;
         let (x0, x1) = (
             (d.pos[0] - reach).floor() as i64,
@@ -116,8 +116,6 @@ pub fn rasterize(
             (d.pos[1] - reach).floor() as i64,
             (d.pos[1] + reach).ceil() as i64,
         );
-        let mut out: Vec<(usize, u32, u32, f32)> =
-            Vec::with_capacity(((x1 - x0 + 1) * (y1 - y0 + 1)) as usize);
         for yi in y0..=y1 {
             let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
                 continue;
@@ -135,27 +133,39 @@ pub fn rasterize(
                 let dx = xi as f64 + 0.5 - d.pos[0];
                 let eps = solid_fraction(dx, dy, d.radius, method, samples);
                 if eps > 0.0 {
-                    out.push((y, x as u32, k as u32, eps));
+                    sink(y, x as u32, k as u32, eps);
                 }
             }
         }
-        out
     };
-    // Few discs: threads would cost more than they save.
-    let entries: Vec<Vec<(usize, u32, u32, f32)>> = if discs.len() >= 256 {
-        discs.par_iter().enumerate().map(per_disc).collect()
-    } else {
-        discs.iter().enumerate().map(per_disc).collect()
-    };
+    // Discs in index order, so each bucket lists a cell's discs in ascending index.
     let mut buckets: Vec<Vec<(u32, u32, f32)>> = vec![Vec::new(); geo.ny];
-    for list in &entries {
-        for &(y, x, k, eps) in list {
-            buckets[y].push((x, k, eps));
+    if discs.len() >= 256 {
+        let entries: Vec<Vec<(usize, u32, u32, f32)>> = discs
+            .par_iter()
+            .enumerate()
+            .map(|(k, d)| {
+                let mut out = Vec::new();
+                per_disc(k, d, &mut |y, x, k, eps| out.push((y, x, k, eps)));
+                out
+            })
+            .collect();
+        for list in &entries {
+            for &(y, x, k, eps) in list {
+                buckets[y].push((x, k, eps));
+            }
+        }
+    } else {
+        // Few discs: threads would cost more than they save; no per-disc lists either.
+        for (k, d) in discs.iter().enumerate() {
+            per_disc(k, d, &mut |y, x, k, eps| buckets[y].push((x, k, eps)));
         }
     }
     let merge_row = |bucket: &mut Vec<(u32, u32, f32)>| -> (Vec<CoveredCell>, usize) {
-        bucket.sort_unstable_by_key(|e| (e.0, e.1));
-        let mut row = Vec::new();
+        // By (x, disc): a stable sort by x keeps the disc order, and merges the few sorted
+        // runs (one per disc) in linear time.
+        bucket.sort_by_key(|e| e.0);
+        let mut row = Vec::with_capacity(bucket.len());
         let mut overfull = 0;
         let mut i = 0;
         while i < bucket.len() {
@@ -211,11 +221,15 @@ fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
     }
 }
 
-/// Partially saturated collision of one covered cell (x, y) with shear rate s_nu; writes the
-/// slot forces into `cell`.
+/// Partially saturated collision of one covered cell (x, y) with shear rate s_nu, given its
+/// streamed populations `f` and their plain collision at rate s_nu (`fluid`; the CPU bulk
+/// kernel has computed it for every cell of the row). A fully covered cell gives the fluid
+/// collision weight 0, so any finite `fluid` gives the same result there. Writes the slot
+/// forces into `cell`.
 #[allow(clippy::too_many_arguments)]
 pub fn collide_covered<T: Real>(
     f: &mut [T; Q],
+    fluid: &[T; Q],
     p: &CollisionParams<T>,
     s_nu: T,
     cell: &mut CoveredCell,
@@ -225,11 +239,6 @@ pub fn collide_covered<T: Real>(
 ) {
     let f_pre = *f;
     let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
-    let mut fluid = f_pre;
-    // Wholly inside one disc, B = 1 and the fluid collision has weight 0: skip it.
-    if !cell.fully_covered() {
-        collide_with_rate(&mut fluid, p, s_nu);
-    }
     let tau_minus_half = T::one() / s_nu - T::lit(0.5);
     let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
     let mut b = [T::zero(); 2];
