@@ -196,7 +196,16 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         }
         InitialKind::TaylorGreen => units.velocity(case.initial.amplitude.abs()),
     };
-    // Plane Poiseuille bound a H²/(8ν_p) for the force component along each wall pair.
+    // Plane Poiseuille centreline speed of the yield-free law for the force component along
+    // each wall pair: a H²/(8ν_p), or for Herschel–Bulkley the power-law fluid's
+    // n/(n+1)·(a/K)^(1/n)·(H/2)^((n+1)/n) (K kinematic; the yield stress only slows the flow).
+    let poiseuille = |a: f64, h: f64| match &model.rheology {
+        Rheology::HerschelBulkley(hb) => {
+            let n = hb.flow_index;
+            n / (n + 1.0) * (a / hb.consistency).powf(1.0 / n) * (h / 2.0).powf((n + 1.0) / n)
+        }
+        _ => a * h * h / (8.0 * model.plastic_viscosity),
+    };
     let b = &case.boundary;
     let mut forced = Some(0.0f64);
     for (axis, a) in model.body_force.iter().enumerate() {
@@ -209,9 +218,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             (b.x, d.nx, b.y)
         };
         forced = match (forced, across, along) {
-            (Some(u), BoundaryKind::Wall, _) => {
-                Some(u.max(a.abs() * (across_len as f64).powi(2) / (8.0 * model.plastic_viscosity)))
-            }
+            (Some(u), BoundaryKind::Wall, _) => Some(u.max(poiseuille(a.abs(), across_len as f64))),
             // Forcing into a wall builds hydrostatic pressure, not flow.
             (Some(u), BoundaryKind::Periodic, BoundaryKind::Wall) => Some(u),
             _ => None,
