@@ -110,7 +110,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
             "gpu" => match &gpu {
                 Some((bw, _)) => (BackendChoice::Gpu, *bw),
                 None => {
-                    eprintln!("bench: no GPU adapter, skipping gpu");
+                    crate::errln!("bench: no GPU adapter, skipping gpu");
                     continue;
                 }
             },
@@ -124,7 +124,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                         let (mlups, _) = match measure(&case, choice, seconds) {
                             Ok(r) => r,
                             Err(e) => {
-                                eprintln!("bench: {b} {n}² {precision:?}: {e:#}");
+                                crate::errln!("bench: {b} {n}² {precision:?}: {e:#}");
                                 continue;
                             }
                         };
@@ -143,7 +143,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                             if bingham { "bingham" } else { "newtonian" },
                             100.0 * gbs * 1e9 / bw
                         );
-                        eprintln!("{line}");
+                        crate::errln!("{line}");
                         let _ = writeln!(out, "{line}");
                     }
                 }
@@ -230,7 +230,7 @@ pub fn run_coupled_bench(
             scene.geometry.cells() as f64 / ms / 1e3,
             ms / base_ms
         );
-        eprintln!("{line}");
+        crate::errln!("{line}");
         let _ = writeln!(out, "{line}");
     }
     Ok(out)
@@ -241,7 +241,7 @@ pub fn run_coupled_bench(
 /// figure is the best round. Interleaving and best-of keep the ratios meaningful when other
 /// work loads the machine. Returns a Markdown table.
 pub fn run_rheology_bench(sizes: &[usize], seconds: f64) -> anyhow::Result<String> {
-    use crate::fluid::rheology::bingham::SCALAR_ENV;
+    use crate::fluid::rheology::bingham::{LANES_ENV, SCALAR_ENV};
     let mut out = String::new();
     let _ = writeln!(out, "| grid | newtonian MLUPS | bingham (lanes) MLUPS | bingham (scalar) MLUPS | lanes / newtonian | scalar / newtonian | lanes / scalar |");
     let _ = writeln!(out, "|---|---|---|---|---|---|---|");
@@ -249,11 +249,10 @@ pub fn run_rheology_bench(sizes: &[usize], seconds: f64) -> anyhow::Result<Strin
         let build = |bingham: bool, scalar: bool| -> anyhow::Result<_> {
             let case = bench_case(n, Precision::F32, CollisionKind::Mrt, bingham);
             let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
-            if scalar {
-                std::env::set_var(SCALAR_ENV, "1");
-            }
+            std::env::set_var(if scalar { SCALAR_ENV } else { LANES_ENV }, "1");
             let solver = create_solver(&scene, BackendChoice::Cpu, Precision::F32);
             std::env::remove_var(SCALAR_ENV);
+            std::env::remove_var(LANES_ENV);
             let mut solver = solver?;
             solver.advance(3)?;
             Ok(solver)

@@ -118,6 +118,9 @@ impl Units {
     pub fn to_case_rate(&self, r: f64) -> f64 {
         r / self.dt
     }
+    pub fn to_case_acceleration(&self, a: f64) -> f64 {
+        a * self.dx / (self.dt * self.dt)
+    }
 
     /// Lattice kinematic consistency → K (Pa·sⁿ) of a fluid of density ρ (case units).
     pub fn to_case_consistency(&self, k: f64, flow_index: f64, rho: f64) -> f64 {

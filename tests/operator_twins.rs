@@ -9,10 +9,11 @@
 //! is ill-conditioned (κ up to ~b/(a ln(b/a))), where a few-ulp difference between the GPU's
 //! exp and the CPU's is amplified; elsewhere κ ≈ 1 and the bound is C ulp. s_ν = |γ̇|/A has
 //! the same conditioning.
-//! Skips with a visible message only when no adapter at all exists.
+//! Runs under the GPU harness (`harness = false`, `common::gpu_test_main`): without an adapter
+//! it fails where `CI` or `ROCKFLOW_REQUIRE_GPU=1` is set and is reported as skipped elsewhere.
 
 mod common;
-use common::gpu_available;
+use common::gpu_test_main;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rockflow::case::Precision;
@@ -208,11 +209,14 @@ fn condition(k64: &RheologyKernel<f64>, c: &[f32; 4]) -> f64 {
     }
 }
 
-#[test]
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[(
+        "every_rheology_wgsl_matches_its_rust_twin",
+        every_rheology_wgsl_matches_its_rust_twin,
+    )])
+}
+
 fn every_rheology_wgsl_matches_its_rust_twin() {
-    if !gpu_available() {
-        return;
-    }
     let ctx = GpuContext::new(true, Precision::F32).expect("adapter");
     let cells = random_cells(4096);
     for (name, law, nu_p) in laws() {

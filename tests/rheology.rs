@@ -6,7 +6,8 @@
 //!   state after N steps of shipped Bingham cases (a channel; a settling disc, which exercises
 //!   the covered cells), MRT and BGK, f32 and f64.
 //! * Herschel–Bulkley plane Poiseuille (H = 64, plug half-width τ0/G = 8, m = 1e5) for n = 0.6
-//!   (with the cap ν_max = 10) and n = 1.5: relative L2 error against the exact solution < 2e-3.
+//!   (with the cap ν_max = 10) and n = 1.5: relative L2 error against the exact solution below
+//!   1.5e-3 and 1.0e-3, 2.9× the measured 5.1e-4 and 3.4e-4 (the issue asks < 2e-3).
 //!   The exact solution is solved here, independently of the library: the shear stress is linear
 //!   across the channel, |τ(y)| = G·|y − y_c|; each row's shear rate inverts
 //!   τ = min(K γ̇ⁿ + τ0(1 − e^{−mγ̇}), ρ ν_max γ̇) by bisection, and u is its integral from the
@@ -135,7 +136,8 @@ body_force = [1e-5, 0.0]
 fn herschel_bulkley_poiseuille_matches_the_exact_solution() {
     let (g, tau0, m) = (1e-5, 8e-5, 1e5);
     // K chosen for a wall shear rate ≈ 2.4e-3, as in the Bingham case (ν ≈ 0.13 there).
-    for (n, k, cap) in [(0.6, 9e-3, Some(10.0)), (1.5, 2.0, None)] {
+    // (n, K, cap, L2 bound): bounds 2.9× the measured 5.1e-4 and 3.4e-4.
+    for (n, k, cap, tol) in [(0.6, 9e-3, Some(10.0), 1.5e-3), (1.5, 2.0, None, 1.0e-3)] {
         let mut set = vec![
             format!("fluid.flow_index={n}"),
             format!("fluid.consistency={k}"),
@@ -161,7 +163,7 @@ fn herschel_bulkley_poiseuille_matches_the_exact_solution() {
             plug / u[ny / 2]
         );
         assert!(plug < 0.01 * u[ny / 2], "n = {n}: no plug ({plug:.3e})");
-        assert!(err < 2e-3, "n = {n}: L2 error {err:.3e} ≥ 2e-3");
+        assert!(err < tol, "n = {n}: L2 error {err:.3e} ≥ {tol:e}");
     }
 }
 

@@ -1,12 +1,13 @@
 //! The vectorised (SIMD-lane) Bingham yield solve of the CPU bulk kernels against the scalar
 //! per-cell solve on every shipped Bingham case: after N steps (particles and rocks included),
-//! max |Δu| / |u|max and max |Δρ|/ρ < 1e-6. `ROCKFLOW_SCALAR_YIELD` selects the scalar solve
-//! when a solver is built; this file has one test so nothing else reads the variable meanwhile.
+//! max |Δu| / |u|max and max |Δρ|/ρ < 1e-6. `ROCKFLOW_SCALAR_YIELD` and `ROCKFLOW_YIELD_LANES`
+//! select the solve when a solver is built; this file has one test so nothing else reads the
+//! variables meanwhile. (f32 runs use the scalar solve by default, see `bingham::LANES_ENV`.)
 
 mod common;
 use common::*;
 use rockflow::case::BackendChoice;
-use rockflow::fluid::rheology::bingham::SCALAR_ENV;
+use rockflow::fluid::rheology::bingham::{LANES_ENV, SCALAR_ENV};
 
 #[test]
 fn lanes_equal_the_scalar_solve_on_the_shipped_bingham_cases() {
@@ -23,13 +24,10 @@ fn lanes_equal_the_scalar_solve_on_the_shipped_bingham_cases() {
         let c = shipped(name, set);
         assert!(c.fluid.yield_stress > 0.0, "{name} is a Bingham case");
         let run = |scalar: bool| {
-            if scalar {
-                std::env::set_var(SCALAR_ENV, "1");
-            } else {
-                std::env::remove_var(SCALAR_ENV);
-            }
+            std::env::set_var(if scalar { SCALAR_ENV } else { LANES_ENV }, "1");
             let (_, mut s) = solver(&c, BackendChoice::Cpu);
             std::env::remove_var(SCALAR_ENV);
+            std::env::remove_var(LANES_ENV);
             s.advance(steps).unwrap();
             s.macroscopic().unwrap()
         };

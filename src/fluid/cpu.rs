@@ -289,11 +289,7 @@ impl<T: Real> CpuSolver<T> {
         let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
-            law: if std::env::var_os(super::rheology::bingham::SCALAR_ENV).is_some() {
-                model.rheology_kernel().with_scalar_solve()
-            } else {
-                model.rheology_kernel()
-            },
+            law: yield_solve_choice(model.rheology_kernel()),
             geometry: geometry.clone(),
             f,
             scratch,
@@ -381,6 +377,19 @@ impl<T: Real> CpuSolver<T> {
     /// Replaces the state (same layout and size).
     pub fn set_state(&mut self, f: &[T]) {
         self.f.copy_from_slice(f);
+    }
+}
+
+/// The law with the yield solve the environment asks for (`ROCKFLOW_SCALAR_YIELD`,
+/// `ROCKFLOW_YIELD_LANES`), else its default (lanes in f64, scalar in f32).
+fn yield_solve_choice<T: Real>(law: RheologyKernel<T>) -> RheologyKernel<T> {
+    use super::rheology::bingham::{LANES_ENV, SCALAR_ENV};
+    if std::env::var_os(SCALAR_ENV).is_some() {
+        law.with_lane_solve(false)
+    } else if std::env::var_os(LANES_ENV).is_some() {
+        law.with_lane_solve(true)
+    } else {
+        law
     }
 }
 

@@ -40,7 +40,8 @@ pub struct BinghamCoefficients<T> {
     pub b_times_rho: T,
     /// Regularisation parameter m (lattice time units).
     pub m: T,
-    /// Blocks of cells are solved in SIMD lanes (default); false: the scalar solve per cell.
+    /// Blocks of cells are solved in SIMD lanes; false: the scalar solve per cell. Default:
+    /// lanes in f64 only (see [`LANES_ENV`]).
     pub lanes: bool,
 }
 
@@ -50,7 +51,7 @@ impl<T: Real> BinghamCoefficients<T> {
             a: T::lit(3.0 * plastic_viscosity + 0.5),
             b_times_rho: T::lit(3.0 * yield_stress * regularization),
             m: T::lit(regularization),
-            lanes: true,
+            lanes: std::mem::size_of::<T>() == 8,
         }
     }
 }
@@ -144,6 +145,14 @@ impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
 /// Set this environment variable to make the CPU solver use the scalar yield solve in its
 /// bulk kernels (read when a solver is built; for comparisons and benchmarks).
 pub const SCALAR_ENV: &str = "ROCKFLOW_SCALAR_YIELD";
+
+/// Set this one to make an f32 CPU solver use the lane solve, which f64 solvers use by default.
+/// Not the f32 default: its exp is correctly rounded where glibc's `expf` (the scalar solve's)
+/// is not, in 0.06 % of arguments, and that moves the f32 steady state of the Bingham
+/// Poiseuille test (m = 1e5, 60 000 steps) by 4.0e-5 relative L2, against 3.8e-6 between the
+/// scalar f32 and f64 runs (measured). Until that sensitivity is understood, f32 keeps the
+/// scalar solve.
+pub const LANES_ENV: &str = "ROCKFLOW_YIELD_LANES";
 
 /// The yield solve of [`LANES`] cells at once: the scalar [`solve_z`] operation for operation,
 /// with [`Real::exp_lane`] for exp and lane masks for the stopping test (a lane stops where the
@@ -270,7 +279,8 @@ mod tests {
 
     /// The lane solve agrees with the scalar one within 1e-6 relative over the whole range of
     /// stress (z from 1e-9 to 1e5, through the yield surface), for the parameters of every
-    /// shipped Bingham case and the bench; f64 lanes to 1e-12. f32 measured: see the message.
+    /// shipped Bingham case and the bench; f64 lanes to 3e-14 (3× the measured 9.5e-15). f32
+    /// measured: identical to the scalar solve on every sample.
     #[test]
     fn lanes_agree_with_the_scalar_solve() {
         // (ν_p, τ0, m) of poiseuille_bingham, settling_bingham, the scenes, the bench at 1024².
@@ -315,7 +325,7 @@ mod tests {
             }
             eprintln!("ν_p {nu_p}, τ0 {tau0}, m {m}: lanes vs scalar, f32 {worst32:.2e}, f64 {worst64:.2e}");
             assert!(worst32 < 1e-6, "f32 lanes differ by {worst32:e}");
-            assert!(worst64 < 1e-12, "f64 lanes differ by {worst64:e}");
+            assert!(worst64 < 3e-14, "f64 lanes differ by {worst64:e}");
         }
     }
 

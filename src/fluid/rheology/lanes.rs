@@ -12,12 +12,13 @@
 //! of e^r and 2^n from the exponent bits; n is taken from the bits of x·log2(e) + 1.5·2^52
 //! (round to nearest without a float-to-int conversion, which AVX2 lacks for 64-bit lanes).
 //! f64: degree 12, truncation error r^13/13! = 1.8e-17. f32 lanes evaluate the same reduction in
-//! f64 with degree 9 (truncation 2.0e-10 relative) and round once, so they get the correctly
-//! rounded e^x except at near-ties: the values of libm's expf, which the scalar solve uses.
-//! That matters because (1 − e^{−z})/z cancels up to two digits just above the series
-//! threshold z = 1e-2: a 1.7-ulp f32 polynomial made the lane solve differ from the scalar one
-//! by 5e-6 at the paper's m = 1e8 (measured), the f64-evaluated one by < 1e-6 (see the test in
-//! `bingham`). Measured maximum relative errors against libm: see the test here. Inputs below
+//! f64 (degree 9, truncation 7e-12 relative) and round once: the correctly rounded e^x. libm's
+//! expf (the scalar solve's) differs from it in 0.064 % of arguments, where expf is the one off
+//! by an ulp (measured). That matters because (1 − e^{−z})/z cancels up to two digits just above
+//! the series threshold z = 1e-2: a 1.7-ulp f32 polynomial made the lane solve differ from the
+//! scalar one by 5e-6 at the paper's m = 1e8 (measured), the correctly rounded one by < 1e-6 per
+//! cell (see the test in `bingham`; why f32 solvers still default to the scalar solve:
+//! `bingham::LANES_ENV`). Measured errors against libm: see the test here. Inputs below
 //! −87.3 (f32) or −708 (f64) return e^−87.3 or e^−708 instead of underflowing further: the yield
 //! solve only adds e^{−z} to terms of order one.
 

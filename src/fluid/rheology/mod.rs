@@ -189,11 +189,11 @@ impl<T: Real> RheologyKernel<T> {
         }
     }
 
-    /// The same law with the scalar per-cell solve in the bulk kernels too (laws without a
-    /// lane solve are unchanged).
-    pub fn with_scalar_solve(mut self) -> Self {
+    /// The same law with the bulk kernels' solve chosen: SIMD lanes or the scalar per-cell
+    /// solve (laws without a lane solve are unchanged).
+    pub fn with_lane_solve(mut self, lanes: bool) -> Self {
         if let RheologyKernel::Bingham(k) = &mut self {
-            k.lanes = false;
+            k.lanes = lanes;
         }
         self
     }
