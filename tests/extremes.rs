@@ -123,7 +123,7 @@ fn vanishing_yield_stress_recovers_newtonian() {
     let (_, b) = run_cpu(&c, 20000);
     let err = rel_l2(&ux_profile(&b, nx, ny), &ux_profile(&a, nx, ny));
     let f = &newtonian.fluid;
-    let mu_p = f.viscosity * f.density;
+    let mu_p = f.plastic_viscosity() * f.density;
     let gamma_wall = f.body_force[0] * f.density * ny as f64 / (2.0 * mu_p);
     let eps_lo = tau0 * (1.0 - (-m * gamma_wall).exp()) / gamma_wall / mu_p;
     let eps_hi = tau0 * m / mu_p;

@@ -73,7 +73,7 @@ fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
 ///   Lightfoot, Transport Phenomena, Bingham slit flow), exact here for Papanastasiou m = 1e8.
 fn expected_channel_flux(c: &rockflow::case::Case) -> f64 {
     let g = -c.fluid.body_force[1] * c.fluid.density;
-    let (w, nu) = (c.domain.nx as f64, c.fluid.viscosity);
+    let (w, nu) = (c.domain.nx as f64, c.fluid.plastic_viscosity());
     let lambda = 3.0 * nu * (1.0 / c.fluid.s_q - 0.5);
     let b = c.fluid.yield_stress / (g * w / 2.0);
     let q = g * w.powi(3) / (12.0 * nu);
@@ -119,7 +119,7 @@ fn empty_channel_flux_is_plane_poiseuille() {
         let expected = expected_channel_flux(&c);
         let err = (stats.q_f - expected) / expected;
         let a = -c.fluid.body_force[1];
-        let raw = a * (c.domain.nx as f64).powi(3) / (12.0 * c.fluid.viscosity);
+        let raw = a * (c.domain.nx as f64).powi(3) / (12.0 * c.fluid.plastic_viscosity());
         eprintln!(
             "{name}: Q_f = {:.9e}, expected {expected:.9e}, error {err:.2e} (raw slit flux {:.2e})",
             stats.q_f,

@@ -40,7 +40,7 @@ fn newtonian_poiseuille_accuracy_per_operator_and_precision() {
         let (nx, ny) = (c.domain.nx, c.domain.ny);
         let (_, m) = run_cpu(&c, 40000);
         let u = ux_profile(&m, nx, ny);
-        let exact = newtonian_analytic(ny, c.fluid.body_force[0], c.fluid.viscosity);
+        let exact = newtonian_analytic(ny, c.fluid.body_force[0], c.fluid.plastic_viscosity());
         let err = rel_l2(&u, &exact);
         eprintln!(
             "{collision} {precision}: L2 error {err:.3e}, centre {:.6e} vs {:.6e}",
@@ -152,7 +152,7 @@ fn bingham_poiseuille_matches_regularised_and_ideal_solutions() {
         let (nx, ny) = (c.domain.nx, c.domain.ny);
         let f = &c.fluid;
         let g = f.body_force[0] * f.density;
-        let mu_p = f.viscosity * f.density;
+        let mu_p = f.plastic_viscosity() * f.density;
         let (_, fields) = run_cpu(&c, steps);
         let u = ux_profile(&fields, nx, ny);
         let exact = regularised_analytic(ny, g, mu_p, f.yield_stress, m);
@@ -209,7 +209,13 @@ fn bingham_poiseuille_accuracy_per_operator_and_precision() {
             let (nx, ny) = (c.domain.nx, c.domain.ny);
             let f = &c.fluid;
             let m = f.regularization.unwrap();
-            let exact = regularised_analytic(ny, f.body_force[0], f.viscosity, f.yield_stress, m);
+            let exact = regularised_analytic(
+                ny,
+                f.body_force[0],
+                f.plastic_viscosity(),
+                f.yield_stress,
+                m,
+            );
             let (_, fields) = run_cpu(&c, 60000);
             let err = rel_l2(&ux_profile(&fields, nx, ny), &exact);
             eprintln!("{collision} {precision}: Bingham L2 vs regularised {err:.2e}");
@@ -273,7 +279,11 @@ fn solid_rows_bounce_back_like_walls() {
     let uw = ux_profile(&mw, nx, ny);
     let us: Vec<f64> = ux_profile(&ms, nx, ny + 2)[1..=ny].to_vec();
     let diff = rel_l2(&us, &uw);
-    let exact = newtonian_analytic(ny, walls.fluid.body_force[0], walls.fluid.viscosity);
+    let exact = newtonian_analytic(
+        ny,
+        walls.fluid.body_force[0],
+        walls.fluid.plastic_viscosity(),
+    );
     let err = rel_l2(&us, &exact);
     eprintln!("solid rows vs walls: {diff:.2e}; vs parabola {err:.3e}");
     // The two bounce-backs are the same arithmetic: measured 0 (bitwise equal, CPU); the bound
@@ -290,7 +300,7 @@ fn solid_rows_bounce_back_like_walls() {
 fn shear_rate_and_viscosity_fields_match_poiseuille() {
     let c = shipped("poiseuille_newtonian.toml", &["run.precision=\"f64\""]);
     let (nx, ny) = (c.domain.nx, c.domain.ny);
-    let (g, nu) = (c.fluid.body_force[0], c.fluid.viscosity);
+    let (g, nu) = (c.fluid.body_force[0], c.fluid.plastic_viscosity());
     let (_, m) = run_cpu(&c, 20000);
     let rate: Vec<f64> = (0..ny).map(|y| m.shear_rate[y * nx]).collect();
     let exact: Vec<f64> = (0..ny)

@@ -7,10 +7,10 @@
 //! solids take a general per-cell path. The stored state is post-collision, exactly as on the
 //! GPU, so the two can be compared directly.
 
-use super::bingham::relaxation_rate;
-use super::collision::{collide_with_rate, shear_inputs, CollisionParams};
+use super::collision::{cell_rate, collide_with_rate, shear_inputs, CollisionParams};
 use super::geometry::Geometry;
 use super::imb::{collide_covered, Coverage, CoveredCell, DiscState};
+use super::rheology::{RheologyKernel, ShearLaw};
 use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
 use crate::lattice::{C, OPPOSITE, Q};
@@ -66,30 +66,34 @@ pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
 /// so one portable binary still runs the vectorised loop 8 floats wide. Measured on this
 /// project's 2-core Xeon, 512² MRT f32: 130 MLUPS with the SSE2 baseline, 201 with AVX2.
 #[inline(always)]
-fn collide_span_dispatch<T: Real, const BINGHAM: bool>(
+fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
+    law: &R,
     wide: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` is true only when avx2 and fma were detected on this processor.
-        unsafe { collide_span_avx2::<T, BINGHAM>(input, out, p) };
+        unsafe { collide_span_avx2(input, out, rates, p, law) };
         return;
     }
     let _ = wide;
-    collide_span::<T, BINGHAM>(input, out, p);
+    collide_span(input, out, rates, p, law);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn collide_span_avx2<T: Real, const BINGHAM: bool>(
+unsafe fn collide_span_avx2<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
+    law: &R,
 ) {
-    collide_span::<T, BINGHAM>(input, out, p);
+    collide_span(input, out, rates, p, law);
 }
 
 /// Whether the wide (AVX2 + FMA) kernel can run here.
@@ -104,18 +108,21 @@ fn wide_simd_available() -> bool {
     }
 }
 
-/// Cells per block of the Bingham passes (stack buffers).
+/// Cells per block of the shear-dependent passes (stack buffers).
 const BLOCK: usize = 256;
 
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
-/// (all slices of one length). A Bingham span runs in three passes per block, so the two heavy
-/// ones stay vectorisable: gather the yield inputs, solve each cell's s_ν (scalar: a Newton
-/// loop with exp), collide with those rates.
+/// (all slices of one length). A shear-dependent span runs in three passes per block, so the
+/// two heavy ones stay vectorisable: gather the yield inputs as columns, solve the block's s_ν
+/// (Bingham: in SIMD lanes, `rheology::lanes`) into `rates`, collide with those rates. The
+/// covered cells reuse both (a Newtonian span leaves `rates` alone: its rate is p.s_nu).
 #[inline(always)]
-fn collide_span<T: Real, const BINGHAM: bool>(
+fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
+    rates: &mut [T],
     p: &CollisionParams<T>,
+    law: &R,
 ) {
     let len = input[0].len();
     // Re-slice everything to exactly `len`, so the compiler drops the bounds checks and
@@ -129,35 +136,32 @@ fn collide_span<T: Real, const BINGHAM: bool>(
         f
     };
     let out: [&mut [T]; Q] = out.each_mut().map(|o| &mut o[..len]);
-    match (&p.bingham, BINGHAM) {
-        (Some(k), true) => {
-            let mut inputs = [(T::zero(), T::zero(), T::zero()); BLOCK];
-            let mut rates = [T::zero(); BLOCK];
-            for start in (0..len).step_by(BLOCK) {
-                let n = BLOCK.min(len - start);
-                for b in 0..n {
-                    inputs[b] = shear_inputs(&load(start + b), p);
-                }
-                for b in 0..n {
-                    let (rho, pxx, pxy) = inputs[b];
-                    rates[b] = relaxation_rate(rho, pxx, pxy, k).0;
-                }
-                for b in 0..n {
-                    let mut f = load(start + b);
-                    collide_with_rate(&mut f, p, rates[b]);
-                    for i in 0..Q {
-                        out[i][start + b] = f[i];
-                    }
+    if R::SHEAR_DEPENDENT {
+        let mut rho = [T::zero(); BLOCK];
+        let mut pxx = [T::zero(); BLOCK];
+        let mut pxy = [T::zero(); BLOCK];
+        let rates = &mut rates[..len];
+        for start in (0..len).step_by(BLOCK) {
+            let n = BLOCK.min(len - start);
+            for b in 0..n {
+                (rho[b], pxx[b], pxy[b]) = shear_inputs(&load(start + b), p);
+            }
+            let block_rates = &mut rates[start..start + n];
+            law.relaxation_rates(&rho[..n], &pxx[..n], &pxy[..n], block_rates);
+            for b in 0..n {
+                let mut f = load(start + b);
+                collide_with_rate(&mut f, p, block_rates[b]);
+                for i in 0..Q {
+                    out[i][start + b] = f[i];
                 }
             }
         }
-        _ => {
-            for x in 0..len {
-                let mut f = load(x);
-                collide_with_rate(&mut f, p, p.s_nu);
-                for i in 0..Q {
-                    out[i][x] = f[i];
-                }
+    } else {
+        for x in 0..len {
+            let mut f = load(x);
+            collide_with_rate(&mut f, p, p.s_nu);
+            for i in 0..Q {
+                out[i][x] = f[i];
             }
         }
     }
@@ -179,22 +183,27 @@ fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T; Q]
 
 /// One row of the fused step: pull-stream and collide row y of `src` into `out` (Q·nx).
 /// Interior cells read their upstream values straight from shifted source slices (no gather
-/// copy); the two edge cells and the cells next to solids take the general path.
+/// copy); the two edge cells and the cells next to solids take the general path. Cells under
+/// discs then take the partially saturated collision, reusing the plain collision and the
+/// shear rate the row computed for them (`rates`, length nx, scratch).
 #[allow(clippy::too_many_arguments)]
-fn stream_collide_row<T: Real, const BINGHAM: bool>(
+fn stream_collide_row<T: Real, R: ShearLaw<T>>(
     src: &[T],
     out: &mut [T],
+    rates: &mut [T],
     y: usize,
     geo: &Geometry,
     p: &CollisionParams<T>,
+    law: &R,
     wide: bool,
     covered: &mut [CoveredCell],
     discs: &[DiscState],
 ) {
     let (nx, ny) = (geo.nx, geo.ny);
     let row = |yy: usize, i: usize| &src[(yy * Q + i) * nx..(yy * Q + i + 1) * nx];
-    if nx > 2 {
-        let input: [&[T]; Q] = std::array::from_fn(|i| {
+    // The streamed populations of interior cells x = 1..nx−1 (at index x − 1).
+    let input: Option<[&[T]; Q]> = (nx > 2).then(|| {
+        std::array::from_fn(|i| {
             let ys = y as i64 - C[i][1] as i64;
             if (ys < 0 || ys >= ny as i64) && geo.boundary_y == BoundaryKind::Wall {
                 // Through a wall: bounce back the opposite population of the cell itself.
@@ -203,11 +212,13 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
             let ys = ys.rem_euclid(ny as i64) as usize;
             let start = (1 - C[i][0]) as usize;
             &row(ys, i)[start..start + nx - 2]
-        });
+        })
+    });
+    if let Some(input) = &input {
         let mut it = out.chunks_exact_mut(nx);
         let mut bulk: [&mut [T]; Q] =
             std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
-        collide_span_dispatch::<T, BINGHAM>(&input, &mut bulk, p, wide);
+        collide_span_dispatch(input, &mut bulk, &mut rates[1..nx - 1], p, law, wide);
     }
     let edges = [0, nx - 1];
     let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };
@@ -217,25 +228,32 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
         .chain(geo.link_cells[y].iter().map(|&x| x as usize));
     for x in special {
         let mut f = gather_cell(src, geo, x, y);
-        super::collision::collide::<T, BINGHAM>(&mut f, p);
+        rates[x] = cell_rate(&f, p, law);
+        collide_with_rate(&mut f, p, rates[x]);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
     }
-    // Cells under discs: the partially saturated collision overwrites the plain one.
+    // Cells under discs: the partially saturated collision overwrites the plain one, which
+    // every fluid cell of the row now holds, with its rate in `rates`.
+    let links = &geo.link_cells[y];
     for cell in covered.iter_mut() {
         let x = cell.x as usize;
-        let mut f = gather_cell(src, geo, x, y);
-        let s_nu = match (&p.bingham, BINGHAM) {
-            // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
-            _ if cell.fully_covered() => p.s_nu,
-            (Some(k), true) => {
-                let (rho, pxx, pxy) = shear_inputs(&f, p);
-                relaxation_rate(rho, pxx, pxy, k).0
+        let mut f = match &input {
+            // Interior cells without solid links: the bulk kernel's streamed values.
+            Some(input) if x >= 1 && x + 1 < nx && links.binary_search(&cell.x).is_err() => {
+                std::array::from_fn(|i| input[i][x - 1])
             }
-            _ => p.s_nu,
+            _ => gather_cell(src, geo, x, y),
         };
-        collide_covered(&mut f, p, s_nu, cell, y, discs, geo);
+        let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
+        // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
+        let s_nu = if cell.fully_covered() || !R::SHEAR_DEPENDENT {
+            p.s_nu
+        } else {
+            rates[x]
+        };
+        collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
@@ -251,8 +269,11 @@ fn stream_collide_row<T: Real, const BINGHAM: bool>(
 pub struct CpuSolver<T: Real> {
     pub geometry: Geometry,
     params: CollisionParams<T>,
+    law: RheologyKernel<T>,
     f: Vec<T>,
     scratch: Vec<T>,
+    /// Per-row shear relaxation rates (serial stepping; rayon tasks keep their own).
+    rates: Vec<T>,
     wide_simd: bool,
     streaming_stores: bool,
     /// Cells under discs, per row (all rows empty without particles).
@@ -268,9 +289,11 @@ impl<T: Real> CpuSolver<T> {
         let f_bytes = std::mem::size_of_val(f.as_slice());
         Self {
             params: model.collision_params(),
+            law: yield_solve_choice(model.rheology_kernel()),
             geometry: geometry.clone(),
             f,
             scratch,
+            rates: vec![T::zero(); geometry.nx],
             wide_simd: wide_simd_available(),
             streaming_stores: std::env::var_os("ROCKFLOW_NO_STREAMING").is_none()
                 && 2 * f_bytes > STREAMING_ABOVE_BYTES,
@@ -290,29 +313,36 @@ impl<T: Real> CpuSolver<T> {
     }
 
     fn step_once(&mut self) {
+        match self.law {
+            RheologyKernel::Newtonian(law) => self.step_with(&law),
+            RheologyKernel::Bingham(law) => self.step_with(&law),
+            RheologyKernel::HerschelBulkley(law) => self.step_with(&law),
+        }
+    }
+
+    /// One step with the rheology as a type, so each law gets its own kernels.
+    fn step_with<R: ShearLaw<T>>(&mut self, law: &R) {
         let nx = self.geometry.nx;
         let geo = &self.geometry;
         let p = &self.params;
         let src = &self.f;
-        let bingham = p.bingham.is_some();
         let wide = self.wide_simd;
         let discs = &self.discs;
-        let update = |(y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
-            if bingham {
-                stream_collide_row::<T, true>(src, row, y, geo, p, wide, covered, discs);
-            } else {
-                stream_collide_row::<T, false>(src, row, y, geo, p, wide, covered, discs);
-            }
-        };
+        let update =
+            |rates: &mut Vec<T>,
+             (y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
+                stream_collide_row(src, row, rates, y, geo, p, law, wide, covered, discs);
+            };
         let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
         let cov = &mut self.coverage.rows;
         // Small grids are dominated by thread hand-off: run them on the calling thread.
         if geo.cells() < SERIAL_BELOW_CELLS {
+            let rates = &mut self.rates;
             self.scratch
                 .chunks_mut(Q * nx)
                 .zip(cov.iter_mut())
                 .enumerate()
-                .for_each(update);
+                .for_each(|row| update(rates, row));
         } else if self.streaming_stores {
             // Grids beyond the caches: build each row in a per-thread buffer, then stream it
             // out so the destination is never read first.
@@ -322,9 +352,9 @@ impl<T: Real> CpuSolver<T> {
                 .with_min_len(rows_per_task)
                 .enumerate()
                 .for_each_init(
-                    || vec![T::zero(); Q * nx],
-                    |buf, (y, (row, covered))| {
-                        update((y, (buf.as_mut_slice(), covered)));
+                    || (vec![T::zero(); Q * nx], vec![T::zero(); nx]),
+                    |(buf, rates), (y, (row, covered))| {
+                        update(rates, (y, (buf.as_mut_slice(), covered)));
                         copy_streaming(bytemuck::cast_slice_mut(row), bytemuck::cast_slice(buf));
                     },
                 );
@@ -334,7 +364,7 @@ impl<T: Real> CpuSolver<T> {
                 .zip(cov.par_iter_mut())
                 .with_min_len(rows_per_task)
                 .enumerate()
-                .for_each(update);
+                .for_each_init(|| vec![T::zero(); nx], update);
         }
         std::mem::swap(&mut self.f, &mut self.scratch);
     }
@@ -347,6 +377,19 @@ impl<T: Real> CpuSolver<T> {
     /// Replaces the state (same layout and size).
     pub fn set_state(&mut self, f: &[T]) {
         self.f.copy_from_slice(f);
+    }
+}
+
+/// The law with the yield solve the environment asks for (`ROCKFLOW_SCALAR_YIELD`,
+/// `ROCKFLOW_YIELD_LANES`), else its default (lanes in f64, scalar in f32).
+fn yield_solve_choice<T: Real>(law: RheologyKernel<T>) -> RheologyKernel<T> {
+    use super::rheology::bingham::{LANES_ENV, SCALAR_ENV};
+    if std::env::var_os(SCALAR_ENV).is_some() {
+        law.with_lane_solve(false)
+    } else if std::env::var_os(LANES_ENV).is_some() {
+        law.with_lane_solve(true)
+    } else {
+        law
     }
 }
 
