@@ -14,6 +14,7 @@ pub mod case;
 pub mod console;
 pub mod coupling;
 pub mod dem;
+pub mod domain;
 pub mod fluid;
 pub mod gpu;
 pub mod lattice;
