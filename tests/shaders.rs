@@ -71,8 +71,9 @@ fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) 
 #[test]
 fn every_shader_and_variant_validates() {
     let variants = all_variants();
-    // 2 precisions × 2 collisions × 2 rheologies × 3 wall layouts × 2 solid settings, distinct.
-    assert_eq!(variants.len(), 48);
+    // 2 precisions × 2 collisions × 3 rheologies (newtonian, bingham, herschel_bulkley) × 3 wall
+    // layouts × 2 solid settings, distinct.
+    assert_eq!(variants.len(), 72);
     for (i, a) in variants.iter().enumerate() {
         assert!(
             variants[..i].iter().all(|b| b != a),
