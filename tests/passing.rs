@@ -321,8 +321,15 @@ precision = "f64"
         );
         let (_, mut s) = solver(&c, rockflow::case::BackendChoice::Cpu);
         s.advance(20).unwrap();
-        for (normal, u) in [([0.0, 1.0], 0.05), ([0.0, -1.0], -0.05)] {
-            let q = s.section_flux(5, normal).unwrap();
+        let probes = [([0.0, 1.0], 0.05), ([0.0, -1.0], -0.05)].map(|(normal, u)| {
+            let k = s
+                .add_probe(rockflow::coupling::probes::FluxProbe::Row { y: 5, normal })
+                .unwrap();
+            (k, u)
+        });
+        let fluxes = s.probe_fluxes().unwrap();
+        for (k, u) in probes {
+            let q = fluxes[k];
             let want = 12.0 * u;
             // f64 round-off of Σ over 12 cells of (j + F/2)/ρ: a few ulp, bound 1e-13.
             assert!(
