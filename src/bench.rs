@@ -16,7 +16,7 @@ pub fn bench_case(n: usize, precision: Precision, collision: CollisionKind, bing
     c.domain.nx = n;
     c.domain.ny = n;
     c.boundary.y = BoundaryKind::Wall;
-    c.fluid.viscosity = 0.1;
+    c.fluid.viscosity = Some(0.1);
     c.fluid.body_force = [1e-6 * (256.0 / n as f64).powi(2), 0.0];
     if bingham {
         // Plug half-width a quarter of the half-channel: τ0 = G·H/8.
@@ -110,7 +110,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
             "gpu" => match &gpu {
                 Some((bw, _)) => (BackendChoice::Gpu, *bw),
                 None => {
-                    eprintln!("bench: no GPU adapter, skipping gpu");
+                    crate::errln!("bench: no GPU adapter, skipping gpu");
                     continue;
                 }
             },
@@ -124,7 +124,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                         let (mlups, _) = match measure(&case, choice, seconds) {
                             Ok(r) => r,
                             Err(e) => {
-                                eprintln!("bench: {b} {n}² {precision:?}: {e:#}");
+                                crate::errln!("bench: {b} {n}² {precision:?}: {e:#}");
                                 continue;
                             }
                         };
@@ -143,7 +143,7 @@ pub fn run_bench(sizes: &[usize], backends: &[String], seconds: f64) -> anyhow::
                             if bingham { "bingham" } else { "newtonian" },
                             100.0 * gbs * 1e9 / bw
                         );
-                        eprintln!("{line}");
+                        crate::errln!("{line}");
                         let _ = writeln!(out, "{line}");
                     }
                 }
@@ -159,7 +159,7 @@ pub fn coupled_case(n: usize, count: usize, radius: f64) -> Case {
     let mut c = Case::default();
     c.domain.nx = n;
     c.domain.ny = n;
-    c.fluid.viscosity = 0.1;
+    c.fluid.viscosity = Some(0.1);
     c.dem.gravity = [0.0, -1e-5];
     c.dem.stiffness_normal = 10.0;
     c.dem.stiffness_tangential = 5.0;
@@ -244,6 +244,59 @@ pub fn run_coupled_bench(
             per_step(tr.readback_bytes),
             per_step(tr.submits),
             per_step(tr.syncs),
+        );
+        crate::errln!("{line}");
+        let _ = writeln!(out, "{line}");
+    }
+    Ok(out)
+}
+
+/// Newtonian, Bingham with the SIMD-lane yield solve and Bingham with the scalar solve (CPU,
+/// MRT f32), stepped in interleaved rounds of about 0.2 s each for `seconds` per size; each
+/// figure is the best round. Interleaving and best-of keep the ratios meaningful when other
+/// work loads the machine. Returns a Markdown table.
+pub fn run_rheology_bench(sizes: &[usize], seconds: f64) -> anyhow::Result<String> {
+    use crate::fluid::rheology::bingham::{LANES_ENV, SCALAR_ENV};
+    let mut out = String::new();
+    let _ = writeln!(out, "| grid | newtonian MLUPS | bingham (lanes) MLUPS | bingham (scalar) MLUPS | lanes / newtonian | scalar / newtonian | lanes / scalar |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    for &n in sizes {
+        let build = |bingham: bool, scalar: bool| -> anyhow::Result<_> {
+            let case = bench_case(n, Precision::F32, CollisionKind::Mrt, bingham);
+            let scene = Scene::build(&case, std::path::Path::new("<bench>"))?;
+            std::env::set_var(if scalar { SCALAR_ENV } else { LANES_ENV }, "1");
+            let solver = create_solver(&scene, BackendChoice::Cpu, Precision::F32);
+            std::env::remove_var(SCALAR_ENV);
+            std::env::remove_var(LANES_ENV);
+            let mut solver = solver?;
+            solver.advance(3)?;
+            Ok(solver)
+        };
+        let mut solvers = [
+            build(false, false)?,
+            build(true, false)?,
+            build(true, true)?,
+        ];
+        let cells = (n * n) as f64;
+        let batch = ((4e6 / cells) as u64).max(1);
+        let mut best = [0.0f64; 3];
+        let t = Instant::now();
+        while t.elapsed().as_secs_f64() < seconds || best.contains(&0.0) {
+            for (k, s) in solvers.iter_mut().enumerate() {
+                let r = Instant::now();
+                s.advance(batch)?;
+                let mlups = cells * batch as f64 / r.elapsed().as_secs_f64() / 1e6;
+                best[k] = best[k].max(mlups);
+            }
+        }
+        let line = format!(
+            "| {n}² | {:.1} | {:.1} | {:.1} | {:.0}% | {:.0}% | {:.2}× |",
+            best[0],
+            best[1],
+            best[2],
+            100.0 * best[1] / best[0],
+            100.0 * best[2] / best[0],
+            best[1] / best[2]
         );
         eprintln!("{line}");
         let _ = writeln!(out, "{line}");

@@ -3,7 +3,8 @@
 //! per cell and the same ε to round-off; the flux probes reduced on the device equal the host
 //! evaluation; and the host–device traffic is exactly what the design says: per coupled step one
 //! submission, one wait, 12 bytes read back per disc and 28 bytes uploaded per moving disc.
-//! Skips with a visible message only when no adapter exists.
+//! Runs under its own harness (`harness = false`): without an adapter every test FAILS where
+//! `CI` or `ROCKFLOW_REQUIRE_GPU=1` is set, and is reported as skipped in the summary elsewhere.
 
 mod common;
 use common::*;
@@ -86,6 +87,31 @@ gravity = [0.0, -2e-5]
 stiffness_normal = 1.0
 "#;
 
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[
+        (
+            "gpu_rasterisation_equals_cpu_rasterisation",
+            gpu_rasterisation_equals_cpu_rasterisation,
+        ),
+        (
+            "f32_rasterisation_differs_at_most_by_flipped_samples",
+            f32_rasterisation_differs_at_most_by_flipped_samples,
+        ),
+        (
+            "gpu_flux_probes_equal_the_host_evaluation",
+            gpu_flux_probes_equal_the_host_evaluation,
+        ),
+        (
+            "transfer_counters_match_the_design",
+            transfer_counters_match_the_design,
+        ),
+        (
+            "summary_reports_the_transfer_per_step",
+            summary_reports_the_transfer_per_step,
+        ),
+    ])
+}
+
 fn gpu_solver(scene: &Scene, f64_positions: bool) -> CoupledSolver<GpuSolver<f32>> {
     let mut ctx = GpuContext::new(true, Precision::F32).expect("adapter");
     ctx.has_f64 &= f64_positions;
@@ -131,11 +157,7 @@ fn compare(cpu: &Coverage, gpu: &Coverage) -> (f32, usize, usize) {
     (worst, cpu.overfull_cells, seam)
 }
 
-#[test]
 fn gpu_rasterisation_equals_cpu_rasterisation() {
-    if !gpu_available() {
-        return;
-    }
     for method in ["sampled", "linear"] {
         let c = case(CASE, &[&format!("coupling.solid_fraction=\"{method}\"")]);
         let scene = Scene::build(&c, Path::new("<test>")).unwrap();
@@ -209,11 +231,7 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
 /// Without SHADER_F64 the device rasterises in f32 with the positions split into hi + lo
 /// parts: a sub-sample lying within f32 round-off of a disc's edge may flip, a 1/16 change of
 /// that cell's ε; everything else agrees.
-#[test]
 fn f32_rasterisation_differs_at_most_by_flipped_samples() {
-    if !gpu_available() {
-        return;
-    }
     let c = case(CASE, &[]);
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
     let mut gpu = gpu_solver(&scene, false);
@@ -234,11 +252,7 @@ fn f32_rasterisation_differs_at_most_by_flipped_samples() {
 /// needed: the probes read the streamed state) give (1 − ε)·|u0|: the device's ε per cell,
 /// through the slot choice of `covered_main`, against the CPU's; and a section probe and a
 /// throat-like probe after 30 coupled steps agree with the CPU backend's.
-#[test]
 fn gpu_flux_probes_equal_the_host_evaluation() {
-    if !gpu_available() {
-        return;
-    }
     let c = case(
         CASE,
         &["initial.velocity=[0.0, -0.02]", "boundary.x=\"periodic\""],
@@ -297,11 +311,7 @@ fn delta(a: Transfer, b: Transfer) -> Transfer {
 }
 
 /// The traffic of each operation on the gpu_particles scene of 2 discs (1 moving), exactly.
-#[test]
 fn transfer_counters_match_the_design() {
-    if !gpu_available() {
-        return;
-    }
     let c = case(
         r#"
 [domain]
@@ -407,11 +417,7 @@ stiffness_normal = 1.0
 /// 100, no flux) against the counts above: readback 24 + 32/100, upload 28 + 16/100,
 /// submits 1 + 6/100, syncs 1 + 2/100 per step; within the targets 16 B/disc + 64,
 /// 32 B/moving disc + 64 and 2 submits.
-#[test]
 fn summary_reports_the_transfer_per_step() {
-    if !gpu_available() {
-        return;
-    }
     let c = case(
         &CASE.replace(
             "[dem]",

@@ -1,7 +1,9 @@
 //! Validation of a parsed case and the derived lattice parameters printed by `check` and `run`.
 
-use super::{Case, CaseError, InitialKind, Obstacle};
+use super::{Case, CaseError, Fluid, InitialKind, Obstacle};
 use crate::domain::Axis;
+use crate::fluid::rheology::herschel_bulkley::{HerschelBulkley, FLOW_INDEX_RANGE};
+use crate::fluid::rheology::{Rheology, RheologyKind};
 use crate::fluid::{BoundaryKind, CollisionKind, FluidModel};
 use crate::units::{UnitSystem, Units};
 use std::path::Path;
@@ -14,6 +16,27 @@ pub const WARN_SHEAR_RATE_RELAXATION: f64 = 1.9;
 pub const MAX_CELLS: usize = 1 << 30;
 /// The paper's Papanastasiou parameter, in lattice time units, used when none is given.
 pub const DEFAULT_REGULARIZATION_LATTICE: f64 = 1e8;
+/// Longest run (steps), 2^53: beyond it step numbers are no longer exact as f64 (the `time`
+/// column of particles.csv). All step arithmetic stays below u64::MAX with it.
+pub const MAX_STEPS: u64 = 1 << 53;
+/// Most `[flux]` windows (each keeps three f64 accumulators; the paper uses 30).
+pub const MAX_FLUX_WINDOWS: u64 = 1_000_000;
+/// Lattice reference density ρ0 (`fluid.density` in lattice units) and SI density bounds:
+/// far from 1 the populations w·ρ0 overflow or underflow f32 (found by tests/fuzz_cases.rs:
+/// ρ0 = 1e308 and 1e-320 wrote NaN fields).
+pub const LATTICE_DENSITY_RANGE: (f64, f64) = (1e-3, 1e3);
+/// kg/m³: from gases to beyond osmium (2.3e4).
+pub const SI_DENSITY_RANGE: (f64, f64) = (1e-3, 1e5);
+/// SI cell size (m) and time step (s): nanometre to kilometre cells, picosecond to kilosecond
+/// steps, so every case-unit output stays inside f32.
+pub const SI_DX_RANGE: (f64, f64) = (1e-9, 1e3);
+pub const SI_DT_RANGE: (f64, f64) = (1e-12, 1e3);
+/// Largest lattice apparent viscosity (plastic, or zero-shear Bingham ν_p + τ0·m/ρ): τ ≈ 3e8.
+/// The paper's m = 1e8 gives about 200. Beyond, s_ν underflows the collision's arithmetic
+/// (scene.plastic_viscosity = 1e308 wrote NaN viscosities).
+pub const MAX_LATTICE_VISCOSITY: f64 = 1e8;
+/// Lattice speed of sound c_s = 1/√3.
+const CS: f64 = 0.577_350_269_189_625_8;
 
 /// Lattice parameters derived from a case, with warnings about their safety.
 #[derive(Clone, Debug)]
@@ -22,15 +45,75 @@ pub struct DerivedParameters {
     pub model: FluidModel,
     /// τ of the plastic viscosity.
     pub tau: f64,
-    /// s_ν of the plastic viscosity (the largest s_ν the run sees).
+    /// s_ν of the plastic viscosity (the largest s_ν the run sees; Herschel–Bulkley: at the
+    /// smallest apparent viscosity up to the shear rate `shear_rate_limit`).
     pub s_nu_max: f64,
-    /// s_ν at the zero-shear apparent viscosity (Bingham), else equal to s_nu_max.
+    /// s_ν at the largest apparent viscosity (Bingham: at zero shear), else equal to s_nu_max.
     pub s_nu_min: f64,
+    /// Largest apparent viscosity (lattice).
+    pub max_apparent_viscosity: f64,
     /// Estimated largest lattice speed, when one can be estimated.
     pub max_speed_estimate: Option<f64>,
     /// That speed over c_s.
     pub max_mach_estimate: Option<f64>,
+    /// `run.max_mach`, which bounds the shear rates a run can carry.
+    pub max_mach_limit: f64,
+    /// The estimate ignores the rocks that narrow the channel: an upper bound, not a warning.
+    pub speed_is_upper_bound: bool,
     pub warnings: Vec<String>,
+}
+
+/// The largest shear rate a run that passes the stability guard can carry (lattice): the
+/// largest speed the guard lets through, max_mach·c_s, across one cell. Herschel–Bulkley's
+/// apparent viscosity is checked over |γ̇| ≤ this.
+pub fn shear_rate_limit(max_mach: f64) -> f64 {
+    max_mach * (1.0f64 / 3.0).sqrt()
+}
+
+/// The case's rheology in lattice units and the plastic viscosity ν_p (Herschel–Bulkley: the
+/// smallest apparent viscosity up to the shear-rate limit). Herschel–Bulkley with n = 1 and
+/// no cap is Bingham (μ_p = K), and with τ0 = 0 too Newtonian: the cheaper law is taken, and
+/// gives the same results bit for bit when K/ρ reproduces ν_p exactly (it does for ρ = 1).
+/// Returns (ν_p, rheology, largest apparent viscosity).
+fn rheology_of(f: &Fluid, units: &Units, rho0: f64, gamma_max: f64) -> (f64, Rheology, f64) {
+    let regularization = f
+        .regularization
+        .map(|m| units.time(m))
+        .unwrap_or(DEFAULT_REGULARIZATION_LATTICE);
+    let yield_stress = units.stress(f.yield_stress);
+    let bingham = |nu_p: f64| {
+        if yield_stress > 0.0 {
+            let rheology = Rheology::Bingham {
+                yield_stress,
+                regularization,
+            };
+            (nu_p, rheology, nu_p + yield_stress * regularization / rho0)
+        } else {
+            (nu_p, Rheology::Newtonian, nu_p)
+        }
+    };
+    match f.rheology_kind() {
+        RheologyKind::Newtonian | RheologyKind::Bingham => {
+            bingham(units.kinematic_viscosity(f.plastic_viscosity()))
+        }
+        RheologyKind::HerschelBulkley => {
+            // Validation has checked both are present; placeholders keep `check` total.
+            let n = f.flow_index.unwrap_or(1.0);
+            let k = units.kinematic_consistency(f.consistency.unwrap_or(1.0), n, f.density);
+            if n == 1.0 && f.max_viscosity.is_none() {
+                return bingham(k);
+            }
+            let hb = HerschelBulkley {
+                consistency: k,
+                flow_index: n,
+                yield_stress,
+                regularization,
+                max_viscosity: f.max_viscosity.map(|v| units.kinematic_viscosity(v)),
+            };
+            let (lo, hi) = hb.viscosity_range(rho0, gamma_max);
+            (lo, Rheology::HerschelBulkley(hb), hi)
+        }
+    }
 }
 
 impl DerivedParameters {
@@ -42,22 +125,50 @@ impl DerivedParameters {
             "  lattice: ν_p = {:.4e}, τ = {:.4}, s_ν = {:.4}",
             m.plastic_viscosity, self.tau, self.s_nu_max
         );
-        if m.is_bingham() {
-            s += &format!(
-                "\n  Bingham: τ0 = {:.4e}, m = {:.4e}, ν_app ∈ [{:.4e}, {:.4e}], s_ν ∈ [{:.4e}, {:.4}]",
-                m.yield_stress,
-                m.regularization,
-                m.plastic_viscosity,
-                m.max_apparent_viscosity(),
-                self.s_nu_min,
-                self.s_nu_max
-            );
+        match &m.rheology {
+            Rheology::Newtonian => {}
+            Rheology::Bingham {
+                yield_stress,
+                regularization,
+            } => {
+                s += &format!(
+                    "\n  Bingham: τ0 = {:.4e}, m = {:.4e}, ν_app ∈ [{:.4e}, {:.4e}], s_ν ∈ [{:.4e}, {:.4}]",
+                    yield_stress,
+                    regularization,
+                    m.plastic_viscosity,
+                    self.max_apparent_viscosity,
+                    self.s_nu_min,
+                    self.s_nu_max
+                );
+            }
+            Rheology::HerschelBulkley(hb) => {
+                s += &format!(
+                    "\n  Herschel–Bulkley: K/ρ0 = {:.4e}, n = {}, τ0 = {:.4e}, m = {:.4e}, ν_max = {}, \
+                     ν_app ∈ [{:.4e}, {:.4e}] for |γ̇| ≤ {:.3}, s_ν ∈ [{:.4e}, {:.4}]",
+                    hb.consistency,
+                    hb.flow_index,
+                    hb.yield_stress,
+                    hb.regularization,
+                    hb.max_viscosity
+                        .map_or("none".to_string(), |v| format!("{v:.4e}")),
+                    m.plastic_viscosity,
+                    self.max_apparent_viscosity,
+                    shear_rate_limit(self.max_mach_limit),
+                    self.s_nu_min,
+                    self.s_nu_max
+                );
+            }
         }
         s += &format!(
             "\n  body force (lattice): [{:.4e}, {:.4e}]",
             m.body_force[0], m.body_force[1]
         );
         match (self.max_speed_estimate, self.max_mach_estimate) {
+            (Some(u), Some(ma)) if self.speed_is_upper_bound => {
+                s += &format!(
+                    "\n  max speed upper bound {u:.4e} lu, Mach {ma:.4} (wall-to-wall Poiseuille; the rocks narrow the flow, so the run is slower)"
+                )
+            }
             (Some(u), Some(ma)) => s += &format!("\n  max speed estimate {u:.4e} lu, Mach {ma:.4}"),
             _ => s += "\n  max speed estimate: n/a (no walls bound the forced flow)",
         }
@@ -87,16 +198,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         UnitSystem::Lattice => Units::lattice(),
         UnitSystem::Si => Units::si(d.dx, d.dt, f.density),
     };
-    let regularization = f
-        .regularization
-        .map(|m| units.time(m))
-        .unwrap_or(DEFAULT_REGULARIZATION_LATTICE);
+    let density = units.density(f.density);
+    let (plastic_viscosity, rheology, max_apparent_viscosity) =
+        rheology_of(f, &units, density, shear_rate_limit(case.run.max_mach));
     let model = FluidModel {
         collision: case.run.collision,
-        density: units.density(f.density),
-        plastic_viscosity: units.kinematic_viscosity(f.viscosity),
-        yield_stress: units.stress(f.yield_stress),
-        regularization,
+        density,
+        plastic_viscosity,
+        rheology,
         body_force: [
             units.acceleration(f.body_force[0]),
             units.acceleration(f.body_force[1]),
@@ -107,7 +216,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
     };
     let tau = model.tau_plastic();
     let s_nu_max = 1.0 / tau;
-    let s_nu_min = 1.0 / (3.0 * model.max_apparent_viscosity() + 0.5);
+    let s_nu_min = 1.0 / (3.0 * max_apparent_viscosity + 0.5);
     let mut warnings = Vec::new();
 
     let initial_speed = match case.initial.kind {
@@ -116,7 +225,16 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         }
         InitialKind::TaylorGreen => units.velocity(case.initial.amplitude.abs()),
     };
-    // Plane Poiseuille bound a H²/(8ν_p) for the force component along each wall pair.
+    // Plane Poiseuille centreline speed of the yield-free law for the force component along
+    // each wall pair: a H²/(8ν_p), or for Herschel–Bulkley the power-law fluid's
+    // n/(n+1)·(a/K)^(1/n)·(H/2)^((n+1)/n) (K kinematic; the yield stress only slows the flow).
+    let poiseuille = |a: f64, h: f64| match &model.rheology {
+        Rheology::HerschelBulkley(hb) => {
+            let n = hb.flow_index;
+            n / (n + 1.0) * (a / hb.consistency).powf(1.0 / n) * (h / 2.0).powf((n + 1.0) / n)
+        }
+        _ => a * h * h / (8.0 * model.plastic_viscosity),
+    };
     let b = &case.boundary;
     let mut forced = Some(0.0f64);
     for (axis, a) in model.body_force.iter().enumerate() {
@@ -129,9 +247,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             (b.x, d.nx, b.y)
         };
         forced = match (forced, across, along) {
-            (Some(u), BoundaryKind::Wall, _) => {
-                Some(u.max(a.abs() * (across_len as f64).powi(2) / (8.0 * model.plastic_viscosity)))
-            }
+            (Some(u), BoundaryKind::Wall, _) => Some(u.max(poiseuille(a.abs(), across_len as f64))),
             // Forcing into a wall builds hydrostatic pressure, not flow.
             (Some(u), BoundaryKind::Periodic, BoundaryKind::Wall) => Some(u),
             _ => None,
@@ -139,7 +255,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
     }
     let max_speed_estimate = forced.map(|u| u.max(initial_speed));
     let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
-    if let Some(ma) = max_mach_estimate {
+    // Rocks (obstacles or fixed discs) narrow the channel the wall-to-wall Poiseuille bound
+    // assumes: the bound then only holds as an upper bound (porous_n4: bound Mach 3.6, run
+    // Ma ≈ 0.02), so it is reported as one and does not warn. A forced periodic flow past
+    // rocks is held by them and does not accelerate without bound.
+    let has_rocks = !case.obstacles.is_empty() || case.particles.iter().any(|p| p.fixed);
+    if has_rocks {
+        // Reported by `report` as an upper bound.
+    } else if let Some(ma) = max_mach_estimate {
         if ma > 0.3 {
             warnings.push(format!(
                 "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
@@ -150,7 +273,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
                 ma * ma
             ));
         }
-    } else if case.obstacles.is_empty() {
+    } else {
         warnings.push(
             "the body force acts along a periodic direction with no walls across it: the flow accelerates without bound"
                 .into(),
@@ -161,7 +284,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
         ));
     }
-    if case.run.collision == CollisionKind::Bgk && model.is_bingham() && s_nu_min < 0.2 {
+    if case.run.collision == CollisionKind::Bgk && model.is_non_newtonian() && s_nu_min < 0.2 {
         warnings.push(format!(
             "BGK relaxes every moment at the unyielded τ = {:.1}: its error grows with τ \
              (Bingham Poiseuille: 35× the MRT error at τ = 25); prefer collision = \"mrt\"",
@@ -183,8 +306,11 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         tau,
         s_nu_max,
         s_nu_min,
+        max_apparent_viscosity,
         max_speed_estimate,
         max_mach_estimate,
+        max_mach_limit: case.run.max_mach,
+        speed_is_upper_bound: has_rocks,
         warnings,
     }
 }
@@ -194,6 +320,25 @@ fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
         Ok(())
     } else {
         Err(invalid(file, field, v, "must be a finite number > 0"))
+    }
+}
+
+fn in_range(
+    file: &Path,
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Result<(), CaseError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(
+            file,
+            field,
+            v,
+            format!("must lie in [{lo:e}, {hi:e}] {unit}"),
+        ))
     }
 }
 
@@ -222,8 +367,23 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             format!("grid too large: at most {MAX_CELLS} cells"),
         ));
     }
+    let discs = case.particles.len() as u128;
+    if let Err(reason) =
+        super::memory::check_fits(d.nx as u128 * d.ny as u128, discs, case.run.precision)
+    {
+        return Err(invalid(
+            file,
+            "domain.nx × domain.ny",
+            format!("{} × {}", d.nx, d.ny),
+            reason,
+        ));
+    }
     positive(file, "domain.dx", d.dx)?;
     positive(file, "domain.dt", d.dt)?;
+    if d.units == UnitSystem::Si {
+        in_range(file, "domain.dx", d.dx, SI_DX_RANGE, "m")?;
+        in_range(file, "domain.dt", d.dt, SI_DT_RANGE, "s")?;
+    }
     if d.units == UnitSystem::Lattice && (d.dx != 1.0 || d.dt != 1.0) {
         return Err(invalid(
             file,
@@ -238,18 +398,17 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     }
     let f = &case.fluid;
     positive(file, "fluid.density", f.density)?;
-    positive(file, "fluid.viscosity", f.viscosity)?;
-    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
-        return Err(invalid(
+    match d.units {
+        UnitSystem::Lattice => in_range(
             file,
-            "fluid.yield_stress",
-            f.yield_stress,
-            "must be finite and ≥ 0",
-        ));
+            "fluid.density",
+            f.density,
+            LATTICE_DENSITY_RANGE,
+            "(lattice ρ0)",
+        )?,
+        UnitSystem::Si => in_range(file, "fluid.density", f.density, SI_DENSITY_RANGE, "kg/m³")?,
     }
-    if let Some(m) = f.regularization {
-        positive(file, "fluid.regularization", m)?;
-    }
+    validate_rheology(f, file)?;
     finite(file, "fluid.body_force[0]", f.body_force[0])?;
     finite(file, "fluid.body_force[1]", f.body_force[1])?;
     for (name, s) in [
@@ -267,6 +426,14 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
         }
     }
     let r = &case.run;
+    if r.steps > MAX_STEPS {
+        return Err(invalid(
+            file,
+            "run.steps",
+            r.steps,
+            format!("must lie in [0, {MAX_STEPS}] (2^53)"),
+        ));
+    }
     if r.check_every == 0 {
         return Err(invalid(file, "run.check_every", 0, "must be ≥ 1"));
     }
@@ -295,12 +462,79 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
 
     let derived = derived_parameters(case);
     let u = &derived.units;
+    if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION
+        && f.rheology_kind() == RheologyKind::HerschelBulkley
+    {
+        return Err(invalid(
+            file,
+            "fluid.consistency",
+            f.consistency.unwrap_or(0.0),
+            format!(
+                "the apparent viscosity falls to ν = {:.4e} (lattice) for shear rates up to {:.3} \
+                 per step (run.max_mach · c_s per cell), giving s_ν = {:.4} ≥ {MAX_SHEAR_RATE_RELAXATION}: \
+                 too close to τ = 1/2 to run stably; raise the consistency or the yield stress, or \
+                 refine dx or enlarge dt",
+                derived.model.plastic_viscosity,
+                shear_rate_limit(case.run.max_mach),
+                derived.s_nu_max
+            ),
+        ));
+    }
+    let m = &derived.model;
+    let generated = if case.scene.kind != super::SceneKind::None {
+        " (set by the [scene] from its plastic_viscosity, yield_stress, regularization and gn)"
+    } else {
+        ""
+    };
+    let nu_app = derived.max_apparent_viscosity;
+    if nu_app.is_nan() || nu_app > MAX_LATTICE_VISCOSITY {
+        let (field, value, law) = match f.rheology_kind() {
+            RheologyKind::HerschelBulkley => match f.max_viscosity {
+                Some(v) => ("fluid.max_viscosity", v, "the capped law's largest"),
+                None => (
+                    "fluid.consistency",
+                    f.consistency.unwrap_or(0.0),
+                    "the law's largest",
+                ),
+            },
+            _ if m.plastic_viscosity > MAX_LATTICE_VISCOSITY => {
+                ("fluid.viscosity", f.plastic_viscosity(), "ν_p + τ0·m/ρ")
+            }
+            _ => ("fluid.yield_stress", f.yield_stress, "ν_p + τ0·m/ρ"),
+        };
+        return Err(invalid(
+            file,
+            field,
+            value,
+            format!(
+                "gives a lattice apparent viscosity of {nu_app:.3e} ({law}): allowed at most {MAX_LATTICE_VISCOSITY:e}{generated}"
+            ),
+        ));
+    }
+    // One step of the body force must not carry the fluid past the Mach limit: the output
+    // velocity u = (j + a/2)/ρ is supersonic from step 0 otherwise (scene.gn = 1e308 wrote a
+    // velocity beyond f32).
+    let a_max = case.run.max_mach * CS;
+    for (k, a) in m.body_force.iter().enumerate() {
+        if a.abs() > a_max {
+            return Err(invalid(
+                file,
+                format!("fluid.body_force[{k}]"),
+                f.body_force[k],
+                format!(
+                    "accelerates the fluid past the Mach limit within one step: allowed |a| ≤ run.max_mach · c_s = {:.4e} {}{generated}",
+                    u.to_case_acceleration(a_max),
+                    u.unit_name("acceleration")
+                ),
+            ));
+        }
+    }
     if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
         let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
         return Err(invalid(
             file,
             "fluid.viscosity",
-            f.viscosity,
+            f.plastic_viscosity(),
             format!(
                 "gives τ = {:.5} (s_ν = {:.4}), too close to 1/2 to run stably; need ν ≥ {:.4e} {} \
                  (lattice ν ≥ {nu_min_lattice:.4e}): raise the viscosity, refine dx or enlarge dt",
@@ -311,6 +545,7 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             ),
         ));
     }
+    validate_initial_speed(case, file, &derived)?;
     let (lx, ly) = (u.to_case_length(d.nx as f64), u.to_case_length(d.ny as f64));
     let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
     for (k, ob) in case.obstacles.iter().enumerate() {
@@ -366,11 +601,177 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     Ok(())
 }
 
-/// `[flux]`: windows, intervals and the section inside the domain (when enabled).
+/// `[fluid]`'s rheology keys: which the model uses, each in its range.
+fn validate_rheology(f: &Fluid, file: &Path) -> Result<(), CaseError> {
+    let kind = f.rheology_kind();
+    let model = format!("model = \"{}\"", kind.name());
+    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
+        return Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be finite and ≥ 0",
+        ));
+    }
+    if let Some(m) = f.regularization {
+        positive(file, "fluid.regularization", m)?;
+    }
+    if kind != RheologyKind::HerschelBulkley {
+        positive(file, "fluid.viscosity", f.plastic_viscosity())?;
+        for (name, v) in [
+            ("fluid.consistency", f.consistency),
+            ("fluid.flow_index", f.flow_index),
+            ("fluid.max_viscosity", f.max_viscosity),
+        ] {
+            if let Some(v) = v {
+                return Err(invalid(
+                    file,
+                    name,
+                    v,
+                    format!("only used by model = \"herschel_bulkley\" (this fluid is {model})"),
+                ));
+            }
+        }
+    }
+    match kind {
+        RheologyKind::Newtonian if f.yield_stress != 0.0 => Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be 0 for model = \"newtonian\" (use model = \"bingham\" or \"herschel_bulkley\")",
+        )),
+        RheologyKind::Bingham if f.yield_stress <= 0.0 => Err(invalid(
+            file,
+            "fluid.yield_stress",
+            f.yield_stress,
+            "must be > 0 for model = \"bingham\" (0 is the Newtonian fluid)",
+        )),
+        RheologyKind::HerschelBulkley => validate_herschel_bulkley(f, file),
+        _ => Ok(()),
+    }
+}
+
+/// Herschel–Bulkley: K and n present and in range, no `viscosity`, the cap where n < 1.
+fn validate_herschel_bulkley(f: &Fluid, file: &Path) -> Result<(), CaseError> {
+    if let Some(v) = f.viscosity {
+        return Err(invalid(
+            file,
+            "fluid.viscosity",
+            v,
+            "not used by model = \"herschel_bulkley\", whose plastic term is \
+             consistency·|γ̇|^flow_index: remove it (n = 1, K = ρ·viscosity is Bingham)",
+        ));
+    }
+    let missing = |name: &str, what: &str| invalid(file, name, "missing", what.to_string());
+    let k = f.consistency.ok_or_else(|| {
+        missing(
+            "fluid.consistency",
+            "required for model = \"herschel_bulkley\": K in τ = K|γ̇|ⁿ + τ0(1 − e^(−m|γ̇|)) (Pa·sⁿ in SI), finite and > 0",
+        )
+    })?;
+    positive(file, "fluid.consistency", k)?;
+    let n = f.flow_index.ok_or_else(|| {
+        missing(
+            "fluid.flow_index",
+            "required for model = \"herschel_bulkley\": n, allowed [0.2, 2]",
+        )
+    })?;
+    let (lo, hi) = FLOW_INDEX_RANGE;
+    if !(n.is_finite() && (lo..=hi).contains(&n)) {
+        return Err(invalid(
+            file,
+            "fluid.flow_index",
+            n,
+            format!("allowed [{lo}, {hi}]"),
+        ));
+    }
+    match f.max_viscosity {
+        Some(v) => positive(file, "fluid.max_viscosity", v),
+        None if n < 1.0 => Err(missing(
+            "fluid.max_viscosity",
+            "required when fluid.flow_index < 1: the apparent viscosity K|γ̇|^(n−1) is unbounded at zero shear (m²/s in SI, finite and > 0)",
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The initial flow and the discs' initial velocities below the Mach limit: a faster start is
+/// bad input, not an instability at step 0.
+fn validate_initial_speed(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let u = &derived.units;
+    let limit = case.run.max_mach;
+    let allowed = || {
+        format!(
+            "the speed is above the Mach limit run.max_mach = {limit}: allowed at most {:.6e} {} (|u| ≤ max_mach · c_s)",
+            u.to_case_velocity(limit * CS),
+            u.unit_name("velocity")
+        )
+    };
+    let i = &case.initial;
+    let (field, speed, shown) = match i.kind {
+        InitialKind::Uniform => (
+            "initial.velocity",
+            i.velocity[0].hypot(i.velocity[1]),
+            format!("[{}, {}]", i.velocity[0], i.velocity[1]),
+        ),
+        InitialKind::TaylorGreen => (
+            "initial.amplitude",
+            i.amplitude.abs(),
+            i.amplitude.to_string(),
+        ),
+    };
+    if u.velocity(speed) / CS > limit {
+        return Err(invalid(file, field, shown, allowed()));
+    }
+    for (k, p) in case.particles.iter().enumerate() {
+        if !p.fixed && u.velocity(p.vx.hypot(p.vy)) / CS > limit {
+            return Err(invalid(
+                file,
+                format!("particles[{k}].vx, particles[{k}].vy"),
+                format!("({}, {})", p.vx, p.vy),
+                allowed(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `[flux]`: windows, intervals and the section inside the domain (when enabled); the run
+/// length warmup + window × windows in checked arithmetic (at most [`MAX_STEPS`]).
 fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
     let f = &case.flux;
     if f.windows == 0 {
         return Ok(());
+    }
+    if f.windows > MAX_FLUX_WINDOWS {
+        return Err(invalid(
+            file,
+            "flux.windows",
+            f.windows,
+            format!("must lie in [0, {MAX_FLUX_WINDOWS}]"),
+        ));
+    }
+    let total = f
+        .window
+        .checked_mul(f.windows)
+        .and_then(|w| w.checked_add(f.warmup));
+    if total.is_none_or(|t| t > MAX_STEPS) {
+        return Err(invalid(
+            file,
+            "flux.window",
+            f.window,
+            format!(
+                "the run lasts flux.warmup + flux.window × flux.windows = {} + {} × {} steps{}: allowed at most {MAX_STEPS} (2^53)",
+                f.warmup,
+                f.window,
+                f.windows,
+                total.map_or(" (beyond 2^64)".to_string(), |t| format!(" = {t}"))
+            ),
+        ));
     }
     for (name, v) in [
         ("flux.window", f.window),

@@ -126,8 +126,12 @@ impl<T: Real> GpuSolver<T> {
                 why,
             });
         }
-        let mut variant =
-            ShaderVariant::new(&geo, model.collision, model.is_bingham(), T::WGSL == "f64");
+        let mut variant = ShaderVariant::new(
+            &geo,
+            model.collision,
+            model.rheology.kind(),
+            T::WGSL == "f64",
+        );
         variant.discs = !scene.particles.is_empty();
         let dev = &ctx.device;
         let usage = wgpu::BufferUsages::STORAGE
@@ -168,27 +172,9 @@ impl<T: Real> GpuSolver<T> {
             bytemuck::cast_slice(&solid_data),
             wgpu::BufferUsages::STORAGE,
         );
-        let p = model.collision_params::<T>();
-        let bingham = p
-            .bingham
-            .map_or([T::zero(); 3], |k| [k.a, k.b_times_rho, k.m]);
-        let tol = T::lit(crate::fluid::bingham::NEWTON_TOLERANCE_EPS) * T::epsilon();
-        let params: [T; 12] = [
-            p.s_e,
-            p.s_eps,
-            p.s_q,
-            p.s_nu,
-            p.accel[0],
-            p.accel[1],
-            p.rho0,
-            T::zero(),
-            bingham[0],
-            bingham[1],
-            bingham[2],
-            tol,
-        ];
-        setup_bytes += std::mem::size_of_val(solid_data.as_slice()) as u64
-            + std::mem::size_of_val(&params) as u64;
+        let params = shadergen::collide_params::<T>(&model);
+        setup_bytes += (std::mem::size_of_val(solid_data.as_slice())
+            + bytemuck::cast_slice::<T, u8>(&params).len()) as u64;
         let params = buffer_init(
             dev,
             "params",

@@ -58,6 +58,7 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             ));
         }
     }
+    check_scene_memory(&sc, case.run.precision, &invalid)?;
     // Name the `[scene]` key the generator refused.
     let scene_error = |e: generate::GenerateError| {
         use generate::GenerateError as G;
@@ -104,10 +105,17 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
     case.boundary.x = BoundaryKind::Wall;
     case.boundary.y = BoundaryKind::Periodic;
     let rho = 1.0;
-    case.fluid.density = rho;
-    case.fluid.viscosity = sc.plastic_viscosity / rho;
-    case.fluid.yield_stress = sc.yield_stress;
-    case.fluid.regularization = Some(sc.regularization);
+    // The generated fluid is the paper's Bingham mortar, whatever [fluid] said.
+    case.fluid = crate::case::Fluid {
+        density: rho,
+        viscosity: Some(sc.plastic_viscosity / rho),
+        yield_stress: sc.yield_stress,
+        regularization: Some(sc.regularization),
+        s_e: case.fluid.s_e,
+        s_eps: case.fluid.s_eps,
+        s_q: case.fluid.s_q,
+        ..Default::default()
+    };
     // Gn = G·d/τ0 (Eq 11); the gradient G drives the flow down (−y) as a body force G/ρ.
     let gradient = sc.gn * sc.yield_stress / sc.particle_diameter;
     case.fluid.body_force = [0.0, -gradient / rho];
@@ -128,4 +136,39 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         .chain(g.particles.iter().map(|d| disc(d, false)))
         .collect();
     Ok(())
+}
+
+/// Refuses a scene whose cells or discs would not fit in the available memory before the
+/// generator allocates anything (32769 × 32768 cells aborted in the allocator before). The
+/// discs are counted as the disc-sized bins of the packing grid, width · height / d², an
+/// upper bound on the discs it can place.
+fn check_scene_memory(
+    sc: &crate::case::SceneCase,
+    precision: crate::case::Precision,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> Result<(), CaseError> {
+    let cells = sc.width as u128 * sc.height as u128;
+    let field = "scene.width × scene.height";
+    let value = format!("{} × {}", sc.width, sc.height);
+    if cells > crate::case::MAX_CELLS as u128 {
+        return Err(invalid(
+            field,
+            value,
+            format!(
+                "{cells} cells: at most {} cells (about {:.0} GiB at {} B per cell)",
+                crate::case::MAX_CELLS,
+                cells as f64 * crate::case::memory::bytes_per_cell(precision) as f64
+                    / (1u64 << 30) as f64,
+                crate::case::memory::bytes_per_cell(precision)
+            ),
+        ));
+    }
+    let d = sc.particle_diameter;
+    let discs = if d.is_finite() && d > 0.0 {
+        (cells as f64 / (d * d)).min(1e30) as u128
+    } else {
+        0
+    };
+    crate::case::memory::check_fits(cells, discs, precision)
+        .map_err(|reason| invalid(field, value, reason))
 }
