@@ -4,6 +4,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use rockflow::case::{BackendChoice, Case, CaseError};
 use rockflow::gpu::GpuError;
+use rockflow::passing::FluxStats;
 use rockflow::scene::Scene;
 use rockflow::simulation::{self, RunOptions, Status};
 use std::path::PathBuf;
@@ -157,8 +158,9 @@ fn print_derived(scene: &Scene) {
     }
 }
 
-/// A case with `[flux]` windows: the no-rock reference first (when the case has rocks, into
-/// OUT/reference), then the case itself with its passing factor.
+/// A case with `[flux]` windows: when the case has rocks, the no-rock reference (into
+/// OUT/reference) and the hydraulic reference, the same rocks with no moving discs (into
+/// OUT/hydraulic), then the case itself with its passing factors.
 fn run_passing(
     c: &Case,
     case: &std::path::Path,
@@ -166,38 +168,53 @@ fn run_passing(
     progress: bool,
 ) -> anyhow::Result<simulation::Summary> {
     use rockflow::passing;
-    let reference = if passing::has_rocks(c) {
-        let rc = passing::reference_case(c, case)?;
-        let dir = out.join("reference");
+    let reference_run = |rc: &Case, what: &str, folder: &str| -> anyhow::Result<FluxStats> {
+        let dir = out.join(folder);
         rockflow::errln!(
-            "reference run ({} moving discs) → {}",
+            "{what} ({} moving discs) → {}",
             rc.particles.iter().filter(|p| !p.fixed).count(),
             dir.display()
         );
         let (s, stats) = passing::run_flux(
-            &rc,
+            rc,
             case,
             c.run.backend,
-            None,
+            passing::References::default(),
             &RunOptions {
                 out_dir: dir,
                 progress,
             },
         )
-        .with_context(|| format!("reference run of {}", case.display()))?;
+        .with_context(|| format!("{what} of {}", case.display()))?;
         if s.status != Status::Completed {
-            anyhow::bail!("the reference run did not complete: {}", s.message);
+            anyhow::bail!("the {what} did not complete: {}", s.message);
         }
-        Some(stats)
+        Ok(stats)
+    };
+    let (reference, hydraulic) = if passing::has_rocks(c) {
+        let no_rock = reference_run(
+            &passing::reference_case(c, case)?,
+            "reference run",
+            "reference",
+        )?;
+        let hydraulic = reference_run(
+            &passing::hydraulic_case(c, case)?,
+            "hydraulic reference run (the rocks, no moving discs)",
+            "hydraulic",
+        )?;
+        (Some(no_rock), Some(hydraulic))
     } else {
-        None
+        (None, None)
     };
     rockflow::errln!("running {} → {}", case.display(), out.display());
     let (summary, _) = passing::run_flux(
         c,
         case,
         c.run.backend,
-        reference.as_ref(),
+        passing::References {
+            no_rock: reference.as_ref(),
+            hydraulic: hydraulic.as_ref(),
+        },
         &RunOptions {
             out_dir: out.to_path_buf(),
             progress,
@@ -230,7 +247,7 @@ fn report(summary: &simulation::Summary) {
             f.q_s,
             f.phi_s_reached
         );
-        if f.jammed {
+        if f.jammed == Some(true) {
             rockflow::errln!("JAMMED: no particle crossed S over the last windows");
         }
     }
@@ -239,6 +256,11 @@ fn report(summary: &simulation::Summary) {
             "passing factor PF = {:.3} (PF_s = {:.3}, PF_f = {:.3}, window std {:.3}), φ_s^p = {:.3}",
             p.pf, p.pf_s, p.pf_f, p.pf_window_std, p.phi_s_passed
         );
+        if let (Some(h), Some(r)) = (p.pf_hyd, p.pf_rel) {
+            rockflow::errln!(
+                "hydraulic reference (the rocks, no moving discs): PF_hyd = {h:.3}; PF_rel = PF/PF_hyd = {r:.3}"
+            );
+        }
     }
 }
 
@@ -463,7 +485,7 @@ fn sweep(
     let runner = sweep::SimulationRunner { backend };
     let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;
     rockflow::errln!(
-        "sweep{}: {} cases ({} run, {} already done), {} references ({} run, {} already done) → {}",
+        "sweep{}: {} cases ({} run, {} already done), {} references ({} run, {} already done), {} hydraulic references ({} run, {} already done) → {}",
         shard.map_or(String::new(), |s| format!(" shard {s}")),
         report.cases,
         report.cases_run,
@@ -471,10 +493,13 @@ fn sweep(
         report.references,
         report.references_run,
         report.references_reused,
+        report.hydraulic,
+        report.hydraulic_run,
+        report.hydraulic_reused,
         report.results_csv.display()
     );
     for (id, msg) in &report.failed_references {
-        rockflow::errln!("  reference {id} failed: {msg}");
+        rockflow::errln!("  {id} failed: {msg}");
     }
     for r in &report.failed {
         rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);

@@ -376,6 +376,7 @@ fn results_survive_the_json_round_trip_bit_for_bit() {
         name: "ar=1.3".into(),
         case_hash: "h".into(),
         reference: "r".into(),
+        hydraulic: "h".into(),
         axes: vec![("ar".into(), "1.3".into())],
         flux: FluxStats::default(),
         passing: PassingResult {
@@ -391,8 +392,10 @@ fn results_survive_the_json_round_trip_bit_for_bit() {
             pf_window_std: v() * 1e-4,
             pf_s_window_std: v(),
             pf_f_window_std: v(),
-            jammed: false,
+            jammed: Some(false),
             phi_s_reached: v(),
+            pf_hyd: Some(v()),
+            pf_rel: Some(v()),
         },
         seconds: 1.0,
     };

@@ -51,7 +51,7 @@ fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
         c,
         Path::new("<test>"),
         BackendChoice::Cpu,
-        None,
+        passing::References::default(),
         &RunOptions {
             out_dir: dir.path().to_path_buf(),
             progress: false,
@@ -151,7 +151,10 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
         backend: Some(BackendChoice::Cpu),
     };
     let report = run_sweep(&spec, &out, &opts, &runner).unwrap();
-    assert_eq!((report.cases, report.references), (2, 1));
+    assert_eq!(
+        (report.cases, report.references, report.hydraulic),
+        (2, 1, 2)
+    );
     assert!(!report.any_failed());
     let table = rockflow::sweep::results::read_csv(&out.join("results.csv")).unwrap();
     let pf: Vec<(f64, rockflow::passing::PassingResult)> = table
@@ -161,12 +164,17 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
         .collect();
     for (ar, p) in &pf {
         eprintln!(
-            "Ar = {ar}: PF = {:.3} (PF_s {:.3}, PF_f {:.3}), Q_s0 + Q_f0 = {:.4e}, jammed {}",
+            "Ar = {ar}: PF = {:.3} (PF_s {:.3}, PF_f {:.3}), Q_s0 + Q_f0 = {:.4e}, jammed {:?}",
             p.pf,
             p.pf_s,
             p.pf_f,
             p.q_s0 + p.q_f0,
             p.jammed
+        );
+        eprintln!(
+            "  PF_hyd = {:.3}, PF_rel = {:.3}",
+            p.pf_hyd.unwrap(),
+            p.pf_rel.unwrap()
         );
         let q0 = p.q_s0 + p.q_f0;
         assert!(q0.is_finite() && q0 > 0.0, "reference flux {q0}");
@@ -183,16 +191,103 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
         "PF(Ar 6) = {}",
         wide.1.pf
     );
-    assert!(!wide.1.jammed, "particles keep passing at Ar = 6");
+    assert_eq!(
+        wide.1.jammed,
+        Some(false),
+        "particles keep passing at Ar = 6"
+    );
     // The narrow gap (7.8 cells for 6-cell particles, below the paper's critical Ar ≈ 2)
     // passes almost nothing and jams: measured PF = 0.014; bound 0.042 (3×).
     assert!(narrow.1.pf < 0.042, "PF(Ar 1.3) = {}", narrow.1.pf);
-    assert!(
+    assert_eq!(
         narrow.1.jammed,
+        Some(true),
         "no particle crosses at Ar = 1.3 late in the run"
     );
     let again = run_sweep(&spec, &out, &opts, &runner).unwrap();
-    assert_eq!((again.cases_run, again.references_run), (0, 0));
+    assert_eq!(
+        (again.cases_run, again.references_run, again.hydraulic_run),
+        (0, 0, 0)
+    );
+}
+
+/// Runs `c` with the given references and returns its summary's passing factors.
+fn passing_of(
+    c: &rockflow::case::Case,
+    no_rock: &FluxStats,
+    hydraulic: &FluxStats,
+) -> rockflow::passing::PassingResult {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = passing::run_flux(
+        c,
+        Path::new("<test>"),
+        BackendChoice::Cpu,
+        passing::References {
+            no_rock: Some(no_rock),
+            hydraulic: Some(hydraulic),
+        },
+        &RunOptions {
+            out_dir: dir.path().to_path_buf(),
+            progress: false,
+        },
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert!(json["passing"]["pf_hyd"].is_f64() && json["passing"]["pf_rel"].is_f64());
+    s.passing.unwrap()
+}
+
+/// The hydraulic reference: the same scene with its rocks and no moving discs.
+/// - A scene with no moving discs (φ_s = 0) is its own hydraulic reference: run twice it
+///   gives the same fluxes (the CPU run is deterministic), so PF_rel = 1 within 1e-6, and it
+///   reports `jammed` as null, not as a jam.
+/// - PF_hyd of a case with particles is the fluid-only section flux ratio
+///   Q_f(rocks, no discs)/(Q_s0 + Q_f0), and PF_rel = PF/PF_hyd.
+#[test]
+fn hydraulic_reference_of_the_same_rocks() {
+    let f = Path::new("<test>");
+    let short = ["flux.warmup=500", "flux.window=500", "flux.windows=2"];
+    let c = case(TINY, &[&["scene.ar=1.5"][..], &short].concat());
+    let no_rock = run(&passing::reference_case(&c, f).unwrap()).1;
+    let hyd_case = passing::hydraulic_case(&c, f).unwrap();
+    assert!(hyd_case.particles.iter().all(|p| p.fixed) && hyd_case.particles.len() == 2);
+    let hydraulic = run(&hyd_case).1;
+    assert_eq!(hydraulic.q_s, 0.0);
+    assert_eq!(hydraulic.jammed, None, "no moving disc, nothing to jam");
+    let q0 = no_rock.q_s + no_rock.q_f;
+
+    // The fluid-only scene against itself.
+    let fluid_only = case(
+        TINY,
+        &[&["scene.ar=1.5", "scene.phi_s=0.0"][..], &short].concat(),
+    );
+    assert_eq!(passing::hydraulic_case(&fluid_only, f).unwrap(), hyd_case);
+    let p = passing_of(&fluid_only, &no_rock, &hydraulic);
+    eprintln!(
+        "fluid only: PF = {}, PF_hyd = {:?}, PF_rel = {:?}",
+        p.pf, p.pf_hyd, p.pf_rel
+    );
+    assert!(
+        (p.pf_rel.unwrap() - 1.0).abs() < 1e-6,
+        "PF_rel {:?}",
+        p.pf_rel
+    );
+    assert_eq!(p.jammed, None);
+
+    // With particles: PF_hyd is the fluid-only flux ratio, PF_rel = PF/PF_hyd (f64 division:
+    // a few ulp).
+    let p = passing_of(&c, &no_rock, &hydraulic);
+    let want = hydraulic.q_f / q0;
+    eprintln!(
+        "Ar 1.5, φ_s 0.25: PF = {:.4}, PF_hyd = {:.4}, PF_rel = {:.4}",
+        p.pf,
+        p.pf_hyd.unwrap(),
+        p.pf_rel.unwrap()
+    );
+    assert!((p.pf_hyd.unwrap() - want).abs() <= 1e-12 * want);
+    assert!((p.pf_rel.unwrap() * p.pf_hyd.unwrap() - p.pf).abs() <= 1e-12 * p.pf);
+    assert!(p.jammed.is_some());
 }
 
 /// A rockfill given as a list of fixed discs (not generated): the two rocks of a single channel

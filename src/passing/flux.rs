@@ -134,11 +134,15 @@ impl FluxMeter {
             }
         };
         let k = self.jam_windows as usize;
-        let jammed = k > 0
-            && q_s_windows.len() >= k
-            && q_s_windows[q_s_windows.len() - k..]
-                .iter()
-                .all(|&q| q.abs() < 1e-12);
+        // No moving disc: nothing can jam (null, not a jam).
+        let has_moving = self.last_y.iter().any(Option::is_some);
+        let jammed = has_moving.then(|| {
+            k > 0
+                && q_s_windows.len() >= k
+                && q_s_windows[q_s_windows.len() - k..]
+                    .iter()
+                    .all(|&q| q.abs() < 1e-12)
+        });
         FluxStats {
             q_f: mean(&q_f_windows),
             q_s: mean(&q_s_windows),

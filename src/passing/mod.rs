@@ -23,8 +23,9 @@ pub struct FluxStats {
     /// Means over the windows.
     pub q_f: f64,
     pub q_s: f64,
-    /// The particle flux was zero over the last `jam_windows` windows.
-    pub jammed: bool,
+    /// The particle flux was zero over the last `jam_windows` windows; `None` (null) for a
+    /// scene with no moving discs, where there is nothing to jam.
+    pub jammed: Option<bool>,
     /// Moving-particle solid fraction the packing reached (φ_s actually used).
     pub phi_s_reached: f64,
     /// Steps per window.
@@ -48,12 +49,27 @@ pub struct PassingResult {
     pub pf_window_std: f64,
     pub pf_s_window_std: f64,
     pub pf_f_window_std: f64,
-    pub jammed: bool,
+    /// See [`FluxStats::jammed`].
+    pub jammed: Option<bool>,
     pub phi_s_reached: f64,
+    /// The hydraulic passing factor PF_hyd = Q_hyd/(Q_s0 + Q_f0): the same scene with its
+    /// rocks and no moving discs, against the no-rock reference (the rocks' hydraulic
+    /// resistance alone). `None` when the run had no hydraulic reference.
+    #[serde(default)]
+    pub pf_hyd: Option<f64>,
+    /// PF_rel = PF/PF_hyd = (Q_s + Q_f)/Q_hyd: what the moving particles cost against the
+    /// same rocks (1 for a scene with no moving discs).
+    #[serde(default)]
+    pub pf_rel: Option<f64>,
 }
 
-/// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference.
-pub fn passing_factor(run: &FluxStats, reference: &FluxStats) -> PassingResult {
+/// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference, and with the hydraulic
+/// reference (rocks, no moving discs) PF_hyd and PF_rel.
+pub fn passing_factor(
+    run: &FluxStats,
+    reference: &FluxStats,
+    hydraulic: Option<&FluxStats>,
+) -> PassingResult {
     let q0 = reference.q_s + reference.q_f;
     let per_window = |q: &[f64]| -> f64 {
         let v: Vec<f64> = q.iter().map(|x| x / q0).collect();
@@ -81,6 +97,8 @@ pub fn passing_factor(run: &FluxStats, reference: &FluxStats) -> PassingResult {
         pf_f_window_std: per_window(&run.q_f_windows),
         jammed: run.jammed,
         phi_s_reached: run.phi_s_reached,
+        pf_hyd: hydraulic.map(|h| (h.q_s + h.q_f) / q0),
+        pf_rel: hydraulic.map(|h| q / (h.q_s + h.q_f)),
     }
 }
 
@@ -117,6 +135,30 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
     r.regenerated(file)
 }
 
+/// The hydraulic reference of a case: the same scene with its rocks and no moving discs
+/// (fluid only). A generated scene is regenerated at φ_s = 0; a listed one loses its moving
+/// particles. It depends only on the geometry, Gn and the fluid: parameters that then do not
+/// matter are reset to their defaults, so cases that differ only in them (φ_s, and for the
+/// single channel, whose rocks are not random, the seed) share one reference. A porous
+/// rockfill keeps its seed: its rocks are placed at random.
+pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
+    let mut r = case.clone();
+    let defaults = crate::case::SceneCase::default();
+    match r.scene.kind {
+        SceneKind::None => r.particles.retain(|p| p.fixed),
+        SceneKind::SingleChannel => {
+            r.scene.phi_s = 0.0;
+            r.scene.seed = defaults.seed;
+            r.scene.particle_density = defaults.particle_density;
+        }
+        SceneKind::Porous => {
+            r.scene.phi_s = 0.0;
+            r.scene.particle_density = defaults.particle_density;
+        }
+    }
+    r.regenerated(file)
+}
+
 /// Whether a case has rocks to remove (so its passing factor needs a reference run).
 pub fn has_rocks(case: &Case) -> bool {
     match case.scene.kind {
@@ -126,13 +168,23 @@ pub fn has_rocks(case: &Case) -> bool {
     }
 }
 
+/// The reference fluxes a case's passing factor is measured against.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct References<'a> {
+    /// The no-rock reference (Eq 14's Q_s0 + Q_f0); without it there is no passing factor.
+    pub no_rock: Option<&'a FluxStats>,
+    /// The hydraulic reference (rocks, no moving discs): PF_hyd and PF_rel.
+    pub hydraulic: Option<&'a FluxStats>,
+}
+
 /// Runs a case with `[flux]` statistics and returns them; writes the usual outputs to
-/// `opts.out_dir`, and with a `reference` the passing factor into summary.json's `passing`.
+/// `opts.out_dir`, and with a no-rock reference the passing factor into summary.json's
+/// `passing`.
 pub fn run_flux(
     case: &Case,
     case_file: &Path,
     backend: BackendChoice,
-    reference: Option<&FluxStats>,
+    references: References<'_>,
     opts: &RunOptions,
 ) -> anyhow::Result<(Summary, FluxStats)> {
     if case.flux.windows == 0 {
@@ -149,8 +201,8 @@ pub fn run_flux(
         .flux
         .clone()
         .ok_or_else(|| anyhow::anyhow!("the run produced no flux statistics"))?;
-    if let Some(r) = reference {
-        summary.passing = Some(passing_factor(&stats, r));
+    if let Some(r) = references.no_rock {
+        summary.passing = Some(passing_factor(&stats, r, references.hydraulic));
         simulation::write_summary(opts, &summary)?;
     }
     Ok((summary, stats))

@@ -42,7 +42,7 @@ fn points(table: &ResultsTable) -> Vec<Point> {
                 pf_s: p.pf_s,
                 pf_f: p.pf_f,
                 phi_p: p.phi_s_passed,
-                jammed: p.jammed,
+                jammed: p.jammed == Some(true),
             })
         })
         .collect()
@@ -359,12 +359,13 @@ mod tests {
                     pf_s: pf * phi_p,
                     pf_f: pf * (1.0 - phi_p),
                     phi_s_passed: phi_p,
-                    jammed: (self.jammed)(ar, phi, gn),
+                    jammed: Some((self.jammed)(ar, phi, gn)),
                     ..Default::default()
                 }),
                 status: "ok".into(),
                 seconds: 1.0,
                 reference: "ref".into(),
+                hydraulic: "hyd".into(),
                 message: String::new(),
             }
         }

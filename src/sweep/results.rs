@@ -31,6 +31,9 @@ pub struct CaseResult {
     pub case_hash: String,
     /// Id of the reference run (folder under `references/`).
     pub reference: String,
+    /// Id of the hydraulic reference run (folder under `hydraulic/`).
+    #[serde(default)]
+    pub hydraulic: String,
     /// (axis key, value), in axis order.
     pub axes: Vec<(String, String)>,
     pub flux: FluxStats,
@@ -45,6 +48,8 @@ pub struct FailedRun {
     pub name: String,
     pub axes: Vec<(String, String)>,
     pub reference: String,
+    #[serde(default)]
+    pub hydraulic: String,
     /// "error" or "unstable".
     pub status: String,
     pub message: String,
@@ -70,6 +75,8 @@ pub struct ResultRow {
     pub status: String,
     pub seconds: f64,
     pub reference: String,
+    /// Id of the hydraulic reference (empty when unknown).
+    pub hydraulic: String,
     pub message: String,
 }
 
@@ -106,6 +113,7 @@ impl From<&CaseResult> for ResultRow {
             status: "ok".into(),
             seconds: r.seconds,
             reference: r.reference.clone(),
+            hydraulic: r.hydraulic.clone(),
             message: String::new(),
         }
     }
@@ -121,13 +129,14 @@ impl From<&FailedRun> for ResultRow {
             status: r.status.clone(),
             seconds: r.seconds,
             reference: r.reference.clone(),
+            hydraulic: r.hydraulic.clone(),
             message: r.message.clone(),
         }
     }
 }
 
 /// Result columns after the axis columns.
-const RESULT_COLUMNS: [&str; 18] = [
+const RESULT_COLUMNS: [&str; 21] = [
     "pf",
     "pf_s",
     "pf_f",
@@ -142,11 +151,19 @@ const RESULT_COLUMNS: [&str; 18] = [
     "windows",
     "jammed",
     "phi_s_reached",
+    "pf_hyd",
+    "pf_rel",
     "status",
     "seconds",
     "reference",
+    "hydraulic",
     "message",
 ];
+
+/// An optional number as a CSV field (empty for none).
+fn opt_field<T: ToString>(v: &Option<T>) -> String {
+    v.as_ref().map_or(String::new(), T::to_string)
+}
 
 /// results.csv text: `index,name,<axis keys>,pf,...,status,seconds,reference,message`, rows in
 /// the given order. Numbers are written in Rust's shortest round-trip form; a failed case has
@@ -184,15 +201,18 @@ pub fn to_csv(axis_keys: &[String], rows: &[ResultRow]) -> String {
                 p.pf_s_window_std.to_string(),
                 p.pf_f_window_std.to_string(),
                 p.windows.to_string(),
-                p.jammed.to_string(),
+                opt_field(&p.jammed),
                 p.phi_s_reached.to_string(),
+                opt_field(&p.pf_hyd),
+                opt_field(&p.pf_rel),
             ]),
-            None => f.extend(std::iter::repeat_n(String::new(), 14)),
+            None => f.extend(std::iter::repeat_n(String::new(), 16)),
         }
         f.extend([
             r.status.clone(),
             format!("{:.3}", r.seconds),
             r.reference.clone(),
+            r.hydraulic.clone(),
             r.message.clone(),
         ]);
         write(&mut w, &f);
@@ -267,6 +287,13 @@ pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
                 )
             })
         };
+        let opt_num = |c: usize| -> anyhow::Result<Option<f64>> {
+            if get(c).is_empty() {
+                Ok(None)
+            } else {
+                num(c).map(Some)
+            }
+        };
         let passing = if get(0).is_empty() {
             None
         } else {
@@ -285,10 +312,16 @@ pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
                 windows: get(11)
                     .parse()
                     .with_context(|| format!("record {row_no}: bad `windows`"))?,
-                jammed: get(12)
-                    .parse()
-                    .with_context(|| format!("record {row_no}: bad `jammed`"))?,
+                jammed: match get(12) {
+                    "" => None,
+                    v => Some(
+                        v.parse()
+                            .with_context(|| format!("record {row_no}: bad `jammed`"))?,
+                    ),
+                },
                 phi_s_reached: num(13)?,
+                pf_hyd: opt_num(14)?,
+                pf_rel: opt_num(15)?,
             })
         };
         rows.push(ResultRow {
@@ -302,10 +335,11 @@ pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
                 .zip(rec[2..cpf].iter().cloned())
                 .collect(),
             passing,
-            status: get(14).to_string(),
-            seconds: if get(15).is_empty() { 0.0 } else { num(15)? },
-            reference: get(16).to_string(),
-            message: get(17).to_string(),
+            status: get(16).to_string(),
+            seconds: if get(17).is_empty() { 0.0 } else { num(17)? },
+            reference: get(18).to_string(),
+            hydraulic: get(19).to_string(),
+            message: get(20).to_string(),
         });
     }
     Ok(ResultsTable { axis_keys, rows })

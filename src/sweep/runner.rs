@@ -9,7 +9,7 @@ use super::results::{
 use super::spec::{PlannedCase, PlannedReference, Shard, SweepError, SweepPlan, SweepSpec};
 use crate::case::{BackendChoice, Case};
 use crate::output::atomic::{write_atomic, write_json_atomic};
-use crate::passing::{passing_factor, FluxStats, PassingResult};
+use crate::passing::{passing_factor, FluxStats, PassingResult, References};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -19,14 +19,16 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Runs one case (or reference) and returns its flux statistics. `out_dir` exists and is
-/// empty apart from `case.toml`; the runner writes its own outputs there. A run that ended
-/// unstable should return an [`UnstableRun`] error, so the sweep records it as "unstable".
+/// empty apart from `case.toml`; the runner writes its own outputs there. A case gets its
+/// no-rock and hydraulic references' fluxes (for summary.json's `passing`), a reference
+/// none. A run that ended unstable should return an [`UnstableRun`] error, so the sweep
+/// records it as "unstable".
 pub trait CaseRunner: Sync {
     fn run(
         &self,
         case: &Case,
         case_file: &Path,
-        reference: Option<&FluxStats>,
+        references: References<'_>,
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats>;
 }
@@ -49,7 +51,7 @@ impl CaseRunner for SimulationRunner {
         &self,
         case: &Case,
         case_file: &Path,
-        reference: Option<&FluxStats>,
+        references: References<'_>,
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats> {
         use crate::simulation::{RunOptions, Status};
@@ -59,7 +61,7 @@ impl CaseRunner for SimulationRunner {
         };
         let backend = self.backend.unwrap_or(case.run.backend);
         let (summary, stats) =
-            crate::passing::run_flux(case, case_file, backend, reference, &opts)?;
+            crate::passing::run_flux(case, case_file, backend, references, &opts)?;
         match summary.status {
             Status::Completed => Ok(stats),
             Status::Unstable => Err(UnstableRun {
@@ -107,9 +109,13 @@ pub struct SweepReport {
     pub references: usize,
     pub references_run: usize,
     pub references_reused: usize,
+    /// Hydraulic references (the rocks, no moving discs) needed by this shard's cases.
+    pub hydraulic: usize,
+    pub hydraulic_run: usize,
+    pub hydraulic_reused: usize,
     /// Rows of the failed cases (status "error" or "unstable", with the message).
     pub failed: Vec<ResultRow>,
-    /// (id, message) of failed references.
+    /// (id, message) of failed references (hydraulic ones as `hydraulic <id>`).
     pub failed_references: Vec<(String, String)>,
     pub results_csv: PathBuf,
     pub plots: PlotReport,
@@ -127,9 +133,41 @@ pub fn case_dir(out: &Path, case: &PlannedCase) -> PathBuf {
     out.join("cases").join(&case.name)
 }
 
-/// The folder of a reference.
+/// The folder of a no-rock reference.
 pub fn reference_dir(out: &Path, r: &PlannedReference) -> PathBuf {
-    out.join("references").join(&r.id)
+    out.join(RefKind::NoRock.folder()).join(&r.id)
+}
+
+/// The folder of a hydraulic reference.
+pub fn hydraulic_dir(out: &Path, r: &PlannedReference) -> PathBuf {
+    out.join(RefKind::Hydraulic.folder()).join(&r.id)
+}
+
+/// The two kinds of reference run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum RefKind {
+    /// The rocks removed (Eq 14).
+    NoRock,
+    /// The rocks kept, no moving discs.
+    Hydraulic,
+}
+
+impl RefKind {
+    /// The folder under the sweep's output folder.
+    fn folder(self) -> &'static str {
+        match self {
+            RefKind::NoRock => "references",
+            RefKind::Hydraulic => "hydraulic",
+        }
+    }
+
+    /// The name in progress lines and failure messages.
+    fn label(self, r: &PlannedReference) -> String {
+        match self {
+            RefKind::NoRock => format!("reference {}", r.id),
+            RefKind::Hydraulic => format!("hydraulic {}", r.id),
+        }
+    }
 }
 
 /// A usable reference result in `dir`: parses and is of this reference text.
@@ -171,32 +209,53 @@ pub fn run_plan(
         .iter()
         .filter(|c| opts.shard.is_none_or(|s| s.contains(c.index)))
         .collect();
-    let mut needed: Vec<usize> = selected.iter().map(|c| c.reference).collect();
-    needed.sort_unstable();
-    needed.dedup();
+    let needed_of = |f: fn(&PlannedCase) -> usize| {
+        let mut v: Vec<usize> = selected.iter().map(|c| f(c)).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let needed: Vec<(RefKind, usize)> = needed_of(|c| c.reference)
+        .into_iter()
+        .map(|r| (RefKind::NoRock, r))
+        .chain(
+            needed_of(|c| c.hydraulic)
+                .into_iter()
+                .map(|r| (RefKind::Hydraulic, r)),
+        )
+        .collect();
+    let planned = |(kind, r): (RefKind, usize)| match kind {
+        RefKind::NoRock => &plan.references[r],
+        RefKind::Hydraulic => &plan.hydraulic[r],
+    };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     // Before anything in the folder is touched: a live sweep there keeps it.
     let _lock = super::lock::acquire(out, opts.shard)?;
     let base_file = plan.spec.base.as_path();
 
+    let count = |k: RefKind| needed.iter().filter(|n| n.0 == k).count();
     let mut report = SweepReport {
         cases: selected.len(),
-        references: needed.len(),
+        references: count(RefKind::NoRock),
+        hydraulic: count(RefKind::Hydraulic),
         results_csv: csv_path(out, opts.shard),
         ..Default::default()
     };
 
     // What is done already.
-    let mut ref_flux: BTreeMap<usize, Result<FluxStats, String>> = BTreeMap::new();
-    let mut ref_todo: Vec<usize> = Vec::new();
-    for &r in &needed {
-        let pr = &plan.references[r];
-        match done_reference(&reference_dir(out, pr), pr) {
+    let mut ref_flux: BTreeMap<(RefKind, usize), Result<FluxStats, String>> = BTreeMap::new();
+    let mut ref_todo: Vec<(RefKind, usize)> = Vec::new();
+    for &n in &needed {
+        let pr = planned(n);
+        match done_reference(&out.join(n.0.folder()).join(&pr.id), pr) {
             Some(res) => {
-                ref_flux.insert(r, Ok(res.flux));
-                report.references_reused += 1;
+                ref_flux.insert(n, Ok(res.flux));
+                match n.0 {
+                    RefKind::NoRock => report.references_reused += 1,
+                    RefKind::Hydraulic => report.hydraulic_reused += 1,
+                }
             }
-            None => ref_todo.push(r),
+            None => ref_todo.push(n),
         }
     }
     let rows: Mutex<BTreeMap<usize, ResultRow>> = Mutex::new(BTreeMap::new());
@@ -213,7 +272,7 @@ pub fn run_plan(
 
     let progress = Progress::new(
         (needed.len() + selected.len()) as u64,
-        (report.references_reused + report.cases_reused) as u64,
+        (report.references_reused + report.hydraulic_reused + report.cases_reused) as u64,
         opts.progress,
     );
     let axis_keys: Vec<String> = plan.spec.axes.iter().map(|a| a.key.clone()).collect();
@@ -223,49 +282,66 @@ pub fn run_plan(
         write_csv(&csv_file, &axis_keys, &rows)
     };
 
-    // References.
-    let ref_tasks: Vec<&PlannedReference> = ref_todo.iter().map(|&r| &plan.references[r]).collect();
-    let outcomes = run_pool(jobs, &ref_tasks, &|r: &&PlannedReference| {
-        let label = format!("reference {}", r.id);
+    // References (no-rock and hydraulic).
+    let ref_tasks: Vec<(RefKind, &PlannedReference)> =
+        ref_todo.iter().map(|&n| (n.0, planned(n))).collect();
+    let outcomes = run_pool(jobs, &ref_tasks, &|(kind, r): &(
+        RefKind,
+        &PlannedReference,
+    )| {
+        let label = kind.label(r);
         progress.start(&label);
-        let res = run_reference(out, r, base_file, runner);
+        let res = run_reference(&out.join(kind.folder()), r, base_file, runner);
         progress.finish(&label, res.is_ok());
         res
     })?;
-    // Empty unless a killed run left a folder there.
-    let _ = std::fs::remove_dir(out.join("references").join(".partial"));
-    for (&r, outcome) in ref_todo.iter().zip(outcomes) {
-        report.references_run += 1;
+    for kind in [RefKind::NoRock, RefKind::Hydraulic] {
+        // Empty unless a killed run left a folder there.
+        let _ = std::fs::remove_dir(out.join(kind.folder()).join(".partial"));
+    }
+    for (&n, outcome) in ref_todo.iter().zip(outcomes) {
+        match n.0 {
+            RefKind::NoRock => report.references_run += 1,
+            RefKind::Hydraulic => report.hydraulic_run += 1,
+        }
         let entry = match outcome {
             Ok(flux) => Ok(flux),
             Err(msg) => {
                 report
                     .failed_references
-                    .push((plan.references[r].id.clone(), msg.clone()));
+                    .push((n.0.label(planned(n)), msg.clone()));
                 Err(msg)
             }
         };
-        ref_flux.insert(r, entry);
+        ref_flux.insert(n, entry);
     }
 
     // Cases.
     let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let outcomes = run_pool(jobs, &case_todo, &|c: &&PlannedCase| {
         let pr = &plan.references[c.reference];
-        let row = match &ref_flux[&c.reference] {
-            Ok(flux) => {
+        let ph = &plan.hydraulic[c.hydraulic];
+        let no_rock = &ref_flux[&(RefKind::NoRock, c.reference)];
+        let hydraulic = &ref_flux[&(RefKind::Hydraulic, c.hydraulic)];
+        let row = match (no_rock, hydraulic) {
+            (Ok(flux), Ok(hyd)) => {
                 progress.start(&c.name);
-                let row = run_case(out, c, pr, flux, base_file, runner);
+                let row = run_case(out, c, (pr, ph), (flux, hyd), base_file, runner);
                 progress.finish(&c.name, row.ok());
                 row
             }
-            Err(msg) => {
+            (Err(msg), _) | (_, Err(msg)) => {
+                let failed = if no_rock.is_err() {
+                    RefKind::NoRock.label(pr)
+                } else {
+                    RefKind::Hydraulic.label(ph)
+                };
                 let row = record_failure(
                     &case_dir(out, c),
                     c,
-                    pr,
+                    (pr, ph),
                     "error",
-                    format!("reference {} failed: {msg}", pr.id),
+                    format!("{failed} failed: {msg}"),
                     0.0,
                 );
                 progress.finish(&c.name, false);
@@ -395,6 +471,8 @@ fn passing_finite(p: &PassingResult) -> bool {
         p.pf_f_window_std,
     ]
     .iter()
+    .chain(p.pf_hyd.iter())
+    .chain(p.pf_rel.iter())
     .all(|v| v.is_finite())
 }
 
@@ -408,19 +486,19 @@ fn fresh_dir(dir: &Path, text: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs a reference in a private folder `references/.partial/<id>-<pid>-<n>` and moves it to
-/// `references/<id>` when it is done, so that two shards running the same reference at once
+/// Runs a reference in a private folder `<root>/.partial/<id>-<pid>-<n>` (root: `references/`
+/// or `hydraulic/`) and moves it to `<root>/<id>` when it is done, so that two shards running the same reference at once
 /// never write into one folder (the second to finish keeps the first's result). Returns its
 /// flux or the failure message.
 fn run_reference(
-    out: &Path,
+    root: &Path,
     r: &PlannedReference,
     base_file: &Path,
     runner: &dyn CaseRunner,
 ) -> Result<FluxStats, String> {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let final_dir = out.join("references").join(&r.id);
-    let partial = out.join("references").join(".partial").join(format!(
+    let final_dir = root.join(&r.id);
+    let partial = root.join(".partial").join(format!(
         "{}-{}-{}",
         r.id,
         std::process::id(),
@@ -429,14 +507,14 @@ fn run_reference(
     let t0 = Instant::now();
     let attempt = (|| -> anyhow::Result<Result<FluxStats, (String, String)>> {
         fresh_dir(&partial, &r.text)?;
-        let outcome = guarded(|| runner.run(&r.case, base_file, None, &partial)).and_then(|flux| {
+        let outcome = guarded(|| runner.run(&r.case, base_file, References::default(), &partial)).and_then(|flux| {
             if !flux_finite(&flux) {
                 Err(("error".into(), "the reference's fluxes are not finite".into()))
             } else if flux.q_s + flux.q_f <= 0.0 {
                 Err((
                     "error".into(),
                     format!(
-                        "no flow without rocks (Q_s0 + Q_f0 = {:e}): the passing factor is undefined",
+                        "no flow in the reference (Q_s + Q_f = {:e}): the passing factor is undefined",
                         flux.q_s + flux.q_f
                     ),
                 ))
@@ -462,6 +540,7 @@ fn run_reference(
                     name: format!("reference {}", r.id),
                     axes: Vec::new(),
                     reference: r.id.clone(),
+                    hydraulic: String::new(),
                     status: status.clone(),
                     message: message.clone(),
                     seconds,
@@ -494,32 +573,37 @@ fn run_reference(
     }
 }
 
-/// Runs a case in `cases/<name>/` (cleared first) and returns its row.
+/// Runs a case in `cases/<name>/` (cleared first) and returns its row. `refs` and `fluxes`:
+/// its no-rock and its hydraulic reference.
 fn run_case(
     out: &Path,
     c: &PlannedCase,
-    r: &PlannedReference,
-    reference: &FluxStats,
+    refs: (&PlannedReference, &PlannedReference),
+    fluxes: (&FluxStats, &FluxStats),
     base_file: &Path,
     runner: &dyn CaseRunner,
 ) -> ResultRow {
     let dir = case_dir(out, c);
     let t0 = Instant::now();
     if let Err(e) = fresh_dir(&dir, &c.text) {
-        return record_failure(&dir, c, r, "error", format!("{e:#}"), 0.0);
+        return record_failure(&dir, c, refs, "error", format!("{e:#}"), 0.0);
     }
-    let outcome = guarded(|| runner.run(&c.case, base_file, Some(reference), &dir));
+    let references = References {
+        no_rock: Some(fluxes.0),
+        hydraulic: Some(fluxes.1),
+    };
+    let outcome = guarded(|| runner.run(&c.case, base_file, references, &dir));
     let seconds = t0.elapsed().as_secs_f64();
     let flux = match outcome {
         Ok(flux) => flux,
-        Err((status, message)) => return record_failure(&dir, c, r, &status, message, seconds),
+        Err((status, message)) => return record_failure(&dir, c, refs, &status, message, seconds),
     };
-    let passing = passing_factor(&flux, reference);
+    let passing = passing_factor(&flux, fluxes.0, Some(fluxes.1));
     if !flux_finite(&flux) || !passing_finite(&passing) {
         return record_failure(
             &dir,
             c,
-            r,
+            refs,
             "error",
             "the fluxes or passing factors are not finite".into(),
             seconds,
@@ -529,14 +613,15 @@ fn run_case(
         index: c.index,
         name: c.name.clone(),
         case_hash: c.hash.clone(),
-        reference: r.id.clone(),
+        reference: refs.0.id.clone(),
+        hydraulic: refs.1.id.clone(),
         axes: c.values.clone(),
         flux,
         passing,
         seconds,
     };
     if let Err(e) = write_json_atomic(&dir.join(RESULT_FILE), &result) {
-        return record_failure(&dir, c, r, "error", format!("{e:#}"), seconds);
+        return record_failure(&dir, c, refs, "error", format!("{e:#}"), seconds);
     }
     ResultRow::from(&result)
 }
@@ -545,7 +630,7 @@ fn run_case(
 fn record_failure(
     dir: &Path,
     c: &PlannedCase,
-    r: &PlannedReference,
+    refs: (&PlannedReference, &PlannedReference),
     status: &str,
     message: String,
     seconds: f64,
@@ -554,7 +639,8 @@ fn record_failure(
         index: Some(c.index),
         name: c.name.clone(),
         axes: c.values.clone(),
-        reference: r.id.clone(),
+        reference: refs.0.id.clone(),
+        hydraulic: refs.1.id.clone(),
         status: status.into(),
         message,
         seconds,

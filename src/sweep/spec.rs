@@ -2,7 +2,7 @@
 //! file order, last axis fastest) and the reference runs they share.
 
 use crate::case::{Case, CaseError};
-use crate::passing::reference_case;
+use crate::passing::{hydraulic_case, reference_case};
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -267,8 +267,8 @@ impl SweepSpec {
         }
         let n = self.case_count();
         let mut cases: Vec<PlannedCase> = Vec::with_capacity(n);
-        let mut references: Vec<PlannedReference> = Vec::new();
-        let mut ref_by_text: HashMap<String, usize> = HashMap::new();
+        let mut references = ReferenceSet::default();
+        let mut hydraulic = ReferenceSet::default();
         for index in 0..n {
             let coords = self.coordinates(index);
             let values: Vec<(String, String)> = self
@@ -284,32 +284,23 @@ impl SweepSpec {
                 .map(|(a, &c)| format!("{}={}", a.path, a.values[c].toml))
                 .collect();
             let raw_name = case_name(&values);
-            let case = self
-                .case_with(&overrides)
-                .map_err(|source| SweepError::Combination {
-                    file: self.file.clone(),
-                    name: raw_name.clone(),
-                    source: Box::new(source),
-                })?;
+            let combination = |source: CaseError| SweepError::Combination {
+                file: self.file.clone(),
+                name: raw_name.clone(),
+                source: Box::new(source),
+            };
+            let case = self.case_with(&overrides).map_err(combination)?;
             let text = case_text(&case, &self.file)?;
-            let reference =
-                reference_case(&case, &self.file).map_err(|source| SweepError::Combination {
-                    file: self.file.clone(),
-                    name: raw_name.clone(),
-                    source: Box::new(source),
-                })?;
-            let ref_text = case_text(&reference, &self.file)?;
-            let r = *ref_by_text.entry(ref_text.clone()).or_insert_with(|| {
-                references.push(PlannedReference {
-                    id: short_hash(&ref_text),
-                    hash: full_hash(&ref_text),
-                    case: reference,
-                    text: ref_text,
-                    cases: Vec::new(),
-                });
-                references.len() - 1
-            });
-            references[r].cases.push(index);
+            let r = references.add(
+                reference_case(&case, &self.file).map_err(combination)?,
+                index,
+                &self.file,
+            )?;
+            let h = hydraulic.add(
+                hydraulic_case(&case, &self.file).map_err(combination)?,
+                index,
+                &self.file,
+            )?;
             cases.push(PlannedCase {
                 index,
                 name: raw_name,
@@ -318,24 +309,57 @@ impl SweepSpec {
                 case,
                 text,
                 reference: r,
+                hydraulic: h,
             });
         }
         make_names_unique(&mut cases);
-        // Two reference texts with one short hash would share a folder: lengthen them.
+        Ok(SweepPlan {
+            spec: self.clone(),
+            cases,
+            references: references.finish(),
+            hydraulic: hydraulic.finish(),
+        })
+    }
+}
+
+/// Distinct reference runs by canonical case text, in order of first use.
+#[derive(Default)]
+struct ReferenceSet {
+    list: Vec<PlannedReference>,
+    by_text: HashMap<String, usize>,
+}
+
+impl ReferenceSet {
+    /// The index of `case`'s reference (added when new); records that case `index` uses it.
+    fn add(&mut self, case: Case, index: usize, file: &Path) -> Result<usize, SweepError> {
+        let text = case_text(&case, file)?;
+        let list = &mut self.list;
+        let r = *self.by_text.entry(text.clone()).or_insert_with(|| {
+            list.push(PlannedReference {
+                id: short_hash(&text),
+                hash: full_hash(&text),
+                case,
+                text,
+                cases: Vec::new(),
+            });
+            list.len() - 1
+        });
+        self.list[r].cases.push(index);
+        Ok(r)
+    }
+
+    /// The references; two texts with one short hash would share a folder: lengthened.
+    fn finish(mut self) -> Vec<PlannedReference> {
         let mut seen: HashMap<String, usize> = HashMap::new();
-        for r in &references {
+        for r in &self.list {
             *seen.entry(r.id.clone()).or_default() += 1;
         }
-        for r in &mut references {
+        for r in &mut self.list {
             if seen[&r.id] > 1 {
                 r.id = r.hash.clone();
             }
         }
-        Ok(SweepPlan {
-            spec: self.clone(),
-            cases,
-            references,
-        })
+        self.list
     }
 }
 
@@ -345,8 +369,12 @@ pub struct SweepPlan {
     pub spec: SweepSpec,
     /// In index order.
     pub cases: Vec<PlannedCase>,
-    /// In order of first use.
+    /// No-rock references, in order of first use.
     pub references: Vec<PlannedReference>,
+    /// Hydraulic references (the rocks, no moving discs), in order of first use: they depend
+    /// only on the geometry, Gn and the fluid, so cases differing only in φ_s or the seed
+    /// share one.
+    pub hydraulic: Vec<PlannedReference>,
 }
 
 /// One case of the sweep.
@@ -365,9 +393,12 @@ pub struct PlannedCase {
     pub hash: String,
     /// Index into [`SweepPlan::references`].
     pub reference: usize,
+    /// Index into [`SweepPlan::hydraulic`].
+    pub hydraulic: usize,
 }
 
-/// A reference run (the case without rocks), shared by all cases with the same reference text.
+/// A reference run (the case without rocks, or the hydraulic one: its rocks without moving
+/// discs), shared by all cases with the same reference text.
 #[derive(Clone, Debug)]
 pub struct PlannedReference {
     /// Short hash of `text`: the folder under `references/`.

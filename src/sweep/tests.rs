@@ -4,18 +4,30 @@
 use super::results::{read_csv, CaseResult, ResultRow, ERROR_FILE, RESULT_FILE};
 use super::*;
 use crate::case::Case;
-use crate::passing::FluxStats;
+use crate::passing::{FluxStats, References};
 use std::path::Path;
 use std::sync::Mutex;
+
+/// What a call of the fake runner ran.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Kind {
+    Case,
+    /// The rocks removed.
+    NoRock,
+    /// The rocks kept, no moving discs (φ_s = 0).
+    Hydraulic,
+}
 
 /// One call of the fake runner.
 #[derive(Clone, Debug)]
 struct Call {
+    kind: Kind,
     rocks: bool,
     ar: f64,
     phi_s: f64,
     gn: f64,
     reference: Option<FluxStats>,
+    hydraulic: Option<FluxStats>,
 }
 
 /// How the fake runner misbehaves for a case.
@@ -45,11 +57,20 @@ impl FakeRunner {
     fn calls(&self) -> Vec<Call> {
         self.calls.lock().unwrap().clone()
     }
+    fn of_kind(&self, kind: Kind) -> Vec<Call> {
+        self.calls()
+            .into_iter()
+            .filter(|c| c.kind == kind)
+            .collect()
+    }
     fn case_calls(&self) -> Vec<Call> {
-        self.calls().into_iter().filter(|c| c.rocks).collect()
+        self.of_kind(Kind::Case)
     }
     fn reference_calls(&self) -> Vec<Call> {
-        self.calls().into_iter().filter(|c| !c.rocks).collect()
+        self.of_kind(Kind::NoRock)
+    }
+    fn hydraulic_calls(&self) -> Vec<Call> {
+        self.of_kind(Kind::Hydraulic)
     }
 }
 
@@ -69,7 +90,7 @@ fn fake_flux(case: &Case) -> FluxStats {
         q_s_windows: vec![q_s * 0.98, q_s * 1.02],
         q_f,
         q_s,
-        jammed: false,
+        jammed: (s.phi_s > 0.0).then_some(false),
         phi_s_reached: s.phi_s,
         window: 100,
     }
@@ -80,15 +101,22 @@ impl CaseRunner for FakeRunner {
         &self,
         case: &Case,
         _case_file: &Path,
-        reference: Option<&FluxStats>,
+        references: References<'_>,
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats> {
+        let kind = match (case.scene.rocks, case.scene.phi_s) {
+            (false, _) => Kind::NoRock,
+            (true, 0.0) => Kind::Hydraulic,
+            _ => Kind::Case,
+        };
         self.calls.lock().unwrap().push(Call {
+            kind,
             rocks: case.scene.rocks,
             ar: case.scene.ar,
             phi_s: case.scene.phi_s,
             gn: case.scene.gn,
-            reference: reference.cloned(),
+            reference: references.no_rock.cloned(),
+            hydraulic: references.hydraulic.cloned(),
         });
         assert!(
             out_dir.join("case.toml").is_file(),
@@ -156,6 +184,8 @@ fn assert_same_pf(a: &ResultRow, b: &ResultRow) {
         (p.pf_window_std, q.pf_window_std),
         (p.pf_s_window_std, q.pf_s_window_std),
         (p.pf_f_window_std, q.pf_f_window_std),
+        (p.pf_hyd.unwrap(), q.pf_hyd.unwrap()),
+        (p.pf_rel.unwrap(), q.pf_rel.unwrap()),
     ] {
         approx::assert_relative_eq!(x, y, max_relative = 2.0 * f64::EPSILON);
     }
@@ -322,7 +352,20 @@ fn shared_references_run_once_and_feed_their_cases() {
         (12, 12, 0)
     );
     assert_eq!((report.references, report.references_run), (4, 4));
+    // Hydraulic references depend on the geometry and Gn, not on φ_s: 3 Ar × 2 Gn.
+    assert_eq!((report.hydraulic, report.hydraulic_run), (6, 6));
     assert!(!report.any_failed());
+    let hyd = runner.hydraulic_calls();
+    assert_eq!(hyd.len(), 6);
+    let mut groups: Vec<(f64, f64)> = hyd.iter().map(|c| (c.ar, c.gn)).collect();
+    groups.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    groups.dedup();
+    assert_eq!(
+        groups.len(),
+        6,
+        "each (Ar, Gn) hydraulic reference ran once"
+    );
+    assert!(hyd.iter().all(|c| c.rocks && c.phi_s == 0.0));
     let refs = runner.reference_calls();
     assert_eq!(refs.len(), 4);
     let mut groups: Vec<(f64, f64)> = refs.iter().map(|c| (c.phi_s, c.gn)).collect();
@@ -340,6 +383,13 @@ fn shared_references_run_once_and_feed_their_cases() {
             c.reference.as_ref(),
             Some(&fake_flux(&rc)),
             "the case got its own reference"
+        );
+        let mut hc = Case::default();
+        (hc.scene.ar, hc.scene.gn, hc.scene.phi_s) = (c.ar, c.gn, 0.0);
+        assert_eq!(
+            c.hydraulic.as_ref(),
+            Some(&fake_flux(&hc)),
+            "the case got its own hydraulic reference"
         );
     }
     assert_eq!(
@@ -375,6 +425,9 @@ fn shared_references_run_once_and_feed_their_cases() {
         approx::assert_relative_eq!(p.pf, p.pf_s + p.pf_f, max_relative = 2.0 * f64::EPSILON);
         assert_eq!(p.windows, 2);
         assert!(p.pf_window_std > 0.0);
+        // PF_rel = PF/PF_hyd: the same two roundings' bound.
+        let (h, rel) = (p.pf_hyd.unwrap(), p.pf_rel.unwrap());
+        approx::assert_relative_eq!(rel * h, p.pf, max_relative = 4.0 * f64::EPSILON);
     }
     // findings.md: the §4.1 findings of exactly this table.
     assert_eq!(
@@ -675,7 +728,8 @@ fn plots_degrade_when_axes_are_missing_or_single() {
     let out = dir.path().join("out");
     let report = run_sweep(&spec, &out, &opts(), &FakeRunner::failing(|_| Fault::Error)).unwrap();
     assert!(report.plots.written.is_empty());
-    assert!(report.failed_references.len() == 1 && report.failed.len() == 2);
+    // One no-rock reference, and one hydraulic reference per Ar.
+    assert!(report.failed_references.len() == 3 && report.failed.len() == 2);
 }
 
 #[test]
@@ -689,13 +743,16 @@ fn csv_round_trips_with_quotes_and_failures() {
             pf_s: 0.1,
             pf_f: 0.023456789012345,
             windows: 30,
-            jammed: true,
+            jammed: Some(true),
             q_s0: 1e-9,
+            pf_hyd: Some(0.25),
+            pf_rel: Some(0.493827156049380),
             ..Default::default()
         }),
         status: "ok".into(),
         seconds: 1.5,
         reference: "abc".into(),
+        hydraulic: "def".into(),
         message: String::new(),
     };
     let bad = ResultRow {
@@ -706,6 +763,7 @@ fn csv_round_trips_with_quotes_and_failures() {
         status: "error".into(),
         seconds: 0.25,
         reference: "abc".into(),
+        hydraulic: String::new(),
         message: "bad \"thing\", then\na second line".into(),
     };
     let text = results::to_csv(&["ar".into()], &[ok.clone(), bad.clone()]);
