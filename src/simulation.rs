@@ -548,14 +548,15 @@ fn write_channels_csv(
     Ok(())
 }
 
-/// Area of the moving discs over the free area (cells minus fixed rocks): φ_s of Eq 12.
+/// Area of the moving discs over the free area (cells minus fixed rocks, clipped at the
+/// walls): φ_s of Eq 12.
 pub fn moving_solid_fraction(scene: &Scene) -> f64 {
     let area = |fixed: bool| -> f64 {
         scene
             .particles
             .iter()
             .filter(|p| p.fixed == fixed)
-            .map(|p| std::f64::consts::PI * p.radius * p.radius)
+            .map(|p| crate::scene::area_inside(p, &scene.dem_domain))
             .sum()
     };
     let free = scene.geometry.fluid_cells() as f64 - area(true);

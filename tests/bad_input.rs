@@ -280,6 +280,20 @@ fn bad_cases() -> Vec<Bad> {
             reason: &["40", "outside the domain", "[0, 32]"],
         },
         Bad {
+            name: "rock layout of a porous scene",
+            toml: "[scene]\nkind = \"porous\"\nrock_layout = \"centred_on_walls\"\n",
+            set: &[],
+            field: "scene.rock_layout",
+            reason: &["only the single channel", "touching_walls"],
+        },
+        Bad {
+            name: "unknown rock layout",
+            toml: "[scene]\nkind = \"single_channel\"\nrock_layout = \"inside\"\n",
+            set: &[],
+            field: "scene.rock_layout",
+            reason: &["inside", "touching_walls", "centred_on_walls"],
+        },
+        Bad {
             name: "disc crossing a wall",
             toml: "[domain]\nnx = 32\nny = 32\n\n[boundary]\ny = \"wall\"\n\n\
                    [[particles]]\nx = 16.0\ny = 2.0\nradius = 4.0\n",

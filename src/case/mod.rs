@@ -73,6 +73,17 @@ pub enum SceneKind {
     Porous,
 }
 
+/// Where the single channel's two rocks sit (`scene.rock_layout`).
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RockLayout {
+    /// Whole discs of diameter (width − gap)/2, each touching its side wall.
+    #[default]
+    TouchingWalls,
+    /// Half-discs centred on the side walls, diameter width − gap.
+    CentredOnWalls,
+}
+
 /// `[scene]`: a generated scene (paper §4). The generator writes `domain`, `boundary`,
 /// `fluid` and `particles`; everything else in the case (dem, coupling, run, flux) is kept.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -94,6 +105,8 @@ pub struct SceneCase {
     pub seed: u64,
     /// false: the same scene with the rocks removed (the passing-factor reference).
     pub rocks: bool,
+    /// Single channel: where the rocks sit (see [`RockLayout`]).
+    pub rock_layout: RockLayout,
     /// Porous scenes: how many throats are narrow (Ar < 2).
     pub narrow_channels: usize,
     /// Plastic viscosity μ_p (lattice units; ν = μ_p/ρ).
@@ -118,6 +131,7 @@ impl Default for SceneCase {
             height: 100,
             seed: 1,
             rocks: true,
+            rock_layout: RockLayout::TouchingWalls,
             narrow_channels: 4,
             plastic_viscosity: 0.4,
             yield_stress: 2e-6,

@@ -842,9 +842,11 @@ fn validate_particles(
                     ),
                 ));
             }
-            // A rock may touch its wall exactly (round-off allowed).
+            // A moving disc may touch its wall exactly (round-off allowed); a fixed rock may
+            // reach into it (a rock embedded in the wall, e.g. scene.rock_layout =
+            // "centred_on_walls"), its centre inside the domain.
             let slack = 1e-9 * l;
-            if wall && (c - r < -slack || c + r > l + slack) {
+            if wall && !p.fixed && (c - r < -slack || c + r > l + slack) {
                 return Err(invalid(
                     file,
                     field(name),

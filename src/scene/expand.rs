@@ -14,6 +14,14 @@ use super::generate::{self, GeneratedScene};
 /// Idempotent: calling it again after changing `[scene]` keys regenerates the scene.
 pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
     let sc = case.scene.clone();
+    if sc.kind != SceneKind::SingleChannel && sc.rock_layout != crate::case::RockLayout::default() {
+        return Err(CaseError::Invalid {
+            file: file.to_path_buf(),
+            field: "scene.rock_layout".into(),
+            value: "\"centred_on_walls\"".into(),
+            reason: "only the single channel (scene.kind = \"single_channel\") has a rock layout; allowed: \"touching_walls\" (the default), \"centred_on_walls\"".into(),
+        });
+    }
     if sc.kind == SceneKind::None {
         return Ok(());
     }
@@ -84,6 +92,10 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             height: sc.height,
             seed: sc.seed,
             rocks: sc.rocks,
+            rock_layout: match sc.rock_layout {
+                crate::case::RockLayout::TouchingWalls => generate::RockLayout::TouchingWalls,
+                crate::case::RockLayout::CentredOnWalls => generate::RockLayout::CentredOnWalls,
+            },
         })
         .map_err(scene_error)?,
         SceneKind::Porous => generate::porous(&generate::PorousParams {

@@ -94,10 +94,16 @@ impl Scene {
         // The fluid is forced with weight (1 − B), so the area inside discs gets no body
         // force; moving discs take ρ_f·a·V directly (DemParams::fluid_acceleration) and fixed
         // rocks hold theirs. Zero net force on the mixture: a·(cells − rock area) = −excess·g/ρ_f.
+        let dem_domain = DemDomain {
+            lx: nx as f64,
+            ly: ny as f64,
+            wall_x: case.boundary.x == BoundaryKind::Wall,
+            wall_y: case.boundary.y == BoundaryKind::Wall,
+        };
         let rock_area: f64 = particles
             .iter()
             .filter(|p: &&Particle| p.fixed)
-            .map(|p: &Particle| std::f64::consts::PI * p.radius * p.radius)
+            .map(|p: &Particle| area_inside(p, &dem_domain))
             .sum();
         let carrying_area = (geometry.fluid_cells() as f64 - rock_area).max(1.0);
         for a in 0..2 {
@@ -107,12 +113,6 @@ impl Scene {
         }
         let mut dem = dem;
         dem.fluid_acceleration = derived.model.body_force;
-        let dem_domain = DemDomain {
-            lx: nx as f64,
-            ly: ny as f64,
-            wall_x: case.boundary.x == BoundaryKind::Wall,
-            wall_y: case.boundary.y == BoundaryKind::Wall,
-        };
         Ok(Scene {
             derived,
             geometry,
@@ -123,4 +123,36 @@ impl Scene {
             coupling: case.coupling.clone(),
         })
     }
+}
+
+/// The area of a disc inside the domain: clipped at the walls (a rock centred on a wall is
+/// half inside), whole along a periodic axis.
+pub fn area_inside(p: &Particle, domain: &DemDomain) -> f64 {
+    let inf = f64::INFINITY;
+    let (x0, x1) = if domain.wall_x {
+        (0.0, domain.lx)
+    } else {
+        (-inf, inf)
+    };
+    let (y0, y1) = if domain.wall_y {
+        (0.0, domain.ly)
+    } else {
+        (-inf, inf)
+    };
+    let [x, y] = p.pos;
+    let r = p.radius;
+    if x - r >= x0 && x + r <= x1 && y - r >= y0 && y + r <= y1 {
+        return std::f64::consts::PI * r * r;
+    }
+    generate::disc_area_in_rect(
+        &generate::Disc {
+            x: p.pos[0],
+            y: p.pos[1],
+            radius: p.radius,
+        },
+        x0,
+        x1,
+        y0,
+        y1,
+    )
 }

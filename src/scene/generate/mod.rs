@@ -18,7 +18,7 @@ pub mod throats;
 
 pub use packing::{pack_discs, DISC_CLEARANCE, WALL_CLEARANCE};
 pub use porous::{porous, PorousParams};
-pub use single_channel::{single_channel, SingleChannelParams};
+pub use single_channel::{single_channel, RockLayout, SingleChannelParams};
 pub use throats::{find_throats, Side, Throat};
 
 use rand_chacha::rand_core::{RngCore, SeedableRng};

@@ -2,13 +2,27 @@
 //! x = width and periodic y, two fixed rocks at mid-height, one against each side wall, whose
 //! gap is exactly Ar·d, and moving discs of diameter d packed at φ_s over the free area.
 //!
-//! Each rock has diameter D = (width − Ar·d)/2 and is centred at x = D/2 and x = width − D/2,
-//! so it touches its wall (the half-way bounce-back wall is taken as the line itself). When
-//! Ar·d ≥ width the rocks vanish — the paper's Ar range ends at width/d = 10 for this reason —
+//! Two layouts ([`RockLayout`]):
+//! - touching the walls (the default): each rock has diameter D = (width − Ar·d)/2 and is
+//!   centred at x = D/2 and x = width − D/2, so it touches its wall (the half-way bounce-back
+//!   wall is taken as the line itself);
+//! - centred on the walls: half-discs of diameter D = width − Ar·d centred at x = 0 and
+//!   x = width (the halves outside the domain do not exist for the fluid).
+//!
+//! Either way the gap between them is Ar·d. When Ar·d ≥ width the rocks vanish — the paper's Ar range ends at width/d = 10 for this reason —
 //! and `rocks = false` gives the no-rock reference with the same packing procedure.
 
 use super::packing::{pack_discs, WALL_CLEARANCE};
 use super::{Disc, GenerateError, GeneratedScene};
+
+/// Where the two rocks sit (the case's `scene.rock_layout`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RockLayout {
+    /// Whole discs of diameter (width − gap)/2, each touching its side wall.
+    TouchingWalls,
+    /// Half-discs centred on the side walls, diameter width − gap.
+    CentredOnWalls,
+}
 
 /// Parameters of [`single_channel`]; lengths in lattice cells.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,6 +38,8 @@ pub struct SingleChannelParams {
     pub seed: u64,
     /// false: the no-rock reference (same packing, no rocks).
     pub rocks: bool,
+    /// Where the rocks sit.
+    pub rock_layout: RockLayout,
 }
 
 /// Largest φ_s accepted by the generators.
@@ -38,26 +54,34 @@ pub fn single_channel(p: &SingleChannelParams) -> Result<GeneratedScene, Generat
     let (w, h, d) = (p.width as f64, p.height as f64, p.particle_diameter);
     let gap = p.ar * d;
     let rocks = if p.rocks && gap < w {
-        let diameter = 0.5 * (w - gap);
+        let (diameter, formula) = match p.rock_layout {
+            RockLayout::TouchingWalls => (0.5 * (w - gap), "(width − ar·d)/2"),
+            RockLayout::CentredOnWalls => (w - gap, "width − ar·d"),
+        };
         if diameter > h {
             return Err(GenerateError::bad(
                 "ar",
                 p.ar,
                 format!(
-                    "the rocks' diameter (width − ar·d)/2 = {diameter} exceeds height {}",
+                    "the rocks' diameter {formula} = {diameter} exceeds height {}",
                     p.height
                 ),
             ));
         }
         let r = 0.5 * diameter;
+        // Centre of the left rock; the right one mirrors it.
+        let x = match p.rock_layout {
+            RockLayout::TouchingWalls => r,
+            RockLayout::CentredOnWalls => 0.0,
+        };
         vec![
             Disc {
-                x: r,
+                x,
                 y: 0.5 * h,
                 radius: r,
             },
             Disc {
-                x: w - r,
+                x: w - x,
                 y: 0.5 * h,
                 radius: r,
             },
@@ -129,6 +153,7 @@ mod tests {
             height: 100,
             seed: 2019,
             rocks: true,
+            rock_layout: RockLayout::TouchingWalls,
         }
     }
 
@@ -166,6 +191,33 @@ mod tests {
             assert!((gap - ar * 8.0).abs() < 1e-12, "ar {ar}: gap {gap}");
             assert!((s.gap - ar * 8.0).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn half_rocks_centred_on_the_walls_leave_the_exact_gap() {
+        for ar in ARS {
+            let mut p = params(ar, 0.35);
+            p.rock_layout = RockLayout::CentredOnWalls;
+            let s = single_channel(&p).unwrap();
+            let [a, b] = [s.rocks[0], s.rocks[1]];
+            assert_eq!((a.x, b.x), (0.0, 80.0), "centred on the walls");
+            assert_eq!(a.radius, b.radius);
+            let gap = (b.x - b.radius) - (a.x + a.radius);
+            assert!((gap - ar * 8.0).abs() < 1e-12, "ar {ar}: gap {gap}");
+            // Diameter W − gap: twice the touching layout's.
+            assert!((2.0 * a.radius - (80.0 - ar * 8.0)).abs() < 1e-12);
+            assert!((s.phi_s_reached - 0.35).abs() <= PHI_TOLERANCE);
+            assert_valid_packing(80.0, 100.0, &s.rocks, &s.particles, true);
+        }
+        // Diameter W − gap = 80 − 1.3·8 = 69.6 > height 60: named.
+        let mut p = params(1.3, 0.25);
+        p.rock_layout = RockLayout::CentredOnWalls;
+        p.height = 60;
+        let e = single_channel(&p).unwrap_err().to_string();
+        assert!(
+            e.starts_with("ar = ") && e.contains("width − ar·d = 69.6"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -136,6 +136,7 @@ mod tests {
                 height: 100,
                 seed: 1,
                 rocks: true,
+                rock_layout: super::super::RockLayout::TouchingWalls,
             })
             .unwrap();
             let t = find_throats(&s.rocks, 80.0, 100.0, true, 80.0);
