@@ -211,6 +211,69 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
     );
 }
 
+/// Two replicas of a tiny two-point sweep through the real runner, end to end: 4 case runs
+/// with 2 seeds (distinct packings), one shared no-rock reference, one hydraulic reference
+/// per Ar; results.csv has a row per run, summary.csv a row per point with a finite t interval
+/// over the two replicas, findings.md reads both normalisations, the plots include PF_rel.
+#[test]
+fn two_replica_sweep_end_to_end() {
+    use rockflow::sweep::{run_sweep, SimulationRunner, SweepOptions};
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let spec = dir.path().join("sweep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"tiny.toml\"\nset = [\"flux.warmup=300\", \"flux.window=300\", \"flux.windows=2\", \"flux.jam_windows=1\"]\nreplicas = 2\n[axes]\nar = [6.0, 1.5]\nphi_s = [0.25]\ngn = [266]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let opts = SweepOptions {
+        jobs: 2,
+        ..Default::default()
+    };
+    let runner = SimulationRunner {
+        backend: Some(BackendChoice::Cpu),
+    };
+    let report = run_sweep(&spec, &out, &opts, &runner).unwrap();
+    assert!(!report.any_failed(), "{:?}", report.failed);
+    assert_eq!(
+        (report.cases, report.references, report.hydraulic),
+        (4, 1, 2)
+    );
+    let table = rockflow::sweep::results::read_csv(&out.join("results.csv")).unwrap();
+    assert_eq!(table.rows.len(), 4);
+    let seed_of = |name: &str| -> u64 {
+        let text = std::fs::read_to_string(out.join("cases").join(name).join("case.toml")).unwrap();
+        let v: toml::Table = toml::from_str(&text).unwrap();
+        v["scene"]["seed"].as_integer().unwrap() as u64
+    };
+    let (s0, s1) = (
+        seed_of("ar=6.0_phi_s=0.25_gn=266_replica=0"),
+        seed_of("ar=6.0_phi_s=0.25_gn=266_replica=1"),
+    );
+    assert_eq!(s0, 3, "replica 0 keeps scene.seed");
+    assert_eq!(s1, rockflow::sweep::spec::replica_seed(3, 1));
+    assert_ne!(s0, s1);
+    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let (_, rows) = rockflow::sweep::summary::parse_csv(&text).unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        eprintln!("{r:?}");
+        assert_eq!(r.runs, 2);
+        let (m, h) = (r.pf_mean.unwrap(), r.pf_ci95.unwrap());
+        assert!(m.is_finite() && h.is_finite() && h >= 0.0);
+        assert!(r.pf_rel_mean.unwrap().is_finite() && r.pf_rel_ci95.is_some());
+        let (lo, hi) = (r.jam_ci_low.unwrap(), r.jam_ci_high.unwrap());
+        assert!(0.0 <= lo && lo <= r.jam_probability.unwrap() && hi <= 1.0);
+    }
+    let md = std::fs::read_to_string(out.join("findings.md")).unwrap();
+    assert!(
+        md.contains("Runs per point: 2.") && md.contains("PF_rel"),
+        "{md}"
+    );
+    assert!(out.join("plots/pf_rel_vs_ar_by_gn.png").is_file());
+}
+
 /// Runs `c` with the given references and returns its summary's passing factors.
 fn passing_of(
     c: &rockflow::case::Case,

@@ -14,6 +14,19 @@ pub struct Finding {
     pub claim: &'static str,
     pub holds: bool,
     pub detail: String,
+    /// The rule as margins: it holds when every margin is > 0 (the replicas' intervals of
+    /// these decide the verdict, [`evaluate`]).
+    pub margins: Vec<f64>,
+}
+
+/// Which passing factor the findings read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Norm {
+    /// The paper's PF against the no-rock reference.
+    Literal,
+    /// PF_rel = PF/PF_hyd against the same rocks with no moving discs (PF_s and PF_f divided
+    /// by PF_hyd too).
+    Relative,
 }
 
 struct Point {
@@ -27,20 +40,21 @@ struct Point {
     jammed: bool,
 }
 
-fn points(table: &ResultsTable) -> Vec<Point> {
-    table
-        .rows
-        .iter()
-        .filter(|r| r.ok())
+fn points<'a>(rows: impl Iterator<Item = &'a ResultRow>, norm: Norm) -> Vec<Point> {
+    rows.filter(|r| r.ok())
         .filter_map(|r: &ResultRow| {
             let p = r.passing.as_ref()?;
+            let scale = match norm {
+                Norm::Literal => 1.0,
+                Norm::Relative => 1.0 / p.pf_hyd?,
+            };
             Some(Point {
                 ar: r.axis_f64("ar")?,
                 phi: r.axis_f64("phi_s")?,
                 gn: r.axis_f64("gn")?,
-                pf: p.pf,
-                pf_s: p.pf_s,
-                pf_f: p.pf_f,
+                pf: p.pf * scale,
+                pf_s: p.pf_s * scale,
+                pf_f: p.pf_f * scale,
                 phi_p: p.phi_s_passed,
                 jammed: p.jammed == Some(true),
             })
@@ -75,16 +89,21 @@ fn key(x: f64) -> i64 {
     (x * 1e6).round() as i64
 }
 
-/// The findings of the paper's §4.1 on `table` (needs the axes ar, phi_s and gn).
+/// The findings of the paper's §4.1 on `table`, read on the literal PF, all runs pooled
+/// (needs the axes ar, phi_s and gn).
 pub fn findings(table: &ResultsTable) -> Vec<Finding> {
-    let pts = points(table);
+    findings_of(&points(table.rows.iter(), Norm::Literal))
+}
+
+/// The findings of a set of points.
+fn findings_of(pts: &[Point]) -> Vec<Finding> {
     if pts.is_empty() {
         return Vec::new();
     }
     let low = |p: &&Point| p.ar < 2.0;
     let high = |p: &&Point| p.ar > 3.5;
     let mut series: BTreeMap<(i64, i64), Vec<&Point>> = BTreeMap::new();
-    for p in &pts {
+    for p in pts {
         series.entry((key(p.phi), key(p.gn))).or_default().push(p);
     }
     let mut out = Vec::new();
@@ -101,6 +120,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "PF → 1 as Ar → 10",
         holds: (pf_max - 1.0).abs() < 0.1 && pf_next > 0.5,
+        margins: vec![0.1 - (pf_max - 1.0).abs(), pf_next - 0.5],
         detail: format!(
             "mean PF = {pf_max:.3} at Ar = {ar_max} (at Ar = width/d the rocks vanish, so this run is the reference scene), {pf_next:.3} at Ar = {ar_next}"
         ),
@@ -128,6 +148,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "PF decreases as Ar falls, with a markedly steeper drop below Ar ≈ 2",
         holds: overall > 0.0 && s_low > 0.0 && s_low > 2.0 * s_high.max(0.0),
+        margins: vec![overall, s_low, s_low - 2.0 * s_high.max(0.0)],
         detail: format!(
             "mean dPF/dAr: {s_low:.3} over Ar < 2, {s_high:.3} over Ar > 3.5 (ratio {:.1}); over all Ar {overall:.3} (rule: both positive overall and below 2, and the Ar < 2 slope > 2× the Ar > 3.5 slope)",
             s_low / s_high
@@ -141,6 +162,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "φ_s^p stays close to φ_s for Ar > 3.5 and is clearly lower for Ar < 2",
         holds: (r_high - 1.0).abs() < 0.2 && r_low < r_high - 0.2,
+        margins: vec![0.2 - (r_high - 1.0).abs(), r_high - 0.2 - r_low],
         detail: format!(
             "mean φ_s^p/φ_s = {r_high:.3} over Ar > 3.5, {r_low:.3} over Ar < 2 (rule: within 0.2 of 1, and at least 0.2 lower)"
         ),
@@ -154,6 +176,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "PF_s falls faster than PF_f below Ar = 2",
         holds: keep_s < keep_f,
+        margins: vec![keep_f - keep_s],
         detail: format!(
             "mean over Ar < 2 / mean over Ar > 3.5: PF_s keeps {keep_s:.3}, PF_f keeps {keep_f:.3}"
         ),
@@ -182,6 +205,11 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
         holds: phis.len() > 1 && pf_at(hi) < pf_at(lo),
+        margins: if phis.len() > 1 {
+            vec![pf_at(lo) - pf_at(hi)]
+        } else {
+            vec![f64::NAN]
+        },
         detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
     });
 
@@ -197,6 +225,12 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "jamming sets in below a critical Ar ≈ 2",
         holds: j_low > 0 && j_high == 0 && (j_mid as f64) / (n_mid.max(1) as f64) < (j_low as f64) / (n_low.max(1) as f64),
+        // Counts are integers: 0.5 − j_high > 0 ⇔ no jam above 3.5.
+        margins: vec![
+            j_low as f64,
+            0.5 - j_high as f64,
+            (j_low as f64) / (n_low.max(1) as f64) - (j_mid as f64) / (n_mid.max(1) as f64),
+        ],
         detail: format!(
             "cases flagged jammed (no particle crossed S over the last jam_windows windows): {j_low}/{n_low} at Ar < 2, {j_mid}/{n_mid} at 2 ≤ Ar ≤ 3.5, {j_high}/{n_high} at Ar > 3.5"
         ),
@@ -205,7 +239,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     // 6. Gn has a weak effect: the spread over Gn at fixed (Ar, φ_s) is small next to the
     // spread over Ar.
     let mut by_ar_phi: BTreeMap<(i64, i64), Vec<f64>> = BTreeMap::new();
-    for p in &pts {
+    for p in pts {
         by_ar_phi
             .entry((key(p.ar), key(p.phi)))
             .or_default()
@@ -228,6 +262,7 @@ pub fn findings(table: &ResultsTable) -> Vec<Finding> {
     out.push(Finding {
         claim: "the pressure gradient Gn has a weak effect on PF",
         holds: gn_spread < 0.25 * ar_spread,
+        margins: vec![0.25 * ar_spread - gn_spread],
         detail: format!(
             "mean PF range over Gn at fixed (Ar, φ_s) = {gn_spread:.3}; mean PF range over Ar at fixed (φ_s, Gn) = {ar_spread:.3} (rule: the first < ¼ of the second)"
         ),
@@ -247,6 +282,174 @@ pub fn to_markdown(findings: &[Finding]) -> String {
             if f.holds { "yes" } else { "**no**" },
             f.detail
         );
+    }
+    s
+}
+
+/// What the data say about one finding.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    /// Every margin > 0: with replicas, every margin's 95 % interval lies above 0.
+    Holds,
+    /// With replicas, some margin's interval lies below 0 (without, some margin ≤ 0).
+    Failed,
+    /// With replicas, no margin's interval lies below 0 but some interval contains 0.
+    Undecided,
+}
+
+/// A finding read on one normalisation: the pooled finding, its verdict, and with replicas
+/// the mean ± 95 % half-width of each margin over them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluated {
+    pub finding: Finding,
+    pub verdict: Verdict,
+    pub margins: Vec<(f64, Option<f64>)>,
+}
+
+/// The findings on both normalisations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    /// Distinct replica values (1 without replicas).
+    pub replicas: usize,
+    pub literal: Vec<Evaluated>,
+    pub relative: Vec<Evaluated>,
+}
+
+/// Evaluates every finding on the literal PF and on PF_rel. Without replicas the verdict is
+/// the rule on the pooled numbers (holds or failed). With N ≥ 2 replicas the findings are
+/// computed on each replica's runs alone, giving N values of each margin; a finding holds
+/// when every margin's Student-t 95 % interval lies above 0, fails when one lies below 0, and
+/// is undecided at this N otherwise.
+pub fn evaluate(table: &ResultsTable) -> Evaluation {
+    let mut replica_values: Vec<String> = table
+        .rows
+        .iter()
+        .filter_map(|r| super::results::axis_value(&r.axes, super::spec::REPLICA_KEY))
+        .map(str::to_string)
+        .collect();
+    replica_values.sort();
+    replica_values.dedup();
+    let read = |norm: Norm| -> Vec<Evaluated> {
+        let pooled = findings_of(&points(table.rows.iter(), norm));
+        let per_replica: Vec<Vec<Finding>> = if replica_values.len() > 1 {
+            replica_values
+                .iter()
+                .map(|v| {
+                    findings_of(&points(
+                        table.rows.iter().filter(|r| {
+                            super::results::axis_value(&r.axes, super::spec::REPLICA_KEY)
+                                == Some(v.as_str())
+                        }),
+                        norm,
+                    ))
+                })
+                .filter(|f| f.len() == pooled.len())
+                .collect()
+        } else {
+            Vec::new()
+        };
+        pooled
+            .into_iter()
+            .enumerate()
+            .map(|(i, f)| {
+                if per_replica.len() < 2 {
+                    let verdict = if f.holds {
+                        Verdict::Holds
+                    } else {
+                        Verdict::Failed
+                    };
+                    let margins = f.margins.iter().map(|&m| (m, None)).collect();
+                    return Evaluated {
+                        finding: f,
+                        verdict,
+                        margins,
+                    };
+                }
+                let margins: Vec<(f64, Option<f64>)> = (0..f.margins.len())
+                    .map(|j| {
+                        let v: Vec<f64> = per_replica
+                            .iter()
+                            .map(|g| g[i].margins[j])
+                            .filter(|m| m.is_finite())
+                            .collect();
+                        super::stats::mean_ci95(&v).unwrap_or((f64::NAN, None))
+                    })
+                    .collect();
+                let interval = |&(m, h): &(f64, Option<f64>)| h.map(|h| (m - h, m + h));
+                let verdict = if margins
+                    .iter()
+                    .any(|x| interval(x).is_some_and(|(_, hi)| hi < 0.0) || x.0.is_nan())
+                {
+                    Verdict::Failed
+                } else if margins
+                    .iter()
+                    .all(|x| interval(x).is_some_and(|(lo, _)| lo > 0.0))
+                {
+                    Verdict::Holds
+                } else {
+                    Verdict::Undecided
+                };
+                Evaluated {
+                    finding: f,
+                    verdict,
+                    margins,
+                }
+            })
+            .collect()
+    };
+    Evaluation {
+        replicas: replica_values.len().max(1),
+        literal: read(Norm::Literal),
+        relative: read(Norm::Relative),
+    }
+}
+
+/// `findings.md`: the findings on both readings, with verdicts and the margins' intervals.
+pub fn evaluation_markdown(e: &Evaluation) -> String {
+    let mut s = String::from("# Paper §4.1 findings on these results\n\n");
+    s += &format!(
+        "Runs per point: {}. {}\n",
+        e.replicas,
+        if e.replicas > 1 {
+            "A finding holds when the 95 % Student-t interval over the replicas of every margin of its rule lies above 0, fails when one lies below 0, and is undecided at this N otherwise."
+        } else {
+            "One run per point: no interval, the verdict is the rule on the numbers (set `replicas` in the sweep file for intervals)."
+        }
+    );
+    for (title, list) in [
+        ("Literal PF (against the no-rock reference)", &e.literal),
+        (
+            "PF_rel = PF/PF_hyd (against the same rocks with no moving discs)",
+            &e.relative,
+        ),
+    ] {
+        s += &format!("\n## {title}\n\n");
+        if list.is_empty() {
+            s += "No usable rows (PF_rel needs the hydraulic reference's pf_hyd).\n";
+            continue;
+        }
+        s += "| finding (paper) | verdict | margins (> 0 when it holds) | numbers |\n|---|---|---|---|\n";
+        for x in list.iter() {
+            let verdict = match x.verdict {
+                Verdict::Holds => "holds".to_string(),
+                Verdict::Failed => "**failed**".to_string(),
+                Verdict::Undecided => format!("undecided at N = {}", e.replicas),
+            };
+            let margins: Vec<String> = x
+                .margins
+                .iter()
+                .map(|(m, h)| match h {
+                    Some(h) => format!("{m:.3} ± {h:.3}"),
+                    None => format!("{m:.3}"),
+                })
+                .collect();
+            s += &format!(
+                "| {} | {verdict} | {} | {} |\n",
+                x.finding.claim,
+                margins.join("; "),
+                x.finding.detail
+            );
+        }
     }
     s
 }

@@ -51,6 +51,8 @@ pub mod plots;
 pub mod results;
 pub mod runner;
 pub mod spec;
+pub mod stats;
+pub mod summary;
 
 #[cfg(test)]
 mod tests;
@@ -185,6 +187,7 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
         rows: report.rows.clone(),
     };
     report.plots = make_plots(&table, &dir.join("plots"))?;
+    summary::write(&table, dir)?;
     write_findings(&table, dir)?;
     Ok(report)
 }
@@ -192,11 +195,11 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
 /// Writes `findings.md` (the paper's §4.1 findings checked on `table`) when the table has the
 /// axes they need.
 pub fn write_findings(table: &ResultsTable, dir: &Path) -> anyhow::Result<()> {
-    let f = findings::findings(table);
-    if !f.is_empty() {
+    let e = findings::evaluate(table);
+    if !e.literal.is_empty() {
         crate::output::atomic::write_atomic(
             &dir.join("findings.md"),
-            findings::to_markdown(&f).as_bytes(),
+            findings::evaluation_markdown(&e).as_bytes(),
         )?;
     }
     Ok(())

@@ -1,12 +1,15 @@
 //! The paper's Figs 10–13 from a sweep's results.csv: PF vs Ar by Gn, PF vs Ar by φ_s, the
-//! components PF, PF_s and PF_f vs Ar, and φ_s^p vs Ar. Points are joined by lines; error bars
-//! are the window-to-window standard deviations of results.csv (`pf_window_std`, …). φ_s^p has
-//! no window std in results.csv, so its plot has no bars.
+//! components PF, PF_s and PF_f vs Ar, and φ_s^p vs Ar; Figs 10–12 also against the hydraulic
+//! reference (PF_rel = PF/PF_hyd; φ_s^p is the same in both readings). Points are joined by
+//! lines. Error bars: where a point has two or more runs (replicas), the Student-t 95 %
+//! interval of their mean ([`super::stats::mean_ci95`]); with one run, ± the window-to-window
+//! standard deviation of results.csv (`pf_window_std`, …). φ_s^p has no window std, so a
+//! single run has no bar.
 //!
 //! Drawing follows `crate::plot`: plotters into an RGB buffer, PNG-encoded with `image`,
 //! written atomically, text in the bundled DejaVu Sans (no system fonts). Rows that failed are
-//! left out; rows that share (series, Ar) — a further swept axis such as the seed — are
-//! averaged (value and error bar).
+//! left out; rows that share (series, Ar) — replicas, or a further swept axis such as the
+//! seed — are averaged.
 
 use super::results::{ResultRow, ResultsTable};
 use crate::passing::PassingResult;
@@ -19,11 +22,14 @@ pub use crate::plot::{HEIGHT, WIDTH};
 use crate::plot::FONT_FAMILY;
 
 /// The plot files, in the order they are made.
-pub const PLOT_FILES: [&str; 4] = [
+pub const PLOT_FILES: [&str; 7] = [
     "pf_vs_ar_by_gn.png",
     "pf_vs_ar_by_phi.png",
     "pf_components_vs_ar.png",
     "phi_passed_vs_ar.png",
+    "pf_rel_vs_ar_by_gn.png",
+    "pf_rel_vs_ar_by_phi.png",
+    "pf_rel_components_vs_ar.png",
 ];
 
 /// What [`make_plots`] did.
@@ -70,9 +76,10 @@ fn at<'a>(rows: &[&'a ResultRow], key: &str, value: Option<f64>) -> Vec<&'a Resu
         .collect()
 }
 
-/// Points (Ar, y ± err) of `rows`, averaged per Ar, sorted by Ar.
+/// Points (Ar, y ± err) of `rows`, averaged per Ar, sorted by Ar: with two or more rows at an
+/// Ar the bar is their Student-t 95 % half-width, with one its window std.
 fn points(rows: &[&ResultRow], y: fn(&PassingResult) -> (f64, f64)) -> Vec<Point> {
-    let mut acc: Vec<(f64, f64, f64, usize)> = Vec::new();
+    let mut acc: Vec<(f64, Vec<f64>, f64)> = Vec::new();
     for r in rows {
         let (Some(x), Some(p)) = (r.axis_f64("ar"), r.passing.as_ref()) else {
             continue;
@@ -83,20 +90,19 @@ fn points(rows: &[&ResultRow], y: fn(&PassingResult) -> (f64, f64)) -> Vec<Point
         }
         let e = if e.is_finite() { e } else { 0.0 };
         match acc.iter_mut().find(|a| a.0 == x) {
-            Some(a) => {
-                a.1 += v;
-                a.2 += e;
-                a.3 += 1;
-            }
-            None => acc.push((x, v, e, 1)),
+            Some(a) => a.1.push(v),
+            None => acc.push((x, vec![v], e)),
         }
     }
     let mut pts: Vec<Point> = acc
         .into_iter()
-        .map(|(x, v, e, n)| Point {
-            x,
-            y: v / n as f64,
-            err: e / n as f64,
+        .filter_map(|(x, v, e)| {
+            let (mean, half) = super::stats::mean_ci95(&v)?;
+            Some(Point {
+                x,
+                y: mean,
+                err: half.filter(|h| h.is_finite()).unwrap_or(e),
+            })
         })
         .collect();
     pts.sort_by(|a, b| a.x.total_cmp(&b.x));
@@ -171,6 +177,14 @@ pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotRe
         middle(&gns),
     );
     let pf: fn(&PassingResult) -> (f64, f64) = |p| (p.pf, p.pf_window_std);
+    // Against the hydraulic reference: divided by PF_hyd (a constant of the point's geometry);
+    // NaN (left out) without one.
+    let pf_rel: fn(&PassingResult) -> (f64, f64) = |p| {
+        (
+            p.pf_rel.unwrap_or(f64::NAN),
+            p.pf_window_std / p.pf_hyd.unwrap_or(f64::NAN),
+        )
+    };
     ensure_font()?;
 
     let mut plots: Vec<(&str, String, &str, Vec<Series>)> = Vec::new();
@@ -224,6 +238,49 @@ pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotRe
         series_by(&at(&ok, "gn", gn_mid), "phi_s", "φs", |p| {
             (p.phi_s_passed, 0.0)
         }),
+    ));
+
+    // Figs 10–12 against the hydraulic reference.
+    plots.push((
+        PLOT_FILES[4],
+        format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("φs", phi_max)),
+        "PF_rel (against the same rocks, no moving discs)",
+        series_by(&at(&ok, "phi_s", phi_max), "gn", "Gn", pf_rel),
+    ));
+    plots.push((
+        PLOT_FILES[5],
+        format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("Gn", gn_max)),
+        "PF_rel (against the same rocks, no moving discs)",
+        series_by(&at(&ok, "gn", gn_max), "phi_s", "φs", pf_rel),
+    ));
+    plots.push((
+        PLOT_FILES[6],
+        format!(
+            "PF_rel and its components vs Ar{}{}",
+            fixed_note("Gn", gn_mid),
+            fixed_note("φs", phi_mid)
+        ),
+        "passing factor / PF_hyd",
+        vec![
+            Series {
+                label: "PF_rel".into(),
+                points: points(&mid, pf_rel),
+            },
+            Series {
+                label: "PF_s/PF_hyd (particles)".into(),
+                points: points(&mid, |p| {
+                    let h = p.pf_hyd.unwrap_or(f64::NAN);
+                    (p.pf_s / h, p.pf_s_window_std / h)
+                }),
+            },
+            Series {
+                label: "PF_f/PF_hyd (fluid)".into(),
+                points: points(&mid, |p| {
+                    let h = p.pf_hyd.unwrap_or(f64::NAN);
+                    (p.pf_f / h, p.pf_f_window_std / h)
+                }),
+            },
+        ],
     ));
 
     for (file, caption, y_desc, series) in plots {

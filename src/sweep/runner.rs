@@ -275,7 +275,7 @@ pub fn run_plan(
         (report.references_reused + report.hydraulic_reused + report.cases_reused) as u64,
         opts.progress,
     );
-    let axis_keys: Vec<String> = plan.spec.axes.iter().map(|a| a.key.clone()).collect();
+    let axis_keys: Vec<String> = plan.spec.column_keys();
     let csv_file = report.results_csv.clone();
     let write_rows = || -> anyhow::Result<()> {
         let rows: Vec<ResultRow> = rows.lock().unwrap().values().cloned().collect();
@@ -369,6 +369,7 @@ pub fn run_plan(
             rows: rows.into_inner().unwrap().into_values().collect(),
         };
         report.plots = make_plots(&table, &out.join("plots"))?;
+        super::summary::write(&table, out)?;
         super::write_findings(&table, out)?;
     }
     Ok(report)

@@ -81,6 +81,30 @@ pub struct SweepSpec {
     pub set: Vec<String>,
     /// Axes in file order.
     pub axes: Vec<Axis>,
+    /// Runs per point, each with its own seed ([`replica_seed`]); 1 without `replicas`.
+    pub replicas: usize,
+}
+
+/// The most replicas a sweep file may ask for.
+pub const MAX_REPLICAS: usize = 10_000;
+
+/// The column (and case-name component) of the replica index when `replicas` > 1.
+pub const REPLICA_KEY: &str = "replica";
+
+/// The seed of replica `r` of a point whose case has `scene.seed` = `seed`: replica 0 keeps
+/// the seed (so a sweep with `replicas = 1` is the sweep without it); replica r ≥ 1 takes
+/// SplitMix64(seed + r·0x9E3779B97F4A7C15) with the top bit cleared (TOML integers are
+/// signed 64-bit). SplitMix64 is a bijection, so the replicas of one point have distinct
+/// seeds; a collision with replica 0's seed has probability ~N/2^63 and is refused at
+/// planning. Reproducible: the same sweep file gives the same seeds on any machine.
+pub fn replica_seed(seed: u64, r: usize) -> u64 {
+    if r == 0 {
+        return seed;
+    }
+    let mut z = seed.wrapping_add((r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)) & (i64::MAX as u64)
 }
 
 #[derive(Deserialize)]
@@ -91,6 +115,7 @@ struct RawSpec {
     set: Vec<String>,
     #[serde(default)]
     axes: toml::Table,
+    replicas: Option<i64>,
 }
 
 /// The leaves of the `[axes]` table as (key components, value), in file order. A nested table
@@ -208,6 +233,20 @@ impl SweepSpec {
                 values,
             });
         }
+        let replicas = match raw.replicas {
+            None => 1,
+            Some(n) if (1..=MAX_REPLICAS as i64).contains(&n) => n as usize,
+            Some(n) => {
+                return Err(parse_err(format!(
+                    "replicas = {n}: must be in [1, {MAX_REPLICAS}] (runs per point, each with its own seed)"
+                )))
+            }
+        };
+        if replicas > 1 && axes.iter().any(|a| a.key == REPLICA_KEY) {
+            return Err(parse_err(format!(
+                "axes.{REPLICA_KEY}: the name is taken by the replica column when replicas > 1"
+            )));
+        }
         let base = path.parent().unwrap_or(Path::new("")).join(&raw.base);
         let base_text = std::fs::read_to_string(&base).map_err(|source| SweepError::Base {
             file: path.to_path_buf(),
@@ -222,15 +261,30 @@ impl SweepSpec {
             base_text,
             set: raw.set,
             axes,
+            replicas,
         })
     }
 
-    /// Number of cases (the product of the axis lengths; 1 without axes).
-    pub fn case_count(&self) -> usize {
+    /// Number of points (the product of the axis lengths; 1 without axes).
+    pub fn point_count(&self) -> usize {
         self.axes.iter().map(|a| a.values.len()).product()
     }
 
-    /// The value index of each axis for case `index` (mixed radix, last axis fastest).
+    /// The results.csv axis columns: the axis keys, then `replica` when replicas > 1.
+    pub fn column_keys(&self) -> Vec<String> {
+        let mut keys: Vec<String> = self.axes.iter().map(|a| a.key.clone()).collect();
+        if self.replicas > 1 {
+            keys.push(REPLICA_KEY.into());
+        }
+        keys
+    }
+
+    /// Number of runs: points × replicas.
+    pub fn case_count(&self) -> usize {
+        self.point_count() * self.replicas
+    }
+
+    /// The value index of each axis for point `index` (mixed radix, last axis fastest).
     pub fn coordinates(&self, index: usize) -> Vec<usize> {
         let mut rest = index;
         let mut c = vec![0; self.axes.len()];
@@ -265,52 +319,95 @@ impl SweepSpec {
                     })?;
             }
         }
-        let n = self.case_count();
-        let mut cases: Vec<PlannedCase> = Vec::with_capacity(n);
+        if self.replicas > 1 {
+            let base = self.case_with(&[]).map_err(|source| SweepError::Base {
+                file: self.file.clone(),
+                source: Box::new(source),
+            })?;
+            if base.scene.kind == crate::case::SceneKind::None {
+                return Err(SweepError::Parse {
+                    file: self.file.clone(),
+                    message: format!(
+                        "replicas = {}: the replicas differ only in scene.seed, which a case without a generated scene (scene.kind = \"none\") does not use",
+                        self.replicas
+                    ),
+                });
+            }
+        }
+        let mut cases: Vec<PlannedCase> = Vec::with_capacity(self.case_count());
         let mut references = ReferenceSet::default();
         let mut hydraulic = ReferenceSet::default();
-        for index in 0..n {
-            let coords = self.coordinates(index);
-            let values: Vec<(String, String)> = self
+        for point in 0..self.point_count() {
+            let coords = self.coordinates(point);
+            let point_values: Vec<(String, String)> = self
                 .axes
                 .iter()
                 .zip(&coords)
                 .map(|(a, &c)| (a.key.clone(), a.values[c].label.clone()))
                 .collect();
-            let overrides: Vec<String> = self
+            let point_overrides: Vec<String> = self
                 .axes
                 .iter()
                 .zip(&coords)
                 .map(|(a, &c)| format!("{}={}", a.path, a.values[c].toml))
                 .collect();
-            let raw_name = case_name(&values);
-            let combination = |source: CaseError| SweepError::Combination {
+            let point_error = |source: CaseError| SweepError::Combination {
                 file: self.file.clone(),
-                name: raw_name.clone(),
+                name: case_name(&point_values),
                 source: Box::new(source),
             };
-            let case = self.case_with(&overrides).map_err(combination)?;
-            let text = case_text(&case, &self.file)?;
-            let r = references.add(
-                reference_case(&case, &self.file).map_err(combination)?,
-                index,
-                &self.file,
-            )?;
-            let h = hydraulic.add(
-                hydraulic_case(&case, &self.file).map_err(combination)?,
-                index,
-                &self.file,
-            )?;
-            cases.push(PlannedCase {
-                index,
-                name: raw_name,
-                values,
-                hash: full_hash(&text),
-                case,
-                text,
-                reference: r,
-                hydraulic: h,
-            });
+            let point_case = self.case_with(&point_overrides).map_err(point_error)?;
+            // The replicas share replica 0's no-rock reference.
+            let reference = reference_case(&point_case, &self.file).map_err(point_error)?;
+            let seed = point_case.scene.seed;
+            let mut seeds: Vec<u64> = Vec::with_capacity(self.replicas);
+            for r in 0..self.replicas {
+                let index = point * self.replicas + r;
+                let mut values = point_values.clone();
+                let mut overrides = point_overrides.clone();
+                if self.replicas > 1 {
+                    values.push((REPLICA_KEY.into(), r.to_string()));
+                    let s = replica_seed(seed, r);
+                    if seeds.contains(&s) {
+                        return Err(point_error(CaseError::Invalid {
+                            file: self.file.clone(),
+                            field: "replicas".into(),
+                            value: self.replicas.to_string(),
+                            reason: format!("replica {r}'s seed {s} repeats an earlier replica's"),
+                        }));
+                    }
+                    seeds.push(s);
+                    overrides.push(format!("scene.seed={s}"));
+                }
+                let raw_name = case_name(&values);
+                let combination = |source: CaseError| SweepError::Combination {
+                    file: self.file.clone(),
+                    name: raw_name.clone(),
+                    source: Box::new(source),
+                };
+                let case = if r == 0 {
+                    point_case.clone()
+                } else {
+                    self.case_with(&overrides).map_err(combination)?
+                };
+                let text = case_text(&case, &self.file)?;
+                let rf = references.add(reference.clone(), index, &self.file)?;
+                let h = hydraulic.add(
+                    hydraulic_case(&case, &self.file).map_err(combination)?,
+                    index,
+                    &self.file,
+                )?;
+                cases.push(PlannedCase {
+                    index,
+                    name: raw_name,
+                    values,
+                    hash: full_hash(&text),
+                    case,
+                    text,
+                    reference: rf,
+                    hydraulic: h,
+                });
+            }
         }
         make_names_unique(&mut cases);
         Ok(SweepPlan {

@@ -432,7 +432,7 @@ fn shared_references_run_once_and_feed_their_cases() {
     // findings.md: the §4.1 findings of exactly this table.
     assert_eq!(
         std::fs::read_to_string(out.join("findings.md")).unwrap(),
-        findings::to_markdown(&findings::findings(&table))
+        findings::evaluation_markdown(&findings::evaluate(&table))
     );
     // Row 4 is ar=4.0, phi_s=0.25, gn=67.
     assert_eq!(table.rows[4].name, "ar=4.0_phi_s=0.25_gn=67");
@@ -569,7 +569,7 @@ fn shards_partition_the_cases_and_merge_gives_the_full_table() {
     for (a, b) in table.rows.iter().zip(&whole.rows) {
         assert_same_pf(a, b);
     }
-    assert_eq!(merged.plots.written.len(), 4);
+    assert_eq!(merged.plots.written.len(), PLOT_FILES.len());
 
     // A merge of only the shard CSVs (case folders gone) gives the same table.
     std::fs::remove_dir_all(out.join("cases")).unwrap();
@@ -672,7 +672,12 @@ fn plots_are_valid_pngs() {
         setup("ar = [1.3, 2.0, 4.0, 8.0]\nphi_s = [0.25, 0.35, 0.46]\ngn = [67, 133, 266]\n");
     let out = dir.path().join("out");
     let report = run_sweep(&spec, &out, &opts(), &FakeRunner::new()).unwrap();
-    assert_eq!(report.plots.written.len(), 4, "{:?}", report.plots.notes);
+    assert_eq!(
+        report.plots.written.len(),
+        PLOT_FILES.len(),
+        "{:?}",
+        report.plots.notes
+    );
     for name in PLOT_FILES {
         let path = out.join("plots").join(name);
         assert!(report.plots.written.contains(&path));
@@ -697,7 +702,7 @@ fn plots_degrade_when_axes_are_missing_or_single() {
     let (dir, spec) = setup("\"scene.ar\" = [1.5, 3.0, 6.0]\n");
     let out = dir.path().join("out");
     let report = run_sweep(&spec, &out, &opts(), &FakeRunner::new()).unwrap();
-    assert_eq!(report.plots.written.len(), 4);
+    assert_eq!(report.plots.written.len(), PLOT_FILES.len());
     assert!(report
         .plots
         .notes
@@ -811,4 +816,144 @@ fn references_of_generated_scenes_ignore_the_rock_geometry() {
     let mut c = Case::default();
     c.scene.ar = 1.3;
     assert_eq!(crate::passing::reference_case(&c, f).unwrap().scene.ar, 1.3);
+}
+
+#[test]
+fn replicas_plan_distinct_reproducible_seeds() {
+    let (dir, _) = setup("");
+    let spec = dir.path().join("rep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"base.toml\"\nreplicas = 3\n[axes]\nar = [1.5, 4.0]\n",
+    )
+    .unwrap();
+    let plan = SweepSpec::load(&spec).unwrap().plan().unwrap();
+    assert_eq!(plan.spec.replicas, 3);
+    assert_eq!(plan.cases.len(), 6, "2 points × 3 replicas");
+    assert_eq!(plan.spec.column_keys(), ["ar", "replica"]);
+    let base_seed = Case::default().scene.seed;
+    for (i, c) in plan.cases.iter().enumerate() {
+        let (point, r) = (i / 3, i % 3);
+        assert_eq!(c.index, i);
+        assert_eq!(c.case.scene.ar, [1.5, 4.0][point]);
+        assert_eq!(c.values.last().unwrap(), &("replica".into(), r.to_string()));
+        assert_eq!(c.case.scene.seed, spec::replica_seed(base_seed, r));
+        assert!(c.name.ends_with(&format!("_replica={r}")), "{}", c.name);
+    }
+    // Replica 0 keeps the case's seed; the three seeds of a point are distinct.
+    assert_eq!(plan.cases[0].case.scene.seed, base_seed);
+    let mut seeds: Vec<u64> = plan.cases[..3].iter().map(|c| c.case.scene.seed).collect();
+    seeds.dedup();
+    assert_eq!(seeds.len(), 3, "{seeds:?}");
+    assert!(seeds.iter().all(|&s| s <= i64::MAX as u64), "TOML integers");
+    // Reproducible: a second plan gives the same seeds and case texts.
+    let again = SweepSpec::load(&spec).unwrap().plan().unwrap();
+    assert!(again
+        .cases
+        .iter()
+        .zip(&plan.cases)
+        .all(|(a, b)| a.hash == b.hash && a.case.scene.seed == b.case.scene.seed));
+    // One no-rock reference (replica 0's, shared); one hydraulic reference per Ar (the
+    // single channel's rocks do not depend on the seed).
+    assert_eq!((plan.references.len(), plan.hydraulic.len()), (1, 2));
+    // Bad values.
+    for (text, needle) in [
+        ("replicas = 0\n", "replicas = 0"),
+        ("replicas = -2\n", "replicas = -2"),
+        ("replicas = 10001\n", "[1, 10000]"),
+        ("replicas = 2\n[axes]\nreplica = [1]\n", "replica"),
+    ] {
+        std::fs::write(&spec, format!("base = \"base.toml\"\n{text}")).unwrap();
+        let e = SweepSpec::load(&spec).unwrap_err().to_string();
+        assert!(e.contains("rep.toml") && e.contains(needle), "{text}: {e}");
+    }
+    std::fs::write(dir.path().join("plain.toml"), "[flux]\nwindows = 2\n").unwrap();
+    std::fs::write(&spec, "base = \"plain.toml\"\nreplicas = 2\n").unwrap();
+    let e = SweepSpec::load(&spec)
+        .unwrap()
+        .plan()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("scene.seed"), "{e}");
+}
+
+#[test]
+fn replicated_sweep_writes_one_summary_row_per_point() {
+    let (dir, _) = setup("");
+    let spec = dir.path().join("rep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"base.toml\"\nset = [\"flux.window=100\"]\nreplicas = 3\n[axes]\nar = [1.5, 4.0]\nphi_s = [0.25, 0.46]\ngn = [67]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let runner = FakeRunner::new();
+    let report = run_sweep(&spec, &out, &opts(), &runner).unwrap();
+    assert_eq!(
+        (report.cases, report.references, report.hydraulic),
+        (12, 2, 2)
+    );
+    let table = read_csv(&out.join("results.csv")).unwrap();
+    assert_eq!(table.rows.len(), 12, "one row per run");
+    assert_eq!(table.axis_keys, ["ar", "phi_s", "gn", "replica"]);
+    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let (keys, rows) = summary::parse_csv(&text).unwrap();
+    assert_eq!(keys, ["ar", "phi_s", "gn"]);
+    assert_eq!(rows.len(), 4, "one row per point");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!((r.point, r.runs, r.failed), (k, 3, 0));
+        assert!(!r.name.contains("replica"), "{}", r.name);
+        let (ar, phi) = (r.axes[0].1.parse().unwrap(), r.axes[1].1.parse().unwrap());
+        // The fake fluxes do not depend on the seed: zero spread, a zero-width interval.
+        approx::assert_relative_eq!(
+            r.pf_mean.unwrap(),
+            expected_pf(ar, phi, 67.0),
+            max_relative = 4.0 * f64::EPSILON
+        );
+        // (Round-off of the mean of three equal values: measured 4e-17; bound 1e-15.)
+        assert!(r.pf_ci95.unwrap().abs() < 1e-15, "{:?}", r.pf_ci95);
+        // No jam in 3 runs: Wilson (0, 0, z²/(3 + z²) = 0.5615).
+        assert_eq!((r.jam_probability, r.jam_ci_low), (Some(0.0), Some(0.0)));
+        assert!((r.jam_ci_high.unwrap() - 0.5615).abs() < 5e-5);
+    }
+    assert!(std::fs::read_to_string(out.join("findings.md"))
+        .unwrap()
+        .contains("Runs per point: 3."));
+}
+
+#[test]
+fn summary_csv_round_trips() {
+    let rows = vec![
+        summary::SummaryRow {
+            point: 0,
+            name: "ar=1.3_phi_s=0.46".into(),
+            axes: vec![("ar".into(), "1.3".into()), ("phi_s".into(), "0.46".into())],
+            runs: 4,
+            failed: 1,
+            pf_mean: Some(0.012345678901234567),
+            pf_ci95: Some(3.3e-3),
+            pf_rel_mean: Some(0.5),
+            pf_rel_ci95: Some(0.25),
+            phi_s_passed_mean: Some(0.31),
+            phi_s_passed_ci95: Some(0.07),
+            jam_probability: Some(0.75),
+            jam_ci_low: Some(0.30058),
+            jam_ci_high: Some(0.95441),
+        },
+        summary::SummaryRow {
+            point: 1,
+            name: "ar=2, \"quoted\"".into(),
+            axes: vec![("ar".into(), "2".into()), ("phi_s".into(), "0.46".into())],
+            runs: 1,
+            pf_mean: Some(0.2),
+            ..Default::default()
+        },
+    ];
+    let keys = vec!["ar".to_string(), "phi_s".into(), "replica".into()];
+    let text = summary::to_csv(&keys, &rows);
+    assert!(text.starts_with("point,name,ar,phi_s,runs,failed,pf_mean,pf_ci95,"));
+    let (k, back) = summary::parse_csv(&text).unwrap();
+    assert_eq!(k, ["ar", "phi_s"]);
+    assert_eq!(back, rows);
+    assert!(summary::parse_csv("point,name\n").is_err());
 }
