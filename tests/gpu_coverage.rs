@@ -109,6 +109,10 @@ fn main() -> std::process::ExitCode {
             "summary_reports_the_transfer_per_step",
             summary_reports_the_transfer_per_step,
         ),
+        (
+            "gpu_rasterises_the_hydraulic_radius",
+            gpu_rasterises_the_hydraulic_radius,
+        ),
     ])
 }
 
@@ -126,7 +130,7 @@ fn discs(rows: &[rockflow::coupling::ParticleRow], scene: &Scene) -> Vec<DiscSta
             pos: r.pos,
             vel: r.vel,
             omega: r.omega,
-            radius: p.radius,
+            radius: scene.coupling.coverage_radius(p.radius, p.fixed),
         })
         .collect()
 }
@@ -226,6 +230,50 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
             "{method} after a restore: max |Δε| = {worst:e}"
         );
     }
+}
+
+/// `coupling.hydraulic_radius = 0.8`: the device covers the moving discs with 0.8 R (the rocks
+/// with R), the same cells and ε as the CPU's rasterisation of those radii, and fewer covered
+/// cells than at r_h = 1; the discs' own radii (contacts, outputs) stay R.
+fn gpu_rasterises_the_hydraulic_radius() {
+    let full = Scene::build(&case(CASE, &[]), Path::new("<test>")).unwrap();
+    let c = case(CASE, &["coupling.hydraulic_radius=0.8"]);
+    let scene = Scene::build(&c, Path::new("<test>")).unwrap();
+    let mut gpu = gpu_solver(&scene, true);
+    gpu.advance(20).unwrap();
+    let here = discs(&gpu.particle_rows(), &scene);
+    for (d, p) in here.iter().zip(&scene.particles) {
+        let want = if p.fixed { p.radius } else { 0.8 * p.radius };
+        assert_eq!(d.radius, want);
+    }
+    let cpu = rasterize(
+        &here,
+        &scene.geometry,
+        c.coupling.solid_fraction,
+        c.coupling.samples,
+    );
+    let dev = gpu.fluid().download_coverage().unwrap().expect("discs");
+    let (worst, _, _) = compare(&cpu, &dev);
+    // f64 positions and ε on the device: equal to the last bit (measured 0).
+    assert!(worst <= 1e-7, "max |Δε| = {worst:e}");
+    let at_full = rasterize(
+        &discs(&gpu.particle_rows(), &full),
+        &full.geometry,
+        c.coupling.solid_fraction,
+        c.coupling.samples,
+    );
+    let count = |cov: &Coverage| cov.rows.iter().map(Vec::len).sum::<usize>();
+    assert!(
+        count(&dev) < count(&at_full),
+        "{} vs {}",
+        count(&dev),
+        count(&at_full)
+    );
+    let radii = gpu.particle_radii();
+    assert!(radii
+        .iter()
+        .zip(&scene.particles)
+        .all(|(r, p)| *r == p.radius));
 }
 
 /// Without SHADER_F64 the device rasterises in f32 with the positions split into hi + lo

@@ -162,6 +162,12 @@ fn settling_drag_error_falls_with_resolution() {
 /// covered cells, must oppose the motion and match F/(μU) of Faxén, and the error must fall
 /// strictly from R = 4 to 6 to 8.
 fn prescribed_disc_drag_error(r: f64, k: f64) -> f64 {
+    prescribed_disc_drag(r, k, 1.0) / (0.1 * (2.5e-4 * 6.0 / r) * faxen_drag_coefficient(k)) - 1.0
+}
+
+/// The drag F_y of [`prescribed_disc_drag_error`]'s set-up with the disc covering the lattice
+/// with radius r_h·R (`coupling.hydraulic_radius`), the channel sized by R.
+fn prescribed_disc_drag(r: f64, k: f64, r_h: f64) -> f64 {
     use rockflow::fluid::cpu::CpuSolver;
     use rockflow::fluid::imb::{rasterize, total_forces, DiscState};
     let nu = 0.1;
@@ -182,7 +188,7 @@ fn prescribed_disc_drag_error(r: f64, k: f64) -> f64 {
         pos: [w / 2.0, 0.8 * h],
         vel: [0.0, u],
         omega: 0.0,
-        radius: r,
+        radius: r_h * r,
     };
     let steps = (1.2 * w * w / nu) as usize;
     let mut force = [0.0; 3];
@@ -215,14 +221,15 @@ fn prescribed_disc_drag_error(r: f64, k: f64) -> f64 {
         "a centred disc feels no side force: F_x = {:.2e}",
         force[0]
     );
-    err
+    let _ = err;
+    force[1]
 }
 
 #[test]
 fn prescribed_disc_drag_matches_faxen_and_improves_with_resolution() {
     let errors: Vec<f64> = [4.0, 6.0, 8.0]
         .iter()
-        .map(|&r| prescribed_disc_drag_error(r, 0.25))
+        .map(|&r| prescribed_disc_drag_error(r, 0.25).abs())
         .collect();
     // Measured 2.79e-2, 1.50e-2, 7.99e-3 at R = 4, 6, 8; bounds ≈ 3×.
     for (e, tol, r) in [
@@ -236,6 +243,38 @@ fn prescribed_disc_drag_matches_faxen_and_improves_with_resolution() {
         errors[0] > errors[1] && errors[1] > errors[2],
         "error must fall strictly with resolution: {errors:?}"
     );
+}
+
+/// The hydraulic radius (`coupling.hydraulic_radius`): a disc of contact radius R = 4 covering
+/// the lattice with r_h·R feels the drag of the smaller disc. Against Faxén's drag for R
+/// (k = 2R/W = 0.25) the error grows as r_h falls; against Faxén for the disc the fluid sees
+/// (k = 2 r_h R/W) it stays at the resolution error of r_h·R cells.
+/// Measured (R = 4): F/F_Faxén(R) − 1 = −2.8e-2, −17.9 %, −27.7 % at r_h = 1, 0.9, 0.8;
+/// against Faxén(r_h·R): −2.8e-2, −5.4e-2, −3.9e-2.
+#[test]
+fn hydraulic_radius_drag_follows_the_covered_disc() {
+    let (r, k) = (4.0, 0.25);
+    let faxen = |k: f64| 0.1 * (2.5e-4 * 6.0 / r) * faxen_drag_coefficient(k);
+    let rows: Vec<(f64, f64, f64)> = [1.0, 0.9, 0.8]
+        .iter()
+        .map(|&rh| {
+            let f = prescribed_disc_drag(r, k, rh);
+            let (e_r, e_rh) = (f / faxen(k) - 1.0, f / faxen(rh * k) - 1.0);
+            eprintln!(
+                "r_h = {rh}: F = {f:.4e}, vs Faxén(R) {e_r:+.3e}, vs Faxén(r_h R) {e_rh:+.3e}"
+            );
+            (f, e_r, e_rh)
+        })
+        .collect();
+    assert!(
+        rows[0].0 > rows[1].0 && rows[1].0 > rows[2].0,
+        "drag falls with r_h"
+    );
+    for (f, _, e_rh) in &rows {
+        assert!(*f > 0.0);
+        // Resolution error of the covered disc (largest measured 5.4e-2): bound 0.15 (2.8×).
+        assert!(e_rh.abs() < 0.15, "vs Faxén(r_h R): {e_rh:.3e}");
+    }
 }
 
 /// A disc in a fully periodic box whose fluid is driven by a uniform body acceleration a

@@ -270,6 +270,11 @@ pub struct CouplingCase {
     pub solid_fraction: SolidFractionMethod,
     /// Sub-cell samples per direction for `solid_fraction = "sampled"`.
     pub samples: usize,
+    /// The hydraulic radius r_h as a fraction of R: a moving disc covers lattice cells (the
+    /// immersed boundary) with radius r_h·R while its contacts keep R, so in 2D an arch of
+    /// touching discs leaves gaps for the fluid. Fixed rocks always cover with R. 1 = the
+    /// disc itself.
+    pub hydraulic_radius: f64,
 }
 
 impl Default for CouplingCase {
@@ -277,6 +282,18 @@ impl Default for CouplingCase {
         Self {
             solid_fraction: SolidFractionMethod::Sampled,
             samples: 4,
+            hydraulic_radius: 1.0,
+        }
+    }
+}
+
+impl CouplingCase {
+    /// The radius a disc of radius `radius` covers lattice cells with.
+    pub fn coverage_radius(&self, radius: f64, fixed: bool) -> f64 {
+        if fixed {
+            radius
+        } else {
+            radius * self.hydraulic_radius
         }
     }
 }

@@ -959,5 +959,14 @@ fn validate_particles(
             "must lie in [1, 16]",
         ));
     }
+    let rh = c.hydraulic_radius;
+    if !(rh > 0.5 && rh <= 1.0) {
+        return Err(invalid(
+            file,
+            "coupling.hydraulic_radius",
+            rh,
+            "must lie in (0.5, 1]: the fraction of a moving disc's radius that covers lattice cells (contacts keep the full radius)",
+        ));
+    }
     Ok(())
 }

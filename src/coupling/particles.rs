@@ -43,7 +43,8 @@ impl ParticleSystem {
         })
     }
 
-    /// What the fluid sees of each disc (a fixed rock has no velocity).
+    /// What the fluid sees of each disc (a fixed rock has no velocity; a moving disc covers
+    /// cells with its hydraulic radius).
     pub fn discs(&self) -> Vec<DiscState> {
         self.dem
             .particles
@@ -52,7 +53,8 @@ impl ParticleSystem {
                 pos: p.pos,
                 vel: if p.fixed { [0.0; 2] } else { p.vel },
                 omega: if p.fixed { 0.0 } else { p.omega },
-                radius: p.radius,
+                // The immersed boundary's radius (coupling.hydraulic_radius), not the contacts'.
+                radius: self.coupling.coverage_radius(p.radius, p.fixed),
             })
             .collect()
     }

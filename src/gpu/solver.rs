@@ -482,7 +482,13 @@ fn coupling(
             step.params,
         ]
     };
-    let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
+    // The rasteriser's radii: the immersed boundary's (coupling.hydraulic_radius for the moving
+    // discs), not the contacts'.
+    let radii: Vec<f64> = scene
+        .particles
+        .iter()
+        .map(|p| scene.coupling.coverage_radius(p.radius, p.fixed))
+        .collect();
     let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
     let setup = ImbSetup {
         collide_source,
