@@ -4,7 +4,6 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use rockflow::case::{BackendChoice, Case, CaseError};
 use rockflow::gpu::GpuError;
-use rockflow::passing::FluxStats;
 use rockflow::scene::Scene;
 use rockflow::simulation::{self, RunOptions, Status};
 use std::path::PathBuf;
@@ -158,72 +157,6 @@ fn print_derived(scene: &Scene) {
     }
 }
 
-/// A case with `[flux]` windows: when the case has rocks, the no-rock reference (into
-/// OUT/reference) and the hydraulic reference, the same rocks with no moving discs (into
-/// OUT/hydraulic), then the case itself with its passing factors.
-fn run_passing(
-    c: &Case,
-    case: &std::path::Path,
-    out: &std::path::Path,
-    progress: bool,
-) -> anyhow::Result<simulation::Summary> {
-    use rockflow::passing;
-    let reference_run = |rc: &Case, what: &str, folder: &str| -> anyhow::Result<FluxStats> {
-        let dir = out.join(folder);
-        rockflow::errln!(
-            "{what} ({} moving discs) → {}",
-            rc.particles.iter().filter(|p| !p.fixed).count(),
-            dir.display()
-        );
-        let (s, stats) = passing::run_flux(
-            rc,
-            case,
-            c.run.backend,
-            passing::References::default(),
-            &RunOptions {
-                out_dir: dir,
-                progress,
-            },
-        )
-        .with_context(|| format!("{what} of {}", case.display()))?;
-        if s.status != Status::Completed {
-            anyhow::bail!("the {what} did not complete: {}", s.message);
-        }
-        Ok(stats)
-    };
-    let (reference, hydraulic) = if passing::has_rocks(c) {
-        let no_rock = reference_run(
-            &passing::reference_case(c, case)?,
-            "reference run",
-            "reference",
-        )?;
-        let hydraulic = reference_run(
-            &passing::hydraulic_case(c, case)?,
-            "hydraulic reference run (the rocks, no moving discs)",
-            "hydraulic",
-        )?;
-        (Some(no_rock), Some(hydraulic))
-    } else {
-        (None, None)
-    };
-    rockflow::errln!("running {} → {}", case.display(), out.display());
-    let (summary, _) = passing::run_flux(
-        c,
-        case,
-        c.run.backend,
-        passing::References {
-            no_rock: reference.as_ref(),
-            hydraulic: hydraulic.as_ref(),
-        },
-        &RunOptions {
-            out_dir: out.to_path_buf(),
-            progress,
-        },
-    )
-    .with_context(|| format!("running {}", case.display()))?;
-    Ok(summary)
-}
-
 /// The end-of-run line, with the fluxes and passing factor when there are any.
 fn report(summary: &simulation::Summary) {
     rockflow::errln!(
@@ -314,7 +247,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 progress: !quiet,
             };
             let summary = if c.flux.windows > 0 {
-                run_passing(&c, &case, &out, !quiet)?
+                rockflow::passing::run_study(&c, &case, &out, !quiet)?
             } else {
                 let mut solver =
                     rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)

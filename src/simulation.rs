@@ -63,13 +63,13 @@ pub struct Summary {
     pub transfer: TransferSummary,
     /// Fluxes through the section S, when `[flux]` is enabled.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub flux: Option<crate::passing::FluxStats>,
+    pub flux: Option<crate::probes::FluxStats>,
     /// Flux through each throat between rocks (`flux.channels = true`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub channels: Option<Vec<crate::passing::channels::ChannelFlux>>,
+    pub channels: Option<Vec<crate::probes::channels::ChannelFlux>>,
     /// The passing factor against the no-rock reference (paper Eqs 14–15).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub passing: Option<crate::passing::PassingResult>,
+    pub passing: Option<crate::probes::PassingResult>,
 }
 
 /// `summary.json`'s `transfer`: what crossed the bus per step, averaged over the run's steps
@@ -475,7 +475,7 @@ fn flux_meter(
     case: &Case,
     scene: &Scene,
     solver: &mut dyn Solver,
-) -> anyhow::Result<Option<crate::passing::flux::FluxMeter>> {
+) -> anyhow::Result<Option<crate::probes::flux::FluxMeter>> {
     let f = &case.flux;
     if f.windows == 0 {
         return Ok(None);
@@ -487,7 +487,7 @@ fn flux_meter(
     let downstream = if ay > 0.0 { 1.0 } else { -1.0 };
     let period = (case.boundary.y == crate::fluid::BoundaryKind::Periodic).then_some(ny as f64);
     let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
-    crate::passing::flux::FluxMeter::new(
+    crate::probes::flux::FluxMeter::new(
         section,
         ny,
         downstream,
@@ -508,7 +508,7 @@ fn channel_meter(
     case: &Case,
     scene: &Scene,
     solver: &mut dyn Solver,
-) -> anyhow::Result<Option<crate::passing::channels::ChannelMeter>> {
+) -> anyhow::Result<Option<crate::probes::channels::ChannelMeter>> {
     let moving: Vec<f64> = scene
         .particles
         .iter()
@@ -521,7 +521,7 @@ fn channel_meter(
         moving.iter().sum::<f64>() / moving.len() as f64
     };
     let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
-    crate::passing::channels::ChannelMeter::new(
+    crate::probes::channels::ChannelMeter::new(
         solver,
         &fixed,
         (scene.geometry.nx, scene.geometry.ny),
@@ -535,7 +535,7 @@ fn channel_meter(
 /// `channels.csv`: one row per throat.
 fn write_channels_csv(
     out_dir: &std::path::Path,
-    channels: &[crate::passing::channels::ChannelFlux],
+    channels: &[crate::probes::channels::ChannelFlux],
 ) -> anyhow::Result<()> {
     let mut text = String::from("id,between,x0,y0,x1,y1,width,ar,q_f,q_s,q_total,role\n");
     for c in channels {
@@ -570,7 +570,7 @@ pub fn moving_solid_fraction(scene: &Scene) -> f64 {
 /// `fluxes.csv`: one row per window (lattice units: area per step, positive downstream).
 fn write_fluxes_csv(
     out_dir: &std::path::Path,
-    flux: &crate::passing::FluxStats,
+    flux: &crate::probes::FluxStats,
     warmup: u64,
 ) -> anyhow::Result<()> {
     let mut text = String::from("window,first_step,last_step,q_f,q_s,q_total\n");

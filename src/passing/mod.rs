@@ -1,67 +1,20 @@
-//! Passing ability (paper §4.1, Eqs 14–15): fluxes of fluid and particles through a
-//! cross-section, averaged over windows, and the passing factor against the same scene with
-//! the rocks removed.
+//! The passing study (paper §4.1, Eqs 14–15), above the run loop: a case's references (the
+//! same scene with the rocks removed, and the hydraulic one: its rocks with no moving discs),
+//! the runs, and the passing factors of the case against them. The run loop
+//! (`crate::simulation`) only feeds the probes (`crate::probes`: the section flux meter and the
+//! throat meter) and knows nothing of references; sweeps and replicas (`crate::sweep`) sit
+//! above this.
 
-pub mod channels;
-pub mod flux;
+// The probes the run loop feeds live below it (`crate::probes`); re-exported here under their
+// former paths.
+pub use crate::probes::{channels, flux, FluxStats, PassingResult};
 
 use crate::backend::create_solver;
 use crate::case::{BackendChoice, Case, SceneKind};
 use crate::scene::Scene;
-use crate::simulation::{self, RunOptions, Summary};
-use serde::{Deserialize, Serialize};
+use crate::simulation::{self, RunOptions, Status, Summary};
+use anyhow::Context;
 use std::path::Path;
-
-/// Per-window and mean fluxes through the section S of one run (lattice units: area per
-/// time step, positive downstream, i.e. along the body force).
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct FluxStats {
-    /// Fluid flux Q_f = Σ_section (1 − ε)·u_n of each window.
-    pub q_f_windows: Vec<f64>,
-    /// Solid flux Q_s = particle area crossing per step, of each window.
-    pub q_s_windows: Vec<f64>,
-    /// Means over the windows.
-    pub q_f: f64,
-    pub q_s: f64,
-    /// The particle flux was zero over the last `jam_windows` windows; `None` (null) for a
-    /// scene with no moving discs, where there is nothing to jam.
-    pub jammed: Option<bool>,
-    /// Moving-particle solid fraction the packing reached (φ_s actually used).
-    pub phi_s_reached: f64,
-    /// Steps per window.
-    pub window: u64,
-}
-
-/// `summary.json`'s `passing` object (Eqs 14–15).
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct PassingResult {
-    pub pf: f64,
-    pub pf_s: f64,
-    pub pf_f: f64,
-    /// φ_s^p = Q_s/(Q_s + Q_f).
-    pub phi_s_passed: f64,
-    pub q_s: f64,
-    pub q_f: f64,
-    pub q_s0: f64,
-    pub q_f0: f64,
-    pub windows: usize,
-    /// Standard deviation of PF over the windows (each window against the reference mean).
-    pub pf_window_std: f64,
-    pub pf_s_window_std: f64,
-    pub pf_f_window_std: f64,
-    /// See [`FluxStats::jammed`].
-    pub jammed: Option<bool>,
-    pub phi_s_reached: f64,
-    /// The hydraulic passing factor PF_hyd = Q_hyd/(Q_s0 + Q_f0): the same scene with its
-    /// rocks and no moving discs, against the no-rock reference (the rocks' hydraulic
-    /// resistance alone). `None` when the run had no hydraulic reference.
-    #[serde(default)]
-    pub pf_hyd: Option<f64>,
-    /// PF_rel = PF/PF_hyd = (Q_s + Q_f)/Q_hyd: what the moving particles cost against the
-    /// same rocks (1 for a scene with no moving discs).
-    #[serde(default)]
-    pub pf_rel: Option<f64>,
-}
 
 /// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference, and with the hydraulic
 /// reference (rocks, no moving discs) PF_hyd and PF_rel.
@@ -206,4 +159,66 @@ pub fn run_flux(
         simulation::write_summary(opts, &summary)?;
     }
     Ok((summary, stats))
+}
+
+/// The passing study of one case (`rockflow run` of a case with `[flux]` windows): when the
+/// case has rocks, the no-rock reference (into OUT/reference) and the hydraulic reference, the
+/// same rocks with no moving discs (into OUT/hydraulic), then the case itself with its
+/// passing factors.
+pub fn run_study(
+    c: &Case,
+    case: &std::path::Path,
+    out: &std::path::Path,
+    progress: bool,
+) -> anyhow::Result<Summary> {
+    let reference_run = |rc: &Case, what: &str, folder: &str| -> anyhow::Result<FluxStats> {
+        let dir = out.join(folder);
+        crate::errln!(
+            "{what} ({} moving discs) → {}",
+            rc.particles.iter().filter(|p| !p.fixed).count(),
+            dir.display()
+        );
+        let (s, stats) = run_flux(
+            rc,
+            case,
+            c.run.backend,
+            References::default(),
+            &RunOptions {
+                out_dir: dir,
+                progress,
+            },
+        )
+        .with_context(|| format!("{what} of {}", case.display()))?;
+        if s.status != Status::Completed {
+            anyhow::bail!("the {what} did not complete: {}", s.message);
+        }
+        Ok(stats)
+    };
+    let (reference, hydraulic) = if has_rocks(c) {
+        let no_rock = reference_run(&reference_case(c, case)?, "reference run", "reference")?;
+        let hydraulic = reference_run(
+            &hydraulic_case(c, case)?,
+            "hydraulic reference run (the rocks, no moving discs)",
+            "hydraulic",
+        )?;
+        (Some(no_rock), Some(hydraulic))
+    } else {
+        (None, None)
+    };
+    crate::errln!("running {} → {}", case.display(), out.display());
+    let (summary, _) = run_flux(
+        c,
+        case,
+        c.run.backend,
+        References {
+            no_rock: reference.as_ref(),
+            hydraulic: hydraulic.as_ref(),
+        },
+        &RunOptions {
+            out_dir: out.to_path_buf(),
+            progress,
+        },
+    )
+    .with_context(|| format!("running {}", case.display()))?;
+    Ok(summary)
 }
