@@ -150,6 +150,56 @@ fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)>
     Ok((case_data, scene))
 }
 
+/// `check`'s cost estimate: a short measured probe of the case's own solver (its backend,
+/// precision and particles; at most ~0.3 s or 2 000 steps after a 5-step warm-up) gives the
+/// MLUPS, and the case's steps × cells (× 3 for a [flux] case with rocks: the no-rock and
+/// hydraulic references run too, taken as fast as the case) the time.
+fn print_wall_time_estimate(c: &Case, file: &std::path::Path, scene: &Scene) -> anyhow::Result<()> {
+    let mut solver = rockflow::backend::create_solver(scene, c.run.backend, c.run.precision)
+        .with_context(|| format!("{}: the speed probe's solver", file.display()))?;
+    solver.advance(5)?;
+    solver.total_mass()?;
+    let (t0, mut steps) = (std::time::Instant::now(), 0u64);
+    while steps < 2000 && t0.elapsed().as_secs_f64() < 0.3 {
+        solver.advance(10)?;
+        steps += 10;
+    }
+    // The GPU queues steps: a read-back waits for them.
+    solver.total_mass()?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let cells = scene.geometry.cells() as f64;
+    let mlups = cells * steps as f64 / seconds / 1e6;
+    let runs = if c.flux.windows > 0 && rockflow::passing::has_rocks(c) {
+        3
+    } else {
+        1
+    };
+    let total = c.total_steps() as f64 * runs as f64;
+    let wall = total * cells / (mlups * 1e6);
+    rockflow::errln!(
+        "estimated wall time: {runs} run{} × {} steps × {} cells at {mlups:.2} MLUPS (measured over {steps} steps on {}) ≈ {}",
+        if runs > 1 { "s (case, no-rock and hydraulic references)" } else { "" },
+        c.total_steps(),
+        scene.geometry.cells(),
+        solver.backend(),
+        human_duration(wall)
+    );
+    Ok(())
+}
+
+/// Seconds as `42 s`, `12.5 min`, `3.2 h` or `4.1 days`.
+fn human_duration(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else if s < 172_800.0 {
+        format!("{:.1} h", s / 3600.0)
+    } else {
+        format!("{:.1} days", s / 86_400.0)
+    }
+}
+
 fn print_derived(scene: &Scene) {
     rockflow::errln!("{}", scene.derived.report());
     for w in &scene.derived.warnings {
@@ -211,6 +261,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 c.domain.units
             );
             print_derived(&scene);
+            print_wall_time_estimate(&c, &case, &scene)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Run {

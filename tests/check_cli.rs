@@ -120,3 +120,41 @@ fn check_accepts_s_nu_1_98_and_rejects_1_99_naming_the_minimum_viscosity() {
     let o = check(&si_case(named * (1.0 + 1e-4)));
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
 }
+
+/// `check` estimates the wall time from a measured speed probe: the line names the case's
+/// steps × cells, a positive MLUPS, and the time they give (steps × cells / MLUPS, to the
+/// rounding of the printed numbers).
+#[test]
+fn check_estimates_the_wall_time() {
+    let o = check(&format!(
+        "{}[run]\nsteps = 5000\nbackend = \"cpu\"\n",
+        poiseuille("", "mrt").replace("[run]\ncollision = \"mrt\"\n", "")
+    ));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("estimated wall time: 1 run × 5000 steps × 256 cells at "))
+        .unwrap_or_else(|| panic!("no estimate in\n{err}"));
+    let mlups: f64 = line
+        .split(" at ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(mlups > 0.0, "{line}");
+    let secs: f64 = line
+        .rsplit("≈ ")
+        .next()
+        .and_then(|r| r.strip_suffix(" s"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let want = 5000.0 * 256.0 / (mlups * 1e6);
+    // The printed MLUPS has 2 decimals and the seconds none: ±0.5 s plus the MLUPS rounding.
+    assert!(
+        (secs - want).abs() <= 0.5 + want * 0.005 / mlups,
+        "{line}: {secs} s vs {want} s"
+    );
+}
