@@ -430,18 +430,24 @@ sample_every = 10
 #[test]
 fn shipped_sweeps_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/sweeps");
-    for (file, cases, refs) in [
-        ("paper_single_channel.toml", 135, 9),
-        ("porous.toml", 3, 1),
-        ("hydraulic_baseline.toml", 15, 1),
+    // Hydraulic references: one per (Ar, Gn) in the paper's matrix (not per φ_s), one per
+    // porous case (the rockfills differ), one per Ar in the fluid-only baseline.
+    for (file, cases, refs, hydraulic) in [
+        ("paper_single_channel.toml", 135, 9, 45),
+        ("porous.toml", 3, 1, 3),
+        ("hydraulic_baseline.toml", 15, 1, 15),
     ] {
         let plan = rockflow::sweep::SweepSpec::load(&dir.join(file))
             .unwrap()
             .plan()
             .unwrap();
         assert_eq!(
-            (plan.cases.len(), plan.references.len()),
-            (cases, refs),
+            (
+                plan.cases.len(),
+                plan.references.len(),
+                plan.hydraulic.len()
+            ),
+            (cases, refs, hydraulic),
             "{file}"
         );
     }
