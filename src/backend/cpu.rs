@@ -1,11 +1,11 @@
 //! The rayon CPU fluid backend: `CpuSolver` with the discs' covered cells rasterised on the
 //! host (src/fluid/imb.rs), forces summed from the covered cells, snapshots in host memory.
 
-use crate::case::CouplingCase;
 use crate::coupling::probes::{self, FluxProbe};
 use crate::coupling::{Changed, FluidBackend, StateRef, Transfer};
+use crate::fluid::coverage::IncrementalCoverage;
 use crate::fluid::cpu::CpuSolver;
-use crate::fluid::imb::{rasterize, total_forces, DiscState};
+use crate::fluid::imb::{total_forces, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
 use crate::fluid::FluidModel;
 use crate::real::Real;
@@ -15,19 +15,22 @@ use crate::scene::Scene;
 pub struct CpuFluid<T: Real> {
     solver: CpuSolver<T>,
     model: FluidModel,
-    coupling: CouplingCase,
     snapshot: Vec<T>,
     probes: Vec<FluxProbe>,
+    /// The covered cells, rebuilt for the moving discs only after a DEM step.
+    coverage: IncrementalCoverage,
 }
 
 impl<T: Real> CpuFluid<T> {
     pub fn new(scene: &Scene) -> Self {
         let solver = CpuSolver::new(scene.geometry.clone(), &scene.derived.model, &scene.initial);
         let snapshot = solver.state().to_vec();
+        let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+        let c = &scene.coupling;
         Self {
+            coverage: IncrementalCoverage::new(&fixed, c.solid_fraction, c.samples),
             solver,
             model: scene.derived.model.clone(),
-            coupling: scene.coupling.clone(),
             snapshot,
             probes: Vec::new(),
         }
@@ -42,14 +45,14 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
     fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
         Ok(total_forces(&self.solver.coverage, self.solver.discs.len()))
     }
-    fn cover(&mut self, discs: &[DiscState], _changed: Changed) -> anyhow::Result<()> {
-        self.solver.discs = discs.to_vec();
-        self.solver.coverage = rasterize(
-            discs,
-            &self.solver.geometry,
-            self.coupling.solid_fraction,
-            self.coupling.samples,
-        );
+    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        let s = &mut self.solver;
+        s.discs.clear();
+        s.discs.extend_from_slice(discs);
+        match changed {
+            Changed::All => self.coverage.rebuild(discs, &s.geometry, &mut s.coverage),
+            Changed::Moving => self.coverage.update(discs, &s.geometry, &mut s.coverage),
+        }
         Ok(())
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {

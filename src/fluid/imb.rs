@@ -86,108 +86,34 @@ pub fn solid_fraction(
     }
 }
 
-/// Rasterises discs into covered cells (cells of fixed solids excluded).
+/// Rasterises discs into covered cells (cells of fixed solids excluded): the full rebuild,
+/// and the reference `super::coverage::IncrementalCoverage` must equal exactly.
 pub fn rasterize(
     discs: &[DiscState],
     geo: &Geometry,
     method: SolidFractionMethod,
     samples: usize,
 ) -> Coverage {
-    let (nx, ny) = (geo.nx as i64, geo.ny as i64);
-    // Each disc's cells, bucketed by row; rows are then merged independently (no global sort).
-    let per_disc = |k: usize, d: &DiscState, sink: &mut dyn FnMut(usize, u32, u32, f32)| {
-        let reach = d.radius + 1.0;
-        let (x0, x1) = (
-            (d.pos[0] - reach).floor() as i64,
-            (d.pos[0] + reach).ceil() as i64,
-        );
-        let (y0, y1) = (
-            (d.pos[1] - reach).floor() as i64,
-            (d.pos[1] + reach).ceil() as i64,
-        );
-        for yi in y0..=y1 {
-            let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
-                continue;
-            };
-            // The unwrapped index gives the nearest image directly (a periodic side is
-            // longer than 4 R).
-            let dy = yi as f64 + 0.5 - d.pos[1];
-            for xi in x0..=x1 {
-                let Some(x) = wrap_index(xi, nx, geo.boundary_x) else {
-                    continue;
-                };
-                if geo.is_solid(x, y) {
-                    continue;
-                }
-                let dx = xi as f64 + 0.5 - d.pos[0];
-                let eps = solid_fraction(dx, dy, d.radius, method, samples);
-                if eps > 0.0 {
-                    sink(y, x as u32, k as u32, eps);
-                }
-            }
-        }
-    };
     // Discs in index order, so each bucket lists a cell's discs in ascending index.
-    let mut buckets: Vec<Vec<(u32, u32, f32)>> = vec![Vec::new(); geo.ny];
-    if discs.len() >= 256 {
-        let entries: Vec<Vec<(usize, u32, u32, f32)>> = discs
-            .par_iter()
-            .enumerate()
-            .map(|(k, d)| {
-                let mut out = Vec::new();
-                per_disc(k, d, &mut |y, x, k, eps| out.push((y, x, k, eps)));
-                out
+    let mut buckets: Vec<Vec<CellEntry>> = vec![Vec::new(); geo.ny];
+    let all: Vec<usize> = (0..discs.len()).collect();
+    bucket_discs(&all, discs, geo, method, samples, &mut buckets);
+    let merged: Vec<(Vec<CoveredCell>, usize)> = if discs.len() >= PARALLEL_DISCS {
+        buckets
+            .par_iter_mut()
+            .map(|b| {
+                sort_by_cell(b);
+                merge_row(b)
             })
-            .collect();
-        for list in &entries {
-            for &(y, x, k, eps) in list {
-                buckets[y].push((x, k, eps));
-            }
-        }
+            .collect()
     } else {
-        // Few discs: threads would cost more than they save; no per-disc lists either.
-        for (k, d) in discs.iter().enumerate() {
-            per_disc(k, d, &mut |y, x, k, eps| buckets[y].push((x, k, eps)));
-        }
-    }
-    let merge_row = |bucket: &mut Vec<(u32, u32, f32)>| -> (Vec<CoveredCell>, usize) {
-        // By (x, disc): a stable sort by x keeps the disc order, and merges the few sorted
-        // runs (one per disc) in linear time.
-        bucket.sort_by_key(|e| e.0);
-        let mut row = Vec::with_capacity(bucket.len());
-        let mut overfull = 0;
-        let mut i = 0;
-        while i < bucket.len() {
-            let x = bucket[i].0;
-            let mut j = i;
-            while j < bucket.len() && bucket[j].0 == x {
-                j += 1;
-            }
-            let group = &mut bucket[i..j];
-            if group.len() > 2 {
-                // Keep the two discs covering most; the rest is counted, not hidden.
-                overfull += 1;
-                group.sort_by(|a, b| b.2.total_cmp(&a.2));
-            }
-            let mut c = CoveredCell {
-                x,
-                ids: [NO_PARTICLE; 2],
-                eps: [0.0; 2],
-                force: [[0.0; 3]; 2],
-            };
-            for (s, e) in group.iter().take(2).enumerate() {
-                c.ids[s] = e.1;
-                c.eps[s] = e.2;
-            }
-            row.push(c);
-            i = j;
-        }
-        (row, overfull)
-    };
-    let merged: Vec<(Vec<CoveredCell>, usize)> = if discs.len() >= 256 {
-        buckets.par_iter_mut().map(merge_row).collect()
-    } else {
-        buckets.iter_mut().map(merge_row).collect()
+        buckets
+            .iter_mut()
+            .map(|b| {
+                sort_by_cell(b);
+                merge_row(b)
+            })
+            .collect()
     };
     let mut cov = Coverage {
         rows: Vec::with_capacity(geo.ny),
@@ -198,6 +124,137 @@ pub fn rasterize(
         cov.overfull_cells += overfull;
     }
     cov
+}
+
+/// One disc's share of one cell: (x, disc index, ε), bucketed by row.
+pub(crate) type CellEntry = (u32, u32, f32);
+
+/// From this many discs the rasterisation runs on the thread pool.
+pub(crate) const PARALLEL_DISCS: usize = 256;
+
+/// Appends the cells of discs `which` (ascending indices) to the row buckets, each bucket in
+/// the order of `which`.
+pub(crate) fn bucket_discs(
+    which: &[usize],
+    discs: &[DiscState],
+    geo: &Geometry,
+    method: SolidFractionMethod,
+    samples: usize,
+    buckets: &mut [Vec<CellEntry>],
+) {
+    if which.len() >= PARALLEL_DISCS {
+        let entries: Vec<Vec<(usize, CellEntry)>> = which
+            .par_iter()
+            .map(|&k| {
+                let mut out = Vec::new();
+                disc_cells(k, &discs[k], geo, method, samples, &mut |y, e| {
+                    out.push((y, e))
+                });
+                out
+            })
+            .collect();
+        for list in &entries {
+            for &(y, e) in list {
+                buckets[y].push(e);
+            }
+        }
+    } else {
+        // Few discs: threads would cost more than they save; no per-disc lists either.
+        for &k in which {
+            disc_cells(k, &discs[k], geo, method, samples, &mut |y, e| {
+                buckets[y].push(e)
+            });
+        }
+    }
+}
+
+/// The cells disc k covers (ε > 0, solid cells excluded), row by row.
+fn disc_cells(
+    k: usize,
+    d: &DiscState,
+    geo: &Geometry,
+    method: SolidFractionMethod,
+    samples: usize,
+    sink: &mut dyn FnMut(usize, CellEntry),
+) {
+    let (nx, ny) = (geo.nx as i64, geo.ny as i64);
+    let reach = d.radius + 1.0;
+    let (x0, x1) = (
+        (d.pos[0] - reach).floor() as i64,
+        (d.pos[0] + reach).ceil() as i64,
+    );
+    let (y0, y1) = (
+        (d.pos[1] - reach).floor() as i64,
+        (d.pos[1] + reach).ceil() as i64,
+    );
+    for yi in y0..=y1 {
+        let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
+            continue;
+        };
+        // The unwrapped index gives the nearest image directly (a periodic side is
+        // longer than 4 R).
+        let dy = yi as f64 + 0.5 - d.pos[1];
+        for xi in x0..=x1 {
+            let Some(x) = wrap_index(xi, nx, geo.boundary_x) else {
+                continue;
+            };
+            if geo.is_solid(x, y) {
+                continue;
+            }
+            let dx = xi as f64 + 0.5 - d.pos[0];
+            let eps = solid_fraction(dx, dy, d.radius, method, samples);
+            if eps > 0.0 {
+                sink(y, (x as u32, k as u32, eps));
+            }
+        }
+    }
+}
+
+/// Orders a row bucket by (x, disc): a stable sort by x keeps the disc order of the bucket,
+/// and merges its few sorted runs (one per disc) in linear time.
+pub(crate) fn sort_by_cell(bucket: &mut [CellEntry]) {
+    bucket.sort_by_key(|e| e.0);
+}
+
+/// The covered cells of one row from its entries ordered by (x, disc), and how many cells
+/// three or more discs overlapped.
+pub(crate) fn merge_row(entries: &mut [CellEntry]) -> (Vec<CoveredCell>, usize) {
+    let mut row = Vec::with_capacity(entries.len());
+    let overfull = merge_row_into(entries, &mut row);
+    (row, overfull)
+}
+
+/// `merge_row` into a reused row.
+pub(crate) fn merge_row_into(entries: &mut [CellEntry], row: &mut Vec<CoveredCell>) -> usize {
+    row.clear();
+    let mut overfull = 0;
+    let mut i = 0;
+    while i < entries.len() {
+        let x = entries[i].0;
+        let mut j = i;
+        while j < entries.len() && entries[j].0 == x {
+            j += 1;
+        }
+        let group = &mut entries[i..j];
+        if group.len() > 2 {
+            // Keep the two discs covering most; the rest is counted, not hidden.
+            overfull += 1;
+            group.sort_by(|a, b| b.2.total_cmp(&a.2));
+        }
+        let mut c = CoveredCell {
+            x,
+            ids: [NO_PARTICLE; 2],
+            eps: [0.0; 2],
+            force: [[0.0; 3]; 2],
+        };
+        for (s, e) in group.iter().take(2).enumerate() {
+            c.ids[s] = e.1;
+            c.eps[s] = e.2;
+        }
+        row.push(c);
+        i = j;
+    }
+    overfull
 }
 
 fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {

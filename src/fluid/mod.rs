@@ -5,6 +5,7 @@
 //! distribution state (used for outputs of both backends and for the stability guard).
 
 pub mod collision;
+pub mod coverage;
 pub mod cpu;
 pub mod geometry;
 pub mod imb;
