@@ -71,19 +71,49 @@ pub fn solid_fraction(
             if dist >= radius + std::f64::consts::FRAC_1_SQRT_2 {
                 return 0.0;
             }
-            let n = samples as f64;
             let r2 = radius * radius;
-            let mut inside = 0usize;
-            for a in 0..samples {
-                let sx = dx - 0.5 + (a as f64 + 0.5) / n;
-                for b in 0..samples {
-                    let sy = dy - 0.5 + (b as f64 + 0.5) / n;
-                    inside += usize::from(sx * sx + sy * sy <= r2);
+            match samples {
+                // The default and the common choices, unrolled (the same arithmetic).
+                4 => sampled_fraction::<4>(dx, dy, r2),
+                8 => sampled_fraction::<8>(dx, dy, r2),
+                _ => {
+                    let n = samples as f64;
+                    let mut inside = 0usize;
+                    for a in 0..samples {
+                        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+                        for b in 0..samples {
+                            let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+                            inside += usize::from(sx * sx + sy * sy <= r2);
+                        }
+                    }
+                    inside as f32 / (samples * samples) as f32
                 }
             }
-            inside as f32 / (samples * samples) as f32
         }
     }
+}
+
+/// The fraction of N × N sub-cell points within r² of the disc centre, for a cell centred at
+/// (dx, dy) from it: the sample offsets of `solid_fraction`'s general loop, computed once per
+/// axis, so each count is bitwise the same.
+#[inline(always)]
+fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
+    let n = N as f64;
+    let sx2: [f64; N] = std::array::from_fn(|a| {
+        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+        sx * sx
+    });
+    let sy2: [f64; N] = std::array::from_fn(|b| {
+        let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+        sy * sy
+    });
+    let mut inside = 0usize;
+    for x2 in sx2 {
+        for y2 in sy2 {
+            inside += usize::from(x2 + y2 <= r2);
+        }
+    }
+    inside as f32 / (N * N) as f32
 }
 
 /// Rasterises discs into covered cells (cells of fixed solids excluded): the full rebuild,
@@ -382,6 +412,37 @@ pub fn row_coverage_fraction(cov: &Coverage, y: usize, nx: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The unrolled 4 × 4 and 8 × 8 counts equal the general loop's bit for bit.
+    #[test]
+    fn unrolled_sampling_equals_the_general_loop() {
+        let general = |dx: f64, dy: f64, r: f64, n: usize| {
+            let mut inside = 0usize;
+            for a in 0..n {
+                let sx = dx - 0.5 + (a as f64 + 0.5) / n as f64;
+                for b in 0..n {
+                    let sy = dy - 0.5 + (b as f64 + 0.5) / n as f64;
+                    inside += usize::from(sx * sx + sy * sy <= r * r);
+                }
+            }
+            inside as f32 / (n * n) as f32
+        };
+        let mut partial = 0;
+        for n in [4, 8] {
+            for k in 0..4000 {
+                let (dx, dy) = (-4.0 + 0.002 * k as f64, 2.9 - 0.0013 * k as f64);
+                let r = 3.0 + 0.37 * (k % 7) as f64;
+                let a = solid_fraction(dx, dy, r, SolidFractionMethod::Sampled, n);
+                assert_eq!(
+                    a.to_bits(),
+                    general(dx, dy, r, n).to_bits(),
+                    "{dx} {dy} {r} {n}"
+                );
+                partial += usize::from(a > 0.0 && a < 1.0);
+            }
+        }
+        assert!(partial > 500, "the cut cells were reached: {partial}");
+    }
 
     /// The sampled fraction integrates to the disc area; the linear one is close to it.
     #[test]
