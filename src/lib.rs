@@ -22,6 +22,7 @@ pub mod output;
 pub mod passing;
 pub mod plot;
 pub mod real;
+pub mod run;
 pub mod scene;
 pub mod simulation;
 pub mod sweep;

@@ -40,6 +40,13 @@ enum Command {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Continue from OUT/checkpoint.bin (written with [run] checkpoint_every = N, or on
+        /// SIGINT/SIGTERM). The case, with the same --set overrides, must be the one that wrote it.
+        #[arg(long)]
+        resume: bool,
+        /// Testing: stop at step N as if SIGINT arrived then (checkpoint, exit 130).
+        #[arg(long, value_name = "N", hide = true)]
+        interrupt_at: Option<u64>,
     },
     /// Parse and validate a case, print the derived lattice parameters; run nothing.
     Check {
@@ -118,13 +125,25 @@ fn parse_steps(s: &str) -> Result<u64, String> {
     }
 }
 
-/// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run.
+/// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run, 130 / 143 interrupted by
+/// SIGINT / SIGTERM (128 + the signal).
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Run { .. } | Command::Sweep { .. }) {
+        if let Err(e) = rockflow::run::signals::install() {
+            rockflow::errln!("warning: cannot handle SIGINT/SIGTERM ({e}): a signal kills the run without a checkpoint");
+        }
+    }
     match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
+            if let Some(i) = e.downcast_ref::<rockflow::sweep::SweepInterrupted>() {
+                rockflow::errln!("{e:#}");
+                return interrupted_code(Some(i.signal));
+            }
             let bad_input = e.downcast_ref::<CaseError>().is_some()
+                || e.downcast_ref::<rockflow::run::checkpoint::CheckpointError>()
+                    .is_some()
                 || e.downcast_ref::<rockflow::sweep::SweepError>().is_some()
                 || e.downcast_ref::<rockflow::output::out_dir::OutDirError>()
                     .is_some()
@@ -142,6 +161,45 @@ fn main() -> ExitCode {
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
+}
+
+/// 128 + the signal that stopped the run (SIGINT when it was `--interrupt-at`).
+fn interrupted_code(signal: Option<i32>) -> ExitCode {
+    let s = signal.unwrap_or(rockflow::run::signals::INTERRUPT);
+    ExitCode::from(rockflow::run::signals::exit_code(s) as u8)
+}
+
+/// `--steps` or `--set run.steps=…` on a `[flux]` case, whose length its windows set: refused,
+/// naming the real length.
+fn refuse_steps_on_flux(
+    file: &std::path::Path,
+    c: &Case,
+    steps: Option<u64>,
+    set: &[String],
+) -> Result<(), CaseError> {
+    if c.flux.windows == 0 {
+        return Ok(());
+    }
+    let from_set = set
+        .iter()
+        .find(|a| a.split('=').next().is_some_and(|k| k.trim() == "run.steps"));
+    let (field, value) = match (steps, from_set) {
+        (Some(n), _) => ("--steps".to_string(), n.to_string()),
+        (None, Some(a)) => (
+            "--set run.steps".to_string(),
+            a.split_once('=').map_or("", |x| x.1).trim().to_string(),
+        ),
+        (None, None) => return Ok(()),
+    };
+    Err(CaseError::Invalid {
+        file: file.to_path_buf(),
+        field,
+        value,
+        reason: format!(
+            "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
+            c.total_steps()
+        ),
+    })
 }
 
 fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)> {
@@ -162,33 +220,59 @@ fn print_derived(scene: &Scene) {
 fn run_passing(
     c: &Case,
     case: &std::path::Path,
-    out: &std::path::Path,
-    progress: bool,
+    opts: &RunOptions,
 ) -> anyhow::Result<simulation::Summary> {
     use rockflow::passing;
-    let reference = if passing::has_rocks(c) {
+    use rockflow::run::checkpoint;
+    let (out, progress) = (opts.out_dir.as_path(), opts.progress);
+    let rocks = passing::has_rocks(c);
+    if opts.resume
+        && !checkpoint::exists(out)
+        && !(rocks && checkpoint::exists(&out.join("reference")))
+    {
+        return Err(checkpoint::CheckpointError::Missing {
+            path: checkpoint::path(out),
+        }
+        .into());
+    }
+    let mut main_resume = opts.resume;
+    let reference = if rocks {
         let rc = passing::reference_case(c, case)?;
         let dir = out.join("reference");
-        rockflow::errln!(
-            "reference run ({} moving discs) → {}",
-            rc.particles.iter().filter(|p| !p.fixed).count(),
-            dir.display()
-        );
-        let (s, stats) = passing::run_flux(
-            &rc,
-            case,
-            c.run.backend,
-            None,
-            &RunOptions {
-                out_dir: dir,
-                progress,
-            },
-        )
-        .with_context(|| format!("reference run of {}", case.display()))?;
-        if s.status != Status::Completed {
-            anyhow::bail!("the reference run did not complete: {}", s.message);
+        let done = opts.resume.then(|| completed_flux(&dir)).flatten();
+        let resume_ref = opts.resume && done.is_none() && checkpoint::exists(&dir);
+        // With --resume, the case starts afresh when only its reference got to a checkpoint.
+        main_resume = opts.resume && checkpoint::exists(out);
+        if let Some(stats) = done {
+            rockflow::errln!("reference run: completed earlier, in {}", dir.display());
+            Some(stats)
+        } else {
+            rockflow::errln!(
+                "reference run ({} moving discs) → {}",
+                rc.particles.iter().filter(|p| !p.fixed).count(),
+                dir.display()
+            );
+            let (s, stats) = passing::run_flux(
+                &rc,
+                case,
+                c.run.backend,
+                None,
+                &RunOptions {
+                    out_dir: dir,
+                    progress,
+                    resume: resume_ref,
+                    interrupt_at: None,
+                },
+            )
+            .with_context(|| format!("reference run of {}", case.display()))?;
+            if s.status == Status::Interrupted {
+                return Ok(s);
+            }
+            if s.status != Status::Completed {
+                anyhow::bail!("the reference run did not complete: {}", s.message);
+            }
+            Some(stats)
         }
-        Some(stats)
     } else {
         None
     };
@@ -199,12 +283,22 @@ fn run_passing(
         c.run.backend,
         reference.as_ref(),
         &RunOptions {
-            out_dir: out.to_path_buf(),
-            progress,
+            resume: main_resume,
+            ..opts.clone()
         },
     )
     .with_context(|| format!("running {}", case.display()))?;
     Ok(summary)
+}
+
+/// The fluxes of a completed run in `dir` (its summary.json), if there is one.
+fn completed_flux(dir: &std::path::Path) -> Option<rockflow::passing::FluxStats> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    if v.get("status")?.as_str()? != "completed" {
+        return None;
+    }
+    serde_json::from_value(v.get("flux")?.clone()).ok()
 }
 
 /// The end-of-run line, with the fluxes and passing factor when there are any.
@@ -215,6 +309,7 @@ fn report(summary: &simulation::Summary) {
             Status::Completed => "completed",
             Status::Unstable => "UNSTABLE",
             Status::Error => "error",
+            Status::Interrupted => "interrupted",
         },
         summary.steps_done,
         summary.wall_seconds,
@@ -246,6 +341,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { case, set } => {
             let (c, scene) = load(&case, &set)?;
+            refuse_steps_on_flux(&case, &c, None, &set)?;
             rockflow::outln!(
                 "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
                 case.display(),
@@ -265,23 +361,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             steps,
             mut set,
             quiet,
+            resume,
+            interrupt_at,
         } => {
+            let user_set = set.clone();
             if let Some(s) = steps {
                 set.push(format!("run.steps={s}"));
             }
             let (mut c, scene) = load(&case, &set)?;
-            if let (Some(n), true) = (steps, c.flux.windows > 0) {
-                return Err(CaseError::Invalid {
-                    file: case.clone(),
-                    field: "--steps".into(),
-                    value: n.to_string(),
-                    reason: format!(
-                        "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
-                        c.total_steps()
-                    ),
-                }
-                .into());
-            }
+            refuse_steps_on_flux(&case, &c, steps, &user_set)?;
             rockflow::output::out_dir::check(&out)?;
             if let Some(b) = backend {
                 c.run.backend = b;
@@ -290,9 +378,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let opts = RunOptions {
                 out_dir: out.clone(),
                 progress: !quiet,
+                resume,
+                interrupt_at,
             };
             let summary = if c.flux.windows > 0 {
-                run_passing(&c, &case, &out, !quiet)?
+                run_passing(&c, &case, &opts)?
             } else {
                 let mut solver =
                     rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)
@@ -320,6 +410,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("running {}", case.display()))?
             };
             report(&summary);
+            if summary.status == Status::Interrupted {
+                rockflow::errln!("{}", summary.message);
+                return Ok(interrupted_code(rockflow::run::signals::pending()));
+            }
             if summary.status == Status::Unstable {
                 rockflow::errln!("error: {}", summary.message);
                 return Ok(ExitCode::from(3));

@@ -8,6 +8,7 @@ use crate::output::atomic::write_json_atomic;
 use crate::output::writer::FieldWriter;
 use crate::output::OutputError;
 use crate::output::Precision as OutPrecision;
+use crate::run::checkpoint;
 use crate::scene::Scene;
 use serde::Serialize;
 use std::io::IsTerminal;
@@ -21,6 +22,8 @@ pub enum Status {
     Completed,
     Unstable,
     Error,
+    /// Stopped by SIGINT/SIGTERM (or `--interrupt-at`) after writing a checkpoint.
+    Interrupted,
 }
 
 /// `summary.json`.
@@ -33,6 +36,9 @@ pub struct Summary {
     pub precision: String,
     pub collision: String,
     pub steps_done: u64,
+    /// The checkpoint step a resumed run continued from (`--resume`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resumed_from: Option<u64>,
     pub cells: usize,
     pub fluid_cells: usize,
     /// Whole run, outputs included.
@@ -181,6 +187,46 @@ impl ParticleCsv {
         Ok(())
     }
 
+    /// Continues the `.partial` file of an interrupted run, cut to the `bytes` its checkpoint
+    /// counted (rows written after the checkpoint are dropped: the resumed run writes them).
+    fn resume(out_dir: &std::path::Path, enabled: bool, bytes: u64) -> anyhow::Result<Self> {
+        let partial = out_dir.join("particles.csv.partial");
+        let file = if enabled {
+            let err = |e| OutputError::io(&partial, e);
+            let done = out_dir.join("particles.csv");
+            if !partial.exists() && done.is_file() {
+                // A kept checkpoint of a finished run: its rows were renamed into place.
+                std::fs::rename(&done, &partial).map_err(err)?;
+            }
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .open(&partial)
+                .map_err(err)?;
+            f.set_len(bytes).map_err(err)?;
+            use std::io::Seek;
+            f.seek(std::io::SeekFrom::End(0)).map_err(err)?;
+            Some(std::io::BufWriter::new(f))
+        } else {
+            None
+        };
+        Ok(Self {
+            file,
+            partial,
+            final_path: out_dir.join("particles.csv"),
+        })
+    }
+
+    /// Flushes and returns the bytes written so far (what a checkpoint records).
+    fn flushed_len(&mut self) -> anyhow::Result<u64> {
+        use std::io::{Seek, Write};
+        let Some(f) = &mut self.file else {
+            return Ok(0);
+        };
+        let err = |e| OutputError::io(&self.partial, e);
+        f.flush().map_err(err)?;
+        Ok(f.get_mut().stream_position().map_err(err)?)
+    }
+
     fn finish(mut self) -> anyhow::Result<()> {
         if let Some(mut f) = self.file.take() {
             use std::io::Write;
@@ -194,11 +240,16 @@ impl ParticleCsv {
 }
 
 /// Run settings beyond the case.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct RunOptions {
     pub out_dir: PathBuf,
     /// Show a progress bar (when stderr is a terminal) or periodic lines.
     pub progress: bool,
+    /// Continue from `out_dir/checkpoint.bin` (`run::checkpoint`).
+    pub resume: bool,
+    /// Stop at this step as if SIGINT had arrived then (checkpoint, status "interrupted"):
+    /// how the tests interrupt a run at an exact step.
+    pub interrupt_at: Option<u64>,
 }
 
 /// Progress display: an indicatif bar on a terminal, plain lines otherwise.
@@ -263,8 +314,17 @@ pub fn run(
     let start = Instant::now();
     let geo = &scene.geometry;
     let d = &scene.derived;
+    // Checked before anything in --out is touched: a refused checkpoint changes nothing.
+    let resumed = opts
+        .resume
+        .then(|| checkpoint::read(&opts.out_dir, case, solver.backend(), case.total_steps()))
+        .transpose()?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| OutputError::io(&opts.out_dir, e))?;
-    crate::output::out_dir::remove_stale(&opts.out_dir)?;
+    if resumed.is_some() {
+        crate::output::out_dir::remove_temporary(&opts.out_dir)?;
+    } else {
+        crate::output::out_dir::remove_stale(&opts.out_dir)?;
+    }
     let discs = DiscGuard::new(scene);
     let writer = FieldWriter {
         out_dir: opts.out_dir.clone(),
@@ -293,26 +353,43 @@ pub fn run(
     } else {
         0
     };
-    let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
-    csv.write(0, &solver.particle_rows(), &d.units)?;
     let mut writer = writer;
     let due = |every: u64, step: u64| every > 0 && step.is_multiple_of(every);
-    if due(r.fields_every, 0) || due(r.frames_every, 0) {
-        let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
-        if due(r.fields_every, 0) {
-            writer.write_fields(&format!("step_{:08}", 0), &m)?;
+    let (mut csv, mut done, mass0, mut step_time, wall0) = match &resumed {
+        Some(ck) => {
+            let st = &ck.state;
+            solver.load_state(&st.solver)?;
+            if let (Some(m), Some(s)) = (&mut meter, &st.flux) {
+                m.restore(s)?;
+            }
+            if let (Some(c), Some(s)) = (&mut channel_meter, &st.channels) {
+                c.restore(s)?;
+            }
+            let csv = ParticleCsv::resume(&opts.out_dir, has_particles, st.particles_csv_bytes)?;
+            let step_time = Duration::from_secs_f64(st.step_seconds);
+            (csv, ck.header.step, st.mass0, step_time, st.wall_seconds)
         }
-        if due(r.frames_every, 0) {
-            writer.write_frames(0, &m)?;
+        None => {
+            let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
+            csv.write(0, &solver.particle_rows(), &d.units)?;
+            if due(r.fields_every, 0) || due(r.frames_every, 0) {
+                let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
+                if due(r.fields_every, 0) {
+                    writer.write_fields(&format!("step_{:08}", 0), &m)?;
+                }
+                if due(r.frames_every, 0) {
+                    writer.write_frames(0, &m)?;
+                }
+            }
+            (csv, 0, solver.total_mass()?, Duration::ZERO, 0.0)
         }
-    }
-    let mass0 = solver.total_mass()?;
-    let mut done = 0u64;
-    let mut step_time = Duration::ZERO;
+    };
     let mut progress = Progress::new(total, opts.progress);
     let mut unstable: Option<(u64, Fault)> = None;
+    let stop_at = opts.interrupt_at.filter(|&k| k > done && k < total);
+    let mut interrupted: Option<i32> = None;
 
-    let mut last_good = 0u64;
+    let mut last_good = done;
     while done < total {
         let mut n = (total - done).min(r.check_every - done % r.check_every);
         let particles_every = if has_particles { r.particles_every } else { 0 };
@@ -321,10 +398,14 @@ pub fn run(
             r.frames_every,
             particles_every,
             sample_every,
+            r.checkpoint_every,
         ] {
             if every > 0 {
                 n = n.min(every - done % every);
             }
+        }
+        if let Some(k) = stop_at {
+            n = n.min(k - done);
         }
         let t = Instant::now();
         solver.advance(n)?;
@@ -333,7 +414,10 @@ pub fn run(
         // and before anything is written, not after every flux sample.
         let writes =
             due(r.particles_every, end) || due(r.fields_every, end) || due(r.frames_every, end);
-        let guard_due = due(r.check_every, end) || end == total || writes;
+        let stop = crate::run::signals::pending()
+            .or((stop_at == Some(end)).then_some(crate::run::signals::INTERRUPT));
+        let checkpoint_due = due(r.checkpoint_every, end) || stop.is_some();
+        let guard_due = due(r.check_every, end) || end == total || writes || checkpoint_due;
         let bad = if guard_due {
             guard(solver, &discs, r.max_mach)?
         } else {
@@ -377,36 +461,74 @@ pub fn run(
             }
         }
         progress.update(done, mlups(geo.cells(), done, step_time));
+        if checkpoint_due {
+            let state = checkpoint::RunState {
+                solver: solver.save_state()?,
+                flux: meter.as_ref().map(|m| m.save()),
+                channels: channel_meter.as_ref().map(|c| c.save()),
+                particles_csv_bytes: csv.flushed_len()?,
+                mass0,
+                step_seconds: step_time.as_secs_f64(),
+                wall_seconds: wall0 + start.elapsed().as_secs_f64(),
+            };
+            checkpoint::write(
+                &opts.out_dir,
+                &checkpoint_header(case, solver, done),
+                &state,
+            )?;
+        }
+        if stop.is_some() {
+            interrupted = stop;
+            break;
+        }
     }
     progress.finish();
+    let finished = interrupted.is_none();
     // After an instability the solver holds the last good state (see locate_instability).
     let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
-    if done > 0 && !due(r.particles_every, done) {
-        csv.write(done, &solver.particle_rows(), &d.units)?;
-    }
-    csv.finish()?;
-    writer.write_fields("final", &m)?;
-    if !due(r.frames_every, done) || done == 0 {
-        writer.write_frames(done, &m)?;
+    // An interrupted run leaves its outputs for the resumed one to complete.
+    if finished {
+        if done > 0 && !due(r.particles_every, done) {
+            csv.write(done, &solver.particle_rows(), &d.units)?;
+        }
+        csv.finish()?;
+        writer.write_fields("final", &m)?;
+        if !due(r.frames_every, done) || done == 0 {
+            writer.write_frames(done, &m)?;
+        }
+    } else {
+        csv.flushed_len()?;
     }
     let flux = meter.map(|m| m.finish(moving_solid_fraction(scene)));
-    if let Some(fx) = &flux {
-        write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
-    }
     let channels = channel_meter.map(|c| c.finish());
-    if let Some(ch) = &channels {
-        write_channels_csv(&opts.out_dir, ch)?;
+    if finished {
+        if let Some(fx) = &flux {
+            write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
+        }
+        if let Some(ch) = &channels {
+            write_channels_csv(&opts.out_dir, ch)?;
+        }
     }
     let mass1 = solver.total_mass()?;
-    let (status, message, cell, disc, ustep) = match &unstable {
-        None => (
+    let (status, message, cell, disc, ustep) = match (&unstable, interrupted) {
+        (None, Some(signal)) => (
+            Status::Interrupted,
+            format!(
+                "interrupted by {} at step {done}; checkpoint.bin written: continue with --resume",
+                crate::run::signals::name(signal)
+            ),
+            None,
+            None,
+            None,
+        ),
+        (None, None) => (
             Status::Completed,
             format!("completed {done} steps"),
             None,
             None,
             None,
         ),
-        Some((step, Fault::Cell(bad))) => (
+        (Some((step, Fault::Cell(bad))), _) => (
             Status::Unstable,
             format!(
                 "unstable at step {step}, cell (x={}, y={}): {}; fields of step {} (the last good one) were written",
@@ -419,7 +541,7 @@ pub fn run(
             None,
             Some(*step),
         ),
-        Some((step, Fault::Disc(bad))) => (
+        (Some((step, Fault::Disc(bad))), _) => (
             Status::Unstable,
             format!(
                 "unstable at step {step}, disc {}: {}; fields and particles of step {} (the last good one) were written",
@@ -440,9 +562,10 @@ pub fn run(
         precision: format!("{:?}", case.run.precision).to_lowercase(),
         collision: format!("{:?}", case.run.collision).to_lowercase(),
         steps_done: done,
+        resumed_from: resumed.as_ref().map(|c| c.header.step),
         cells: geo.cells(),
         fluid_cells: geo.fluid_cells(),
-        wall_seconds: start.elapsed().as_secs_f64(),
+        wall_seconds: wall0 + start.elapsed().as_secs_f64(),
         step_seconds: step_time.as_secs_f64(),
         mlups: mlups(geo.cells(), done, step_time),
         mass_relative_drift: (mass1 - mass0) / mass0,
@@ -466,7 +589,20 @@ pub fn run(
         passing: None,
     };
     write_summary(opts, &summary)?;
+    if status == Status::Completed && !r.keep_checkpoints {
+        checkpoint::remove(&opts.out_dir)?;
+    }
     Ok(summary)
+}
+
+/// The header of a checkpoint of `case` at step `step`.
+fn checkpoint_header(case: &Case, solver: &dyn Solver, step: u64) -> checkpoint::Header {
+    checkpoint::Header {
+        case_hash: checkpoint::case_hash(case),
+        step,
+        backend: solver.backend().into(),
+        precision: checkpoint::precision_name(case),
+    }
 }
 
 /// The section meter of a case with `[flux]` windows (None otherwise). The section defaults to

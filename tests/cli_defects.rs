@@ -4,7 +4,8 @@
 //! checked before the run and I/O errors name their path once; a second sweep into a live
 //! sweep's folder refuses and deletes nothing; stale outputs of an earlier run are removed (and
 //! only those); results survive a JSON round trip bit for bit; bad input names the field and the
-//! allowed values, with the input cut to 200 characters; `--steps` on a [flux] case is refused;
+//! allowed values, with the input cut to 200 characters; `--steps` or `--set run.steps` on a
+//! [flux] case is refused;
 //! an initial velocity above the Mach limit is bad input; and the two warnings that cried wolf
 //! are quiet.
 
@@ -496,6 +497,24 @@ fn steps_on_a_flux_case_is_refused_and_check_reports_the_real_length() {
         &o,
         &["--steps", "flux.windows", "24000 steps"],
     );
+    // The same through --set, on run and on check (before, run.steps was silently unused).
+    for cmd in ["run", "check"] {
+        let o = rockflow(
+            &[
+                cmd,
+                &sc,
+                "--set",
+                "run.steps=10",
+                "--out",
+                "/nonexistent/never",
+            ][..if cmd == "run" { 6 } else { 4 }],
+        );
+        assert_bad(
+            &format!("{cmd} --set run.steps on [flux]"),
+            &o,
+            &["--set run.steps", "flux.windows", "24000 steps"],
+        );
+    }
     let o = rockflow(&["check", &sc]);
     assert_eq!(o.status.code(), Some(0));
     // 4 000 warm-up steps + 10 windows × 2 000.

@@ -263,12 +263,15 @@ fn outcome(text: &str, set: &[String], out: &Path) -> Result<i32, String> {
     let opts = RunOptions {
         out_dir: out.to_path_buf(),
         progress: false,
+        ..Default::default()
     };
     match simulation::run(&case, &scene, solver.as_mut(), &opts) {
         Ok(s) => Ok(match s.status {
             Status::Completed => 0,
             Status::Unstable => 3,
             Status::Error => 1,
+            // No signal is sent here: an interrupted run would be a fault of the harness.
+            Status::Interrupted => 130,
         }),
         Err(e) => Err(format!("{e:#}")),
     }

@@ -431,6 +431,7 @@ fn summary_reports_the_transfer_per_step() {
     let opts = rockflow::simulation::RunOptions {
         out_dir: dir.path().to_path_buf(),
         progress: false,
+        ..Default::default()
     };
     let summary = rockflow::simulation::run(&c, &scene, &mut s, &opts).unwrap();
     let (discs, moving) = (9.0, 5.0);

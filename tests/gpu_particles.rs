@@ -7,6 +7,8 @@
 //! (FMA, summation order, f32 velocities, torque arms and forces on the GPU) fed back through
 //! the DEM each step.
 //! The command line runs a particle case on `--backend gpu` end to end.
+//! A coupled `[flux]` run stopped at a step and resumed (`--resume`) on the GPU writes the same
+//! outputs byte for byte as the uninterrupted GPU run (measured bitwise on lavapipe).
 //! Runs under its own harness (`harness = false`): without an adapter every test FAILS where
 //! `CI` or `ROCKFLOW_REQUIRE_GPU=1` is set, and is reported as skipped in the summary elsewhere.
 
@@ -87,6 +89,7 @@ fn main() -> std::process::ExitCode {
             "particle_case_runs_on_the_gpu_backend",
             particle_case_runs_on_the_gpu_backend,
         ),
+        ("resume_on_the_gpu_is_bitwise", resume_on_the_gpu_is_bitwise),
     ])
 }
 
@@ -143,4 +146,60 @@ fn particle_case_runs_on_the_gpu_backend() {
     assert!(summary.contains("\"backend\": \"gpu\""), "{summary}");
     let csv = std::fs::read_to_string(out.join("particles.csv")).unwrap();
     assert!(csv.lines().count() >= 3, "{csv}");
+}
+
+/// A run on the GPU backend stopped at a step and resumed with `--resume` writes the same
+/// outputs, byte for byte, as the uninterrupted GPU run. Measured on lavapipe: bitwise (not
+/// only within f32 round-off), because nothing of the state is recomputed or rounded: the
+/// populations go down and back up as their f32 bits, the DEM lives on the host in f64 and
+/// comes back bit for bit, the covered cells are rasterised again from the same disc states,
+/// and the device sums (per-disc forces, flux probes) run in a fixed order with no float
+/// atomics, so the same inputs give the same bits on the same adapter.
+fn resume_on_the_gpu_is_bitwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = dir.path().join("case.toml");
+    std::fs::write(&case, RESUME_CASE).unwrap();
+    let run = |out: &std::path::Path, extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rockflow"))
+            .args([
+                "run",
+                case.to_str().unwrap(),
+                "--backend",
+                "gpu",
+                "--quiet",
+                "--out",
+            ])
+            .arg(out)
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let whole = dir.path().join("whole");
+    let (code, err) = run(&whole, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    let out = dir.path().join("resumed");
+    let (code, err) = run(&out, &["--interrupt-at", "431"]);
+    assert_eq!(code, Some(130), "{err}");
+    let (code, err) = run(&out, &["--resume"]);
+    assert_eq!(code, Some(0), "{err}");
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("\"backend\": \"gpu\"") && summary.contains("\"resumed_from\": 431"));
+    for f in [
+        "particles.csv",
+        "fluxes.csv",
+        "channels.csv",
+        "fields/final.vti",
+        "fields/step_00000800.vti",
+    ] {
+        let a = std::fs::read(whole.join(f)).unwrap();
+        let b = std::fs::read(out.join(f)).unwrap();
+        assert!(
+            a == b,
+            "{f}: the resumed GPU run differs from the uninterrupted one"
+        );
+    }
 }

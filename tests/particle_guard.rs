@@ -25,6 +25,7 @@ fn run_on(toml: &str, backend: BackendChoice) -> (Summary, tempfile::TempDir) {
     let opts = RunOptions {
         out_dir: dir.path().to_path_buf(),
         progress: false,
+        ..Default::default()
     };
     let s = simulation::run(&case, &scene, solver.as_mut(), &opts).expect("the run itself works");
     (s, dir)

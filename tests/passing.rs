@@ -55,6 +55,7 @@ fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
         &RunOptions {
             out_dir: dir.path().to_path_buf(),
             progress: false,
+            ..Default::default()
         },
     )
     .unwrap()

@@ -3,7 +3,7 @@
 
 use crate::case::CouplingCase;
 use crate::coupling::probes::{self, FluxProbe};
-use crate::coupling::{Changed, FluidBackend, StateRef, Transfer};
+use crate::coupling::{Changed, FluidBackend, State, StateRef, Transfer};
 use crate::fluid::cpu::CpuSolver;
 use crate::fluid::imb::{rasterize, total_forces, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
@@ -62,6 +62,11 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
     }
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
         Ok(StateRef::of(self.solver.state()))
+    }
+    fn upload(&mut self, state: &State) -> anyhow::Result<()> {
+        let f = state.expect::<T>(self.solver.state().len())?;
+        self.solver.set_state(f);
+        Ok(())
     }
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
         Ok(macroscopic::find_instability(

@@ -453,6 +453,11 @@ pub struct Run {
     pub max_mach: f64,
     /// Write particle rows to particles.csv every N steps (0 = only at the start and end).
     pub particles_every: u64,
+    /// Write `checkpoint.bin` into the output folder every N steps (0 = off); `rockflow run
+    /// --resume` continues from it (`run::checkpoint`).
+    pub checkpoint_every: u64,
+    /// Keep `checkpoint.bin` when the run completes (it is deleted otherwise).
+    pub keep_checkpoints: bool,
 }
 
 impl Default for Run {
@@ -467,6 +472,8 @@ impl Default for Run {
             check_every: 100,
             max_mach: 0.5,
             particles_every: 100,
+            checkpoint_every: 0,
+            keep_checkpoints: false,
         }
     }
 }

@@ -437,6 +437,14 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     if r.check_every == 0 {
         return Err(invalid(file, "run.check_every", 0, "must be ≥ 1"));
     }
+    if r.checkpoint_every > MAX_STEPS {
+        return Err(invalid(
+            file,
+            "run.checkpoint_every",
+            r.checkpoint_every,
+            format!("must lie in [0, {MAX_STEPS}] (2^53; 0 = no checkpoints)"),
+        ));
+    }
     if !(r.max_mach.is_finite() && r.max_mach > 0.0 && r.max_mach <= 2.0) {
         return Err(invalid(
             file,

@@ -9,14 +9,55 @@ use crate::fluid::imb::DiscState;
 use crate::fluid::macroscopic::BadCell;
 use crate::real::Real;
 
-/// A distribution state in either precision, layout `f[(y·Q + i)·nx + x]`.
-#[derive(Clone, Debug)]
+/// A distribution state in either precision, layout `f[(y·Q + i)·nx + x]`. Serialised
+/// bit-exactly into checkpoints (`run::checkpoint`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum State {
     F32(Vec<f32>),
     F64(Vec<f64>),
 }
 
+/// What a solver carries from step to step besides its fixed set-up: the populations and,
+/// with discs, the DEM (discs and contact springs). The covered cells follow from the discs.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolverState {
+    pub populations: State,
+    pub dem: Option<crate::dem::DemState>,
+}
+
 impl State {
+    /// The values as `T` when they are of that precision.
+    pub fn as_slice<T: Real>(&self) -> Option<&[T]> {
+        match self {
+            State::F32(v) if std::mem::size_of::<T>() == 4 => Some(bytemuck::cast_slice(v)),
+            State::F64(v) if std::mem::size_of::<T>() == 8 => Some(bytemuck::cast_slice(v)),
+            _ => None,
+        }
+    }
+
+    /// "f32" or "f64".
+    pub fn precision(&self) -> &'static str {
+        match self {
+            State::F32(_) => "f32",
+            State::F64(_) => "f64",
+        }
+    }
+
+    /// The state as `T` of `len` values, or an error naming what differs.
+    pub fn expect<T: Real>(&self, len: usize) -> anyhow::Result<&[T]> {
+        let v = self.as_slice::<T>().ok_or_else(|| {
+            anyhow::anyhow!(
+                "the state is {} but the solver runs in f{}",
+                self.precision(),
+                8 * std::mem::size_of::<T>()
+            )
+        })?;
+        if v.len() != len {
+            anyhow::bail!("the state has {} values but the lattice {len}", v.len());
+        }
+        Ok(v)
+    }
+
     pub fn len(&self) -> usize {
         match self {
             State::F32(v) => v.len(),
@@ -126,6 +167,9 @@ pub trait FluidBackend {
     fn restore(&mut self) -> anyhow::Result<()>;
     /// The current state, layout `f[(y·Q + i)·nx + x]`.
     fn download(&mut self) -> anyhow::Result<StateRef<'_>>;
+    /// Replaces the current state (a checkpoint's populations, same layout as `download`);
+    /// the GPU uploads it into its current buffers. Errors on another precision or size.
+    fn upload(&mut self, state: &State) -> anyhow::Result<()>;
     /// Stability guard: the first cell with NaN, ρ ≤ 0 or Mach above the limit.
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>>;
     /// Registers the flux probes `probe_fluxes` evaluates (replacing earlier ones).

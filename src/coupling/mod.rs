@@ -10,7 +10,9 @@ pub mod fluid_backend;
 pub mod particles;
 pub mod probes;
 
-pub use fluid_backend::{Changed, FluidBackend, State, StateRef, Transfer, TransferCount};
+pub use fluid_backend::{
+    Changed, FluidBackend, SolverState, State, StateRef, Transfer, TransferCount,
+};
 pub use particles::{ParticleRow, ParticleSystem};
 pub use probes::FluxProbe;
 
@@ -58,6 +60,11 @@ pub trait Solver {
     fn total_mass(&mut self) -> anyhow::Result<f64>;
     /// The raw state (for equivalence tests and restarts).
     fn state(&mut self) -> anyhow::Result<State>;
+    /// Everything a checkpoint must keep to continue bit for bit: the populations and the DEM.
+    fn save_state(&mut self) -> anyhow::Result<SolverState>;
+    /// Continues from `state` (of a solver built for the same scene); it is also the new
+    /// snapshot, the last state known good.
+    fn load_state(&mut self, state: &SolverState) -> anyhow::Result<()>;
     /// "cpu" or "gpu".
     fn backend(&self) -> &'static str;
     /// Device description.
@@ -209,6 +216,32 @@ impl<B: FluidBackend> Solver for CoupledSolver<B> {
     }
     fn state(&mut self) -> anyhow::Result<State> {
         Ok(self.fluid.download()?.to_owned())
+    }
+    fn save_state(&mut self) -> anyhow::Result<SolverState> {
+        Ok(SolverState {
+            populations: self.fluid.download()?.to_owned(),
+            dem: self.particles.as_ref().map(|ps| ps.dem.save()),
+        })
+    }
+    fn load_state(&mut self, state: &SolverState) -> anyhow::Result<()> {
+        match (&mut self.particles, &state.dem) {
+            (Some(ps), Some(dem)) => {
+                if dem.len() != ps.dem.particles.len() {
+                    anyhow::bail!(
+                        "the saved state has {} discs but the scene {}",
+                        dem.len(),
+                        ps.dem.particles.len()
+                    );
+                }
+                ps.dem.restore(dem);
+            }
+            (None, None) => {}
+            _ => anyhow::bail!("the saved state and the scene differ in having discs"),
+        }
+        self.fluid.upload(&state.populations)?;
+        self.probe_cache = None;
+        self.cover(Changed::All)?;
+        self.snapshot()
     }
     fn backend(&self) -> &'static str {
         self.fluid.name()

@@ -11,7 +11,9 @@
 use super::{DemDomain, DemParams, Particle};
 
 /// One side of the box.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 pub enum WallSide {
     /// x = 0.
     Left,
@@ -51,7 +53,9 @@ impl WallSide {
 }
 
 /// The second body of a contact.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 pub enum Partner {
     /// Disc j (j > i).
     Disc(usize),

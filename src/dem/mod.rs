@@ -59,7 +59,8 @@ pub mod integrate;
 pub mod neighbours;
 
 use crate::domain::{Axis, Periodicity};
-use contact::{Contact, ContactKey, Partner, WallSide};
+pub use contact::Partner;
+use contact::{Contact, ContactKey, WallSide};
 use neighbours::CellList;
 
 /// DEM settings (lattice units). Damping values are ratios of critical damping ζ ∈ [0, 1).
@@ -133,7 +134,7 @@ impl DemParams {
 }
 
 /// One disc. `fixed` = a rock: never moves, infinite mass.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particle {
     /// Centre (cells).
     pub pos: [f64; 2],
@@ -249,11 +250,33 @@ pub struct Dem {
     contacts: Vec<Contact>,
 }
 
-/// Everything a DEM step depends on: the discs and the open contacts' tangential springs.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Everything a DEM step depends on: the discs and the open contacts' tangential springs
+/// (what a checkpoint keeps of the DEM).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DemState {
     particles: Vec<Particle>,
     history: Vec<Vec<(Partner, [f64; 2])>>,
+}
+
+impl DemState {
+    /// Discs in the state.
+    pub fn len(&self) -> usize {
+        self.particles.len()
+    }
+    /// The open contacts' tangential springs ξ: (disc i, its partner, ξ).
+    pub fn springs(&self) -> impl Iterator<Item = (usize, Partner, [f64; 2])> + '_ {
+        self.history
+            .iter()
+            .enumerate()
+            .flat_map(|(i, h)| h.iter().map(move |&(p, xi)| (i, p, xi)))
+    }
+    /// Whether disc `i` is a fixed rock.
+    pub fn fixed(&self, i: usize) -> bool {
+        self.particles[i].fixed
+    }
+    pub fn is_empty(&self) -> bool {
+        self.particles.is_empty()
+    }
 }
 
 impl Dem {

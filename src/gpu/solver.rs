@@ -8,7 +8,7 @@ use super::probes::{GpuProbes, ProbeInputs};
 use super::shadergen::{self, CoverVariant, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
 use super::GpuError;
 use crate::case::SolidFractionMethod;
-use crate::coupling::{Changed, FluidBackend, FluxProbe, StateRef, Transfer};
+use crate::coupling::{Changed, FluidBackend, FluxProbe, State, StateRef, Transfer};
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
 use crate::fluid::imb::{Coverage, DiscState};
@@ -611,6 +611,17 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
         self.download_state()?;
         Ok(StateRef::of(&self.host_state))
+    }
+    fn upload(&mut self, state: &State) -> anyhow::Result<()> {
+        let (nx, ny) = (self.geometry.nx, self.geometry.ny);
+        let bufs = to_gpu_layout(state.expect::<T>(Q * nx * ny)?, nx, ny);
+        for (b, buf) in bufs.iter().enumerate() {
+            self.ctx
+                .queue
+                .write_buffer(&self.sets[self.current][b], 0, bytemuck::cast_slice(buf));
+        }
+        self.transfer.upload_bytes += BUFFERS as u64 * self.buffer_bytes;
+        Ok(())
     }
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
         if !self.guard_flags(mach_limit)? {

@@ -4,10 +4,11 @@
 //! [`remove_stale`] removes only regular files whose names match rockflow's own output
 //! patterns, directly in `--out` and in its `fields/` and `frames/` folders (when those are
 //! real folders, not links): the atomic writer's temporary files `.rockflow-*.tmp`,
-//! `particles.csv.partial`, `summary.json`, `particles.csv`, `fluxes.csv`, `channels.csv`,
+//! `particles.csv.partial`, `checkpoint.bin`, `summary.json`, `particles.csv`, `fluxes.csv`, `channels.csv`,
 //! `fields/final.vti`, `fields/step_<digits>.vti`, `frames/velocity_<digits>.png` and
 //! `frames/yielded_<digits>.png`. It never removes a folder, never descends further, never
-//! follows a link and never touches anything outside `--out`.
+//! follows a link and never touches anything outside `--out`. A resumed run
+//! ([`remove_temporary`]) removes only the temporary files: the rest is its own earlier part.
 
 use super::OutputError;
 use std::path::{Path, PathBuf};
@@ -68,6 +69,7 @@ pub fn is_own_output(sub: &str, name: &str) -> bool {
             "" => matches!(
                 name,
                 "particles.csv.partial"
+                    | "checkpoint.bin"
                     | "summary.json"
                     | "particles.csv"
                     | "fluxes.csv"
@@ -82,6 +84,21 @@ pub fn is_own_output(sub: &str, name: &str) -> bool {
 /// Removes the files an earlier (or killed) run left in `out` (see the module docs) and
 /// returns them. A missing `out` has nothing to remove.
 pub fn remove_stale(out: &Path) -> Result<Vec<PathBuf>, OutputError> {
+    remove_matching(out, is_own_output)
+}
+
+/// Removes only the atomic writer's temporary files `.rockflow-*.tmp` (what a killed run
+/// leaves that a resumed one does not continue).
+pub fn remove_temporary(out: &Path) -> Result<Vec<PathBuf>, OutputError> {
+    remove_matching(out, |_, name| {
+        name.starts_with(".rockflow-") && name.ends_with(".tmp")
+    })
+}
+
+fn remove_matching(
+    out: &Path,
+    matches: impl Fn(&str, &str) -> bool,
+) -> Result<Vec<PathBuf>, OutputError> {
     let mut removed = Vec::new();
     for sub in ["", "fields", "frames"] {
         let dir = if sub.is_empty() {
@@ -101,7 +118,7 @@ pub fn remove_stale(out: &Path) -> Result<Vec<PathBuf>, OutputError> {
                 continue;
             };
             let is_file = entry.file_type().is_ok_and(|t| t.is_file());
-            if is_file && is_own_output(sub, &name) {
+            if is_file && matches(sub, &name) {
                 let path = entry.path();
                 std::fs::remove_file(&path).map_err(|e| OutputError::io(&path, e))?;
                 removed.push(path);

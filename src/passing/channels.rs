@@ -51,6 +51,52 @@ pub struct ChannelMeter {
     last_counted: u64,
 }
 
+/// What a checkpoint keeps of a [`ChannelMeter`]: the accumulators and each disc's last
+/// sampled position (the throats follow from the fixed rocks).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChannelMeterState {
+    last_pos: Vec<Option<[f64; 2]>>,
+    q_f_sum: Vec<f64>,
+    fluid_samples: u64,
+    solid_area: Vec<f64>,
+    first_counted: Option<u64>,
+    last_counted: u64,
+}
+
+impl ChannelMeter {
+    pub fn save(&self) -> ChannelMeterState {
+        ChannelMeterState {
+            last_pos: self.last_pos.clone(),
+            q_f_sum: self.q_f_sum.clone(),
+            fluid_samples: self.fluid_samples,
+            solid_area: self.solid_area.clone(),
+            first_counted: self.first_counted,
+            last_counted: self.last_counted,
+        }
+    }
+
+    /// Continues from `state`, which must be of a meter with the same throats and discs.
+    pub fn restore(&mut self, state: &ChannelMeterState) -> anyhow::Result<()> {
+        if state.last_pos.len() != self.last_pos.len() || state.q_f_sum.len() != self.q_f_sum.len()
+        {
+            anyhow::bail!(
+                "the saved channel meter has {} discs and {} throats, the case {} and {}",
+                state.last_pos.len(),
+                state.q_f_sum.len(),
+                self.last_pos.len(),
+                self.q_f_sum.len()
+            );
+        }
+        self.last_pos.clone_from(&state.last_pos);
+        self.q_f_sum.clone_from(&state.q_f_sum);
+        self.fluid_samples = state.fluid_samples;
+        self.solid_area.clone_from(&state.solid_area);
+        self.first_counted = state.first_counted;
+        self.last_counted = state.last_counted;
+        Ok(())
+    }
+}
+
 fn side_name(s: Side) -> String {
     match s {
         Side::Rock(i) => format!("rock {i}"),

@@ -151,6 +151,46 @@ impl FluxMeter {
     }
 }
 
+/// What a checkpoint keeps of a [`FluxMeter`]: the per-window accumulators and each disc's
+/// last sampled y (the rest follows from the case).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FluxMeterState {
+    last_y: Vec<Option<f64>>,
+    fluid_sum: Vec<f64>,
+    fluid_samples: Vec<u64>,
+    solid_area: Vec<f64>,
+}
+
+impl FluxMeter {
+    pub fn save(&self) -> FluxMeterState {
+        FluxMeterState {
+            last_y: self.last_y.clone(),
+            fluid_sum: self.fluid_sum.clone(),
+            fluid_samples: self.fluid_samples.clone(),
+            solid_area: self.solid_area.clone(),
+        }
+    }
+
+    /// Continues from `state`, which must be of a meter with the same windows and discs.
+    pub fn restore(&mut self, state: &FluxMeterState) -> anyhow::Result<()> {
+        if state.last_y.len() != self.last_y.len() || state.fluid_sum.len() != self.fluid_sum.len()
+        {
+            anyhow::bail!(
+                "the saved flux meter has {} discs and {} windows, the case {} and {}",
+                state.last_y.len(),
+                state.fluid_sum.len(),
+                self.last_y.len(),
+                self.fluid_sum.len()
+            );
+        }
+        self.last_y.clone_from(&state.last_y);
+        self.fluid_sum.clone_from(&state.fluid_sum);
+        self.fluid_samples.clone_from(&state.fluid_samples);
+        self.solid_area.clone_from(&state.solid_area);
+        Ok(())
+    }
+}
+
 /// Signed number of times the straight path a → b crosses the line y = c (and, with a
 /// period, its images c + kP): +1 per crossing in −y (downward), −1 per crossing upward.
 pub fn crossings(a: f64, b: f64, c: f64, period: Option<f64>) -> f64 {

@@ -38,10 +38,16 @@
 //! later keeps the earlier's result), but never write into one folder. A killed sweep may leave
 //! folders in `references/.partial/`; they can be deleted while no sweep runs.
 //!
+//! # Interruptions
+//! SIGINT/SIGTERM stops the sweep: each run in flight writes its checkpoint and is recorded
+//! as `interrupted`; no new run starts; the process exits with 128 + the signal number. The
+//! next sweep into the folder resumes a case whose folder holds a checkpoint of the same case
+//! text (references are run again from the start).
+//!
 //! # Results
 //! `results.csv` (or `results-shard-I-of-N.csv`): one row per case of the run, by index, with
 //! the axis values, the [`crate::passing::PassingResult`] fields, status (`ok`, `error`,
-//! `unstable`), seconds, reference id and the error message; rewritten atomically after each
+//! `unstable`, `interrupted`), seconds, reference id and the error message; rewritten atomically after each
 //! case. `--merge` ([`merge`]) joins shard files and case results into `results.csv` and makes
 //! the plots ([`plots`]) in `plots/`.
 
@@ -58,7 +64,8 @@ mod tests;
 pub use plots::{make_plots, PlotReport, PLOT_FILES};
 pub use results::{ResultRow, ResultsTable};
 pub use runner::{
-    run_plan, run_sweep, CaseRunner, SimulationRunner, SweepOptions, SweepReport, UnstableRun,
+    run_plan, run_sweep, CaseRunner, InterruptedRun, SimulationRunner, SweepInterrupted,
+    SweepOptions, SweepReport, UnstableRun,
 };
 pub use spec::{Shard, SweepError, SweepPlan, SweepSpec};
 

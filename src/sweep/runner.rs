@@ -38,7 +38,24 @@ pub struct UnstableRun {
     pub message: String,
 }
 
-/// The real runner: [`crate::passing::run_flux`] without a progress display.
+/// A run stopped by SIGINT/SIGTERM after writing its checkpoint (status "interrupted" in
+/// results.csv; the next sweep resumes it).
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted: {message}")]
+pub struct InterruptedRun {
+    pub message: String,
+}
+
+/// The sweep stopped on a signal: the runs in flight were checkpointed and marked
+/// "interrupted", the rest not started. The process exits with 128 + `signal`.
+#[derive(Debug, thiserror::Error)]
+#[error("sweep interrupted by {}: running cases were checkpointed and marked \"interrupted\"; run the same sweep again to resume them", crate::run::signals::name(*.signal))]
+pub struct SweepInterrupted {
+    pub signal: i32,
+}
+
+/// The real runner: [`crate::passing::run_flux`] without a progress display; a case folder
+/// holding a checkpoint is resumed from it.
 pub struct SimulationRunner {
     /// `None`: each case's own `run.backend`.
     pub backend: Option<BackendChoice>,
@@ -56,6 +73,8 @@ impl CaseRunner for SimulationRunner {
         let opts = RunOptions {
             out_dir: out_dir.to_path_buf(),
             progress: false,
+            resume: crate::run::checkpoint::exists(out_dir),
+            interrupt_at: None,
         };
         let backend = self.backend.unwrap_or(case.run.backend);
         let (summary, stats) =
@@ -67,6 +86,10 @@ impl CaseRunner for SimulationRunner {
             }
             .into()),
             Status::Error => anyhow::bail!("{}", summary.message),
+            Status::Interrupted => Err(InterruptedRun {
+                message: summary.message,
+            }
+            .into()),
         }
     }
 }
@@ -330,7 +353,8 @@ fn run_pool<T: Sync, R: Send>(
                         return;
                     }
                 };
-                loop {
+                // After SIGINT/SIGTERM no new run starts.
+                while crate::run::signals::pending().is_none() {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     if i >= tasks.len() {
                         break;
@@ -341,6 +365,9 @@ fn run_pool<T: Sync, R: Send>(
             });
         }
     });
+    if let Some(signal) = crate::run::signals::pending() {
+        return Err(SweepInterrupted { signal }.into());
+    }
     let results = results.into_inner().unwrap();
     if results.iter().any(Option::is_none) {
         anyhow::bail!(
@@ -358,6 +385,8 @@ fn guarded(run: impl FnOnce() -> anyhow::Result<FluxStats>) -> Result<FluxStats,
         Ok(Err(e)) => {
             let status = if e.downcast_ref::<UnstableRun>().is_some() {
                 "unstable"
+            } else if e.downcast_ref::<InterruptedRun>().is_some() {
+                "interrupted"
             } else {
                 "error"
             };
@@ -398,8 +427,14 @@ fn passing_finite(p: &PassingResult) -> bool {
     .all(|v| v.is_finite())
 }
 
-/// Empties (or creates) a run folder and writes its `case.toml`.
+/// Empties (or creates) a run folder and writes its `case.toml`; a folder with a checkpoint
+/// of this very case text is kept, for the runner to resume.
 fn fresh_dir(dir: &Path, text: &str) -> anyhow::Result<()> {
+    let same_case = std::fs::read_to_string(dir.join("case.toml")).is_ok_and(|t| t == text);
+    if same_case && crate::run::checkpoint::exists(dir) {
+        let _ = std::fs::remove_file(dir.join(ERROR_FILE));
+        return Ok(());
+    }
     if dir.exists() {
         std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
     }

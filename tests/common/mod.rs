@@ -214,3 +214,38 @@ pub fn gpu_test_main(tests: &[GpuTest]) -> std::process::ExitCode {
         std::process::ExitCode::from(101)
     }
 }
+
+/// The checkpoint tests' case (`tests/checkpoint_resume.rs`, `tests/gpu_particles.rs`): a
+/// 40 × 48 Bingham single channel (Gn = 266, φ_s = 0.46: 31 moving discs, 2 rocks), `[flux]`
+/// with the section and throat meters, 800 steps, checkpoints every 100.
+pub const RESUME_CASE: &str = r#"
+[scene]
+kind = "single_channel"
+ar = 3.0
+phi_s = 0.46
+gn = 266
+particle_diameter = 6
+width = 40
+height = 48
+seed = 3
+[dem]
+substeps = 4
+stiffness_normal = 2.0
+stiffness_tangential = 1.0
+friction = 0.5
+[flux]
+section = 12.0
+warmup = 200
+window = 200
+windows = 3
+sample_every = 10
+channels = true
+channel_every = 20
+[run]
+backend = "cpu"
+check_every = 50
+particles_every = 25
+fields_every = 400
+frames_every = 400
+checkpoint_every = 100
+"#;
