@@ -301,7 +301,7 @@ fn dropped_column_comes_to_rest_with_small_overlap() {
         for c in dem.contacts() {
             let r = match c.key.partner {
                 Partner::Disc(j) => dem.particles[j].radius.min(dem.particles[c.key.i].radius),
-                Partner::Wall(_) => dem.particles[c.key.i].radius,
+                Partner::Wall(_) | Partner::Rock => dem.particles[c.key.i].radius,
             };
             peak = peak.max(c.overlap / r);
         }

@@ -472,12 +472,54 @@ impl Default for Run {
 }
 
 /// `[[obstacles]]`: fixed solid shapes (case length units, origin at the lower-left corner of
-/// the domain). A cell whose centre lies inside a shape is solid.
+/// the domain). A cell whose centre lies inside a shape is solid; the shapes also give each
+/// cell's solid fraction and the distance field moving discs touch (src/scene/sdf.rs).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "shape", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Obstacle {
-    Circle { x: f64, y: f64, radius: f64 },
-    Rectangle { x0: f64, y0: f64, x1: f64, y1: f64 },
+    Circle {
+        x: f64,
+        y: f64,
+        radius: f64,
+    },
+    Rectangle {
+        x0: f64,
+        y0: f64,
+        x1: f64,
+        y1: f64,
+    },
+    /// A simple polygon, vertices [x, y] in order (either orientation), at least 3.
+    Polygon {
+        points: Vec<[f64; 2]>,
+    },
+    /// Rock pixels of a PNG: `file` relative to the case file, lower-left corner (x0, y0),
+    /// square pixels of side `pixel_size`; `solid` pixels are those darker ("dark") or
+    /// lighter ("light") than `threshold` (luminance, 0 black … 1 white).
+    Image {
+        file: String,
+        x0: f64,
+        y0: f64,
+        pixel_size: f64,
+        #[serde(default)]
+        solid: SolidPixels,
+        #[serde(default = "default_threshold")]
+        threshold: f64,
+    },
+}
+
+/// Which pixels are solid.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolidPixels {
+    /// Luminance below `threshold`.
+    #[default]
+    Dark,
+    /// Luminance above `threshold`.
+    Light,
+}
+
+fn default_threshold() -> f64 {
+    0.5
 }
 
 impl Case {

@@ -594,6 +594,59 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
                     ));
                 }
             }
+            Obstacle::Polygon { ref points } => {
+                for (p, pt) in points.iter().enumerate() {
+                    if !inside(pt[0], 0.0, lx) || !inside(pt[1], 0.0, ly) {
+                        return Err(invalid(
+                            file,
+                            field(&format!("points[{p}]")),
+                            format!("[{}, {}]", pt[0], pt[1]),
+                            format!(
+                                "outside the domain: allowed [0, {lx}] × [0, {ly}] {}",
+                                u.unit_name("length")
+                            ),
+                        ));
+                    }
+                }
+                if let Err(e) = crate::scene::polygon::Polygon::new(points.clone()) {
+                    return Err(invalid(
+                        file,
+                        field("points"),
+                        format!("{} points", points.len()),
+                        e.to_string(),
+                    ));
+                }
+            }
+            Obstacle::Image {
+                file: ref image,
+                x0,
+                y0,
+                pixel_size,
+                threshold,
+                solid,
+            } => {
+                positive(file, &field("pixel_size"), pixel_size)?;
+                if !inside(x0, 0.0, lx) {
+                    return Err(invalid(file, field("x0"), x0, range(lx)));
+                }
+                if !inside(y0, 0.0, ly) {
+                    return Err(invalid(file, field("y0"), y0, range(ly)));
+                }
+                if !(0.0..=1.0).contains(&threshold) {
+                    return Err(invalid(
+                        file,
+                        field("threshold"),
+                        threshold,
+                        "a luminance: must lie in [0, 1] (0 black, 1 white)",
+                    ));
+                }
+                let path = crate::scene::image_mask::resolve(file, image);
+                if let Err(e) = crate::scene::image_mask::ImageMask::load(
+                    &path, solid, threshold, [0.0; 2], 1.0,
+                ) {
+                    return Err(invalid(file, field("file"), format!("{image:?}"), e));
+                }
+            }
         }
     }
     validate_particles(case, file, &derived)?;

@@ -37,7 +37,8 @@ impl ParticleSystem {
             return None;
         }
         Some(Self {
-            dem: Dem::new(scene.particles.clone(), scene.dem.clone(), scene.dem_domain),
+            dem: Dem::new(scene.particles.clone(), scene.dem.clone(), scene.dem_domain)
+                .with_field(scene.rock_field.clone()),
             coupling: scene.coupling.clone(),
             moving: scene.particles.iter().any(|p| !p.fixed),
         })

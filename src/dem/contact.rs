@@ -56,6 +56,8 @@ pub enum Partner {
     /// Disc j (j > i).
     Disc(usize),
     Wall(WallSide),
+    /// The fixed geometry of the distance field (polygons, images, rectangles, circles).
+    Rock,
 }
 
 /// Identifies a contact: disc i and its partner (a disc with a larger index, or a wall).
@@ -186,6 +188,30 @@ pub fn disc_wall(a: &Particle, side: WallSide, domain: &DemDomain) -> Option<Kin
         return None;
     }
     let normal = side.outward_normal();
+    let s = spin_velocity(a.omega, a.radius, normal);
+    Some(Kinematics {
+        normal,
+        overlap,
+        rel_vel: [a.vel[0] + s[0], a.vel[1] + s[1]],
+        m_eff: a.mass(),
+        radius_i: a.radius,
+        radius_j: 0.0,
+    })
+}
+
+/// Kinematics of moving disc `a` against the fixed geometry of `field` (distance and normal
+/// from the field, `wall_sdf`), or `None` when apart. Same law as a disc on a fixed rock.
+pub fn disc_field(a: &Particle, field: &super::wall_sdf::DistanceField) -> Option<Kinematics> {
+    if a.fixed {
+        return None;
+    }
+    let (d, outward) = field.distance(a.pos)?;
+    let overlap = a.radius - d;
+    if overlap <= 0.0 {
+        return None;
+    }
+    // n points from the disc into the solid: against the surface's outward normal.
+    let normal = [-outward[0], -outward[1]];
     let s = spin_velocity(a.omega, a.radius, normal);
     Some(Kinematics {
         normal,

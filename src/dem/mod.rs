@@ -57,6 +57,7 @@ pub mod contact;
 pub mod guard;
 pub mod integrate;
 pub mod neighbours;
+pub mod wall_sdf;
 
 use crate::domain::{Axis, Periodicity};
 use contact::{Contact, ContactKey, Partner, WallSide};
@@ -247,6 +248,9 @@ pub struct Dem {
     grid: CellList,
     pairs: Vec<(usize, usize)>,
     contacts: Vec<Contact>,
+    /// Fixed geometry the moving discs touch through its distance field (none: only discs
+    /// and the box walls).
+    field: Option<std::sync::Arc<wall_sdf::DistanceField>>,
 }
 
 /// Everything a DEM step depends on: the discs and the open contacts' tangential springs.
@@ -315,7 +319,14 @@ impl Dem {
             grid: CellList::default(),
             pairs: Vec::new(),
             contacts: Vec::new(),
+            field: None,
         }
+    }
+
+    /// The same discs, also touching the fixed geometry of `field`.
+    pub fn with_field(mut self, field: Option<std::sync::Arc<wall_sdf::DistanceField>>) -> Self {
+        self.field = field;
+        self
     }
 
     /// Advances one fluid step of length dt_fluid (lattice: 1.0) in params.substeps equal DEM
@@ -382,6 +393,17 @@ impl Dem {
                 }
             }
         }
+        if let Some(field) = self.field.clone() {
+            for i in 0..n {
+                if let Some(kin) = contact::disc_field(&self.particles[i], &field) {
+                    let key = ContactKey {
+                        i,
+                        partner: Partner::Rock,
+                    };
+                    self.resolve(key, &kin, dt);
+                }
+            }
+        }
         // Contacts that did not occur this step have opened: their history is dropped.
         std::mem::swap(&mut self.history, &mut self.next_history);
 
@@ -444,6 +466,9 @@ impl Dem {
                 if let Some(kin) = contact::disc_wall(p, side, &self.domain) {
                     worst = worst.max(kin.overlap / p.radius);
                 }
+            }
+            if let Some(kin) = self.field.as_ref().and_then(|f| contact::disc_field(p, f)) {
+                worst = worst.max(kin.overlap / p.radius);
             }
         }
         worst

@@ -2,7 +2,10 @@
 
 pub mod expand;
 pub mod generate;
+pub mod image_mask;
 pub mod obstacles;
+pub mod polygon;
+pub mod sdf;
 
 use crate::case::{
     derived_parameters, Case, CaseError, CouplingCase, DerivedParameters, InitialKind,
@@ -22,6 +25,11 @@ pub struct Scene {
     pub dem: DemParams,
     pub dem_domain: DemDomain,
     pub coupling: CouplingCase,
+    /// Solid fraction ε per cell of the fixed `[[obstacles]]` (empty without obstacles).
+    pub obstacle_fraction: Vec<f32>,
+    /// The obstacles' distance field the moving discs touch (None without moving discs or
+    /// obstacles).
+    pub rock_field: Option<std::sync::Arc<crate::dem::wall_sdf::DistanceField>>,
 }
 
 impl Scene {
@@ -30,7 +38,22 @@ impl Scene {
         let derived = derived_parameters(case);
         let u = &derived.units;
         let (nx, ny) = (case.domain.nx, case.domain.ny);
-        let solid = obstacles::rasterize(&case.obstacles, nx, ny, u);
+        let periodic = [
+            case.boundary.x == BoundaryKind::Periodic,
+            case.boundary.y == BoundaryKind::Periodic,
+        ];
+        // The field resolves contacts of the largest moving disc, with 2 cells to spare.
+        let band = case
+            .particles
+            .iter()
+            .filter(|p| !p.fixed)
+            .map(|p| u.length(p.radius))
+            .fold(None, |m: Option<f64>, r| Some(m.unwrap_or(0.0).max(r)))
+            .map(|r| r + 2.0);
+        let shapes = obstacles::shapes(&case.obstacles, u, file)?;
+        let fixed =
+            sdf::FixedGeometry::build(&shapes, nx, ny, periodic, band, case.coupling.samples);
+        let solid = fixed.solid.clone();
         if !solid.is_empty() && solid.iter().all(|&e| e >= 1.0) {
             return Err(CaseError::Invalid {
                 file: file.to_path_buf(),
@@ -81,10 +104,6 @@ impl Scene {
         // the opposite mean pressure gradient (as in periodic sedimentation), so the mixture
         // as a whole does not accelerate.
         let mut derived = derived;
-        let periodic = [
-            case.boundary.x == BoundaryKind::Periodic,
-            case.boundary.y == BoundaryKind::Periodic,
-        ];
         let rho_f = derived.model.density;
         let excess: f64 = particles
             .iter()
@@ -121,6 +140,8 @@ impl Scene {
             dem,
             dem_domain,
             coupling: case.coupling.clone(),
+            obstacle_fraction: fixed.fraction,
+            rock_field: fixed.field.map(std::sync::Arc::new),
         })
     }
 }

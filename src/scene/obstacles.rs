@@ -1,40 +1,63 @@
-//! Rasterises fixed obstacles into the per-cell solid fraction: a cell is solid (ε = 1) when its
-//! centre lies inside a shape. (Partial fractions arrive with the immersed boundary.)
+//! The `[[obstacles]]` of a case in lattice cells (`sdf::Shape`), ready to be rasterised once
+//! into the solid cells, the solid fractions and the distance field (src/scene/sdf.rs).
 
-use crate::case::Obstacle;
+use super::image_mask::{self, ImageMask};
+use super::polygon::Polygon;
+use super::sdf::Shape;
+use crate::case::{CaseError, Obstacle};
 use crate::units::Units;
+use std::path::Path;
 
-/// Solid fraction per cell (x + nx·y), or an empty vector when there are no obstacles.
-pub fn rasterize(obstacles: &[Obstacle], nx: usize, ny: usize, units: &Units) -> Vec<f32> {
-    if obstacles.is_empty() {
-        return Vec::new();
-    }
-    let mut eps = vec![0.0f32; nx * ny];
-    for ob in obstacles {
-        for y in 0..ny {
-            for x in 0..nx {
-                let (cx, cy) = (x as f64 + 0.5, y as f64 + 0.5);
-                let inside = match *ob {
-                    Obstacle::Circle {
-                        x: ox,
-                        y: oy,
-                        radius,
-                    } => {
-                        let (dx, dy) = (cx - units.length(ox), cy - units.length(oy));
-                        dx * dx + dy * dy <= units.length(radius).powi(2)
-                    }
-                    Obstacle::Rectangle { x0, y0, x1, y1 } => {
-                        cx >= units.length(x0)
-                            && cx <= units.length(x1)
-                            && cy >= units.length(y0)
-                            && cy <= units.length(y1)
-                    }
-                };
-                if inside {
-                    eps[x + nx * y] = 1.0;
+/// The obstacles as lattice shapes. Polygons and images are checked here as in validation, so
+/// a shape that cannot be built names its key (`obstacles[k].points`, `obstacles[k].file`).
+pub fn shapes(obstacles: &[Obstacle], units: &Units, file: &Path) -> Result<Vec<Shape>, CaseError> {
+    let len = |v: f64| units.length(v);
+    obstacles
+        .iter()
+        .enumerate()
+        .map(|(k, ob)| {
+            let invalid = |field: &str, value: String, reason: String| CaseError::Invalid {
+                file: file.to_path_buf(),
+                field: format!("obstacles[{k}].{field}"),
+                value,
+                reason,
+            };
+            Ok(match ob {
+                Obstacle::Circle { x, y, radius } => Shape::Circle {
+                    centre: [len(*x), len(*y)],
+                    radius: len(*radius),
+                },
+                Obstacle::Rectangle { x0, y0, x1, y1 } => Shape::Rectangle {
+                    lo: [len(*x0), len(*y0)],
+                    hi: [len(*x1), len(*y1)],
+                },
+                Obstacle::Polygon { points } => {
+                    let pts = points.iter().map(|p| [len(p[0]), len(p[1])]).collect();
+                    Shape::Polygon(Polygon::new(pts).map_err(|e| {
+                        invalid("points", format!("{} points", points.len()), e.to_string())
+                    })?)
                 }
-            }
-        }
-    }
-    eps
+                Obstacle::Image {
+                    file: image,
+                    x0,
+                    y0,
+                    pixel_size,
+                    solid,
+                    threshold,
+                } => {
+                    let path = image_mask::resolve(file, image);
+                    Shape::Image(
+                        ImageMask::load(
+                            &path,
+                            *solid,
+                            *threshold,
+                            [len(*x0), len(*y0)],
+                            len(*pixel_size),
+                        )
+                        .map_err(|e| invalid("file", format!("{image:?}"), e))?,
+                    )
+                }
+            })
+        })
+        .collect()
 }
