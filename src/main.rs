@@ -255,6 +255,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 c.total_steps(),
                 c.domain.units
             );
+            if let Some(r) = &c.scene_report {
+                rockflow::outln!("{}", r.describe());
+            }
             print_derived(&scene);
             Ok(ExitCode::SUCCESS)
         }

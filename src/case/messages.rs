@@ -151,6 +151,8 @@ fn enum_values(path: &str) -> Option<String> {
         "run.precision" => expected::<Precision>(),
         "run.collision" => expected::<crate::fluid::CollisionKind>(),
         "scene.kind" => expected::<SceneKind>(),
+        "scene.rock_shape" => expected::<crate::case::RockShapeKind>(),
+        "obstacles.solid" => expected::<crate::case::SolidPixels>(),
         "coupling.solid_fraction" => expected::<SolidFractionMethod>(),
         "dem.normal_force" => expected::<crate::dem::NormalForce>(),
         _ => None,

@@ -57,6 +57,9 @@ pub struct Case {
     pub coupling: CouplingCase,
     pub scene: SceneCase,
     pub flux: FluxCase,
+    /// What the `[scene]` generator reached (set by `regenerated`, never read from a file).
+    #[serde(skip)]
+    pub scene_report: Option<SceneReport>,
 }
 
 /// Which scene generator fills the case (lattice units only).
@@ -71,6 +74,63 @@ pub enum SceneKind {
     SingleChannel,
     /// Paper §4.2: a rockfill with `narrow_channels` throats of Ar < 2 among wider ones.
     Porous,
+    /// A size-graded random rockfill (`grading` or `rock_d_min`/`rock_d_max`,
+    /// `rock_fraction`, `min_gap`), moving discs packed at `phi_s` in the voids.
+    Rockfill,
+}
+
+/// `[scene] rock_shape` of a rockfill.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RockShapeKind {
+    /// Fixed discs (immersed-boundary rocks with analytic contacts; channels.csv works).
+    #[default]
+    Disc,
+    /// Irregular star-shaped polygons with `vertices` corners and `roughness`, written as
+    /// `[[obstacles]] shape = "polygon"`.
+    Polygon,
+}
+
+/// What a scene generator reached (not read from the case file; printed by `check` and
+/// `run`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneReport {
+    /// Rock area / domain area.
+    pub rock_fraction: f64,
+    /// Moving-disc area / free area.
+    pub phi_s: f64,
+    pub rocks: usize,
+    pub moving_discs: usize,
+    /// Ar (width / d) of every throat found.
+    pub throat_ar: Vec<f64>,
+}
+
+impl SceneReport {
+    /// One paragraph: fractions reached and the throat Ar distribution (min, quartiles, max,
+    /// and the count below 2, the paper's jamming range).
+    pub fn describe(&self) -> String {
+        let mut ar = self.throat_ar.clone();
+        ar.sort_by(f64::total_cmp);
+        let q = |f: f64| ar[((ar.len() - 1) as f64 * f).round() as usize];
+        let throats = if ar.is_empty() {
+            "no throats".to_string()
+        } else {
+            format!(
+                "{} throats, Ar min {:.2}, quartiles {:.2} / {:.2} / {:.2}, max {:.2}; {} with Ar < 2",
+                ar.len(),
+                ar[0],
+                q(0.25),
+                q(0.5),
+                q(0.75),
+                ar[ar.len() - 1],
+                ar.iter().filter(|&&a| a < 2.0).count()
+            )
+        };
+        format!(
+            "  rockfill: {} rocks, rock fraction {:.4}; {} moving discs, phi_s {:.4}; {throats}",
+            self.rocks, self.rock_fraction, self.moving_discs, self.phi_s
+        )
+    }
 }
 
 /// `[scene]`: a generated scene (paper §4). The generator writes `domain`, `boundary`,
@@ -104,6 +164,20 @@ pub struct SceneCase {
     pub regularization: f64,
     /// Density of the moving particles (lattice units; the fluid's is 1).
     pub particle_density: f64,
+    /// Rockfill: grading curve [[d, passing fraction by area], …], d in cells.
+    pub grading: Option<Vec<[f64; 2]>>,
+    /// Rockfill without `grading`: rock diameters uniform by area in [rock_d_min, rock_d_max].
+    pub rock_d_min: Option<f64>,
+    pub rock_d_max: Option<f64>,
+    /// Rockfill: rock area / domain area.
+    pub rock_fraction: f64,
+    /// Rockfill: gap kept between rocks and from the side walls, in moving-disc diameters.
+    pub min_gap: f64,
+    pub rock_shape: RockShapeKind,
+    /// Polygon rocks: corners per rock.
+    pub vertices: usize,
+    /// Polygon rocks: corner radii r·(1 − roughness·u), u uniform in [0, 1).
+    pub roughness: f64,
 }
 
 impl Default for SceneCase {
@@ -123,6 +197,14 @@ impl Default for SceneCase {
             yield_stress: 2e-6,
             regularization: 1e8,
             particle_density: 1.0,
+            grading: None,
+            rock_d_min: None,
+            rock_d_max: None,
+            rock_fraction: 0.4,
+            min_gap: 1.0,
+            rock_shape: RockShapeKind::Disc,
+            vertices: 10,
+            roughness: 0.3,
         }
     }
 }

@@ -113,6 +113,8 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
             r.scene.ar = crate::case::SceneCase::default().ar;
         }
         SceneKind::Porous => r.scene.narrow_channels = 0,
+        // The same box and packing seed without rocks (as the single channel).
+        SceneKind::Rockfill => r.scene.rocks = false,
     }
     r.regenerated(file)
 }
@@ -123,6 +125,7 @@ pub fn has_rocks(case: &Case) -> bool {
         SceneKind::None => case.particles.iter().any(|p| p.fixed),
         SceneKind::SingleChannel => case.scene.rocks,
         SceneKind::Porous => case.scene.rocks && case.scene.narrow_channels > 0,
+        SceneKind::Rockfill => case.scene.rocks && case.scene.rock_fraction > 0.0,
     }
 }
 

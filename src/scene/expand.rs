@@ -75,7 +75,25 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         };
         invalid(&field, value, reason)
     };
+    let mut polygons = Vec::new();
+    case.scene_report = None;
     let g: GeneratedScene = match sc.kind {
+        SceneKind::Rockfill => {
+            if sc.grading.is_none() {
+                check_rock_sizes(&sc, &invalid)?;
+            }
+            let r = generate::rockfill(&rockfill_params(&sc, case.flux.channel_max_ar))
+                .map_err(scene_error)?;
+            case.scene_report = Some(crate::case::SceneReport {
+                rock_fraction: r.rock_fraction_reached,
+                phi_s: r.scene.phi_s_reached,
+                rocks: r.rock_diameters.len(),
+                moving_discs: r.scene.particles.len(),
+                throat_ar: r.throat_ar.clone(),
+            });
+            polygons = r.polygons;
+            r.scene
+        }
         SceneKind::SingleChannel => generate::single_channel(&generate::SingleChannelParams {
             ar: sc.ar,
             phi_s: sc.phi_s,
@@ -135,7 +153,74 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         .map(|d| disc(d, true))
         .chain(g.particles.iter().map(|d| disc(d, false)))
         .collect();
+    if sc.kind == SceneKind::Rockfill && sc.rock_shape == crate::case::RockShapeKind::Polygon {
+        // Polygon rocks replace the case's obstacles (so regenerating stays idempotent).
+        case.obstacles = polygons
+            .into_iter()
+            .map(|points| crate::case::Obstacle::Polygon { points })
+            .collect();
+    }
     Ok(())
+}
+
+/// Without `grading`, both `rock_d_min` and `rock_d_max` are needed, 0 < min < max.
+fn check_rock_sizes(
+    sc: &crate::case::SceneCase,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> Result<(), CaseError> {
+    let show = |v: Option<f64>| v.map_or("missing".to_string(), |v| v.to_string());
+    match (sc.rock_d_min, sc.rock_d_max) {
+        (Some(lo), Some(hi)) if lo.is_finite() && lo > 0.0 && hi.is_finite() && hi > lo => Ok(()),
+        (Some(lo), Some(_)) if lo.is_finite() && lo > 0.0 => Err(invalid(
+            "scene.rock_d_max",
+            show(sc.rock_d_max),
+            format!("must be finite and > rock_d_min = {lo} (cells)"),
+        )),
+        (Some(_), Some(_)) => Err(invalid(
+            "scene.rock_d_min",
+            show(sc.rock_d_min),
+            "must be finite and > 0 (cells)".into(),
+        )),
+        _ => Err(invalid(
+            if sc.rock_d_min.is_none() {
+                "scene.rock_d_min"
+            } else {
+                "scene.rock_d_max"
+            },
+            "missing".into(),
+            "a rockfill needs `grading = [[d, passing], …]` or both rock_d_min and rock_d_max (cells)"
+                .into(),
+        )),
+    }
+}
+
+/// The rockfill generator's parameters from `[scene]`: `grading`, else a grading uniform by
+/// area over [rock_d_min, rock_d_max].
+fn rockfill_params(sc: &crate::case::SceneCase, max_ar: f64) -> generate::RockfillParams {
+    let grading = sc.grading.clone().unwrap_or_else(|| {
+        let lo = sc.rock_d_min.unwrap_or(0.0);
+        let hi = sc.rock_d_max.unwrap_or(0.0);
+        vec![[lo, 0.0], [hi, 1.0]]
+    });
+    generate::RockfillParams {
+        width: sc.width,
+        height: sc.height,
+        grading,
+        rock_fraction: sc.rock_fraction,
+        min_gap: sc.min_gap,
+        phi_s: sc.phi_s,
+        particle_diameter: sc.particle_diameter,
+        seed: sc.seed,
+        rocks: sc.rocks,
+        shape: match sc.rock_shape {
+            crate::case::RockShapeKind::Disc => generate::RockShape::Disc,
+            crate::case::RockShapeKind::Polygon => generate::RockShape::Polygon {
+                vertices: sc.vertices,
+                roughness: sc.roughness,
+            },
+        },
+        max_ar,
+    }
 }
 
 /// Refuses a scene whose cells or discs would not fit in the available memory before the

@@ -13,11 +13,13 @@
 
 pub mod packing;
 pub mod porous;
+pub mod rockfill;
 pub mod single_channel;
 pub mod throats;
 
 pub use packing::{pack_discs, DISC_CLEARANCE, WALL_CLEARANCE};
 pub use porous::{porous, PorousParams};
+pub use rockfill::{rockfill, RockShape, Rockfill, RockfillParams};
 pub use single_channel::{single_channel, SingleChannelParams};
 pub use throats::{find_throats, Side, Throat};
 

@@ -1,0 +1,171 @@
+//! The size-graded rockfill generator (`[scene] kind = "rockfill"`, src/scene/generate/
+//! rockfill.rs): reproducible from the seed, the rock fraction and φ_s reached within their
+//! tolerances, the rocks' area-weighted size distribution following the grading (a
+//! Kolmogorov–Smirnov bound), and bad keys named.
+
+use rockflow::case::{Case, SceneKind};
+use rockflow::scene::generate::rockfill::{grading_cdf, ROCK_FRACTION_TOLERANCE};
+use rockflow::scene::generate::{rockfill, RockShape, RockfillParams};
+use std::path::Path;
+
+const CASE: &str = "[scene]\nkind = \"rockfill\"\nwidth = 240\nheight = 240\n\
+                    grading = [[20.0, 0.0], [32.0, 0.5], [48.0, 1.0]]\nrock_fraction = 0.35\n\
+                    min_gap = 1.0\nphi_s = 0.25\nparticle_diameter = 6.0\nseed = 5\n[run]\nsteps = 10\n";
+
+fn load(extra: &[&str]) -> Result<Case, rockflow::case::CaseError> {
+    let o: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+    Case::from_toml_str(CASE, Path::new("rockfill.toml"), &o)
+}
+
+#[test]
+fn same_seed_same_rockfill_other_seed_another() {
+    let (a, b) = (load(&[]).unwrap(), load(&[]).unwrap());
+    assert_eq!(a.scene.kind, SceneKind::Rockfill);
+    assert_eq!(a.particles, b.particles);
+    let c = load(&["scene.seed=6"]).unwrap();
+    assert_ne!(a.particles, c.particles);
+    let (p, q) = (
+        load(&["scene.rock_shape=\"polygon\"", "scene.rock_fraction=0.25"]).unwrap(),
+        load(&["scene.rock_shape=\"polygon\"", "scene.rock_fraction=0.25"]).unwrap(),
+    );
+    assert!(!p.obstacles.is_empty() && p.obstacles == q.obstacles);
+    assert!(
+        p.particles.iter().all(|d| !d.fixed),
+        "polygon rocks are obstacles"
+    );
+}
+
+#[test]
+fn fractions_reached_within_tolerance() {
+    for seed in 1..=4 {
+        let c = load(&[&format!("scene.seed={seed}")]).unwrap();
+        let r = c.scene_report.as_ref().unwrap();
+        assert!(
+            (r.rock_fraction - 0.35).abs() <= ROCK_FRACTION_TOLERANCE,
+            "seed {seed}: rock fraction {}",
+            r.rock_fraction
+        );
+        // The packing's tolerance (src/scene/generate/packing.rs PHI_TOLERANCE).
+        assert!(
+            (r.phi_s - 0.25).abs() <= 0.02,
+            "seed {seed}: phi_s {}",
+            r.phi_s
+        );
+        // The rocks' exact area over the domain is the reported fraction.
+        let area: f64 = c
+            .particles
+            .iter()
+            .filter(|p| p.fixed)
+            .map(|p| std::f64::consts::PI * p.radius * p.radius)
+            .sum();
+        assert!((area / (240.0 * 240.0) - r.rock_fraction).abs() < 1e-12);
+        assert!(!r.throat_ar.is_empty(), "seed {seed}: no throats found");
+        // min_gap = 1 d: no throat is narrower than one disc (Ar ≥ 1).
+        assert!(
+            r.throat_ar.iter().all(|&a| a >= 1.0 - 1e-9),
+            "{:?}",
+            r.throat_ar
+        );
+    }
+}
+
+#[test]
+fn grading_is_respected_kolmogorov_smirnov() {
+    // Area-weighted empirical CDF of the rock diameters against the grading's. For weights w
+    // the effective sample size is (Σw)²/Σw²; the KS critical value at α = 0.01 is
+    // 1.63/√n_eff (Stephens 1974). The placement (largest first, rejects re-drawn) must not
+    // bias the sizes beyond it. Measured: D = 0.045 with n_eff = 188 (bound 0.119).
+    let grading = vec![[16.0, 0.0], [24.0, 0.3], [32.0, 0.6], [48.0, 1.0]];
+    let r = rockfill(&RockfillParams {
+        width: 640,
+        height: 640,
+        grading: grading.clone(),
+        rock_fraction: 0.35,
+        min_gap: 1.0,
+        phi_s: 0.0,
+        particle_diameter: 6.0,
+        seed: 11,
+        rocks: true,
+        shape: RockShape::Disc,
+        max_ar: 6.0,
+    })
+    .unwrap();
+    let mut rocks: Vec<(f64, f64)> = r
+        .rock_diameters
+        .iter()
+        .zip(&r.rock_areas)
+        .map(|(&d, &a)| (d, a))
+        .collect();
+    rocks.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = rocks.iter().map(|r| r.1).sum();
+    let n_eff = total * total / rocks.iter().map(|r| r.1 * r.1).sum::<f64>();
+    let mut acc = 0.0;
+    let mut ks: f64 = 0.0;
+    for &(d, a) in &rocks {
+        let f = grading_cdf(&grading, d);
+        ks = ks.max((acc / total - f).abs());
+        acc += a;
+        ks = ks.max((acc / total - f).abs());
+    }
+    let bound = 1.63 / n_eff.sqrt();
+    assert!(ks < bound, "KS D = {ks} ≥ {bound} (n_eff {n_eff})");
+    assert!(rocks[0].0 >= 16.0 && rocks[rocks.len() - 1].0 <= 48.0);
+}
+
+#[test]
+fn bad_rockfill_keys_are_named() {
+    let err = |set: &[&str]| load(set).unwrap_err().to_string();
+    let e = err(&["scene.grading=[[10.0, 0.2], [20.0, 1.0]]"]);
+    assert!(
+        e.contains("scene.grading") && e.contains("start at 0"),
+        "{e}"
+    );
+    let e = err(&["scene.grading=[[20.0, 0.0], [10.0, 1.0]]"]);
+    assert!(e.contains("scene.grading") && e.contains("increase"), "{e}");
+    let e = err(&["scene.rock_fraction=0.8"]);
+    assert!(
+        e.contains("scene.rock_fraction") && e.contains("[0, 0.7)"),
+        "{e}"
+    );
+    let e = err(&["scene.rock_fraction=0.6"]);
+    assert!(
+        e.contains("scene.rock_fraction") && e.contains("reached"),
+        "{e}"
+    );
+    let e = err(&["scene.min_gap=-1"]);
+    assert!(e.contains("scene.min_gap"), "{e}");
+    let e = err(&["scene.rock_shape=\"polygon\"", "scene.vertices=2"]);
+    assert!(e.contains("scene.vertices"), "{e}");
+    let e = err(&["scene.rock_shape=\"polygon\"", "scene.roughness=1.5"]);
+    assert!(e.contains("scene.roughness"), "{e}");
+    let e = err(&["scene.rock_shape=\"cube\""]);
+    assert!(
+        e.contains("scene.rock_shape") && e.contains("polygon"),
+        "{e}"
+    );
+    let e = err(&["scene.grading=[[20.0, 0.0], [400.0, 1.0]]"]);
+    assert!(
+        e.contains("scene.grading") && e.contains("does not fit"),
+        "{e}"
+    );
+    let text = CASE.replace(
+        "grading = [[20.0, 0.0], [32.0, 0.5], [48.0, 1.0]]\n",
+        "rock_d_min = 30.0\n",
+    );
+    let e = Case::from_toml_str(&text, Path::new("r.toml"), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("scene.rock_d_max") && e.contains("missing"),
+        "{e}"
+    );
+    let e = Case::from_toml_str(&text, Path::new("r.toml"), &["scene.rock_d_max=20".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("scene.rock_d_max") && e.contains("> rock_d_min"),
+        "{e}"
+    );
+    let ok = Case::from_toml_str(&text, Path::new("r.toml"), &["scene.rock_d_max=40".into()]);
+    assert!(ok.is_ok(), "{:?}", ok.err());
+}
