@@ -258,6 +258,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(r) = &c.scene_report {
                 rockflow::outln!("{}", r.describe());
             }
+            rockflow::outln!(
+                "{}",
+                rockflow::case::memory::describe(
+                    scene.geometry.cells() as u128,
+                    c.particles.len() as u128,
+                    c.run.precision
+                )
+            );
             print_derived(&scene);
             Ok(ExitCode::SUCCESS)
         }

@@ -70,6 +70,22 @@ pub struct Summary {
     /// The passing factor against the no-rock reference (paper Eqs 14–15).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub passing: Option<crate::passing::PassingResult>,
+    /// Seconds spent in the flux meters (section and throats) while stepping, part of
+    /// `step_seconds`; absent without `[flux]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub meter_seconds: Option<f64>,
+    /// Memory used: the host process's peak resident bytes and, on the GPU where the device
+    /// reports it, the device bytes allocated at the end.
+    pub memory_bytes: MemoryBytes,
+}
+
+/// `summary.json`'s `memory_bytes`.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct MemoryBytes {
+    /// Peak resident set of the process (VmHWM), 0 where unknown.
+    pub host_peak: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device: Option<u64>,
 }
 
 /// `summary.json`'s `transfer`: what crossed the bus per step, averaged over the run's steps
@@ -278,6 +294,7 @@ pub fn run(
         solid_fraction: geo.solid_fraction.clone(),
         has_yield_stress: d.model.rheology.yield_stress() > 0.0,
         discs: Vec::new(),
+        full_size_frames: case.run.frames_full_size,
     };
     let r = &case.run;
     let has_particles = !scene.particles.is_empty();
@@ -309,6 +326,7 @@ pub fn run(
     let mass0 = solver.total_mass()?;
     let mut done = 0u64;
     let mut step_time = Duration::ZERO;
+    let mut meter_time = Duration::ZERO;
     let mut progress = Progress::new(total, opts.progress);
     let mut unstable: Option<(u64, Fault)> = None;
 
@@ -362,6 +380,7 @@ pub fn run(
                     c.sample(done, solver, due(case.flux.channel_every, done))?;
                 }
                 step_time += t.elapsed();
+                meter_time += t.elapsed();
             }
         }
         if due(r.particles_every, done) {
@@ -389,6 +408,7 @@ pub fn run(
     if !due(r.frames_every, done) || done == 0 {
         writer.write_frames(done, &m)?;
     }
+    let has_meters = meter.is_some();
     let flux = meter.map(|m| m.finish(moving_solid_fraction(scene)));
     if let Some(fx) = &flux {
         write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
@@ -464,6 +484,11 @@ pub fn run(
         flux,
         channels,
         passing: None,
+        meter_seconds: has_meters.then_some(meter_time.as_secs_f64()),
+        memory_bytes: MemoryBytes {
+            host_peak: crate::case::memory::peak_host_bytes().unwrap_or(0),
+            device: solver.device_memory_bytes(),
+        },
     };
     write_summary(opts, &summary)?;
     Ok(summary)

@@ -58,7 +58,7 @@ fn assert_bad(what: &str, o: &Output, fragments: &[&str]) {
 
 #[test]
 fn huge_generated_scene_is_refused_before_any_allocation() {
-    // 32769 × 32768 cells (180 GiB at 180 B per cell) aborted in the allocator before. Under an
+    // 32769 × 32768 cells (hundreds of GiB) aborted in the allocator before. Under an
     // 8 GB address-space limit an attempted allocation would abort (exit 134) instead of exit 2.
     let case = shipped("single_channel.toml");
     let o = Command::new("sh")

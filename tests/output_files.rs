@@ -272,6 +272,24 @@ fn large_grid_png_is_not_upscaled() {
 }
 
 #[test]
+fn long_grid_png_is_shrunk_to_the_frame_side() {
+    // 3300 cells long: k = ⌈3300/1600⌉ = 3, so 1100 × 2 pixels; a pixel is the mean colour
+    // of its 3 × 3 cells: grey over the solid half, viridis(0) over the fluid, and the block
+    // straddling x = 1650 (1650 = 3 · 550: the block starting there is all fluid) fluid.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("long.png");
+    let (nx, ny) = (3300, 6);
+    let solid: Vec<bool> = (0..nx * ny).map(|i| i % nx < 1650).collect();
+    write_scalar_png(&path, nx, ny, &vec![0.0; nx * ny], Some(&solid), (0.0, 1.0)).unwrap();
+    let img = image::open(&path).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (1100, 2));
+    assert_eq!(*img.get_pixel(0, 0), image::Rgb([128, 128, 128]));
+    let v = colorous::VIRIDIS.eval_continuous(0.0);
+    assert_eq!(*img.get_pixel(1099, 1), image::Rgb([v.r, v.g, v.b]));
+    assert_eq!(*img.get_pixel(550, 0), image::Rgb([v.r, v.g, v.b]));
+}
+
+#[test]
 fn png_rejects_wrong_lengths() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.png");

@@ -535,6 +535,9 @@ pub struct Run {
     pub max_mach: f64,
     /// Write particle rows to particles.csv every N steps (0 = only at the start and end).
     pub particles_every: u64,
+    /// Frames at full size (≥ 1 pixel per cell) even for grids longer than 1600 cells, which
+    /// are otherwise shrunk to at most 1600 pixels.
+    pub frames_full_size: bool,
 }
 
 impl Default for Run {
@@ -549,6 +552,7 @@ impl Default for Run {
             check_every: 100,
             max_mach: 0.5,
             particles_every: 100,
+            frames_full_size: false,
         }
     }
 }

@@ -138,4 +138,8 @@ pub trait FluidBackend {
     fn name(&self) -> &'static str;
     /// Device description.
     fn adapter(&self) -> String;
+    /// Device memory allocated now (bytes), where the device reports it.
+    fn device_memory_bytes(&self) -> Option<u64> {
+        None
+    }
 }

@@ -76,6 +76,10 @@ pub trait Solver {
     fn add_probe(&mut self, probe: FluxProbe) -> anyhow::Result<usize>;
     /// All registered probes' fluxes in the current state (evaluated once per step reached).
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>>;
+    /// Device memory allocated now (bytes), where the device reports it (None on the CPU).
+    fn device_memory_bytes(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// The coupled solver over fluid backend `B`.
@@ -248,6 +252,9 @@ impl<B: FluidBackend> Solver for CoupledSolver<B> {
             self.setup = self.fluid.transfer();
         }
         Ok(self.probes.len() - 1)
+    }
+    fn device_memory_bytes(&self) -> Option<u64> {
+        self.fluid.device_memory_bytes()
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
         if let Some((step, values)) = &self.probe_cache {

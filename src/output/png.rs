@@ -1,5 +1,7 @@
 //! PNG frames for quick looks and animations. The top image row is the
-//! top of the domain, and small grids are enlarged so cells stay visible.
+//! top of the domain, and small grids are enlarged so cells stay visible;
+//! grids longer than [`MAX_FRAME_SIDE`] cells are shrunk by an integer factor
+//! (each pixel the mean colour of its k × k cells) unless the full size is asked for.
 
 use std::path::Path;
 
@@ -19,8 +21,21 @@ const UNYIELDED: [u8; 3] = [40, 90, 200];
 /// Disc outlines.
 const OUTLINE: [u8; 3] = [0, 0, 0];
 
+/// Longest side of a shrunk frame (pixels): a 1600 × 1280 grid gives 1600 × 1280, a
+/// 4000 × 2000 grid 1334 × 667.
+pub const MAX_FRAME_SIDE: usize = 1600;
+
 /// A disc to outline: centre x, y and radius, in cells.
 pub type Disc = [f64; 3];
+
+/// What a frame draws on top of the cells, and at which size.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrameStyle<'a> {
+    /// Discs outlined.
+    pub discs: &'a [Disc],
+    /// One pixel per cell or more, however large the grid.
+    pub full_size: bool,
+}
 
 /// Writes `values` (cell index x + nx*y, y = 0 at the bottom) mapped
 /// linearly over `range` with viridis, clamped. A reversed range reverses
@@ -33,7 +48,7 @@ pub fn write_scalar_png(
     solid: Option<&[bool]>,
     range: (f64, f64),
 ) -> Result<(), OutputError> {
-    write_scalar_png_with_discs(path, nx, ny, values, solid, range, &[])
+    write_scalar_png_with_discs(path, nx, ny, values, solid, range, FrameStyle::default())
 }
 
 /// `write_scalar_png` with disc outlines drawn on top.
@@ -44,11 +59,11 @@ pub fn write_scalar_png_with_discs(
     values: &[f64],
     solid: Option<&[bool]>,
     range: (f64, f64),
-    discs: &[Disc],
+    style: FrameStyle,
 ) -> Result<(), OutputError> {
     check_len(path, "values", values.len(), nx, ny)?;
     let (lo, hi) = range;
-    write_cells(path, nx, ny, solid, discs, |i| {
+    write_cells(path, nx, ny, solid, style, |i| {
         let v = values[i];
         if v.is_nan() {
             return NAN;
@@ -73,7 +88,7 @@ pub fn write_yielded_png(
     yielded: &[bool],
     solid: Option<&[bool]>,
 ) -> Result<(), OutputError> {
-    write_yielded_png_with_discs(path, nx, ny, yielded, solid, &[])
+    write_yielded_png_with_discs(path, nx, ny, yielded, solid, FrameStyle::default())
 }
 
 /// `write_yielded_png` with disc outlines drawn on top.
@@ -83,10 +98,10 @@ pub fn write_yielded_png_with_discs(
     ny: usize,
     yielded: &[bool],
     solid: Option<&[bool]>,
-    discs: &[Disc],
+    style: FrameStyle,
 ) -> Result<(), OutputError> {
     check_len(path, "yielded", yielded.len(), nx, ny)?;
-    write_cells(path, nx, ny, solid, discs, |i| {
+    write_cells(path, nx, ny, solid, style, |i| {
         if yielded[i] {
             YIELDED
         } else {
@@ -107,6 +122,12 @@ fn scale_factor(nx: usize, ny: usize) -> usize {
     }
 }
 
+/// Shrink factor k: the smallest integer bringing the longer side to at most
+/// [`MAX_FRAME_SIDE`] pixels (1 for grids already that small).
+fn shrink_factor(nx: usize, ny: usize) -> usize {
+    nx.max(ny).div_ceil(MAX_FRAME_SIDE).max(1)
+}
+
 fn check_len(path: &Path, what: &str, len: usize, nx: usize, ny: usize) -> Result<(), OutputError> {
     if nx == 0 || ny == 0 {
         return Err(OutputError::format(path, format!("empty grid {nx}x{ny}")));
@@ -125,11 +146,20 @@ fn write_cells(
     nx: usize,
     ny: usize,
     solid: Option<&[bool]>,
-    discs: &[Disc],
+    style: FrameStyle,
     colour: impl Fn(usize) -> [u8; 3],
 ) -> Result<(), OutputError> {
     if let Some(s) = solid {
         check_len(path, "solid", s.len(), nx, ny)?;
+    }
+    let discs = style.discs;
+    let k = if style.full_size {
+        1
+    } else {
+        shrink_factor(nx, ny)
+    };
+    if k > 1 {
+        return write_shrunk(path, nx, ny, k, solid, discs, colour);
     }
     let f = scale_factor(nx, ny);
     let (w, h) = (nx * f, ny * f);
@@ -156,9 +186,15 @@ fn write_cells(
             pixels.extend_from_slice(&row);
         }
     }
-    // Outlines: points along each circle, dense enough to leave no gaps at this scale.
+    draw_outlines(&mut pixels, w, h, ny, f as f64, discs);
+    encode(path, &pixels, w32, h32)
+}
+
+/// Outlines: points along each circle, dense enough to leave no gaps at `scale` pixels per
+/// cell.
+fn draw_outlines(pixels: &mut [u8], w: usize, h: usize, ny: usize, scale: f64, discs: &[Disc]) {
     for &[cx, cy, r] in discs {
-        let (px, py, pr) = (cx * f as f64, (ny as f64 - cy) * f as f64, r * f as f64);
+        let (px, py, pr) = (cx * scale, (ny as f64 - cy) * scale, r * scale);
         let n = ((2.0 * std::f64::consts::PI * pr * 2.0).ceil() as usize).max(16);
         for k in 0..n {
             let a = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
@@ -169,16 +205,69 @@ fn write_cells(
             }
         }
     }
+}
+
+fn encode(path: &Path, pixels: &[u8], w: u32, h: u32) -> Result<(), OutputError> {
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&pixels, w32, h32, ExtendedColorType::Rgb8)
+        .write_image(pixels, w, h, ExtendedColorType::Rgb8)
         .map_err(|e| OutputError::format(path, format!("PNG encoding failed: {e}")))?;
     write_atomic(path, &png)
 }
 
+/// A large grid at 1/k: each pixel the mean colour of its k × k cells (partial blocks at
+/// the top and right edges average what they hold).
+fn write_shrunk(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    k: usize,
+    solid: Option<&[bool]>,
+    discs: &[Disc],
+    colour: impl Fn(usize) -> [u8; 3],
+) -> Result<(), OutputError> {
+    let (w, h) = (nx.div_ceil(k), ny.div_ceil(k));
+    let mut pixels = vec![0u8; w * h * 3];
+    for py in 0..h {
+        // Pixel row py counts from the top; its cells from y = ny − 1 − py·k downwards.
+        let y_hi = ny - py * k;
+        let y_lo = y_hi.saturating_sub(k);
+        for px in 0..w {
+            let (x_lo, x_hi) = (px * k, ((px + 1) * k).min(nx));
+            let mut sum = [0u32; 3];
+            for y in y_lo..y_hi {
+                for x in x_lo..x_hi {
+                    let i = x + nx * y;
+                    let rgb = match solid {
+                        Some(s) if s[i] => SOLID,
+                        _ => colour(i),
+                    };
+                    for c in 0..3 {
+                        sum[c] += rgb[c] as u32;
+                    }
+                }
+            }
+            let n = ((y_hi - y_lo) * (x_hi - x_lo)) as u32;
+            let o = (py * w + px) * 3;
+            for c in 0..3 {
+                pixels[o + c] = (sum[c] / n) as u8;
+            }
+        }
+    }
+    draw_outlines(&mut pixels, w, h, ny, 1.0 / k as f64, discs);
+    encode(path, &pixels, w as u32, h as u32)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::scale_factor;
+    use super::{scale_factor, shrink_factor};
+
+    #[test]
+    fn large_grids_shrink_to_the_frame_side() {
+        assert_eq!(shrink_factor(1600, 1280), 1);
+        assert_eq!(shrink_factor(1601, 10), 2);
+        assert_eq!(shrink_factor(4000, 2000), 3);
+    }
 
     #[test]
     fn small_grids_reach_400_px_and_large_ones_are_not_scaled() {

@@ -18,6 +18,8 @@ pub struct FieldWriter {
     pub has_yield_stress: bool,
     /// Discs to outline on the frames (x, y, radius in cells).
     pub discs: Vec<png::Disc>,
+    /// Frames at one pixel per cell or more, however large the grid (`run.frames_full_size`).
+    pub full_size_frames: bool,
 }
 
 impl FieldWriter {
@@ -86,6 +88,13 @@ impl FieldWriter {
     }
 
     /// `frames/velocity_<step>.png` and, for a Bingham fluid, `frames/yielded_<step>.png`.
+    fn style(&self) -> png::FrameStyle<'_> {
+        png::FrameStyle {
+            discs: &self.discs,
+            full_size: self.full_size_frames,
+        }
+    }
+
     pub fn write_frames(&self, step: u64, m: &Macroscopic) -> Result<(), OutputError> {
         let dir = self.out_dir.join("frames");
         let speed: Vec<f64> = m
@@ -102,7 +111,7 @@ impl FieldWriter {
             &speed,
             solid,
             (0.0, if vmax > 0.0 { vmax } else { 1.0 }),
-            &self.discs,
+            self.style(),
         )?;
         if self.has_yield_stress {
             png::write_yielded_png_with_discs(
@@ -111,7 +120,7 @@ impl FieldWriter {
                 self.ny,
                 &m.yielded,
                 solid,
-                &self.discs,
+                self.style(),
             )?;
         }
         Ok(())

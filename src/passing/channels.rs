@@ -49,6 +49,8 @@ pub struct ChannelMeter {
     solid_area: Vec<f64>,
     first_counted: Option<u64>,
     last_counted: u64,
+    /// The throats near each point (the disc-crossing test's cell list).
+    bins: super::throat_bins::ThroatBins,
 }
 
 fn side_name(s: Side) -> String {
@@ -102,6 +104,15 @@ impl ChannelMeter {
             })
             .collect();
         let k = throats.len();
+        // Bins of two moving-disc diameters (at least 8 cells): a disc moves far less per
+        // sample.
+        let bins = super::throat_bins::ThroatBins::new(
+            &throats,
+            nx,
+            ny,
+            period_y,
+            (2.0 * diameter).max(8.0),
+        );
         let mut probes = Vec::with_capacity(k);
         for (t, n) in throats.iter().zip(&normals) {
             let probe = FluxProbe::Cells {
@@ -128,6 +139,7 @@ impl ChannelMeter {
             solid_area: vec![0.0; k],
             first_counted: None,
             last_counted: 0,
+            bins,
         }))
     }
 
@@ -157,9 +169,18 @@ impl ChannelMeter {
                 d[1] = Axis::periodic(p).min_image(d[1]);
             }
             if counting {
-                for (t, (throat, n)) in self.throats.iter().zip(&self.normals).enumerate() {
-                    let c = self.crossing(prev, d, throat);
-                    if c {
+                let all: Vec<u32>;
+                let near = match self.bins.candidates(prev, d) {
+                    Some(c) => c,
+                    None => {
+                        all = (0..self.throats.len() as u32).collect();
+                        &all
+                    }
+                };
+                for &t in near {
+                    let t = t as usize;
+                    let n = self.normals[t];
+                    if self.crossing(prev, d, &self.throats[t]) {
                         let sign = (d[0] * n[0] + d[1] * n[1]).signum();
                         self.solid_area[t] += sign * self.areas[k];
                     }

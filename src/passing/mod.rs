@@ -4,6 +4,7 @@
 
 pub mod channels;
 pub mod flux;
+pub mod throat_bins;
 
 use crate::backend::create_solver;
 use crate::case::{BackendChoice, Case, SceneKind};
@@ -125,7 +126,10 @@ pub fn has_rocks(case: &Case) -> bool {
         SceneKind::None => case.particles.iter().any(|p| p.fixed),
         SceneKind::SingleChannel => case.scene.rocks,
         SceneKind::Porous => case.scene.rocks && case.scene.narrow_channels > 0,
-        SceneKind::Rockfill => case.scene.rocks && case.scene.rock_fraction > 0.0,
+        // A rockfill's no-rock box is as wide as the section: at the rockfill's gradient it
+        // flows far past the Mach limit (rockfill_large: bound Mach 61), so no reference is
+        // run; compare rockfills with one another (channels.csv).
+        SceneKind::Rockfill => false,
     }
 }
 
