@@ -21,6 +21,7 @@ pub mod lattice;
 pub mod output;
 pub mod passing;
 pub mod plot;
+pub mod plot_throats;
 pub mod real;
 pub mod scene;
 pub mod simulation;

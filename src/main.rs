@@ -346,6 +346,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             for p in rockflow::plot::plot_particles(&csv, &out)? {
                 rockflow::outln!("{}", p.display());
             }
+            // A rockfill run: its throat map beside the particle charts.
+            let run_dir = csv.parent().unwrap_or(std::path::Path::new("."));
+            let channels = run_dir.join("channels.csv");
+            if channels.is_file() {
+                let grid = rockflow::plot_throats::grid_of_run(run_dir);
+                let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
+                rockflow::outln!("{}", p.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep {

@@ -194,3 +194,38 @@ fn header_without_rows_is_an_error_naming_the_file() {
     assert!(msg.contains(&csv.display().to_string()), "{msg}");
     assert!(msg.contains("no particle rows"), "{msg}");
 }
+
+#[test]
+fn throat_map_marks_jammed_throats_in_red() {
+    // Three throats; the one with q_s = 0 (no aggregate passed) is drawn red (220, 20, 30),
+    // the others by their flux on viridis, which never reaches that red.
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("channels.csv");
+    let rows = |q_s_last: &str| {
+        format!(
+            "id,between,x0,y0,x1,y1,width,ar,q_f,q_s,q_total,role\n\
+             0,rock 0 – rock 1,10,50,30,50,20,2.5,0.1,0.02,0.12,main\n\
+             1,rock 1 – right wall,60,50,80,50,20,2.5,0.05,0.01,0.06,tributary\n\
+             2,left wall – rock 0,0,20,12,20,12,1.5,0.001,{q_s_last},0.001,tributary\n"
+        )
+    };
+    let red = |path: &std::path::Path| {
+        image::open(path)
+            .unwrap()
+            .to_rgb8()
+            .pixels()
+            .filter(|p| p.0 == [220, 20, 30])
+            .count()
+    };
+    std::fs::write(&csv, rows("0")).unwrap();
+    let out = rockflow::plot_throats::plot_throats(&csv, dir.path(), Some((80.0, 100.0))).unwrap();
+    let img = image::open(&out).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (1024, 768));
+    assert!(red(&out) > 20, "the jammed throat is drawn");
+    std::fs::write(&csv, rows("0.0001")).unwrap();
+    let out = rockflow::plot_throats::plot_throats(&csv, dir.path(), Some((80.0, 100.0))).unwrap();
+    assert_eq!(red(&out), 0, "no throat jammed, no red");
+    std::fs::write(&csv, "id,x0\n1,2\n").unwrap();
+    let e = rockflow::plot_throats::plot_throats(&csv, dir.path(), None).unwrap_err();
+    assert!(format!("{e:#}").contains("missing column `y0`"), "{e:#}");
+}
