@@ -351,6 +351,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 c.total_steps(),
                 c.domain.units
             );
+            if let Some(r) = &c.scene_report {
+                rockflow::outln!("{}", r.describe());
+            }
+            rockflow::outln!(
+                "{}",
+                rockflow::case::memory::describe(
+                    scene.geometry.cells() as u128,
+                    c.particles.len() as u128,
+                    c.run.precision
+                )
+            );
             print_derived(&scene);
             Ok(ExitCode::SUCCESS)
         }
@@ -427,6 +438,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .join("plots")
             });
             for p in rockflow::plot::plot_particles(&csv, &out)? {
+                rockflow::outln!("{}", p.display());
+            }
+            // A rockfill run: its throat map beside the particle charts.
+            let run_dir = csv.parent().unwrap_or(std::path::Path::new("."));
+            let channels = run_dir.join("channels.csv");
+            if channels.is_file() {
+                let grid = rockflow::plot_throats::grid_of_run(run_dir);
+                let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
                 rockflow::outln!("{}", p.display());
             }
             Ok(ExitCode::SUCCESS)

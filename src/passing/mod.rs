@@ -4,6 +4,7 @@
 
 pub mod channels;
 pub mod flux;
+pub mod throat_bins;
 
 use crate::backend::create_solver;
 use crate::case::{BackendChoice, Case, SceneKind};
@@ -113,6 +114,8 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
             r.scene.ar = crate::case::SceneCase::default().ar;
         }
         SceneKind::Porous => r.scene.narrow_channels = 0,
+        // The same box and packing seed without rocks (as the single channel).
+        SceneKind::Rockfill => r.scene.rocks = false,
     }
     r.regenerated(file)
 }
@@ -123,6 +126,10 @@ pub fn has_rocks(case: &Case) -> bool {
         SceneKind::None => case.particles.iter().any(|p| p.fixed),
         SceneKind::SingleChannel => case.scene.rocks,
         SceneKind::Porous => case.scene.rocks && case.scene.narrow_channels > 0,
+        // A rockfill's no-rock box is as wide as the section: at the rockfill's gradient it
+        // flows far past the Mach limit (rockfill_large: bound Mach 61), so no reference is
+        // run; compare rockfills with one another (channels.csv).
+        SceneKind::Rockfill => false,
     }
 }
 
