@@ -131,6 +131,9 @@ fn physics_of(v: &serde_json::Value) -> serde_json::Value {
         "time_split",
         "transfer",
         "resumed_from",
+        // Host peak memory and the meters' time vary from run to run.
+        "memory_bytes",
+        "meter_seconds",
     ] {
         m.remove(k);
     }
