@@ -40,6 +40,13 @@ enum Command {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Continue from OUT/checkpoint.bin (written with [run] checkpoint_every = N, or on
+        /// SIGINT/SIGTERM). The case, with the same --set overrides, must be the one that wrote it.
+        #[arg(long)]
+        resume: bool,
+        /// Testing: stop at step N as if SIGINT arrived then (checkpoint, exit 130).
+        #[arg(long, value_name = "N", hide = true)]
+        interrupt_at: Option<u64>,
     },
     /// Parse and validate a case, print the derived lattice parameters; run nothing.
     Check {
@@ -118,13 +125,25 @@ fn parse_steps(s: &str) -> Result<u64, String> {
     }
 }
 
-/// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run.
+/// Exit codes: 0 completed, 1 failure, 2 bad input, 3 unstable run, 130 / 143 interrupted by
+/// SIGINT / SIGTERM (128 + the signal).
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Run { .. } | Command::Sweep { .. }) {
+        if let Err(e) = rockflow::run::signals::install() {
+            rockflow::errln!("warning: cannot handle SIGINT/SIGTERM ({e}): a signal kills the run without a checkpoint");
+        }
+    }
     match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
+            if let Some(i) = e.downcast_ref::<rockflow::sweep::SweepInterrupted>() {
+                rockflow::errln!("{e:#}");
+                return interrupted_code(Some(i.signal));
+            }
             let bad_input = e.downcast_ref::<CaseError>().is_some()
+                || e.downcast_ref::<rockflow::run::checkpoint::CheckpointError>()
+                    .is_some()
                 || e.downcast_ref::<rockflow::sweep::SweepError>().is_some()
                 || e.downcast_ref::<rockflow::output::out_dir::OutDirError>()
                     .is_some()
@@ -142,6 +161,45 @@ fn main() -> ExitCode {
             ExitCode::from(if bad_input { 2 } else { 1 })
         }
     }
+}
+
+/// 128 + the signal that stopped the run (SIGINT when it was `--interrupt-at`).
+fn interrupted_code(signal: Option<i32>) -> ExitCode {
+    let s = signal.unwrap_or(rockflow::run::signals::INTERRUPT);
+    ExitCode::from(rockflow::run::signals::exit_code(s) as u8)
+}
+
+/// `--steps` or `--set run.steps=…` on a `[flux]` case, whose length its windows set: refused,
+/// naming the real length.
+fn refuse_steps_on_flux(
+    file: &std::path::Path,
+    c: &Case,
+    steps: Option<u64>,
+    set: &[String],
+) -> Result<(), CaseError> {
+    if c.flux.windows == 0 {
+        return Ok(());
+    }
+    let from_set = set
+        .iter()
+        .find(|a| a.split('=').next().is_some_and(|k| k.trim() == "run.steps"));
+    let (field, value) = match (steps, from_set) {
+        (Some(n), _) => ("--steps".to_string(), n.to_string()),
+        (None, Some(a)) => (
+            "--set run.steps".to_string(),
+            a.split_once('=').map_or("", |x| x.1).trim().to_string(),
+        ),
+        (None, None) => return Ok(()),
+    };
+    Err(CaseError::Invalid {
+        file: file.to_path_buf(),
+        field,
+        value,
+        reason: format!(
+            "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
+            c.total_steps()
+        ),
+    })
 }
 
 fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)> {
@@ -215,6 +273,7 @@ fn report(summary: &simulation::Summary) {
             Status::Completed => "completed",
             Status::Unstable => "UNSTABLE",
             Status::Error => "error",
+            Status::Interrupted => "interrupted",
         },
         summary.steps_done,
         summary.wall_seconds,
@@ -251,6 +310,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { case, set } => {
             let (c, scene) = load(&case, &set)?;
+            refuse_steps_on_flux(&case, &c, None, &set)?;
             rockflow::outln!(
                 "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
                 case.display(),
@@ -259,6 +319,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 scene.geometry.fluid_cells(),
                 c.total_steps(),
                 c.domain.units
+            );
+            if let Some(r) = &c.scene_report {
+                rockflow::outln!("{}", r.describe());
+            }
+            rockflow::outln!(
+                "{}",
+                rockflow::case::memory::describe(
+                    scene.geometry.cells() as u128,
+                    c.particles.len() as u128,
+                    c.run.precision
+                )
             );
             print_derived(&scene);
             print_wall_time_estimate(&c, &case, &scene)?;
@@ -271,23 +342,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             steps,
             mut set,
             quiet,
+            resume,
+            interrupt_at,
         } => {
+            let user_set = set.clone();
             if let Some(s) = steps {
                 set.push(format!("run.steps={s}"));
             }
             let (mut c, scene) = load(&case, &set)?;
-            if let (Some(n), true) = (steps, c.flux.windows > 0) {
-                return Err(CaseError::Invalid {
-                    file: case.clone(),
-                    field: "--steps".into(),
-                    value: n.to_string(),
-                    reason: format!(
-                        "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
-                        c.total_steps()
-                    ),
-                }
-                .into());
-            }
+            refuse_steps_on_flux(&case, &c, steps, &user_set)?;
             rockflow::output::out_dir::check(&out)?;
             if let Some(b) = backend {
                 c.run.backend = b;
@@ -296,9 +359,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let opts = RunOptions {
                 out_dir: out.clone(),
                 progress: !quiet,
+                resume,
+                interrupt_at,
             };
             let summary = if c.flux.windows > 0 {
-                rockflow::passing::run_study(&c, &case, &out, !quiet)?
+                rockflow::passing::run_study(&c, &case, &opts)?
             } else {
                 let mut solver =
                     rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)
@@ -326,6 +391,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("running {}", case.display()))?
             };
             report(&summary);
+            if summary.status == Status::Interrupted {
+                rockflow::errln!("{}", summary.message);
+                return Ok(interrupted_code(rockflow::run::signals::pending()));
+            }
             if summary.status == Status::Unstable {
                 rockflow::errln!("error: {}", summary.message);
                 return Ok(ExitCode::from(3));
@@ -339,6 +408,14 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     .join("plots")
             });
             for p in rockflow::plot::plot_particles(&csv, &out)? {
+                rockflow::outln!("{}", p.display());
+            }
+            // A rockfill run: its throat map beside the particle charts.
+            let run_dir = csv.parent().unwrap_or(std::path::Path::new("."));
+            let channels = run_dir.join("channels.csv");
+            if channels.is_file() {
+                let grid = rockflow::plot_throats::grid_of_run(run_dir);
+                let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
                 rockflow::outln!("{}", p.display());
             }
             Ok(ExitCode::SUCCESS)

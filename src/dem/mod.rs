@@ -57,9 +57,11 @@ pub mod contact;
 pub mod guard;
 pub mod integrate;
 pub mod neighbours;
+pub mod wall_sdf;
 
 use crate::domain::{Axis, Periodicity};
-use contact::{Contact, ContactKey, Partner, WallSide};
+pub use contact::Partner;
+use contact::{Contact, ContactKey, WallSide};
 use neighbours::CellList;
 
 /// DEM settings (lattice units). Damping values are ratios of critical damping ζ ∈ [0, 1).
@@ -133,7 +135,7 @@ impl DemParams {
 }
 
 /// One disc. `fixed` = a rock: never moves, infinite mass.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particle {
     /// Centre (cells).
     pub pos: [f64; 2],
@@ -247,13 +249,38 @@ pub struct Dem {
     grid: CellList,
     pairs: Vec<(usize, usize)>,
     contacts: Vec<Contact>,
+    /// Fixed geometry the moving discs touch through its distance field (none: only discs
+    /// and the box walls).
+    field: Option<std::sync::Arc<wall_sdf::DistanceField>>,
 }
 
-/// Everything a DEM step depends on: the discs and the open contacts' tangential springs.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Everything a DEM step depends on: the discs and the open contacts' tangential springs
+/// (what a checkpoint keeps of the DEM).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DemState {
     particles: Vec<Particle>,
     history: Vec<Vec<(Partner, [f64; 2])>>,
+}
+
+impl DemState {
+    /// Discs in the state.
+    pub fn len(&self) -> usize {
+        self.particles.len()
+    }
+    /// The open contacts' tangential springs ξ: (disc i, its partner, ξ).
+    pub fn springs(&self) -> impl Iterator<Item = (usize, Partner, [f64; 2])> + '_ {
+        self.history
+            .iter()
+            .enumerate()
+            .flat_map(|(i, h)| h.iter().map(move |&(p, xi)| (i, p, xi)))
+    }
+    /// Whether disc `i` is a fixed rock.
+    pub fn fixed(&self, i: usize) -> bool {
+        self.particles[i].fixed
+    }
+    pub fn is_empty(&self) -> bool {
+        self.particles.is_empty()
+    }
 }
 
 impl Dem {
@@ -315,7 +342,14 @@ impl Dem {
             grid: CellList::default(),
             pairs: Vec::new(),
             contacts: Vec::new(),
+            field: None,
         }
+    }
+
+    /// The same discs, also touching the fixed geometry of `field`.
+    pub fn with_field(mut self, field: Option<std::sync::Arc<wall_sdf::DistanceField>>) -> Self {
+        self.field = field;
+        self
     }
 
     /// Advances one fluid step of length dt_fluid (lattice: 1.0) in params.substeps equal DEM
@@ -382,6 +416,17 @@ impl Dem {
                 }
             }
         }
+        if let Some(field) = self.field.clone() {
+            for i in 0..n {
+                if let Some(kin) = contact::disc_field(&self.particles[i], &field) {
+                    let key = ContactKey {
+                        i,
+                        partner: Partner::Rock,
+                    };
+                    self.resolve(key, &kin, dt);
+                }
+            }
+        }
         // Contacts that did not occur this step have opened: their history is dropped.
         std::mem::swap(&mut self.history, &mut self.next_history);
 
@@ -444,6 +489,9 @@ impl Dem {
                 if let Some(kin) = contact::disc_wall(p, side, &self.domain) {
                     worst = worst.max(kin.overlap / p.radius);
                 }
+            }
+            if let Some(kin) = self.field.as_ref().and_then(|f| contact::disc_field(p, f)) {
+                worst = worst.max(kin.overlap / p.radius);
             }
         }
         worst

@@ -7,7 +7,7 @@
 
 // The probes the run loop feeds live below it (`crate::probes`); re-exported here under their
 // former paths.
-pub use crate::probes::{channels, flux, FluxStats, PassingResult};
+pub use crate::probes::{channels, flux, throat_bins, FluxStats, PassingResult};
 
 use crate::backend::create_solver;
 use crate::case::{BackendChoice, Case, SceneKind};
@@ -84,6 +84,8 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
             r.scene.ar = crate::case::SceneCase::default().ar;
         }
         SceneKind::Porous => r.scene.narrow_channels = 0,
+        // The same box and packing seed without rocks (as the single channel).
+        SceneKind::Rockfill => r.scene.rocks = false,
     }
     r.regenerated(file)
 }
@@ -92,8 +94,8 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
 /// (fluid only). A generated scene is regenerated at φ_s = 0; a listed one loses its moving
 /// particles. It depends only on the geometry, Gn and the fluid: parameters that then do not
 /// matter are reset to their defaults, so cases that differ only in them (φ_s, and for the
-/// single channel, whose rocks are not random, the seed) share one reference. A porous
-/// rockfill keeps its seed: its rocks are placed at random.
+/// single channel, whose rocks are not random, the seed) share one reference. A porous scene
+/// or a rockfill keeps its seed: its rocks are placed at random.
 pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
     let mut r = case.clone();
     let defaults = crate::case::SceneCase::default();
@@ -104,7 +106,8 @@ pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
             r.scene.seed = defaults.seed;
             r.scene.particle_density = defaults.particle_density;
         }
-        SceneKind::Porous => {
+        // Random rocks: the seed stays.
+        SceneKind::Porous | SceneKind::Rockfill => {
             r.scene.phi_s = 0.0;
             r.scene.particle_density = defaults.particle_density;
         }
@@ -118,6 +121,10 @@ pub fn has_rocks(case: &Case) -> bool {
         SceneKind::None => case.particles.iter().any(|p| p.fixed),
         SceneKind::SingleChannel => case.scene.rocks,
         SceneKind::Porous => case.scene.rocks && case.scene.narrow_channels > 0,
+        // A rockfill's no-rock box is as wide as the section: at the rockfill's gradient it
+        // flows far past the Mach limit (rockfill_large: bound Mach 61), so no reference is
+        // run; compare rockfills with one another (channels.csv).
+        SceneKind::Rockfill => false,
     }
 }
 
@@ -164,43 +171,78 @@ pub fn run_flux(
 /// The passing study of one case (`rockflow run` of a case with `[flux]` windows): when the
 /// case has rocks, the no-rock reference (into OUT/reference) and the hydraulic reference, the
 /// same rocks with no moving discs (into OUT/hydraulic), then the case itself with its
-/// passing factors.
-pub fn run_study(
-    c: &Case,
-    case: &std::path::Path,
-    out: &std::path::Path,
-    progress: bool,
-) -> anyhow::Result<Summary> {
-    let reference_run = |rc: &Case, what: &str, folder: &str| -> anyhow::Result<FluxStats> {
-        let dir = out.join(folder);
-        crate::errln!(
-            "{what} ({} moving discs) → {}",
-            rc.particles.iter().filter(|p| !p.fixed).count(),
-            dir.display()
-        );
-        let (s, stats) = run_flux(
-            rc,
-            case,
-            c.run.backend,
-            References::default(),
-            &RunOptions {
-                out_dir: dir,
-                progress,
-            },
-        )
-        .with_context(|| format!("{what} of {}", case.display()))?;
-        if s.status != Status::Completed {
-            anyhow::bail!("the {what} did not complete: {}", s.message);
+/// passing factors. With `opts.resume` a completed reference is reused from its summary.json
+/// and an interrupted one resumed from its checkpoint; an interrupted reference ends the study
+/// with its own summary (status `interrupted`).
+pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow::Result<Summary> {
+    use crate::run::checkpoint;
+    let (out, progress) = (opts.out_dir.as_path(), opts.progress);
+    let rocks = has_rocks(c);
+    let any_checkpoint = checkpoint::exists(out)
+        || (rocks
+            && ["reference", "hydraulic"]
+                .iter()
+                .any(|f| checkpoint::exists(&out.join(f))));
+    if opts.resume && !any_checkpoint {
+        return Err(checkpoint::CheckpointError::Missing {
+            path: checkpoint::path(out),
         }
-        Ok(stats)
-    };
-    let (reference, hydraulic) = if has_rocks(c) {
-        let no_rock = reference_run(&reference_case(c, case)?, "reference run", "reference")?;
-        let hydraulic = reference_run(
+        .into());
+    }
+    // Ok(stats) of a completed reference, Err(summary) of an interrupted one.
+    let reference_run =
+        |rc: &Case, what: &str, folder: &str| -> anyhow::Result<Result<FluxStats, Summary>> {
+            let dir = out.join(folder);
+            if opts.resume {
+                if let Some(stats) = completed_flux(&dir) {
+                    crate::errln!("{what}: completed earlier, in {}", dir.display());
+                    return Ok(Ok(stats));
+                }
+            }
+            crate::errln!(
+                "{what} ({} moving discs) → {}",
+                rc.particles.iter().filter(|p| !p.fixed).count(),
+                dir.display()
+            );
+            let resume = opts.resume && checkpoint::exists(&dir);
+            let (s, stats) = run_flux(
+                rc,
+                case,
+                c.run.backend,
+                References::default(),
+                &RunOptions {
+                    out_dir: dir,
+                    progress,
+                    resume,
+                    interrupt_at: None,
+                },
+            )
+            .with_context(|| format!("{what} of {}", case.display()))?;
+            if s.status == Status::Interrupted {
+                return Ok(Err(s));
+            }
+            if s.status != Status::Completed {
+                anyhow::bail!("the {what} did not complete: {}", s.message);
+            }
+            Ok(Ok(stats))
+        };
+    let mut main_resume = opts.resume;
+    let (reference, hydraulic) = if rocks {
+        // With --resume, the case starts afresh when only its references got to a checkpoint.
+        main_resume = opts.resume && checkpoint::exists(out);
+        let no_rock = match reference_run(&reference_case(c, case)?, "reference run", "reference")?
+        {
+            Ok(stats) => stats,
+            Err(interrupted) => return Ok(interrupted),
+        };
+        let hydraulic = match reference_run(
             &hydraulic_case(c, case)?,
             "hydraulic reference run (the rocks, no moving discs)",
             "hydraulic",
-        )?;
+        )? {
+            Ok(stats) => stats,
+            Err(interrupted) => return Ok(interrupted),
+        };
         (Some(no_rock), Some(hydraulic))
     } else {
         (None, None)
@@ -215,10 +257,20 @@ pub fn run_study(
             hydraulic: hydraulic.as_ref(),
         },
         &RunOptions {
-            out_dir: out.to_path_buf(),
-            progress,
+            resume: main_resume,
+            ..opts.clone()
         },
     )
     .with_context(|| format!("running {}", case.display()))?;
     Ok(summary)
+}
+
+/// The fluxes of a completed run in `dir` (its summary.json), if there is one.
+fn completed_flux(dir: &std::path::Path) -> Option<FluxStats> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    if v.get("status")?.as_str()? != "completed" {
+        return None;
+    }
+    serde_json::from_value(v.get("flux")?.clone()).ok()
 }

@@ -49,6 +49,54 @@ pub struct ChannelMeter {
     solid_area: Vec<f64>,
     first_counted: Option<u64>,
     last_counted: u64,
+    /// The throats near each point (the disc-crossing test's cell list).
+    bins: super::throat_bins::ThroatBins,
+}
+
+/// What a checkpoint keeps of a [`ChannelMeter`]: the accumulators and each disc's last
+/// sampled position (the throats follow from the fixed rocks).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChannelMeterState {
+    last_pos: Vec<Option<[f64; 2]>>,
+    q_f_sum: Vec<f64>,
+    fluid_samples: u64,
+    solid_area: Vec<f64>,
+    first_counted: Option<u64>,
+    last_counted: u64,
+}
+
+impl ChannelMeter {
+    pub fn save(&self) -> ChannelMeterState {
+        ChannelMeterState {
+            last_pos: self.last_pos.clone(),
+            q_f_sum: self.q_f_sum.clone(),
+            fluid_samples: self.fluid_samples,
+            solid_area: self.solid_area.clone(),
+            first_counted: self.first_counted,
+            last_counted: self.last_counted,
+        }
+    }
+
+    /// Continues from `state`, which must be of a meter with the same throats and discs.
+    pub fn restore(&mut self, state: &ChannelMeterState) -> anyhow::Result<()> {
+        if state.last_pos.len() != self.last_pos.len() || state.q_f_sum.len() != self.q_f_sum.len()
+        {
+            anyhow::bail!(
+                "the saved channel meter has {} discs and {} throats, the case {} and {}",
+                state.last_pos.len(),
+                state.q_f_sum.len(),
+                self.last_pos.len(),
+                self.q_f_sum.len()
+            );
+        }
+        self.last_pos.clone_from(&state.last_pos);
+        self.q_f_sum.clone_from(&state.q_f_sum);
+        self.fluid_samples = state.fluid_samples;
+        self.solid_area.clone_from(&state.solid_area);
+        self.first_counted = state.first_counted;
+        self.last_counted = state.last_counted;
+        Ok(())
+    }
 }
 
 fn side_name(s: Side) -> String {
@@ -102,6 +150,15 @@ impl ChannelMeter {
             })
             .collect();
         let k = throats.len();
+        // Bins of two moving-disc diameters (at least 8 cells): a disc moves far less per
+        // sample.
+        let bins = super::throat_bins::ThroatBins::new(
+            &throats,
+            nx,
+            ny,
+            period_y,
+            (2.0 * diameter).max(8.0),
+        );
         let mut probes = Vec::with_capacity(k);
         for (t, n) in throats.iter().zip(&normals) {
             let probe = FluxProbe::Cells {
@@ -128,6 +185,7 @@ impl ChannelMeter {
             solid_area: vec![0.0; k],
             first_counted: None,
             last_counted: 0,
+            bins,
         }))
     }
 
@@ -157,9 +215,18 @@ impl ChannelMeter {
                 d[1] = Axis::periodic(p).min_image(d[1]);
             }
             if counting {
-                for (t, (throat, n)) in self.throats.iter().zip(&self.normals).enumerate() {
-                    let c = self.crossing(prev, d, throat);
-                    if c {
+                let all: Vec<u32>;
+                let near = match self.bins.candidates(prev, d) {
+                    Some(c) => c,
+                    None => {
+                        all = (0..self.throats.len() as u32).collect();
+                        &all
+                    }
+                };
+                for &t in near {
+                    let t = t as usize;
+                    let n = self.normals[t];
+                    if self.crossing(prev, d, &self.throats[t]) {
                         let sign = (d[0] * n[0] + d[1] * n[1]).signum();
                         self.solid_area[t] += sign * self.areas[k];
                     }

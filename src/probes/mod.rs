@@ -7,6 +7,7 @@
 
 pub mod channels;
 pub mod flux;
+pub mod throat_bins;
 
 use serde::{Deserialize, Serialize};
 
