@@ -244,17 +244,20 @@ fn outcome(text: &str, set: &[String], out: &Path) -> Result<i32, String> {
         Ok(c) => c,
         Err(_) => return Ok(2),
     };
-    let scene = match Scene::build(&case, file) {
-        Ok(s) => s,
-        Err(_) => return Ok(2),
-    };
     let cells = case.domain.nx * case.domain.ny;
     if case.flux.windows == 0 {
         case.run.steps = case.run.steps.min(MAX_STEPS);
     }
+    // Before the scene is built: rasterising fixed geometry (the solid fraction, sub-sampled,
+    // and the distance field) over a valid grid of 10⁷ cells takes minutes, which is set-up
+    // the product may spend but this test may not.
     if cells > MAX_CELLS || case.total_steps() > 3 * MAX_STEPS {
         return Ok(0);
     }
+    let scene = match Scene::build(&case, file) {
+        Ok(s) => s,
+        Err(_) => return Ok(2),
+    };
     let mut solver = match create_solver(&scene, BackendChoice::Cpu, case.run.precision) {
         Ok(s) => s,
         Err(e) if e.downcast_ref::<CaseError>().is_some() => return Ok(2),
