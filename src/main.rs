@@ -1,4 +1,4 @@
-//! The `rockflow` command line: run / check / info / bench / plot / sweep.
+//! The `rockflow` command line: run / check / info / bench / plot / animate / sweep.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -62,6 +62,20 @@ enum Command {
         /// Output directory (default: plots/ in the csv's folder).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Turn OUT_DIR/frames/<quantity>_<step>.png into animated GIFs, one per quantity
+    /// (OUT_DIR/velocity.gif, OUT_DIR/yielded.gif).
+    Animate {
+        out_dir: PathBuf,
+        /// Frames per second, 1 to 50.
+        #[arg(long, value_name = "N", default_value_t = 10)]
+        fps: u32,
+        /// Only this quantity (velocity, yielded).
+        #[arg(long)]
+        quantity: Option<String>,
+        /// Write the GIF here (one quantity only).
+        #[arg(long, value_name = "FILE")]
+        output: Option<PathBuf>,
     },
     /// Measure MLUPS of both backends and the memory bandwidth of this machine.
     Bench {
@@ -149,6 +163,8 @@ fn main() -> ExitCode {
                     .is_some()
                 || e.downcast_ref::<rockflow::sweep::lock::SweepLocked>()
                     .is_some()
+                || e.downcast_ref::<rockflow::output::animate::AnimateError>()
+                    .is_some_and(|a| a.is_bad_input())
                 || matches!(
                     e.downcast_ref::<GpuError>(),
                     Some(
@@ -416,6 +432,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if channels.is_file() {
                 let grid = rockflow::plot_throats::grid_of_run(run_dir);
                 let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
+                rockflow::outln!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Animate {
+            out_dir,
+            fps,
+            quantity,
+            output,
+        } => {
+            let options = rockflow::output::animate::AnimateOptions {
+                fps,
+                quantity,
+                output,
+            };
+            for p in rockflow::output::animate::animate(&out_dir, &options)? {
                 rockflow::outln!("{}", p.display());
             }
             Ok(ExitCode::SUCCESS)

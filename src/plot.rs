@@ -25,7 +25,7 @@ pub const MAX_LEGEND_ENTRIES: usize = 16;
 
 /// The font family name the bundled font is registered under.
 pub(crate) const FONT_FAMILY: &str = "sans-serif";
-const FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+use crate::output::frame_text::FONT_BYTES;
 
 /// Line colours, in particle-id order (the Tableau 10 palette), repeated past ten particles.
 const PALETTE: [[u8; 3]; 10] = [

@@ -6,6 +6,8 @@
 //! interleaved); non-finite data is refused with an error
 //! naming the array and without touching an existing file; PNG frames are
 //! upscaled and oriented with the domain's top row at the image's top;
+//! a run's frames carry the colour bar and the step stamp, and `rockflow
+//! animate` turns them into GIFs (bad input: exit 2 naming the argument);
 //! atomic writes replace old content completely.
 
 use std::path::Path;
@@ -231,7 +233,7 @@ fn scalar_png_is_upscaled_and_top_row_is_domain_top() {
     write_scalar_png(&path, NX, NY, &values, Some(&solid), (0.0, 1.0)).unwrap();
 
     let img = image::open(&path).unwrap().to_rgb8();
-    let f = 400u32.div_ceil(NX as u32); // 58
+    let f = 480u32.div_ceil(NX as u32); // 69
     assert_eq!(img.dimensions(), (NX as u32 * f, NY as u32 * f));
     let (w, h) = img.dimensions();
     assert_eq!(*img.get_pixel(0, 0), viridis(1.0));
@@ -318,4 +320,180 @@ fn write_json_atomic_is_pretty_with_trailing_newline() {
         std::fs::read_to_string(&path).unwrap(),
         "{\n  \"step\": 3\n}\n"
     );
+}
+
+/// A tiny SI Bingham channel (8 × 10 cells, dx = 1 mm, dt = 0.1 ms), frames at steps 0, 10
+/// and 20: milliseconds to run.
+const TINY_SI: &str = "[domain]\nnx = 8\nny = 10\nunits = \"si\"\ndx = 1e-3\ndt = 1e-4\n\
+[boundary]\nx = \"periodic\"\ny = \"wall\"\n[fluid]\nviscosity = 1e-4\ndensity = 1000.0\n\
+body_force = [1e-1, 0.0]\nyield_stress = 1e-4\n[run]\nsteps = 20\nbackend = \"cpu\"\n\
+check_every = 10\nframes_every = 10\nfields_every = 20\n";
+
+fn rockflow(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rockflow"))
+        .args(args)
+        .output()
+        .expect("the rockflow binary runs")
+}
+
+/// Runs TINY_SI into `dir/out` and returns that folder.
+fn tiny_run(dir: &Path) -> std::path::PathBuf {
+    let case = dir.join("tiny.toml");
+    std::fs::write(&case, TINY_SI).unwrap();
+    let out = dir.join("out");
+    let o = rockflow(&[
+        "run",
+        case.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out
+}
+
+/// Whether any pixel of rows [y0, y1) is ink (dark on the light panel).
+fn has_ink(img: &image::RgbImage, y0: u32, y1: u32) -> bool {
+    (y0..y1).any(|y| (0..img.width()).any(|x| img.get_pixel(x, y).0.iter().all(|&c| c < 90)))
+}
+
+#[test]
+fn run_frames_are_enlarged_with_a_colour_bar_and_a_step_stamp() {
+    use rockflow::output::png::{BAR_HEIGHT, BAR_MARGIN, BAR_TOP, LEGEND_HEIGHT, STAMP_HEIGHT};
+    let dir = tempfile::tempdir().unwrap();
+    let out = tiny_run(dir.path());
+    let frame = |step: u32| {
+        let p = out.join(format!("frames/velocity_{step:08}.png"));
+        image::open(&p).unwrap().to_rgb8()
+    };
+    let (a, b) = (frame(10), frame(20));
+    // 10 cells on the long side → ⌈480 / 10⌉ = 48 px per cell; the panel below the field.
+    let (f, field_h) = (48u32, 10 * 48u32);
+    assert_eq!(a.dimensions(), (8 * f, field_h + LEGEND_HEIGHT as u32));
+    // The bar: each column is viridis at its fraction of the bar, 0 at the first, 1 at the
+    // last (the range is [0, max |u|]).
+    let (x0, x1) = (BAR_MARGIN as u32, a.width() - BAR_MARGIN as u32);
+    let y = field_h + (BAR_TOP + BAR_HEIGHT / 2) as u32;
+    assert_eq!(*a.get_pixel(x0, y), viridis(0.0));
+    assert_eq!(*a.get_pixel(x1 - 1, y), viridis(1.0));
+    for x in x0..x1 {
+        let t = (x - x0) as f64 / (x1 - 1 - x0) as f64;
+        assert_eq!(*a.get_pixel(x, y), viridis(t), "bar column {x}");
+    }
+    // The bar is not the field: the field's row at the same height from its top is one
+    // colour across (a channel flow varies in y only), the bar's row is not.
+    let field_row = field_h / 2;
+    assert!((0..a.width()).all(|x| a.get_pixel(x, field_row) == a.get_pixel(0, field_row)));
+    assert_ne!(a.get_pixel(x0, y), a.get_pixel(x1 - 1, y));
+    // Labels under the bar and a stamp above it are drawn, and the stamp changes with the step.
+    let (bar_bottom, panel_bottom) = (y + BAR_HEIGHT as u32, a.height());
+    assert!(
+        has_ink(&a, bar_bottom, panel_bottom),
+        "no labels under the bar"
+    );
+    let stamp = |img: &image::RgbImage| {
+        let rows = field_h + 1..field_h + STAMP_HEIGHT as u32;
+        assert!(has_ink(img, rows.start, rows.end), "no stamp");
+        rows.flat_map(|y| (0..img.width()).map(move |x| img.get_pixel(x, y).0))
+            .collect::<Vec<_>>()
+    };
+    assert_ne!(
+        stamp(&a),
+        stamp(&b),
+        "the stamp of step 10 and step 20 is the same"
+    );
+    // The yield map gets the panel too (swatches instead of a bar).
+    let yielded = image::open(out.join("frames/yielded_00000010.png")).unwrap();
+    assert_eq!(yielded.to_rgb8().dimensions(), a.dimensions());
+}
+
+#[test]
+fn animate_turns_each_quantitys_frames_into_a_gif() {
+    use image::AnimationDecoder;
+    let dir = tempfile::tempdir().unwrap();
+    let out = tiny_run(dir.path());
+    let o = rockflow(&["animate", out.to_str().unwrap(), "--fps", "5"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let png_size = image::open(out.join("frames/velocity_00000000.png"))
+        .unwrap()
+        .to_rgb8()
+        .dimensions();
+    for quantity in ["velocity", "yielded"] {
+        let file = std::fs::File::open(out.join(format!("{quantity}.gif"))).unwrap();
+        let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(file)).unwrap();
+        let frames = decoder.into_frames().collect_frames().unwrap();
+        assert_eq!(frames.len(), 3, "{quantity}: steps 0, 10, 20");
+        for fr in &frames {
+            assert_eq!(fr.buffer().dimensions(), png_size);
+            // 5 fps: 200 ms a frame.
+            assert_eq!(fr.delay().numer_denom_ms(), (200, 1));
+        }
+    }
+    // One quantity into a named file.
+    let gif = dir.path().join("u.gif");
+    let o = rockflow(&[
+        "animate",
+        out.to_str().unwrap(),
+        "--quantity",
+        "velocity",
+        "--output",
+        gif.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(image::open(&gif).unwrap().to_rgb8().dimensions(), png_size);
+}
+
+#[test]
+fn animate_refuses_bad_input_naming_the_argument() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tiny_run(dir.path());
+    let out_s = out.to_str().unwrap();
+    let bad = |args: &[&str], fragments: &[&str]| {
+        let o = rockflow(args);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for f in fragments {
+            assert!(err.contains(f), "{args:?}: `{f}` not in {err}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
+    };
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    bad(
+        &["animate", empty.to_str().unwrap()],
+        &["OUT_DIR", "no frames"],
+    );
+    bad(&["animate", out_s, "--fps", "0"], &["--fps 0", "[1, 50]"]);
+    bad(&["animate", out_s, "--fps", "51"], &["--fps 51", "[1, 50]"]);
+    bad(
+        &["animate", out_s, "--quantity", "pressure"],
+        &["--quantity pressure", "velocity, yielded"],
+    );
+    bad(
+        &["animate", out_s, "--output", "x.gif"],
+        &["--output", "--quantity"],
+    );
+    // A frame of another size (a 3 × 2 PNG written under a frame's name).
+    let odd = out.join("frames/velocity_00000030.png");
+    write_scalar_png(&odd, 3, 2, &[0.0; 6], None, (0.0, 1.0)).unwrap();
+    bad(
+        &["animate", out_s],
+        &["velocity_00000030.png", "must be one size"],
+    );
+    assert!(!out.join("velocity.gif").exists(), "no GIF after a refusal");
 }

@@ -293,6 +293,7 @@ fn passing_of(
         &RunOptions {
             out_dir: dir.path().to_path_buf(),
             progress: false,
+            ..Default::default()
         },
     )
     .unwrap();

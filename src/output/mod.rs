@@ -1,7 +1,9 @@
 //! File outputs: VTK ImageData for ParaView, PNG frames, and the atomic
 //! write that both go through so a crash never leaves a truncated file.
 
+pub mod animate;
 pub mod atomic;
+pub mod frame_text;
 pub mod out_dir;
 pub mod png;
 pub mod vti;

@@ -1,6 +1,6 @@
 //! Turns lattice fields into the run's files, in case units: `fields/*.vti` and `frames/*.png`.
 
-use super::{png, vti, FieldArray, Fields, OutputError, Precision};
+use super::{frame_text, png, vti, FieldArray, Fields, OutputError, Precision};
 use crate::fluid::macroscopic::Macroscopic;
 use crate::units::Units;
 use std::path::{Path, PathBuf};
@@ -87,16 +87,27 @@ impl FieldWriter {
         Ok(path)
     }
 
-    /// `frames/velocity_<step>.png` and, for a Bingham fluid, `frames/yielded_<step>.png`.
-    fn style(&self) -> png::FrameStyle<'_> {
+    fn style<'a>(&'a self, legend: png::FrameLegend<'a>) -> png::FrameStyle<'a> {
         png::FrameStyle {
             discs: &self.discs,
             full_size: self.full_size_frames,
+            legend: Some(legend),
         }
     }
 
+    /// "step 1200   t = 0.6 s": the stamp of a frame, in the case's time unit.
+    fn stamp(&self, step: u64) -> String {
+        let t = self.units.to_case_time(step as f64);
+        let unit = self.units.unit_name("time");
+        format!("step {step}   t = {} {unit}", frame_text::format_value(t))
+    }
+
+    /// `frames/velocity_<step>.png` and, for a Bingham fluid, `frames/yielded_<step>.png`,
+    /// each with its scale and the step stamp.
     pub fn write_frames(&self, step: u64, m: &Macroscopic) -> Result<(), OutputError> {
         let dir = self.out_dir.join("frames");
+        let stamp = self.stamp(step);
+        let speed_label = format!("|u| ({})", self.units.unit_name("velocity"));
         let speed: Vec<f64> = m
             .velocity
             .iter()
@@ -111,7 +122,10 @@ impl FieldWriter {
             &speed,
             solid,
             (0.0, if vmax > 0.0 { vmax } else { 1.0 }),
-            self.style(),
+            self.style(png::FrameLegend {
+                quantity: &speed_label,
+                stamp: &stamp,
+            }),
         )?;
         if self.has_yield_stress {
             png::write_yielded_png_with_discs(
@@ -120,13 +134,17 @@ impl FieldWriter {
                 self.ny,
                 &m.yielded,
                 solid,
-                self.style(),
+                self.style(png::FrameLegend {
+                    quantity: "",
+                    stamp: &stamp,
+                }),
             )?;
         }
         Ok(())
     }
 }
 
-fn frame_path(dir: &Path, kind: &str, step: u64) -> PathBuf {
+/// `<quantity>_<step, 8 digits>.png` (what `rockflow animate` reads back).
+pub fn frame_path(dir: &Path, kind: &str, step: u64) -> PathBuf {
     dir.join(format!("{kind}_{step:08}.png"))
 }
