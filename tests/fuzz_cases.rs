@@ -319,6 +319,8 @@ fn non_finite_output(out: &Path) -> Option<String> {
 
 fn find_null(v: &serde_json::Value, at: &str) -> Option<String> {
     match v {
+        // `jammed` is a boolean that is null by design without moving discs (nothing can jam).
+        serde_json::Value::Null if at.ends_with(".jammed") => None,
         serde_json::Value::Null => Some(at.to_string()),
         serde_json::Value::Array(a) => a
             .iter()
