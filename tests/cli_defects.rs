@@ -290,8 +290,10 @@ fn stale_outputs_are_removed_and_unrelated_files_survive() {
         "fields/.rockflow-Qq1.tmp",
         "frames/velocity_00000500.png",
         "frames/yielded_00000500.png",
+        "velocity.gif",
     ];
     let unrelated = [
+        "my_animation.gif",
         "notes.txt",
         "step_00000500.vti",
         "fields/my_step_00000500.vti",

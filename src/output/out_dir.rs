@@ -4,7 +4,8 @@
 //! [`remove_stale`] removes only regular files whose names match rockflow's own output
 //! patterns, directly in `--out` and in its `fields/` and `frames/` folders (when those are
 //! real folders, not links): the atomic writer's temporary files `.rockflow-*.tmp`,
-//! `particles.csv.partial`, `checkpoint.bin`, `summary.json`, `particles.csv`, `fluxes.csv`, `channels.csv`,
+//! `particles.csv.partial`, `checkpoint.bin`, `summary.json`, `particles.csv`, `fluxes.csv`,
+//! `channels.csv`, `velocity.gif` and `yielded.gif` (`rockflow animate`'s default names),
 //! `fields/final.vti`, `fields/step_<digits>.vti`, `frames/velocity_<digits>.png` and
 //! `frames/yielded_<digits>.png`. It never removes a folder, never descends further, never
 //! follows a link and never touches anything outside `--out`. A resumed run
@@ -74,6 +75,9 @@ pub fn is_own_output(sub: &str, name: &str) -> bool {
                     | "particles.csv"
                     | "fluxes.csv"
                     | "channels.csv"
+                    // `rockflow animate`'s default GIFs, made from the frames removed here.
+                    | "velocity.gif"
+                    | "yielded.gif"
             ),
             "fields" => name == "final.vti" || numbered("step_", ".vti"),
             "frames" => numbered("velocity_", ".png") || numbered("yielded_", ".png"),
@@ -143,6 +147,9 @@ mod tests {
         assert!(!is_own_output("fields", "step_0000010x.vti"));
         assert!(!is_own_output("", "final.vti"));
         assert!(!is_own_output("", "notes.txt"));
+        assert!(is_own_output("", "velocity.gif"));
+        assert!(!is_own_output("frames", "velocity.gif"));
+        assert!(!is_own_output("", "my_animation.gif"));
         assert!(!is_own_output("frames", "velocity_00000100.png.bak"));
         assert!(!is_own_output("other", "summary.json"));
     }
