@@ -337,7 +337,7 @@ fn throat_pieces(throat: &Throat, (nx, ny): (usize, usize)) -> Vec<(usize, f64)>
 }
 
 /// Whether the path p → p + d (end excluded) crosses the closed segment a–b.
-fn segments_cross(p: [f64; 2], d: [f64; 2], a: [f64; 2], b: [f64; 2]) -> bool {
+pub(super) fn segments_cross(p: [f64; 2], d: [f64; 2], a: [f64; 2], b: [f64; 2]) -> bool {
     let e = [b[0] - a[0], b[1] - a[1]];
     let den = d[0] * e[1] - d[1] * e[0];
     if den.abs() < 1e-15 {

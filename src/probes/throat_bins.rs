@@ -78,17 +78,8 @@ mod tests {
     use super::*;
     use crate::scene::generate::Side;
 
-    fn crosses(p: [f64; 2], d: [f64; 2], a: [f64; 2], b: [f64; 2]) -> bool {
-        let e = [b[0] - a[0], b[1] - a[1]];
-        let den = d[0] * e[1] - d[1] * e[0];
-        if den.abs() < 1e-15 {
-            return false;
-        }
-        let w = [a[0] - p[0], a[1] - p[1]];
-        let t = (w[0] * e[1] - w[1] * e[0]) / den;
-        let s = (w[0] * d[1] - w[1] * d[0]) / den;
-        (0.0..1.0).contains(&t) && (0.0..=1.0).contains(&s)
-    }
+    // The throat meter's own crossing test.
+    use super::super::channels::segments_cross as crosses;
 
     #[test]
     fn every_crossed_throat_is_a_candidate() {
