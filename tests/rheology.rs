@@ -80,6 +80,65 @@ fn bingham_is_herschel_bulkley_with_n_1_bit_for_bit() {
     }
 }
 
+/// A generated scene (`[scene] kind`) takes its mortar from `[scene]`, but keeps a
+/// `[fluid] model = "herschel_bulkley"` with its K, n and cap: at n = 1, K = μ_p it is the
+/// generated Bingham mortar bit for bit (the single channel with its discs and rocks, so the
+/// covered cells and the DEM are in it); at n = 0.6 the flow index reaches the solver and
+/// changes the state; `model = "newtonian"` is refused, naming the field.
+#[test]
+fn generated_scenes_keep_a_herschel_bulkley_mortar() {
+    let base = ["run.frames_every=0", "run.particles_every=0"];
+    let hb = |n: &str, cap: &str| {
+        let mut set = base.to_vec();
+        set.extend(["fluid.model=\"herschel_bulkley\"", "fluid.consistency=0.4"]);
+        let n = format!("fluid.flow_index={n}");
+        set.push(&n);
+        if !cap.is_empty() {
+            set.push(cap);
+        }
+        shipped("single_channel.toml", &set)
+    };
+    let bingham = shipped("single_channel.toml", &base);
+    assert_eq!(bingham.fluid.rheology_kind(), RheologyKind::Bingham);
+    let (hb1, hb06) = (hb("1.0", ""), hb("0.6", "fluid.max_viscosity=1000.0"));
+    assert_eq!(hb06.fluid.rheology_kind(), RheologyKind::HerschelBulkley);
+    assert_eq!(hb06.fluid.flow_index, Some(0.6));
+    assert_eq!(hb06.fluid.yield_stress, bingham.fluid.yield_stress);
+    assert_eq!(
+        hb06.fluid.body_force, bingham.fluid.body_force,
+        "Gn keeps its meaning"
+    );
+    let steps = 200;
+    let reference = state_after(&bingham, steps);
+    assert!(
+        same_bits(&reference, &state_after(&hb1, steps)),
+        "n = 1 differs from Bingham"
+    );
+    assert!(
+        !same_bits(&reference, &state_after(&hb06, steps)),
+        "n = 0.6 did not reach the solver"
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("newtonian_scene.toml");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/single_channel.toml"),
+    )
+    .unwrap();
+    std::fs::write(&file, format!("{text}\n[fluid]\nmodel = \"newtonian\"\n")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rockflow"))
+        .arg("check")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("fluid.model") && err.contains("herschel_bulkley"),
+        "{err}"
+    );
+}
+
 /// |γ̇| of the capped regularised law at shear stress τ ≥ 0 (ρ = 1), by bisection.
 fn shear_rate(tau: f64, k: f64, n: f64, tau0: f64, m: f64, cap: Option<f64>) -> f64 {
     let law = |g: f64| {

@@ -3,7 +3,8 @@
 //! boundaries and the paper's mortar into the case, in lattice units. Everything the scene
 //! does not set (dem, coupling, run, flux, obstacles) is the case's own.
 
-use crate::case::{Case, CaseError, ParticleCase, SceneKind};
+use crate::case::{Case, CaseError, Fluid, ParticleCase, SceneKind};
+use crate::fluid::rheology::RheologyKind;
 use crate::fluid::BoundaryKind;
 use crate::units::UnitSystem;
 use std::path::Path;
@@ -65,6 +66,13 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
                 "must be finite and > 0".into(),
             ));
         }
+    }
+    if case.fluid.model == Some(RheologyKind::Newtonian) {
+        return Err(invalid(
+            "fluid.model",
+            "\"newtonian\"".into(),
+            "a generated scene's mortar has a yield stress (Gn = G·d/τ0 sets its pressure gradient): allowed \"bingham\" (the default) or \"herschel_bulkley\"".into(),
+        ));
     }
     check_scene_memory(&sc, case.run.precision, &invalid)?;
     // Name the `[scene]` key the generator refused.
@@ -135,17 +143,7 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
     case.boundary.x = BoundaryKind::Wall;
     case.boundary.y = BoundaryKind::Periodic;
     let rho = 1.0;
-    // The generated fluid is the paper's Bingham mortar, whatever [fluid] said.
-    case.fluid = crate::case::Fluid {
-        density: rho,
-        viscosity: Some(sc.plastic_viscosity / rho),
-        yield_stress: sc.yield_stress,
-        regularization: Some(sc.regularization),
-        s_e: case.fluid.s_e,
-        s_eps: case.fluid.s_eps,
-        s_q: case.fluid.s_q,
-        ..Default::default()
-    };
+    case.fluid = generated_mortar(&sc, &case.fluid, rho);
     // Gn = G·d/τ0 (Eq 11); the gradient G drives the flow down (−y) as a body force G/ρ.
     let gradient = sc.gn * sc.yield_stress / sc.particle_diameter;
     case.fluid.body_force = [0.0, -gradient / rho];
@@ -173,6 +171,32 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             .collect();
     }
     Ok(())
+}
+
+/// The mortar of a generated scene: the paper's Bingham fluid from the `[scene]` keys
+/// (μ_p = `plastic_viscosity`, τ0 = `yield_stress`, m = `regularization`), whatever `[fluid]`
+/// said, except that `[fluid] model = "herschel_bulkley"` keeps its `consistency`, `flow_index`
+/// and `max_viscosity` (τ = K|γ̇|ⁿ + τ0(1 − e^(−m|γ̇|)), τ0 and m still from `[scene]`, so Gn
+/// keeps its meaning). The MRT rates are the case's own.
+fn generated_mortar(sc: &crate::case::SceneCase, given: &Fluid, rho: f64) -> Fluid {
+    let mut fluid = Fluid {
+        density: rho,
+        viscosity: Some(sc.plastic_viscosity / rho),
+        yield_stress: sc.yield_stress,
+        regularization: Some(sc.regularization),
+        s_e: given.s_e,
+        s_eps: given.s_eps,
+        s_q: given.s_q,
+        ..Default::default()
+    };
+    if given.model == Some(RheologyKind::HerschelBulkley) {
+        fluid.model = given.model;
+        fluid.viscosity = None;
+        fluid.consistency = given.consistency;
+        fluid.flow_index = given.flow_index;
+        fluid.max_viscosity = given.max_viscosity;
+    }
+    fluid
 }
 
 /// Without `grading`, both `rock_d_min` and `rock_d_max` are needed, 0 < min < max.
