@@ -1,8 +1,11 @@
 //! The vectorised (SIMD-lane) Bingham yield solve of the CPU bulk kernels against the scalar
 //! per-cell solve on every shipped Bingham case: after N steps (particles and rocks included),
-//! max |Δu| / |u|max and max |Δρ|/ρ < 1e-6. `ROCKFLOW_SCALAR_YIELD` and `ROCKFLOW_YIELD_LANES`
-//! select the solve when a solver is built; this file has one test so nothing else reads the
-//! variables meanwhile. (f32 runs use the scalar solve by default, see `bingham::LANES_ENV`.)
+//! the two are bitwise equal (the issue asks max |Δu| / |u|max and max |Δρ|/ρ < 1e-6): both
+//! solves use the same branch-free exp and the same operations, so the lanes, the default in
+//! both precisions, change no number. `ROCKFLOW_SCALAR_YIELD` and `ROCKFLOW_YIELD_LANES` select
+//! the solve when a solver is built; this file has one test so nothing else reads the variables
+//! meanwhile. (Before, the scalar solve used libm's expf and the two differed by up to 6e-5 in a
+//! long f32 run: see `bingham::LANES_ENV`.)
 
 mod common;
 use common::*;
@@ -44,8 +47,8 @@ fn lanes_equal_the_scalar_solve_on_the_shipped_bingham_cases() {
         }
         eprintln!("{name} {set:?}, {steps} steps: max |Δu|/|u|max {du:.2e}, max |Δρ|/ρ {drho:.2e}");
         assert!(
-            du < 1e-6 && drho < 1e-6,
-            "{name}: Δu {du:.2e}, Δρ {drho:.2e}"
+            du == 0.0 && drho == 0.0,
+            "{name}: Δu {du:.2e}, Δρ {drho:.2e}: the lane and scalar solves must be bitwise equal"
         );
     }
 }

@@ -381,7 +381,7 @@ impl<T: Real> CpuSolver<T> {
 }
 
 /// The law with the yield solve the environment asks for (`ROCKFLOW_SCALAR_YIELD`,
-/// `ROCKFLOW_YIELD_LANES`), else its default (lanes in f64, scalar in f32).
+/// `ROCKFLOW_YIELD_LANES`), else its default (lanes, in both precisions).
 fn yield_solve_choice<T: Real>(law: RheologyKernel<T>) -> RheologyKernel<T> {
     use super::rheology::bingham::{LANES_ENV, SCALAR_ENV};
     if std::env::var_os(SCALAR_ENV).is_some() {

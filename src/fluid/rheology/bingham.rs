@@ -41,7 +41,7 @@ pub struct BinghamCoefficients<T> {
     /// Regularisation parameter m (lattice time units).
     pub m: T,
     /// Blocks of cells are solved in SIMD lanes; false: the scalar solve per cell. Default:
-    /// lanes in f64 only (see [`LANES_ENV`]).
+    /// lanes, in both precisions (see [`LANES_ENV`]).
     pub lanes: bool,
 }
 
@@ -51,7 +51,7 @@ impl<T: Real> BinghamCoefficients<T> {
             a: T::lit(3.0 * plastic_viscosity + 0.5),
             b_times_rho: T::lit(3.0 * yield_stress * regularization),
             m: T::lit(regularization),
-            lanes: std::mem::size_of::<T>() == 8,
+            lanes: true,
         }
     }
 }
@@ -59,7 +59,7 @@ impl<T: Real> BinghamCoefficients<T> {
 /// (1 − e^{−z}) / z, finite and accurate down to z = 0 (limit 1).
 #[inline(always)]
 pub fn one_minus_exp_over_z<T: Real>(z: T) -> T {
-    one_minus_exp_over_z_with(z, (-z).exp())
+    one_minus_exp_over_z_with(z, (-z).exp_lane())
 }
 
 /// The same with e^{−z} already computed (the Newton step needs it anyway).
@@ -78,8 +78,10 @@ pub fn solve_z<T: Real>(a: T, b: T, c: T) -> T {
     let mut z = (c / (a + b)).max((c - b) / a);
     let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
     for _ in 0..NEWTON_MAX_ITERATIONS {
-        // 1 − e^{−z} as z·g(z): no cancellation at small shear. One exp per iteration.
-        let e = (-z).exp();
+        // 1 − e^{−z} as z·g(z): no cancellation at small shear. One exp per iteration, the
+        // lanes' branch-free exp (`rheology::lanes`), so this solve and the lane solve are the
+        // same operations on every cell (see `LANES_ENV`).
+        let e = (-z).exp_lane();
         let phi = a * z + b * z * one_minus_exp_over_z_with(z, e) - c;
         let step = phi / (a + b * e);
         z = z - step;
@@ -146,12 +148,17 @@ impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
 /// bulk kernels (read when a solver is built; for comparisons and benchmarks).
 pub const SCALAR_ENV: &str = "ROCKFLOW_SCALAR_YIELD";
 
-/// Set this one to make an f32 CPU solver use the lane solve, which f64 solvers use by default.
-/// Not the f32 default: its exp is correctly rounded where glibc's `expf` (the scalar solve's)
-/// is not, in 0.06 % of arguments, and that moves the f32 steady state of the Bingham
-/// Poiseuille test (m = 1e5, 60 000 steps) by 4.0e-5 relative L2, against 3.8e-6 between the
-/// scalar f32 and f64 runs (measured). Until that sensitivity is understood, f32 keeps the
-/// scalar solve.
+/// Set this one to make a CPU solver use the lane solve (the default in both precisions; the
+/// variable stays for symmetry with [`SCALAR_ENV`]).
+///
+/// History, measured (CPU, Bingham Poiseuille, m = 1e4 and 1e5, 60 000 steps): while the scalar
+/// solve used libm's `expf` and the lanes the polynomial exp, the bulk cells solved in lanes and
+/// the remaining cells (row tails, wall and covered cells) solved per cell with the other exp,
+/// and that mix moved the f32 steady state by 4.0–6.3e-5 relative L2 (error against the exact
+/// regularised solution 1.58e-4 and 1.79e-4, against 2.08e-4 and 2.11e-4 for the scalar f32 and
+/// 2.01e-4 and 2.13e-4 for f64), so f32 kept the scalar solve. With one exp everywhere both
+/// solves are bitwise equal on every shipped Bingham case (`tests/vector_yield.rs`) and the f32
+/// errors are 2.08e-4 and 2.16e-4, so f32 uses the lanes too.
 pub const LANES_ENV: &str = "ROCKFLOW_YIELD_LANES";
 
 /// The yield solve of [`LANES`] cells at once: the scalar [`solve_z`] operation for operation,

@@ -150,7 +150,7 @@ impl<T: Real> HerschelBulkleyCoefficients<T> {
         for _ in 0..HB_MAX_ITERATIONS {
             let pow = g.powf(self.n_minus_1);
             let z = self.m * g;
-            let e = (-z).exp();
+            let e = (-z).exp_lane();
             let a = half + self.k3 * pow + b * one_minus_exp_over_z_with(z, e);
             let resid = a * g - amp;
             if resid < T::zero() {

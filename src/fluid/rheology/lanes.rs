@@ -13,11 +13,11 @@
 //! (round to nearest without a float-to-int conversion, which AVX2 lacks for 64-bit lanes).
 //! f64: degree 12, truncation error r^13/13! = 1.8e-17. f32 lanes evaluate the same reduction in
 //! f64 (degree 9, truncation 7e-12 relative) and round once: the correctly rounded e^x. libm's
-//! expf (the scalar solve's) differs from it in 0.064 % of arguments, where expf is the one off
-//! by an ulp (measured). That matters because (1 − e^{−z})/z cancels up to two digits just above
-//! the series threshold z = 1e-2: a 1.7-ulp f32 polynomial made the lane solve differ from the
-//! scalar one by 5e-6 at the paper's m = 1e8 (measured), the correctly rounded one by < 1e-6 per
-//! cell (see the test in `bingham`; why f32 solvers still default to the scalar solve:
+//! expf differs from it in 0.064 % of arguments, where expf is the one off by an ulp
+//! (measured). Rounding matters because (1 − e^{−z})/z cancels up to two digits just above the
+//! series threshold z = 1e-2 (a 1.7-ulp f32 polynomial moved the solve by 5e-6 at the paper's
+//! m = 1e8, measured). The scalar solve calls this exp too (`Real::exp_lane`), so the two
+//! solves are bitwise equal and no result depends on the platform's libm (why: see
 //! `bingham::LANES_ENV`). Measured errors against libm: see the test here. Inputs below
 //! −87.3 (f32) or −708 (f64) return e^−87.3 or e^−708 instead of underflowing further: the yield
 //! solve only adds e^{−z} to terms of order one.
