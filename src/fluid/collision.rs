@@ -64,6 +64,18 @@ fn macroscopic<T: Real>(f: &[T; Q], accel: [T; 2], rho0: T) -> (T, T, T, T, T, T
     )
 }
 
+/// acc + c·x for an integer entry c of M: no multiply for 0 and ±1 (the branches fold away
+/// after unrolling, since c is a constant of the table).
+#[inline(always)]
+fn add_multiple<T: Real>(acc: T, c: i32, x: T) -> T {
+    match c {
+        0 => acc,
+        1 => acc + x,
+        -1 => acc - x,
+        c => acc + T::lit(c as f64) * x,
+    }
+}
+
 /// m = M f with the integer table; the branches fold away after unrolling.
 #[inline(always)]
 pub fn to_moments<T: Real>(f: &[T; Q]) -> [T; Q] {
@@ -71,12 +83,7 @@ pub fn to_moments<T: Real>(f: &[T; Q]) -> [T; Q] {
     for k in 0..Q {
         let mut acc = T::zero();
         for i in 0..Q {
-            acc = match M[k][i] {
-                0 => acc,
-                1 => acc + f[i],
-                -1 => acc - f[i],
-                c => acc + T::lit(c as f64) * f[i],
-            };
+            acc = add_multiple(acc, M[k][i], f[i]);
         }
         m[k] = acc;
     }
@@ -94,12 +101,7 @@ pub fn from_moments<T: Real>(m: &[T; Q]) -> [T; Q] {
     for i in 0..Q {
         let mut acc = T::zero();
         for k in 0..Q {
-            acc = match M[k][i] {
-                0 => acc,
-                1 => acc + scaled[k],
-                -1 => acc - scaled[k],
-                c => acc + T::lit(c as f64) * scaled[k],
-            };
+            acc = add_multiple(acc, M[k][i], scaled[k]);
         }
         f[i] = acc;
     }
