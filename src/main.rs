@@ -111,6 +111,10 @@ enum Command {
         /// Runs at once; each gets max(1, cores / N) CPU threads.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         jobs: u32,
+        /// Step K runs of one grid size and solver variant together as one batch (overrides
+        /// the sweep file's `batch`); 1 runs them one at a time.
+        #[arg(long, value_name = "K", conflicts_with = "merge", value_parser = clap::value_parser!(u32).range(1..=rockflow::sweep::spec::MAX_BATCH as i64))]
+        batch: Option<u32>,
         /// Run only the cases with index % N == I − 1 (1-based I), e.g. --shard 2/4.
         #[arg(long, value_name = "I/N", conflicts_with = "merge")]
         shard: Option<rockflow::sweep::Shard>,
@@ -456,11 +460,20 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             spec,
             out,
             jobs,
+            batch,
             shard,
             backend,
             merge,
             quiet,
-        } => sweep(spec, out, jobs as usize, shard, backend, merge, quiet),
+        } => sweep(
+            spec,
+            out,
+            (jobs as usize, batch.map(|b| b as usize)),
+            shard,
+            backend,
+            merge,
+            quiet,
+        ),
         Command::Info => {
             let adapters = rockflow::gpu::context::adapters();
             if adapters.is_empty() {
@@ -529,7 +542,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
 fn sweep(
     spec: Option<PathBuf>,
     out: Option<PathBuf>,
-    jobs: usize,
+    (jobs, batch): (usize, Option<usize>),
     shard: Option<rockflow::sweep::Shard>,
     backend: Option<BackendChoice>,
     merge: Option<PathBuf>,
@@ -574,6 +587,7 @@ fn sweep(
         shard,
         progress: !quiet,
         plots: true,
+        batch,
     };
     let runner = sweep::SimulationRunner { backend };
     let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;

@@ -320,217 +320,485 @@ impl Progress {
 }
 
 /// Runs a case to its end or to its first instability. Output failures are errors; an
-/// instability is a normal outcome reported in the summary.
+/// instability is a normal outcome reported in the summary. A single run is a batch of one:
+/// the same [`CaseRun`] that [`run_batch`] steps K at a time.
 pub fn run(
     case: &Case,
     scene: &Scene,
     solver: &mut dyn Solver,
     opts: &RunOptions,
 ) -> anyhow::Result<Summary> {
-    let start = Instant::now();
-    let geo = &scene.geometry;
-    let d = &scene.derived;
-    // Checked before anything in --out is touched: a refused checkpoint changes nothing.
-    let resumed = opts
-        .resume
-        .then(|| checkpoint::read(&opts.out_dir, case, solver.backend(), case.total_steps()))
-        .transpose()?;
-    std::fs::create_dir_all(&opts.out_dir).map_err(|e| OutputError::io(&opts.out_dir, e))?;
-    if resumed.is_some() {
-        crate::output::out_dir::remove_temporary(&opts.out_dir)?;
-    } else {
-        crate::output::out_dir::remove_stale(&opts.out_dir)?;
+    let mut state = CaseRun::start(case, scene, solver, opts)?;
+    while state.active() {
+        state.segment(solver)?;
     }
-    let discs = DiscGuard::new(scene);
-    let writer = FieldWriter {
-        out_dir: opts.out_dir.clone(),
-        nx: geo.nx,
-        ny: geo.ny,
-        units: d.units,
-        precision: match case.run.precision {
-            crate::case::Precision::F32 => OutPrecision::F32,
-            crate::case::Precision::F64 => OutPrecision::F64,
-        },
-        solid_fraction: geo.solid_fraction.clone(),
-        has_yield_stress: d.model.rheology.yield_stress() > 0.0,
-        discs: Vec::new(),
-        full_size_frames: case.run.frames_full_size,
-    };
-    let r = &case.run;
-    let has_particles = !scene.particles.is_empty();
-    let mut meter = flux_meter(case, scene, solver)?;
-    let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
-    let mut channel_meter = if meter.is_some() && case.flux.channels {
-        channel_meter(case, scene, solver)?
-    } else {
-        None
-    };
-    let sample_every = if meter.is_some() {
-        case.flux.sample_every
-    } else {
-        0
-    };
-    let mut writer = writer;
-    let due = |every: u64, step: u64| every > 0 && step.is_multiple_of(every);
-    let (mut csv, mut done, mass0, mut step_time, wall0) = match &resumed {
-        Some(ck) => {
-            let st = &ck.state;
-            solver.load_state(&st.solver)?;
-            if let (Some(m), Some(s)) = (&mut meter, &st.flux) {
-                m.restore(s)?;
-            }
-            if let (Some(c), Some(s)) = (&mut channel_meter, &st.channels) {
-                c.restore(s)?;
-            }
-            let csv = ParticleCsv::resume(&opts.out_dir, has_particles, st.particles_csv_bytes)?;
-            let step_time = Duration::from_secs_f64(st.step_seconds);
-            (csv, ck.header.step, st.mass0, step_time, st.wall_seconds)
-        }
-        None => {
-            let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
-            csv.write(0, &solver.particle_rows(), &d.units)?;
-            if due(r.fields_every, 0) || due(r.frames_every, 0) {
-                let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
-                if due(r.fields_every, 0) {
-                    writer.write_fields(&format!("step_{:08}", 0), &m)?;
-                }
-                if due(r.frames_every, 0) {
-                    writer.write_frames(0, &m)?;
-                }
-            }
-            (csv, 0, solver.total_mass()?, Duration::ZERO, 0.0)
-        }
-    };
-    let mut meter_time = Duration::ZERO;
-    let mut progress = Progress::new(total, opts.progress);
-    let mut unstable: Option<(u64, Fault)> = None;
-    let stop_at = opts.interrupt_at.filter(|&k| k > done && k < total);
-    let mut interrupted: Option<i32> = None;
+    state.finish(solver)
+}
 
-    let mut last_good = done;
-    while done < total {
-        let mut n = (total - done).min(r.check_every - done % r.check_every);
-        let particles_every = if has_particles { r.particles_every } else { 0 };
+/// One case of a batch: its case, scene, solver and run options.
+pub struct BatchCase<'a> {
+    pub case: &'a Case,
+    pub scene: &'a Scene,
+    pub solver: &'a mut dyn Solver,
+    pub opts: RunOptions,
+}
+
+/// Runs K cases as one batch (`rockflow sweep --batch K`): every case has its own [`CaseRun`]
+/// (its meters, outputs, guard, checkpoints), and the batch steps them in lockstep, one
+/// segment (the steps up to each case's next guard, sample, output or checkpoint) per round.
+/// On the CPU a round is one rayon pass over the active cases: each task steps its case's
+/// lattice rows, coverage and DEM through the segment, so the batch forks and joins once per
+/// round, not once per case and step (grids of 16 384 cells and more split their rows into
+/// row-block tasks of the same pool). GPU cases (each its own device queue) go one after
+/// another within the round. A case that goes unstable or fails stops alone with its own
+/// result; the others go on. The numbers of each case are those of [`run`] of it alone: the
+/// same code steps it, and no step reads another case's state.
+pub fn run_batch(cases: Vec<BatchCase<'_>>) -> Vec<anyhow::Result<Summary>> {
+    use rayon::prelude::*;
+    struct Slot<'a> {
+        solver: &'a mut dyn Solver,
+        run: Option<CaseRun<'a>>,
+        result: Option<anyhow::Result<Summary>>,
+    }
+    let parallel = cases.iter().all(|c| c.solver.backend() == "cpu");
+    let mut slots: Vec<Slot<'_>> = Vec::with_capacity(cases.len());
+    for c in cases {
+        let BatchCase {
+            case,
+            scene,
+            solver,
+            opts,
+        } = c;
+        let (run, result) = match CaseRun::start(case, scene, &mut *solver, &opts) {
+            Ok(r) => (Some(r), None),
+            Err(e) => (None, Some(Err(e))),
+        };
+        slots.push(Slot {
+            solver,
+            run,
+            result,
+        });
+    }
+    // One segment of one case; an error ends that case alone.
+    let segment = |s: &mut Slot<'_>| {
+        let Some(run) = &mut s.run else { return };
+        if !run.active() {
+            return;
+        }
+        if let Err(e) = run.segment(&mut *s.solver) {
+            s.run = None;
+            s.result = Some(Err(e));
+        }
+    };
+    let any_active = |slots: &[Slot<'_>]| {
+        slots
+            .iter()
+            .any(|s| s.run.as_ref().is_some_and(|r| r.active()))
+    };
+    while any_active(&slots) {
+        if parallel {
+            slots.par_iter_mut().for_each(segment);
+        } else {
+            slots.iter_mut().for_each(segment);
+        }
+    }
+    let finish = |s: &mut Slot<'_>| {
+        if let Some(run) = s.run.take() {
+            s.result = Some(run.finish(&mut *s.solver));
+        }
+    };
+    if parallel {
+        slots.par_iter_mut().for_each(finish);
+    } else {
+        slots.iter_mut().for_each(finish);
+    }
+    slots
+        .into_iter()
+        .map(|s| s.result.expect("every case finished or failed"))
+        .collect()
+}
+
+/// A run in progress, resumable segment by segment: set up by [`CaseRun::start`], stepped by
+/// [`CaseRun::segment`] (the steps to the next guard, sample, output or checkpoint, then
+/// those), closed by [`CaseRun::finish`] (final outputs, summary.json).
+pub struct CaseRun<'a> {
+    case: &'a Case,
+    scene: &'a Scene,
+    opts: RunOptions,
+    start: Instant,
+    resumed_from: Option<u64>,
+    discs: DiscGuard,
+    writer: FieldWriter,
+    has_particles: bool,
+    meter: Option<crate::probes::flux::FluxMeter>,
+    channel_meter: Option<crate::probes::channels::ChannelMeter>,
+    total: u64,
+    sample_every: u64,
+    csv: ParticleCsv,
+    done: u64,
+    mass0: f64,
+    step_time: Duration,
+    wall0: f64,
+    meter_time: Duration,
+    progress: Progress,
+    unstable: Option<(u64, Fault)>,
+    stop_at: Option<u64>,
+    interrupted: Option<i32>,
+    last_good: u64,
+}
+
+fn due(every: u64, step: u64) -> bool {
+    every > 0 && step.is_multiple_of(every)
+}
+
+impl<'a> CaseRun<'a> {
+    /// Everything before the first step: the checkpoint (with `opts.resume`), the output
+    /// folder, the meters, the step-0 outputs.
+    pub fn start(
+        case: &'a Case,
+        scene: &'a Scene,
+        solver: &mut dyn Solver,
+        opts: &RunOptions,
+    ) -> anyhow::Result<Self> {
+        let start = Instant::now();
+        let geo = &scene.geometry;
+        let d = &scene.derived;
+        // Checked before anything in --out is touched: a refused checkpoint changes nothing.
+        let resumed = opts
+            .resume
+            .then(|| checkpoint::read(&opts.out_dir, case, solver.backend(), case.total_steps()))
+            .transpose()?;
+        std::fs::create_dir_all(&opts.out_dir).map_err(|e| OutputError::io(&opts.out_dir, e))?;
+        if resumed.is_some() {
+            crate::output::out_dir::remove_temporary(&opts.out_dir)?;
+        } else {
+            crate::output::out_dir::remove_stale(&opts.out_dir)?;
+        }
+        let discs = DiscGuard::new(scene);
+        let mut writer = FieldWriter {
+            out_dir: opts.out_dir.clone(),
+            nx: geo.nx,
+            ny: geo.ny,
+            units: d.units,
+            precision: match case.run.precision {
+                crate::case::Precision::F32 => OutPrecision::F32,
+                crate::case::Precision::F64 => OutPrecision::F64,
+            },
+            solid_fraction: geo.solid_fraction.clone(),
+            has_yield_stress: d.model.rheology.yield_stress() > 0.0,
+            discs: Vec::new(),
+            full_size_frames: case.run.frames_full_size,
+        };
+        let r = &case.run;
+        let has_particles = !scene.particles.is_empty();
+        let mut meter = flux_meter(case, scene, solver)?;
+        let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
+        let mut channel_meter = if meter.is_some() && case.flux.channels {
+            channel_meter(case, scene, solver)?
+        } else {
+            None
+        };
+        let sample_every = if meter.is_some() {
+            case.flux.sample_every
+        } else {
+            0
+        };
+        let (csv, done, mass0, step_time, wall0) = match &resumed {
+            Some(ck) => {
+                let st = &ck.state;
+                solver.load_state(&st.solver)?;
+                if let (Some(m), Some(s)) = (&mut meter, &st.flux) {
+                    m.restore(s)?;
+                }
+                if let (Some(c), Some(s)) = (&mut channel_meter, &st.channels) {
+                    c.restore(s)?;
+                }
+                let csv =
+                    ParticleCsv::resume(&opts.out_dir, has_particles, st.particles_csv_bytes)?;
+                let step_time = Duration::from_secs_f64(st.step_seconds);
+                (csv, ck.header.step, st.mass0, step_time, st.wall_seconds)
+            }
+            None => {
+                let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
+                csv.write(0, &solver.particle_rows(), &d.units)?;
+                if due(r.fields_every, 0) || due(r.frames_every, 0) {
+                    let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
+                    if due(r.fields_every, 0) {
+                        writer.write_fields(&format!("step_{:08}", 0), &m)?;
+                    }
+                    if due(r.frames_every, 0) {
+                        writer.write_frames(0, &m)?;
+                    }
+                }
+                (csv, 0, solver.total_mass()?, Duration::ZERO, 0.0)
+            }
+        };
+        Ok(Self {
+            case,
+            scene,
+            opts: opts.clone(),
+            start,
+            resumed_from: resumed.as_ref().map(|c| c.header.step),
+            discs,
+            writer,
+            has_particles,
+            meter,
+            channel_meter,
+            total,
+            sample_every,
+            csv,
+            done,
+            mass0,
+            step_time,
+            wall0,
+            meter_time: Duration::ZERO,
+            progress: Progress::new(total, opts.progress),
+            unstable: None,
+            stop_at: opts.interrupt_at.filter(|&k| k > done && k < total),
+            interrupted: None,
+            last_good: done,
+        })
+    }
+
+    /// Whether the run has steps left and has not stopped (unstable, interrupted).
+    pub fn active(&self) -> bool {
+        self.done < self.total && self.unstable.is_none() && self.interrupted.is_none()
+    }
+
+    /// The steps to the next step at which something is due: the guard, a sample, an output,
+    /// a checkpoint, the interrupt.
+    fn segment_length(&self) -> u64 {
+        let (r, done) = (&self.case.run, self.done);
+        let mut n = (self.total - done).min(r.check_every - done % r.check_every);
+        let particles_every = if self.has_particles {
+            r.particles_every
+        } else {
+            0
+        };
         for every in [
             r.fields_every,
             r.frames_every,
             particles_every,
-            sample_every,
+            self.sample_every,
             r.checkpoint_every,
         ] {
             if every > 0 {
                 n = n.min(every - done % every);
             }
         }
-        if let Some(k) = stop_at {
+        if let Some(k) = self.stop_at {
             n = n.min(k - done);
         }
+        n
+    }
+
+    /// Steps to the next due step and does what is due there (guard and snapshot, flux
+    /// samples, outputs, checkpoint); an instability or a stop signal ends the run.
+    pub fn segment(&mut self, solver: &mut dyn Solver) -> anyhow::Result<()> {
+        let r = &self.case.run;
+        let n = self.segment_length();
         let t = Instant::now();
         solver.advance(n)?;
-        let end = done + n;
+        let end = self.done + n;
         // The guard (a device sync on the GPU) and the snapshot run every check_every steps
         // and before anything is written, not after every flux sample.
         let writes =
             due(r.particles_every, end) || due(r.fields_every, end) || due(r.frames_every, end);
         let stop = crate::run::signals::pending()
-            .or((stop_at == Some(end)).then_some(crate::run::signals::INTERRUPT));
+            .or((self.stop_at == Some(end)).then_some(crate::run::signals::INTERRUPT));
         let checkpoint_due = due(r.checkpoint_every, end) || stop.is_some();
-        let guard_due = due(r.check_every, end) || end == total || writes || checkpoint_due;
+        let guard_due = due(r.check_every, end) || end == self.total || writes || checkpoint_due;
         let bad = if guard_due {
-            guard(solver, &discs, r.max_mach)?
+            guard(solver, &self.discs, r.max_mach)?
         } else {
             None
         };
-        step_time += t.elapsed();
+        self.step_time += t.elapsed();
         if bad.is_some() {
-            let (step, fault) =
-                locate_instability(solver, &discs, last_good, end - last_good, r.max_mach)?;
-            done = step - 1;
-            unstable = Some((step, fault));
-            break;
+            let (step, fault) = locate_instability(
+                solver,
+                &self.discs,
+                self.last_good,
+                end - self.last_good,
+                r.max_mach,
+            )?;
+            self.done = step - 1;
+            self.unstable = Some((step, fault));
+            return Ok(());
         }
-        done = end;
+        self.done = end;
+        let done = end;
         if guard_due {
             solver.snapshot()?;
-            last_good = done;
+            self.last_good = done;
         }
-        if let Some(m) = &mut meter {
-            if due(sample_every, done) {
+        self.sample_meters(solver)?;
+        self.write_outputs(solver)?;
+        let geo = &self.scene.geometry;
+        self.progress
+            .update(done, mlups(geo.cells(), done, self.step_time));
+        if checkpoint_due {
+            self.write_checkpoint(solver)?;
+        }
+        if stop.is_some() {
+            self.interrupted = stop;
+        }
+        Ok(())
+    }
+
+    /// The flux samples due at the current step.
+    fn sample_meters(&mut self, solver: &mut dyn Solver) -> anyhow::Result<()> {
+        let done = self.done;
+        if let Some(m) = &mut self.meter {
+            if due(self.sample_every, done) {
                 // Timed with the stepping: on the GPU the sample's read-back is where the
                 // queued steps finish.
                 let t = Instant::now();
                 m.sample(done, solver)?;
-                if let Some(c) = &mut channel_meter {
-                    c.sample(done, solver, due(case.flux.channel_every, done))?;
+                if let Some(c) = &mut self.channel_meter {
+                    c.sample(done, solver, due(self.case.flux.channel_every, done))?;
                 }
-                step_time += t.elapsed();
-                meter_time += t.elapsed();
+                self.step_time += t.elapsed();
+                self.meter_time += t.elapsed();
             }
         }
+        Ok(())
+    }
+
+    /// The particle rows, fields and frames due at the current step.
+    fn write_outputs(&mut self, solver: &mut dyn Solver) -> anyhow::Result<()> {
+        let (r, done) = (&self.case.run, self.done);
+        let geo = &self.scene.geometry;
         if due(r.particles_every, done) {
-            csv.write(done, &solver.particle_rows(), &d.units)?;
+            self.csv
+                .write(done, &solver.particle_rows(), &self.scene.derived.units)?;
         }
         if due(r.fields_every, done) || due(r.frames_every, done) {
-            let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
+            let m = with_particles(solver.macroscopic()?, solver, &mut self.writer, geo);
             if due(r.fields_every, done) {
-                writer.write_fields(&format!("step_{done:08}"), &m)?;
+                self.writer.write_fields(&format!("step_{done:08}"), &m)?;
             }
             if due(r.frames_every, done) {
-                writer.write_frames(done, &m)?;
+                self.writer.write_frames(done, &m)?;
             }
         }
-        progress.update(done, mlups(geo.cells(), done, step_time));
-        if checkpoint_due {
-            let state = checkpoint::RunState {
-                solver: solver.save_state()?,
-                flux: meter.as_ref().map(|m| m.save()),
-                channels: channel_meter.as_ref().map(|c| c.save()),
-                particles_csv_bytes: csv.flushed_len()?,
-                mass0,
-                step_seconds: step_time.as_secs_f64(),
-                wall_seconds: wall0 + start.elapsed().as_secs_f64(),
-            };
-            checkpoint::write(
-                &opts.out_dir,
-                &checkpoint_header(case, solver, done),
-                &state,
-            )?;
-        }
-        if stop.is_some() {
-            interrupted = stop;
-            break;
-        }
+        Ok(())
     }
-    progress.finish();
-    let finished = interrupted.is_none();
-    // After an instability the solver holds the last good state (see locate_instability).
-    let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
-    // An interrupted run leaves its outputs for the resumed one to complete.
-    if finished {
-        if done > 0 && !due(r.particles_every, done) {
-            csv.write(done, &solver.particle_rows(), &d.units)?;
-        }
-        csv.finish()?;
-        writer.write_fields("final", &m)?;
-        if !due(r.frames_every, done) || done == 0 {
-            writer.write_frames(done, &m)?;
-        }
-    } else {
-        csv.flushed_len()?;
+
+    fn write_checkpoint(&mut self, solver: &mut dyn Solver) -> anyhow::Result<()> {
+        let state = checkpoint::RunState {
+            solver: solver.save_state()?,
+            flux: self.meter.as_ref().map(|m| m.save()),
+            channels: self.channel_meter.as_ref().map(|c| c.save()),
+            particles_csv_bytes: self.csv.flushed_len()?,
+            mass0: self.mass0,
+            step_seconds: self.step_time.as_secs_f64(),
+            wall_seconds: self.wall0 + self.start.elapsed().as_secs_f64(),
+        };
+        checkpoint::write(
+            &self.opts.out_dir,
+            &checkpoint_header(self.case, solver, self.done),
+            &state,
+        )?;
+        Ok(())
     }
-    let has_meters = meter.is_some();
-    let flux = meter.map(|m| m.finish(moving_solid_fraction(scene)));
-    let channels = channel_meter.map(|c| c.finish());
-    if finished {
-        if let Some(fx) = &flux {
-            write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
+
+    /// The final outputs (of a finished run) and summary.json.
+    pub fn finish(mut self, solver: &mut dyn Solver) -> anyhow::Result<Summary> {
+        let (case, scene, opts) = (self.case, self.scene, self.opts.clone());
+        let (r, geo, d) = (&case.run, &scene.geometry, &scene.derived);
+        let done = self.done;
+        self.progress.finish();
+        let finished = self.interrupted.is_none();
+        // After an instability the solver holds the last good state (see locate_instability).
+        let m = with_particles(solver.macroscopic()?, solver, &mut self.writer, geo);
+        // An interrupted run leaves its outputs for the resumed one to complete.
+        if finished {
+            if done > 0 && !due(r.particles_every, done) {
+                self.csv.write(done, &solver.particle_rows(), &d.units)?;
+            }
+            self.csv.finish()?;
+            self.writer.write_fields("final", &m)?;
+            if !due(r.frames_every, done) || done == 0 {
+                self.writer.write_frames(done, &m)?;
+            }
+        } else {
+            self.csv.flushed_len()?;
         }
-        if let Some(ch) = &channels {
-            write_channels_csv(&opts.out_dir, ch)?;
+        let has_meters = self.meter.is_some();
+        let flux = self.meter.map(|m| m.finish(moving_solid_fraction(scene)));
+        let channels = self.channel_meter.map(|c| c.finish());
+        if finished {
+            if let Some(fx) = &flux {
+                write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
+            }
+            if let Some(ch) = &channels {
+                write_channels_csv(&opts.out_dir, ch)?;
+            }
         }
+        let mass1 = solver.total_mass()?;
+        let (status, message, cell, disc, ustep) = outcome(&self.unstable, self.interrupted, done);
+        let summary = Summary {
+            status,
+            message,
+            backend: solver.backend().into(),
+            adapter: solver.adapter(),
+            precision: format!("{:?}", case.run.precision).to_lowercase(),
+            collision: format!("{:?}", case.run.collision).to_lowercase(),
+            steps_done: done,
+            resumed_from: self.resumed_from,
+            cells: geo.cells(),
+            fluid_cells: geo.fluid_cells(),
+            wall_seconds: self.wall0 + self.start.elapsed().as_secs_f64(),
+            step_seconds: self.step_time.as_secs_f64(),
+            mlups: mlups(geo.cells(), done, self.step_time),
+            mass_relative_drift: (mass1 - self.mass0) / self.mass0,
+            max_velocity: d.units.to_case_velocity(m.max_speed()),
+            tau: d.tau,
+            max_mach: m.max_speed() / (1.0f64 / 3.0).sqrt(),
+            unstable_cell: cell,
+            unstable_step: ustep,
+            unstable_disc: disc,
+            time_split: self.has_particles.then(|| {
+                let t = solver.time_split();
+                [
+                    t.fluid.as_secs_f64(),
+                    t.coverage.as_secs_f64(),
+                    t.dem.as_secs_f64(),
+                ]
+            }),
+            transfer: TransferSummary::new(&solver.transfer()),
+            flux,
+            channels,
+            passing: None,
+            meter_seconds: has_meters.then_some(self.meter_time.as_secs_f64()),
+            memory_bytes: MemoryBytes {
+                host_peak: crate::case::memory::peak_host_bytes().unwrap_or(0),
+                device: solver.device_memory_bytes(),
+            },
+        };
+        write_summary(&opts, &summary)?;
+        if status == Status::Completed && !r.keep_checkpoints {
+            checkpoint::remove(&opts.out_dir)?;
+        }
+        Ok(summary)
     }
-    let mass1 = solver.total_mass()?;
-    let (status, message, cell, disc, ustep) = match (&unstable, interrupted) {
+}
+
+/// Status, message, unstable cell, disc and step of a run that stopped at step `done`.
+#[allow(clippy::type_complexity)]
+fn outcome(
+    unstable: &Option<(u64, Fault)>,
+    interrupted: Option<i32>,
+    done: u64,
+) -> (
+    Status,
+    String,
+    Option<[usize; 2]>,
+    Option<usize>,
+    Option<u64>,
+) {
+    match (unstable, interrupted) {
         (None, Some(signal)) => (
             Status::Interrupted,
             format!(
@@ -573,51 +841,7 @@ pub fn run(
             Some(bad.id),
             Some(*step),
         ),
-    };
-    let summary = Summary {
-        status,
-        message,
-        backend: solver.backend().into(),
-        adapter: solver.adapter(),
-        precision: format!("{:?}", case.run.precision).to_lowercase(),
-        collision: format!("{:?}", case.run.collision).to_lowercase(),
-        steps_done: done,
-        resumed_from: resumed.as_ref().map(|c| c.header.step),
-        cells: geo.cells(),
-        fluid_cells: geo.fluid_cells(),
-        wall_seconds: wall0 + start.elapsed().as_secs_f64(),
-        step_seconds: step_time.as_secs_f64(),
-        mlups: mlups(geo.cells(), done, step_time),
-        mass_relative_drift: (mass1 - mass0) / mass0,
-        max_velocity: d.units.to_case_velocity(m.max_speed()),
-        tau: d.tau,
-        max_mach: m.max_speed() / (1.0f64 / 3.0).sqrt(),
-        unstable_cell: cell,
-        unstable_step: ustep,
-        unstable_disc: disc,
-        time_split: has_particles.then(|| {
-            let t = solver.time_split();
-            [
-                t.fluid.as_secs_f64(),
-                t.coverage.as_secs_f64(),
-                t.dem.as_secs_f64(),
-            ]
-        }),
-        transfer: TransferSummary::new(&solver.transfer()),
-        flux,
-        channels,
-        passing: None,
-        meter_seconds: has_meters.then_some(meter_time.as_secs_f64()),
-        memory_bytes: MemoryBytes {
-            host_peak: crate::case::memory::peak_host_bytes().unwrap_or(0),
-            device: solver.device_memory_bytes(),
-        },
-    };
-    write_summary(opts, &summary)?;
-    if status == Status::Completed && !r.keep_checkpoints {
-        checkpoint::remove(&opts.out_dir)?;
     }
-    Ok(summary)
 }
 
 /// The header of a checkpoint of `case` at step `step`.

@@ -147,6 +147,7 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
         shard: None,
         progress: false,
         plots: true,
+        batch: None,
     };
     let runner = SimulationRunner {
         backend: Some(BackendChoice::Cpu),

@@ -45,7 +45,7 @@ impl TimeSplit {
 }
 
 /// A run's solver as the run loop, the meters and the tests see it.
-pub trait Solver {
+pub trait Solver: Send {
     /// Advances `steps` time steps.
     fn advance(&mut self, steps: u64) -> anyhow::Result<()>;
     /// Keeps a copy of the current state (the last state known good).
@@ -160,7 +160,7 @@ impl<B: FluidBackend> CoupledSolver<B> {
     }
 }
 
-impl<B: FluidBackend> Solver for CoupledSolver<B> {
+impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
         match &mut self.particles {
             None => self.fluid.step(steps, false)?,

@@ -168,6 +168,68 @@ pub fn run_flux(
     Ok((summary, stats))
 }
 
+/// One run of a [`run_flux_batch`]: the case, its file, its backend, references and options.
+pub struct FluxRun<'a> {
+    pub case: &'a Case,
+    pub case_file: &'a Path,
+    pub backend: BackendChoice,
+    pub references: References<'a>,
+    pub opts: RunOptions,
+}
+
+/// [`run_flux`] of K runs stepped as one batch ([`simulation::run_batch`]); one result per
+/// run, in order. A run whose scene or solver cannot be built fails alone.
+pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, FluxStats)>> {
+    let mut results: Vec<Option<anyhow::Result<(Summary, FluxStats)>>> =
+        runs.iter().map(|_| None).collect();
+    let mut built: Vec<(usize, Scene, Box<dyn crate::backend::Solver>)> = Vec::new();
+    for (k, r) in runs.iter().enumerate() {
+        let made = (|| -> anyhow::Result<_> {
+            if r.case.flux.windows == 0 {
+                anyhow::bail!(
+                    "{}: `flux.windows` = 0: a passing study needs flux windows (set flux.windows and flux.window)",
+                    r.case_file.display()
+                );
+            }
+            let scene = Scene::build(r.case, r.case_file)?;
+            let solver = create_solver(&scene, r.backend, r.case.run.precision)?;
+            Ok((scene, solver))
+        })();
+        match made {
+            Ok((scene, solver)) => built.push((k, scene, solver)),
+            Err(e) => results[k] = Some(Err(e)),
+        }
+    }
+    let batch: Vec<simulation::BatchCase<'_>> = built
+        .iter_mut()
+        .map(|(k, scene, solver)| simulation::BatchCase {
+            case: runs[*k].case,
+            scene,
+            solver: solver.as_mut(),
+            opts: runs[*k].opts.clone(),
+        })
+        .collect();
+    let summaries = simulation::run_batch(batch);
+    for ((k, _, _), summary) in built.iter().zip(summaries) {
+        let r = &runs[*k];
+        results[*k] = Some(summary.and_then(|mut summary| {
+            let stats = summary
+                .flux
+                .clone()
+                .ok_or_else(|| anyhow::anyhow!("the run produced no flux statistics"))?;
+            if let Some(no_rock) = r.references.no_rock {
+                summary.passing = Some(passing_factor(&stats, no_rock, r.references.hydraulic));
+                simulation::write_summary(&r.opts, &summary)?;
+            }
+            Ok((summary, stats))
+        }));
+    }
+    results
+        .into_iter()
+        .map(|r| r.expect("every run built or failed"))
+        .collect()
+}
+
 /// The passing study of one case (`rockflow run` of a case with `[flux]` windows): when the
 /// case has rocks, the no-rock reference (into OUT/reference) and the hydraulic reference, the
 /// same rocks with no moving discs (into OUT/hydraulic), then the case itself with its

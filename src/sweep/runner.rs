@@ -31,6 +31,66 @@ pub trait CaseRunner: Sync {
         references: References<'_>,
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats>;
+
+    /// Runs a batch of cases of one [`batch_key`] (`--batch K`); one result per run, in order.
+    /// By default one after another with [`CaseRunner::run`].
+    /// The [`batch_key`] of a case as this runner will run it.
+    fn batch_key(&self, case: &Case) -> String {
+        batch_key(case, None)
+    }
+
+    fn run_batch(&self, runs: &[BatchRun<'_>]) -> Vec<anyhow::Result<FluxStats>> {
+        runs.iter()
+            .map(|r| self.run(r.case, r.case_file, r.references, r.out_dir))
+            .collect()
+    }
+}
+
+/// One run of a [`CaseRunner::run_batch`].
+#[derive(Clone, Copy)]
+pub struct BatchRun<'a> {
+    pub case: &'a Case,
+    pub case_file: &'a Path,
+    pub references: References<'a>,
+    pub out_dir: &'a Path,
+}
+
+/// What two runs must share to be stepped in one batch: the grid size and the compiled
+/// variant of the solver (backend, precision, collision operator, rheology, walls). Runs of
+/// different keys go into separate batches.
+pub fn batch_key(case: &Case, backend: Option<BackendChoice>) -> String {
+    format!(
+        "{}x{} {:?} {:?} {:?} {:?} x:{:?} y:{:?}",
+        case.domain.nx,
+        case.domain.ny,
+        backend.unwrap_or(case.run.backend),
+        case.run.precision,
+        case.run.collision,
+        case.fluid.rheology_kind(),
+        case.boundary.x,
+        case.boundary.y
+    )
+}
+
+/// Splits `tasks` into batches of at most `batch` tasks of one [`batch_key`], in order of
+/// first appearance of each key.
+fn make_batches<T: Copy>(tasks: &[T], batch: usize, key: impl Fn(&T) -> String) -> Vec<Vec<T>> {
+    let mut groups: Vec<(String, Vec<T>)> = Vec::new();
+    for t in tasks {
+        let k = key(t);
+        match groups.iter_mut().find(|(g, _)| *g == k) {
+            Some((_, v)) => v.push(*t),
+            None => groups.push((k, vec![*t])),
+        }
+    }
+    groups
+        .into_iter()
+        .flat_map(|(_, v)| {
+            v.chunks(batch.max(1))
+                .map(<[T]>::to_vec)
+                .collect::<Vec<_>>()
+        })
+        .collect()
 }
 
 /// A run that went unstable (status "unstable" in results.csv).
@@ -71,28 +131,63 @@ impl CaseRunner for SimulationRunner {
         references: References<'_>,
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats> {
-        use crate::simulation::{RunOptions, Status};
-        let opts = RunOptions {
-            out_dir: out_dir.to_path_buf(),
-            progress: false,
-            resume: crate::run::checkpoint::exists(out_dir),
-            interrupt_at: None,
-        };
         let backend = self.backend.unwrap_or(case.run.backend);
-        let (summary, stats) =
-            crate::passing::run_flux(case, case_file, backend, references, &opts)?;
-        match summary.status {
-            Status::Completed => Ok(stats),
-            Status::Unstable => Err(UnstableRun {
-                message: summary.message,
-            }
-            .into()),
-            Status::Error => anyhow::bail!("{}", summary.message),
-            Status::Interrupted => Err(InterruptedRun {
-                message: summary.message,
-            }
-            .into()),
+        let (summary, stats) = crate::passing::run_flux(
+            case,
+            case_file,
+            backend,
+            references,
+            &sweep_run_options(out_dir),
+        )?;
+        outcome_of(summary, stats)
+    }
+
+    fn batch_key(&self, case: &Case) -> String {
+        batch_key(case, self.backend)
+    }
+
+    fn run_batch(&self, runs: &[BatchRun<'_>]) -> Vec<anyhow::Result<FluxStats>> {
+        let flux_runs: Vec<crate::passing::FluxRun<'_>> = runs
+            .iter()
+            .map(|r| crate::passing::FluxRun {
+                case: r.case,
+                case_file: r.case_file,
+                backend: self.backend.unwrap_or(r.case.run.backend),
+                references: r.references,
+                opts: sweep_run_options(r.out_dir),
+            })
+            .collect();
+        crate::passing::run_flux_batch(&flux_runs)
+            .into_iter()
+            .map(|r| r.and_then(|(summary, stats)| outcome_of(summary, stats)))
+            .collect()
+    }
+}
+
+/// A sweep's run in `out_dir`: no progress display; resumed when a checkpoint is there.
+fn sweep_run_options(out_dir: &Path) -> crate::simulation::RunOptions {
+    crate::simulation::RunOptions {
+        out_dir: out_dir.to_path_buf(),
+        progress: false,
+        resume: crate::run::checkpoint::exists(out_dir),
+        interrupt_at: None,
+    }
+}
+
+/// The fluxes of a completed run; an unstable or interrupted one as its typed error.
+fn outcome_of(summary: crate::simulation::Summary, stats: FluxStats) -> anyhow::Result<FluxStats> {
+    use crate::simulation::Status;
+    match summary.status {
+        Status::Completed => Ok(stats),
+        Status::Unstable => Err(UnstableRun {
+            message: summary.message,
         }
+        .into()),
+        Status::Error => anyhow::bail!("{}", summary.message),
+        Status::Interrupted => Err(InterruptedRun {
+            message: summary.message,
+        }
+        .into()),
     }
 }
 
@@ -107,6 +202,8 @@ pub struct SweepOptions {
     pub progress: bool,
     /// Make the plots at the end (never for a shard: its data is partial).
     pub plots: bool,
+    /// Runs stepped together as one batch (`--batch K`); `None`: the sweep file's `batch`.
+    pub batch: Option<usize>,
 }
 
 impl Default for SweepOptions {
@@ -116,6 +213,7 @@ impl Default for SweepOptions {
             shard: None,
             progress: false,
             plots: true,
+            batch: None,
         }
     }
 }
@@ -305,19 +403,40 @@ pub fn run_plan(
         write_csv(&csv_file, &axis_keys, &rows)
     };
 
+    // Batches: `batch` runs of one batch key at a time; without --batch, each run alone in
+    // plan order.
+    let batch = opts.batch.unwrap_or(plan.spec.batch).max(1);
+    let batches = |tasks: &[usize], key: &dyn Fn(usize) -> String| -> Vec<Vec<usize>> {
+        if batch == 1 {
+            tasks.iter().map(|&t| vec![t]).collect()
+        } else {
+            make_batches(tasks, batch, |&t| key(t))
+        }
+    };
+
     // References (no-rock and hydraulic).
     let ref_tasks: Vec<(RefKind, &PlannedReference)> =
         ref_todo.iter().map(|&n| (n.0, planned(n))).collect();
-    let outcomes = run_pool(jobs, &ref_tasks, &|(kind, r): &(
-        RefKind,
-        &PlannedReference,
-    )| {
-        let label = kind.label(r);
-        progress.start(&label);
-        let res = run_reference(&out.join(kind.folder()), r, base_file, runner);
-        progress.finish(&label, res.is_ok());
+    let ref_batches = batches(&(0..ref_tasks.len()).collect::<Vec<_>>(), &|t| {
+        runner.batch_key(&ref_tasks[t].1.case)
+    });
+    let batch_outcomes = run_pool(jobs, &ref_batches, &|b: &Vec<usize>| {
+        let refs: Vec<(RefKind, &PlannedReference)> = b.iter().map(|&t| ref_tasks[t]).collect();
+        let labels: Vec<String> = refs.iter().map(|(kind, r)| kind.label(r)).collect();
+        labels.iter().for_each(|l| progress.start(l));
+        let res = run_reference_batch(out, &refs, base_file, runner);
+        for (l, r) in labels.iter().zip(&res) {
+            progress.finish(l, r.is_ok());
+        }
         res
     })?;
+    let mut outcomes: Vec<Option<Result<FluxStats, String>>> =
+        ref_tasks.iter().map(|_| None).collect();
+    for (b, res) in ref_batches.iter().zip(batch_outcomes) {
+        for (&t, r) in b.iter().zip(res) {
+            outcomes[t] = Some(r);
+        }
+    }
     for kind in [RefKind::NoRock, RefKind::Hydraulic] {
         // Empty unless a killed run left a folder there.
         let _ = std::fs::remove_dir(out.join(kind.folder()).join(".partial"));
@@ -327,7 +446,7 @@ pub fn run_plan(
             RefKind::NoRock => report.references_run += 1,
             RefKind::Hydraulic => report.hydraulic_run += 1,
         }
-        let entry = match outcome {
+        let entry = match outcome.expect("every reference ran") {
             Ok(flux) => Ok(flux),
             Err(msg) => {
                 report
@@ -341,42 +460,61 @@ pub fn run_plan(
 
     // Cases.
     let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    let outcomes = run_pool(jobs, &case_todo, &|c: &&PlannedCase| {
-        let pr = &plan.references[c.reference];
-        let ph = &plan.hydraulic[c.hydraulic];
-        let no_rock = &ref_flux[&(RefKind::NoRock, c.reference)];
-        let hydraulic = &ref_flux[&(RefKind::Hydraulic, c.hydraulic)];
-        let row = match (no_rock, hydraulic) {
-            (Ok(flux), Ok(hyd)) => {
-                progress.start(&c.name);
-                let row = run_case(out, c, (pr, ph), (flux, hyd), base_file, runner);
-                progress.finish(&c.name, row.ok());
-                row
+    let case_batches = batches(&(0..case_todo.len()).collect::<Vec<_>>(), &|t| {
+        runner.batch_key(&case_todo[t].case)
+    });
+    let batch_rows = run_pool(jobs, &case_batches, &|b: &Vec<usize>| {
+        let mut rows_out: Vec<ResultRow> = Vec::new();
+        let mut runnable: Vec<CaseTask<'_>> = Vec::new();
+        for &t in b {
+            let c = case_todo[t];
+            let pr = &plan.references[c.reference];
+            let ph = &plan.hydraulic[c.hydraulic];
+            let no_rock = &ref_flux[&(RefKind::NoRock, c.reference)];
+            let hydraulic = &ref_flux[&(RefKind::Hydraulic, c.hydraulic)];
+            match (no_rock, hydraulic) {
+                (Ok(flux), Ok(hyd)) => runnable.push(CaseTask {
+                    case: c,
+                    refs: (pr, ph),
+                    fluxes: (flux, hyd),
+                }),
+                (Err(msg), _) | (_, Err(msg)) => {
+                    let failed = if no_rock.is_err() {
+                        RefKind::NoRock.label(pr)
+                    } else {
+                        RefKind::Hydraulic.label(ph)
+                    };
+                    let row = record_failure(
+                        &case_dir(out, c),
+                        c,
+                        (pr, ph),
+                        "error",
+                        format!("{failed} failed: {msg}"),
+                        0.0,
+                    );
+                    progress.finish(&c.name, false);
+                    rows_out.push(row);
+                }
             }
-            (Err(msg), _) | (_, Err(msg)) => {
-                let failed = if no_rock.is_err() {
-                    RefKind::NoRock.label(pr)
-                } else {
-                    RefKind::Hydraulic.label(ph)
-                };
-                let row = record_failure(
-                    &case_dir(out, c),
-                    c,
-                    (pr, ph),
-                    "error",
-                    format!("{failed} failed: {msg}"),
-                    0.0,
-                );
-                progress.finish(&c.name, false);
-                row
+        }
+        runnable.iter().for_each(|t| progress.start(&t.case.name));
+        let ran = run_case_batch(out, &runnable, base_file, runner);
+        for (t, row) in runnable.iter().zip(&ran) {
+            progress.finish(&t.case.name, row.ok());
+        }
+        rows_out.extend(ran);
+        {
+            let mut all = rows.lock().unwrap();
+            for row in &rows_out {
+                all.insert(row.index, row.clone());
             }
-        };
-        rows.lock().unwrap().insert(c.index, row.clone());
+        }
         if let Err(e) = write_rows() {
             csv_error.lock().unwrap().get_or_insert(e);
         }
-        row
+        rows_out
     })?;
+    let outcomes: Vec<ResultRow> = batch_rows.into_iter().flatten().collect();
     progress.done();
     report.cases_run = outcomes.len();
     report.failed = outcomes.into_iter().filter(|r| !r.ok()).collect();
@@ -455,27 +593,38 @@ fn run_pool<T: Sync, R: Send>(
     Ok(results.into_iter().map(Option::unwrap).collect())
 }
 
-/// Runs `run` and turns an error or a panic into (status, message).
-fn guarded(run: impl FnOnce() -> anyhow::Result<FluxStats>) -> Result<FluxStats, (String, String)> {
+/// Runs a batch of `n` runs and turns each error into (status, message); a panic fails every
+/// run of the batch with its message.
+#[allow(clippy::type_complexity)]
+fn guarded_batch(
+    n: usize,
+    run: impl FnOnce() -> Vec<anyhow::Result<FluxStats>>,
+) -> Vec<Result<FluxStats, (String, String)>> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)) {
-        Ok(Ok(flux)) => Ok(flux),
-        Ok(Err(e)) => {
-            let status = if e.downcast_ref::<UnstableRun>().is_some() {
-                "unstable"
-            } else if e.downcast_ref::<InterruptedRun>().is_some() {
-                "interrupted"
-            } else {
-                "error"
-            };
-            Err((status.into(), format!("{e:#}")))
-        }
+        Ok(results) => results
+            .into_iter()
+            .map(|r| {
+                r.map_err(|e| {
+                    let status = if e.downcast_ref::<UnstableRun>().is_some() {
+                        "unstable"
+                    } else if e.downcast_ref::<InterruptedRun>().is_some() {
+                        "interrupted"
+                    } else {
+                        "error"
+                    };
+                    (status.into(), format!("{e:#}"))
+                })
+            })
+            .collect(),
         Err(payload) => {
             let msg = payload
                 .downcast_ref::<&str>()
                 .map(|s| s.to_string())
                 .or_else(|| payload.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            Err(("error".into(), format!("panicked: {msg}")))
+            (0..n)
+                .map(|_| Err(("error".into(), format!("panicked: {msg}"))))
+                .collect()
         }
     }
 }
@@ -522,122 +671,213 @@ fn fresh_dir(dir: &Path, text: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs a reference in a private folder `<root>/.partial/<id>-<pid>-<n>` (root: `references/`
-/// or `hydraulic/`) and moves it to `<root>/<id>` when it is done, so that two shards running the same reference at once
-/// never write into one folder (the second to finish keeps the first's result). Returns its
-/// flux or the failure message.
-fn run_reference(
-    root: &Path,
-    r: &PlannedReference,
+/// Runs a batch of references, each in a private folder `<root>/.partial/<id>-<pid>-<n>`
+/// (root: `references/` or `hydraulic/`) moved to `<root>/<id>` when it is done, so that two
+/// shards running the same reference at once never write into one folder (the second to
+/// finish keeps the first's result). Returns each one's flux or failure message, in order. A
+/// batch of one is run with [`CaseRunner::run`], as without `--batch`.
+fn run_reference_batch(
+    out: &Path,
+    refs: &[(RefKind, &PlannedReference)],
     base_file: &Path,
     runner: &dyn CaseRunner,
-) -> Result<FluxStats, String> {
+) -> Vec<Result<FluxStats, String>> {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let final_dir = root.join(&r.id);
-    let partial = root.join(".partial").join(format!(
-        "{}-{}-{}",
-        r.id,
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::SeqCst)
-    ));
     let t0 = Instant::now();
-    let attempt = (|| -> anyhow::Result<Result<FluxStats, (String, String)>> {
-        fresh_dir(&partial, &r.text)?;
-        let outcome = guarded(|| runner.run(&r.case, base_file, References::default(), &partial)).and_then(|flux| {
-            if !flux_finite(&flux) {
-                Err(("error".into(), "the reference's fluxes are not finite".into()))
-            } else if flux.q_s + flux.q_f <= 0.0 {
-                Err((
-                    "error".into(),
-                    format!(
-                        "no flow in the reference (Q_s + Q_f = {:e}): the passing factor is undefined",
-                        flux.q_s + flux.q_f
-                    ),
-                ))
-            } else {
-                Ok(flux)
+    let prepared: Vec<anyhow::Result<PathBuf>> = refs
+        .iter()
+        .map(|(kind, r)| {
+            let partial = out.join(kind.folder()).join(".partial").join(format!(
+                "{}-{}-{}",
+                r.id,
+                std::process::id(),
+                COUNTER.fetch_add(1, Ordering::SeqCst)
+            ));
+            fresh_dir(&partial, &r.text)?;
+            Ok(partial)
+        })
+        .collect();
+    let ready: Vec<usize> = (0..refs.len()).filter(|&k| prepared[k].is_ok()).collect();
+    let runs: Vec<BatchRun<'_>> = ready
+        .iter()
+        .map(|&k| BatchRun {
+            case: &refs[k].1.case,
+            case_file: base_file,
+            references: References::default(),
+            out_dir: prepared[k].as_ref().expect("ready"),
+        })
+        .collect();
+    let mut outcomes = guarded_batch(runs.len(), || run_batch_or_one(runner, &runs)).into_iter();
+    let seconds = t0.elapsed().as_secs_f64();
+    refs.iter()
+        .zip(prepared)
+        .map(|(&(kind, r), partial)| {
+            let attempt = partial.and_then(|partial| {
+                let outcome = outcomes.next().expect("one outcome per ready run");
+                finish_reference(&out.join(kind.folder()), r, &partial, outcome, seconds)
+            });
+            match attempt {
+                Ok(Ok(flux)) => Ok(flux),
+                Ok(Err((status, message))) if status == "error" => Err(message),
+                Ok(Err((status, message))) => Err(format!("{status}: {message}")),
+                Err(e) => Err(format!("{e:#}")),
             }
-        });
-        let seconds = t0.elapsed().as_secs_f64();
-        match &outcome {
-            Ok(flux) => write_json_atomic(
-                &partial.join(RESULT_FILE),
-                &ReferenceResult {
-                    id: r.id.clone(),
-                    case_hash: r.hash.clone(),
-                    flux: flux.clone(),
-                    seconds,
-                },
-            )?,
-            Err((status, message)) => write_json_atomic(
-                &partial.join(ERROR_FILE),
-                &FailedRun {
-                    index: None,
-                    name: format!("reference {}", r.id),
-                    axes: Vec::new(),
-                    reference: r.id.clone(),
-                    hydraulic: String::new(),
-                    status: status.clone(),
-                    message: message.clone(),
-                    seconds,
-                },
-            )?,
-        }
-        // Another process may have finished this reference meanwhile: keep its result.
-        if let Some(done) = done_reference(&final_dir, r) {
-            let _ = std::fs::remove_dir_all(&partial);
-            return Ok(Ok(done.flux));
-        }
-        if final_dir.exists() {
-            std::fs::remove_dir_all(&final_dir)
-                .with_context(|| format!("cannot clear {}", final_dir.display()))?;
-        }
-        std::fs::rename(&partial, &final_dir).with_context(|| {
-            format!(
-                "cannot move {} to {}",
-                partial.display(),
-                final_dir.display()
-            )
-        })?;
-        Ok(outcome)
-    })();
-    match attempt {
-        Ok(Ok(flux)) => Ok(flux),
-        Ok(Err((status, message))) if status == "error" => Err(message),
-        Ok(Err((status, message))) => Err(format!("{status}: {message}")),
-        Err(e) => Err(format!("{e:#}")),
+        })
+        .collect()
+}
+
+/// A batch of one with [`CaseRunner::run`], a larger one with [`CaseRunner::run_batch`].
+fn run_batch_or_one(
+    runner: &dyn CaseRunner,
+    runs: &[BatchRun<'_>],
+) -> Vec<anyhow::Result<FluxStats>> {
+    match runs {
+        [] => Vec::new(),
+        [r] => vec![runner.run(r.case, r.case_file, r.references, r.out_dir)],
+        _ => runner.run_batch(runs),
     }
 }
 
-/// Runs a case in `cases/<name>/` (cleared first) and returns its row. `refs` and `fluxes`:
-/// its no-rock and its hydraulic reference.
-fn run_case(
+/// Checks a finished reference's fluxes, writes its result.json or error.json and moves its
+/// private folder into place (or keeps another process's result that got there first).
+fn finish_reference(
+    root: &Path,
+    r: &PlannedReference,
+    partial: &Path,
+    outcome: Result<FluxStats, (String, String)>,
+    seconds: f64,
+) -> anyhow::Result<Result<FluxStats, (String, String)>> {
+    let final_dir = root.join(&r.id);
+    let outcome = outcome.and_then(|flux| {
+        if !flux_finite(&flux) {
+            Err((
+                "error".into(),
+                "the reference's fluxes are not finite".into(),
+            ))
+        } else if flux.q_s + flux.q_f <= 0.0 {
+            Err((
+                "error".into(),
+                format!(
+                    "no flow in the reference (Q_s + Q_f = {:e}): the passing factor is undefined",
+                    flux.q_s + flux.q_f
+                ),
+            ))
+        } else {
+            Ok(flux)
+        }
+    });
+    match &outcome {
+        Ok(flux) => write_json_atomic(
+            &partial.join(RESULT_FILE),
+            &ReferenceResult {
+                id: r.id.clone(),
+                case_hash: r.hash.clone(),
+                flux: flux.clone(),
+                seconds,
+            },
+        )?,
+        Err((status, message)) => write_json_atomic(
+            &partial.join(ERROR_FILE),
+            &FailedRun {
+                index: None,
+                name: format!("reference {}", r.id),
+                axes: Vec::new(),
+                reference: r.id.clone(),
+                hydraulic: String::new(),
+                status: status.clone(),
+                message: message.clone(),
+                seconds,
+            },
+        )?,
+    }
+    // Another process may have finished this reference meanwhile: keep its result.
+    if let Some(done) = done_reference(&final_dir, r) {
+        let _ = std::fs::remove_dir_all(partial);
+        return Ok(Ok(done.flux));
+    }
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir)
+            .with_context(|| format!("cannot clear {}", final_dir.display()))?;
+    }
+    std::fs::rename(partial, &final_dir).with_context(|| {
+        format!(
+            "cannot move {} to {}",
+            partial.display(),
+            final_dir.display()
+        )
+    })?;
+    Ok(outcome)
+}
+
+/// A case to run with its no-rock and hydraulic references and their fluxes.
+#[derive(Clone, Copy)]
+struct CaseTask<'a> {
+    case: &'a PlannedCase,
+    refs: (&'a PlannedReference, &'a PlannedReference),
+    fluxes: (&'a FluxStats, &'a FluxStats),
+}
+
+/// Runs a batch of cases, each in `cases/<name>/` (cleared first, unless it holds a
+/// checkpoint of the same case), and returns their rows in order. A batch of one is run with
+/// [`CaseRunner::run`], as without `--batch`; in a larger one each row's `seconds` is the
+/// batch's.
+fn run_case_batch(
     out: &Path,
-    c: &PlannedCase,
-    refs: (&PlannedReference, &PlannedReference),
-    fluxes: (&FluxStats, &FluxStats),
+    tasks: &[CaseTask<'_>],
     base_file: &Path,
     runner: &dyn CaseRunner,
-) -> ResultRow {
-    let dir = case_dir(out, c);
+) -> Vec<ResultRow> {
     let t0 = Instant::now();
-    if let Err(e) = fresh_dir(&dir, &c.text) {
-        return record_failure(&dir, c, refs, "error", format!("{e:#}"), 0.0);
-    }
-    let references = References {
-        no_rock: Some(fluxes.0),
-        hydraulic: Some(fluxes.1),
-    };
-    let outcome = guarded(|| runner.run(&c.case, base_file, references, &dir));
+    let dirs: Vec<PathBuf> = tasks.iter().map(|t| case_dir(out, t.case)).collect();
+    let prepared: Vec<anyhow::Result<()>> = tasks
+        .iter()
+        .zip(&dirs)
+        .map(|(t, dir)| fresh_dir(dir, &t.case.text))
+        .collect();
+    let runs: Vec<BatchRun<'_>> = (0..tasks.len())
+        .filter(|&k| prepared[k].is_ok())
+        .map(|k| BatchRun {
+            case: &tasks[k].case.case,
+            case_file: base_file,
+            references: References {
+                no_rock: Some(tasks[k].fluxes.0),
+                hydraulic: Some(tasks[k].fluxes.1),
+            },
+            out_dir: &dirs[k],
+        })
+        .collect();
+    let mut outcomes = guarded_batch(runs.len(), || run_batch_or_one(runner, &runs)).into_iter();
     let seconds = t0.elapsed().as_secs_f64();
+    tasks
+        .iter()
+        .zip(prepared)
+        .zip(&dirs)
+        .map(|((t, prepared), dir)| {
+            if let Err(e) = prepared {
+                return record_failure(dir, t.case, t.refs, "error", format!("{e:#}"), 0.0);
+            }
+            let outcome = outcomes.next().expect("one outcome per prepared run");
+            finish_case(dir, t, outcome, seconds)
+        })
+        .collect()
+}
+
+/// The row of a finished case: its result.json, or error.json when it failed.
+fn finish_case(
+    dir: &Path,
+    t: &CaseTask<'_>,
+    outcome: Result<FluxStats, (String, String)>,
+    seconds: f64,
+) -> ResultRow {
+    let (c, refs, fluxes) = (t.case, t.refs, t.fluxes);
     let flux = match outcome {
         Ok(flux) => flux,
-        Err((status, message)) => return record_failure(&dir, c, refs, &status, message, seconds),
+        Err((status, message)) => return record_failure(dir, c, refs, &status, message, seconds),
     };
     let passing = passing_factor(&flux, fluxes.0, Some(fluxes.1));
     if !flux_finite(&flux) || !passing_finite(&passing) {
         return record_failure(
-            &dir,
+            dir,
             c,
             refs,
             "error",
@@ -657,7 +897,7 @@ fn run_case(
         seconds,
     };
     if let Err(e) = write_json_atomic(&dir.join(RESULT_FILE), &result) {
-        return record_failure(&dir, c, refs, "error", format!("{e:#}"), seconds);
+        return record_failure(dir, c, refs, "error", format!("{e:#}"), seconds);
     }
     ResultRow::from(&result)
 }

@@ -83,7 +83,12 @@ pub struct SweepSpec {
     pub axes: Vec<Axis>,
     /// Runs per point, each with its own seed ([`replica_seed`]); 1 without `replicas`.
     pub replicas: usize,
+    /// Runs stepped together as one batch (`batch = K`; `--batch` overrides it); 1 without.
+    pub batch: usize,
 }
+
+/// The largest batch a sweep may ask for.
+pub const MAX_BATCH: usize = 4096;
 
 /// The most replicas a sweep file may ask for.
 pub const MAX_REPLICAS: usize = 10_000;
@@ -116,6 +121,7 @@ struct RawSpec {
     #[serde(default)]
     axes: toml::Table,
     replicas: Option<i64>,
+    batch: Option<i64>,
 }
 
 /// The leaves of the `[axes]` table as (key components, value), in file order. A nested table
@@ -242,6 +248,15 @@ impl SweepSpec {
                 )))
             }
         };
+        let batch = match raw.batch {
+            None => 1,
+            Some(n) if (1..=MAX_BATCH as i64).contains(&n) => n as usize,
+            Some(n) => {
+                return Err(parse_err(format!(
+                    "batch = {n}: must be in [1, {MAX_BATCH}] (runs stepped together as one batch)"
+                )))
+            }
+        };
         if replicas > 1 && axes.iter().any(|a| a.key == REPLICA_KEY) {
             return Err(parse_err(format!(
                 "axes.{REPLICA_KEY}: the name is taken by the replica column when replicas > 1"
@@ -262,6 +277,7 @@ impl SweepSpec {
             set: raw.set,
             axes,
             replicas,
+            batch,
         })
     }
 

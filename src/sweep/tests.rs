@@ -42,6 +42,8 @@ enum Fault {
 struct FakeRunner {
     calls: Mutex<Vec<Call>>,
     fault: fn(&Case) -> Fault,
+    /// The batch key of every run of each `run_batch` call.
+    batches: Mutex<Vec<Vec<String>>>,
 }
 
 impl FakeRunner {
@@ -52,6 +54,7 @@ impl FakeRunner {
         FakeRunner {
             calls: Mutex::new(Vec::new()),
             fault,
+            batches: Mutex::new(Vec::new()),
         }
     }
     fn calls(&self) -> Vec<Call> {
@@ -97,6 +100,14 @@ fn fake_flux(case: &Case) -> FluxStats {
 }
 
 impl CaseRunner for FakeRunner {
+    fn run_batch(&self, runs: &[runner::BatchRun<'_>]) -> Vec<anyhow::Result<FluxStats>> {
+        let keys = runs.iter().map(|r| self.batch_key(r.case)).collect();
+        self.batches.lock().unwrap().push(keys);
+        runs.iter()
+            .map(|r| self.run(r.case, r.case_file, r.references, r.out_dir))
+            .collect()
+    }
+
     fn run(
         &self,
         case: &Case,
@@ -956,4 +967,63 @@ fn summary_csv_round_trips() {
     assert_eq!(k, ["ar", "phi_s"]);
     assert_eq!(back, rows);
     assert!(summary::parse_csv("point,name\n").is_err());
+}
+
+/// `--batch 4` over a sweep that mixes grid sizes (width), collision operator (MRT / BGK) and
+/// precision: every batch holds only runs of one batch key and at most 4 of them; each key's
+/// 3 cases go in one batch, its 4 references (1 no-rock, 3 hydraulic) in another; the results
+/// equal the unbatched sweep's.
+#[test]
+fn batches_group_runs_by_grid_and_variant() {
+    let axes = "width = [48, 64]\nrun.collision = [\"mrt\", \"bgk\"]\nrun.precision = [\"f32\", \"f64\"]\nar = [1.5, 3.0, 6.0]\n";
+    let (_d, spec) = setup(axes);
+    let unbatched = FakeRunner::new();
+    let out1 = spec.parent().unwrap().join("out1");
+    run_sweep(&spec, &out1, &SweepOptions::default(), &unbatched).unwrap();
+    assert!(
+        unbatched.batches.lock().unwrap().is_empty(),
+        "--batch 1 runs alone"
+    );
+    let runner = FakeRunner::new();
+    let out4 = spec.parent().unwrap().join("out4");
+    let o = SweepOptions {
+        batch: Some(4),
+        ..Default::default()
+    };
+    let report = run_sweep(&spec, &out4, &o, &runner).unwrap();
+    assert!(!report.any_failed());
+    let batches = runner.batches.lock().unwrap().clone();
+    // 2 widths × 2 collision operators × 2 precisions = 8 keys, two batches each.
+    assert_eq!(batches.len(), 16, "{batches:?}");
+    let mut keys: Vec<&String> = batches.iter().map(|b| &b[0]).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), 8, "{keys:?}");
+    for b in &batches {
+        assert!(b.iter().all(|k| *k == b[0]), "mixed batch {b:?}");
+    }
+    let mut sizes: Vec<usize> = batches.iter().map(Vec::len).collect();
+    sizes.sort();
+    assert_eq!(sizes, [vec![3; 8], vec![4; 8]].concat());
+    assert_eq!(runner.calls().len(), unbatched.calls().len());
+    let a = std::fs::read_to_string(out1.join("results.csv")).unwrap();
+    let b = std::fs::read_to_string(out4.join("results.csv")).unwrap();
+    // The seconds column differs; everything else is the same.
+    let strip = |t: &str| -> Vec<String> {
+        let col = t
+            .lines()
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|h| h == "seconds")
+            .unwrap();
+        t.lines()
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f.remove(col);
+                f.join(",")
+            })
+            .collect()
+    };
+    assert_eq!(strip(&a), strip(&b));
 }
