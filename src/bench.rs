@@ -303,3 +303,180 @@ pub fn run_rheology_bench(sizes: &[usize], seconds: f64) -> anyhow::Result<Strin
     }
     Ok(out)
 }
+
+/// One row of [`run_sweep_bench`]: K runs of a case and how long they took.
+struct SweepRow {
+    label: String,
+    runs: usize,
+    wall: f64,
+    cells_steps: f64,
+    transfer: crate::simulation::TransferSummary,
+}
+
+/// The case of the sweep benchmark: `case_file` shortened to `steps` (flux warm-up then 3
+/// windows), on `backend`, with scene seed `seed`; nothing but particles.csv written on the
+/// way (frames and fields only at the end, as a sweep's case).
+fn sweep_bench_case(
+    case_file: &std::path::Path,
+    steps: u64,
+    backend: BackendChoice,
+    seed: u64,
+) -> anyhow::Result<Case> {
+    let window = (steps / 5).max(1);
+    let backend = match backend {
+        BackendChoice::Cpu => "cpu",
+        BackendChoice::Gpu => "gpu",
+        BackendChoice::Auto => "auto",
+    };
+    let set = [
+        format!("flux.warmup={}", steps.saturating_sub(3 * window)),
+        format!("flux.window={window}"),
+        "flux.windows=3".into(),
+        "flux.jam_windows=3".into(),
+        format!("run.backend=\"{backend}\""),
+        format!("scene.seed={seed}"),
+    ];
+    Ok(Case::load(case_file, &set)?)
+}
+
+/// Runs `k` copies of the case (seeds 1..=k) into `dir`, as `--batch k` (`jobs` = None) or
+/// one at a time on `jobs` worker threads with a rayon pool of cores / jobs threads each (the
+/// sweep's `--jobs`). Set-up (scene, solver) is timed with the runs.
+fn sweep_bench_row(
+    case_file: &std::path::Path,
+    steps: u64,
+    backend: BackendChoice,
+    k: usize,
+    jobs: Option<usize>,
+    dir: &std::path::Path,
+) -> anyhow::Result<SweepRow> {
+    use crate::simulation::{self, RunOptions};
+    let cases: Vec<Case> = (0..k)
+        .map(|i| sweep_bench_case(case_file, steps, backend, 1 + i as u64))
+        .collect::<anyhow::Result<_>>()?;
+    let opts = |i: usize| RunOptions {
+        out_dir: dir.join(format!("run{i}")),
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let summaries: Vec<simulation::Summary> = match jobs {
+        None => {
+            let scenes: Vec<Scene> = cases
+                .iter()
+                .map(|c| Scene::build(c, case_file).map_err(anyhow::Error::from))
+                .collect::<anyhow::Result<_>>()?;
+            let mut solvers = scenes
+                .iter()
+                .zip(&cases)
+                .map(|(s, c)| create_solver(s, backend, c.run.precision))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let batch = cases
+                .iter()
+                .zip(&scenes)
+                .zip(solvers.iter_mut())
+                .enumerate()
+                .map(|(i, ((case, scene), solver))| simulation::BatchCase {
+                    case,
+                    scene,
+                    solver: solver.as_mut(),
+                    opts: opts(i),
+                })
+                .collect();
+            simulation::run_batch(batch)
+                .into_iter()
+                .collect::<anyhow::Result<_>>()?
+        }
+        Some(jobs) => {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
+            let threads = (cores / jobs).max(1);
+            let one = |i: usize| -> anyhow::Result<simulation::Summary> {
+                let inner = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()?;
+                inner.install(|| {
+                    let scene = Scene::build(&cases[i], case_file)?;
+                    let mut solver = create_solver(&scene, backend, cases[i].run.precision)?;
+                    simulation::run(&cases[i], &scene, solver.as_mut(), &opts(i))
+                })
+            };
+            pool.install(|| {
+                (0..k)
+                    .into_par_iter()
+                    .with_max_len(1)
+                    .map(one)
+                    .collect::<anyhow::Result<_>>()
+            })?
+        }
+    };
+    let wall = t.elapsed().as_secs_f64();
+    if let Some(s) = summaries
+        .iter()
+        .find(|s| s.status != simulation::Status::Completed)
+    {
+        anyhow::bail!("a benchmark run did not complete: {}", s.message);
+    }
+    let cells_steps = summaries
+        .iter()
+        .map(|s| s.cells as f64 * s.steps_done as f64)
+        .sum();
+    Ok(SweepRow {
+        label: jobs.map_or(format!("batch {k}"), |j| format!("{k} runs, --jobs {j}")),
+        runs: k,
+        wall,
+        cells_steps,
+        transfer: summaries[0].transfer,
+    })
+}
+
+/// `rockflow bench --sweep`: runs/hour and total MLUPS of the case in `case_file` (the
+/// shipped single channel), shortened to `steps`, at each batch size, per backend, with the
+/// transfer counters of one of its runs; on the CPU also `jobs_runs` runs with `--jobs 2`
+/// beside the batch of the same size. Every row runs in this one process, one after another
+/// (the ratios hold on a shared machine only as far as its load stays put). Markdown table.
+pub fn run_sweep_bench(
+    case_file: &std::path::Path,
+    backends: &[BackendChoice],
+    batches: &[usize],
+    steps: u64,
+    jobs_runs: usize,
+) -> anyhow::Result<String> {
+    let tmp = tempfile::tempdir()?;
+    let mut out = String::new();
+    let _ = writeln!(out, "| backend | runs | wall s | runs/hour | total MLUPS | upload B/step | read-back B/step | submits/step | syncs/step |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+    let mut n = 0;
+    for &backend in backends {
+        let mut rows: Vec<(BackendChoice, Option<usize>, usize)> =
+            batches.iter().map(|&k| (backend, None, k)).collect();
+        if backend == BackendChoice::Cpu && jobs_runs > 0 {
+            rows.push((backend, None, jobs_runs));
+            rows.push((backend, Some(2), jobs_runs));
+        }
+        for (b, jobs, k) in rows {
+            n += 1;
+            let dir = tmp.path().join(format!("row{n}"));
+            let r = sweep_bench_row(case_file, steps, b, k, jobs, &dir)?;
+            let name = match b {
+                BackendChoice::Cpu => "cpu",
+                _ => "gpu",
+            };
+            let t = &r.transfer;
+            let line = format!(
+                "| {name} | {} | {:.1} | {:.0} | {:.1} | {:.0} | {:.0} | {:.2} | {:.2} |",
+                r.label,
+                r.wall,
+                r.runs as f64 / r.wall * 3600.0,
+                r.cells_steps / r.wall / 1e6,
+                t.upload_bytes_per_step,
+                t.readback_bytes_per_step,
+                t.submits_per_step,
+                t.syncs_per_step
+            );
+            crate::errln!("{line}");
+            let _ = writeln!(out, "{line}");
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+    Ok(out)
+}

@@ -99,6 +99,24 @@ enum Command {
         /// the ratios hold on a loaded machine.
         #[arg(long)]
         rheology: bool,
+        /// Instead: runs/hour and total MLUPS of the shipped single-channel case (--case),
+        /// shortened to --steps, at each batch size of --batches (as `rockflow sweep --batch
+        /// K`), per backend, with the transfer counters; on the CPU also --jobs-runs runs with
+        /// `--jobs 2` beside a batch of the same size.
+        #[arg(long)]
+        sweep: bool,
+        /// The case of --sweep.
+        #[arg(long, value_name = "FILE", default_value = "cases/single_channel.toml")]
+        case: PathBuf,
+        /// Batch sizes of --sweep.
+        #[arg(long, value_delimiter = ',', default_value = "1,4,16,64", value_parser = clap::value_parser!(u32).range(1..=4096))]
+        batches: Vec<u32>,
+        /// Steps of each --sweep run (flux warm-up and 3 windows).
+        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(5..=100_000_000))]
+        steps: u64,
+        /// Runs of the --sweep `--jobs 2` comparison on the CPU (0: none).
+        #[arg(long, default_value_t = 4)]
+        jobs_runs: usize,
     },
     /// Run a parameter sweep (docs/sweep-format.md), or merge the results of its shards.
     Sweep {
@@ -506,8 +524,26 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             markdown,
             coupled,
             rheology,
+            sweep,
+            case,
+            batches,
+            steps,
+            jobs_runs,
         } => {
-            let table = if rheology {
+            let table = if sweep {
+                let choices = backends
+                    .iter()
+                    .map(|b| match b.as_str() {
+                        "cpu" => Ok(BackendChoice::Cpu),
+                        "gpu" => Ok(BackendChoice::Gpu),
+                        other => Err(anyhow::anyhow!(
+                            "unknown backend `{other}` (use cpu or gpu)"
+                        )),
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                let batches: Vec<usize> = batches.iter().map(|&b| b as usize).collect();
+                rockflow::bench::run_sweep_bench(&case, &choices, &batches, steps, jobs_runs)?
+            } else if rheology {
                 rockflow::bench::run_rheology_bench(&sizes, seconds)?
             } else if coupled {
                 let mut t = String::new();
