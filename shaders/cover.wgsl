@@ -189,6 +189,18 @@ fn rasterise(e: u32) -> Entry {
     return en;
 }
 
+// Lists the immersed obstacles' static entries (written once by the host: cell, the pseudo
+// disc at rest, ε, arm 0) as the rocks' are listed (run once).
+@compute @workgroup_size(64, 1, 1)
+fn static_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let j = flat_index(gid, groups);
+    if (j >= cover.count) {
+        return;
+    }
+    let e = cover.first + j;
+    list_entry(e, entries[e].cell);
+}
+
 @compute @workgroup_size(64, 1, 1)
 fn cover_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let j = flat_index(gid, groups);

@@ -385,6 +385,15 @@ fn bad_cases() -> Vec<Bad> {
             field: "coupling.solid_fraction",
             reason: &["unknown variant `cubic`", "`linear`", "`sampled`"],
         },
+        Bad {
+            name: "unknown obstacle coupling",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[obstacles]]\nshape = \"circle\"\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+                   [coupling]\nobstacles = \"porous\"\n",
+            set: &[],
+            field: "coupling.obstacles",
+            reason: &["unknown variant `porous`", "`bounce_back`", "`immersed`"],
+        },
     ]
 }
 

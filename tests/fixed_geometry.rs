@@ -211,6 +211,19 @@ fn image_mask_of_two_circles_matches_the_circle_obstacles() {
     let steps = 3000;
     let (qc, qi) = (flux(dir.path(), &cc, steps), flux(dir.path(), &ci, steps));
     assert!(((qi - qc) / qc).abs() < 0.01, "flux {qi} vs {qc}");
+    // The same in `[coupling] obstacles = "immersed"`: the sub-sampled ε of the circles and
+    // of the mask feed the partially saturated collision; the flux within the same 1 %
+    // (measured: equal to the bit, since the 4 × 4 sample points of a cell are the centres of
+    // its 4 × 4 pixels, each black exactly when its centre is inside a circle; bounce-back
+    // differs by 0.57 % from its staircase).
+    let immersed = "[coupling]\nobstacles = \"immersed\"\n";
+    let (cc, ci) = (
+        case_in(dir.path(), &format!("{circ_toml}{immersed}")).unwrap(),
+        case_in(dir.path(), &format!("{img_toml}{immersed}")).unwrap(),
+    );
+    let (qc2, qi2) = (flux(dir.path(), &cc, steps), flux(dir.path(), &ci, steps));
+    eprintln!("immersed: image {qi2} vs circles {qc2}; bounce-back {qi} vs {qc}");
+    assert!(((qi2 - qc2) / qc2).abs() < 0.01, "immersed flux {qi2} vs {qc2}");
 }
 
 #[test]

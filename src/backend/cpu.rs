@@ -19,6 +19,9 @@ pub struct CpuFluid<T: Real> {
     probes: Vec<FluxProbe>,
     /// The covered cells, rebuilt for the moving discs only after a DEM step.
     coverage: IncrementalCoverage,
+    /// The scene's discs; with immersed obstacles a pseudo disc at rest follows them.
+    n_discs: usize,
+    has_static: bool,
 }
 
 impl<T: Real> CpuFluid<T> {
@@ -27,8 +30,15 @@ impl<T: Real> CpuFluid<T> {
         let snapshot = solver.state().to_vec();
         let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
         let c = &scene.coupling;
+        let g = &scene.geometry;
         Self {
-            coverage: IncrementalCoverage::new(&fixed, c.solid_fraction, c.samples),
+            coverage: IncrementalCoverage::new(&fixed, c.solid_fraction, c.samples).with_static(
+                &scene.obstacle_cells,
+                g.nx,
+                g.ny,
+            ),
+            n_discs: fixed.len(),
+            has_static: !scene.obstacle_cells.is_empty(),
             solver,
             model: scene.derived.model.clone(),
             snapshot,
@@ -43,12 +53,16 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
         Ok(())
     }
     fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
-        Ok(total_forces(&self.solver.coverage, self.solver.discs.len()))
+        Ok(total_forces(&self.solver.coverage, self.n_discs))
     }
     fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
         let s = &mut self.solver;
         s.discs.clear();
         s.discs.extend_from_slice(discs);
+        if self.has_static {
+            // The immersed obstacles' pseudo disc: solid velocity 0.
+            s.discs.push(DiscState::default());
+        }
         match changed {
             Changed::All => self.coverage.rebuild(discs, &s.geometry, &mut s.coverage),
             Changed::Moving => self.coverage.update(discs, &s.geometry, &mut s.coverage),

@@ -154,6 +154,7 @@ fn enum_values(path: &str) -> Option<String> {
         "scene.rock_shape" => expected::<crate::case::RockShapeKind>(),
         "obstacles.solid" => expected::<crate::case::SolidPixels>(),
         "coupling.solid_fraction" => expected::<SolidFractionMethod>(),
+        "coupling.obstacles" => expected::<crate::case::ObstacleCoupling>(),
         "dem.normal_force" => expected::<crate::dem::NormalForce>(),
         _ => None,
     }

@@ -345,6 +345,20 @@ pub enum SolidFractionMethod {
     Sampled,
 }
 
+/// How `[[obstacles]]` reach the fluid (`[coupling] obstacles`).
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleCoupling {
+    /// Cells whose centre lies inside a shape are bounce-back solids (the wall sits on the
+    /// staircase of those cells).
+    #[default]
+    BounceBack,
+    /// The shapes' solid fraction ε enters the partially saturated collision like a fixed
+    /// rock's (solid velocity 0); only cells deep inside (ε = 1 with every neighbour ε = 1)
+    /// stay bounce-back solids.
+    Immersed,
+}
+
 /// `[coupling]`: the fluid–particle coupling (Noble–Torczynski immersed moving boundary).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -357,6 +371,8 @@ pub struct CouplingCase {
     /// touching discs leaves gaps for the fluid. Fixed rocks always cover with R. 1 = the
     /// disc itself.
     pub hydraulic_radius: f64,
+    /// How the `[[obstacles]]` reach the fluid.
+    pub obstacles: ObstacleCoupling,
 }
 
 impl Default for CouplingCase {
@@ -365,6 +381,7 @@ impl Default for CouplingCase {
             solid_fraction: SolidFractionMethod::Sampled,
             samples: 4,
             hydraulic_radius: 1.0,
+            obstacles: ObstacleCoupling::BounceBack,
         }
     }
 }

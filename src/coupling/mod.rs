@@ -104,6 +104,8 @@ pub struct CoupledSolver<B: FluidBackend> {
     steps: u64,
     /// The backend's traffic when set-up was done.
     setup: Transfer,
+    /// The scene has immersed obstacle cells (static covered cells, also without discs).
+    static_cover: bool,
 }
 
 impl<B: FluidBackend> CoupledSolver<B> {
@@ -124,6 +126,7 @@ impl<B: FluidBackend> CoupledSolver<B> {
             probe_cache: None,
             steps: 0,
             setup: Transfer::default(),
+            static_cover: !scene.obstacle_cells.is_empty(),
         };
         s.cover(Changed::All)?;
         s.setup = s.fluid.transfer();
@@ -138,6 +141,9 @@ impl<B: FluidBackend> CoupledSolver<B> {
     fn cover(&mut self, changed: Changed) -> anyhow::Result<()> {
         if let Some(ps) = &self.particles {
             self.fluid.cover(&ps.discs(), changed)?;
+        } else if self.static_cover && changed == Changed::All {
+            // Immersed obstacles without discs: their static cells only.
+            self.fluid.cover(&[], changed)?;
         }
         Ok(())
     }

@@ -30,8 +30,11 @@ pub struct IncrementalCoverage {
     moving: Vec<usize>,
     /// Indices of the fixed discs, ascending.
     fixed: Vec<usize>,
-    /// The fixed discs' entries of each row, ordered by (x, disc).
+    /// The fixed discs' entries of each row, ordered by (x, disc), the static cells' last.
     fixed_rows: Vec<Vec<CellEntry>>,
+    /// Static covered cells of each row (the immersed obstacles), named by the pseudo-disc
+    /// index `fixed.len()`, after every disc.
+    static_rows: Vec<Vec<CellEntry>>,
     /// The moving discs' entries of each row at the last update (scratch, reused).
     moving_rows: Vec<Vec<CellEntry>>,
     /// Rows a moving disc covered at the last update.
@@ -52,11 +55,25 @@ impl IncrementalCoverage {
             moving,
             fixed: fixed_ids,
             fixed_rows: Vec::new(),
+            static_rows: Vec::new(),
             moving_rows: Vec::new(),
             touched: Vec::new(),
             row_overfull: Vec::new(),
             merged: Vec::new(),
         }
+    }
+
+    /// Adds static covered cells (x + nx·y, ε) on a grid of rows of `nx` cells: the immersed
+    /// obstacles (`Scene::obstacle_cells`), slots of the pseudo disc `fixed.len()` whose state
+    /// (solid velocity 0) the backend appends to the discs.
+    pub fn with_static(mut self, cells: &[(u32, f32)], nx: usize, ny: usize) -> Self {
+        let id = (self.fixed.len() + self.moving.len()) as u32;
+        self.static_rows = vec![Vec::new(); ny];
+        for &(k, eps) in cells {
+            let k = k as usize;
+            self.static_rows[k / nx].push(((k % nx) as u32, id, eps));
+        }
+        self
     }
 
     /// Rasterises every disc (at the start, after a restore): caches the fixed discs' cells
@@ -72,7 +89,11 @@ impl IncrementalCoverage {
             self.samples,
             &mut self.fixed_rows,
         );
-        for row in &mut self.fixed_rows {
+        for (y, row) in self.fixed_rows.iter_mut().enumerate() {
+            if let Some(cells) = self.static_rows.get(y) {
+                // The largest index last: the order stays (x, disc) after the stable sort.
+                row.extend_from_slice(cells);
+            }
             sort_by_cell(row);
         }
         self.moving_rows = vec![Vec::new(); ny];

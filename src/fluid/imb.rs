@@ -371,13 +371,14 @@ impl CoveredCell {
     }
 }
 
-/// Sums the slot forces of every covered cell into per-disc (fx, fy, torque).
+/// Sums the slot forces of every covered cell into per-disc (fx, fy, torque) of discs
+/// 0..n; slots of the pseudo disc n (immersed obstacles) belong to no disc.
 pub fn total_forces(cov: &Coverage, n: usize) -> Vec<[f64; 3]> {
     let mut out = vec![[0.0; 3]; n];
     for row in &cov.rows {
         for c in row {
             for s in 0..2 {
-                if c.ids[s] != NO_PARTICLE {
+                if (c.ids[s] as usize) < n {
                     let o = &mut out[c.ids[s] as usize];
                     for k in 0..3 {
                         o[k] += c.force[s][k];

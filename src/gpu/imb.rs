@@ -103,11 +103,23 @@ pub struct ImbSetup<'a> {
     pub solid: &'a wgpu::Buffer,
     pub radii: &'a [f64],
     pub fixed: &'a [bool],
+    /// Static covered cells (x + nx·y, ε) of the immersed obstacles (`Scene::obstacle_cells`),
+    /// slots of the pseudo disc `radii.len()` at rest.
+    pub obstacle: &'a [(u32, f32)],
 }
 
-/// The static disc table: each disc's region, the rocks' first. Returns the table, the
-/// rocks' entry count F and the total entry count.
-fn regions(radii: &[f64], fixed: &[bool]) -> (Vec<DiscStatic>, u64, u64) {
+/// Where the entries lie: the rocks' regions [0, rocks), the immersed obstacles' static
+/// entries [rocks, statics), the moving discs' regions [statics, total).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct EntryLayout {
+    rocks: u64,
+    statics: u64,
+    total: u64,
+}
+
+/// The static disc table: each disc's region, the rocks' first, then `n_static` entries of
+/// the immersed obstacles, then the moving discs'.
+fn regions(radii: &[f64], fixed: &[bool], n_static: u64) -> (Vec<DiscStatic>, EntryLayout) {
     let mut table: Vec<DiscStatic> = radii
         .iter()
         .map(|&r| {
@@ -122,6 +134,7 @@ fn regions(radii: &[f64], fixed: &[bool]) -> (Vec<DiscStatic>, u64, u64) {
         .collect();
     let mut offset = 0u64;
     let mut rocks = 0;
+    let mut statics = 0;
     for pass_fixed in [true, false] {
         for (d, _) in table
             .iter_mut()
@@ -133,9 +146,16 @@ fn regions(radii: &[f64], fixed: &[bool]) -> (Vec<DiscStatic>, u64, u64) {
         }
         if pass_fixed {
             rocks = offset;
+            offset += n_static;
+            statics = offset;
         }
     }
-    (table, rocks, offset)
+    let layout = EntryLayout {
+        rocks,
+        statics,
+        total: offset,
+    };
+    (table, layout)
 }
 
 /// The rasteriser's buffers, pipelines and bind groups (shaders/cover.wgsl).
@@ -144,11 +164,15 @@ struct Cover {
     clear_pipe: wgpu::ComputePipeline,
     cover_pipe: wgpu::ComputePipeline,
     args_pipe: wgpu::ComputePipeline,
-    /// Bound for the rocks' one-time pass and for the moving discs' passes.
+    static_pipe: wgpu::ComputePipeline,
+    /// Bound for the rocks' one-time pass, the obstacles' one-time listing and the moving
+    /// discs' passes.
     rocks_group: wgpu::BindGroup,
+    static_group: wgpu::BindGroup,
     moving_group: wgpu::BindGroup,
     disc_groups: (u32, u32),
     rocks_groups: (u32, u32),
+    static_groups: (u32, u32),
     moving_groups: (u32, u32),
 }
 
@@ -175,6 +199,7 @@ pub struct GpuImb {
     /// [start, end) runs of moving discs, the only ones uploaded after a DEM step.
     moving_runs: Vec<(usize, usize)>,
     has_rocks: bool,
+    has_static: bool,
     has_moving: bool,
     /// The regions are not marked and the rocks not rasterised yet.
     needs_init: bool,
@@ -216,7 +241,7 @@ fn cover_pipelines(
     dev: &wgpu::Device,
     v: &CoverVariant,
     layout: &wgpu::BindGroupLayout,
-) -> [wgpu::ComputePipeline; 4] {
+) -> [wgpu::ComputePipeline; 5] {
     let source = shadergen::cover_source(v);
     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("cover"),
@@ -227,7 +252,14 @@ fn cover_pipelines(
         bind_group_layouts: &[Some(layout)],
         immediate_size: 0,
     });
-    ["init_main", "clear_main", "cover_main", "args_main"].map(|entry_point| {
+    [
+        "init_main",
+        "clear_main",
+        "cover_main",
+        "args_main",
+        "static_main",
+    ]
+    .map(|entry_point| {
         dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(entry_point),
             layout: Some(&shared),
@@ -256,7 +288,9 @@ struct Buffers {
 }
 
 impl Buffers {
-    fn new(dev: &wgpu::Device, n_entries: u64, cells: u64, n_discs: u64) -> Self {
+    /// `n_discs` discs; `records` disc states (one more than the discs with the obstacles'
+    /// pseudo disc).
+    fn new(dev: &wgpu::Device, n_entries: u64, cells: u64, n_discs: u64, records: u64) -> Self {
         let none = wgpu::BufferUsages::empty();
         // The covered cells can be read back for checks (`GpuSolver::download_coverage`).
         let readable = wgpu::BufferUsages::COPY_SRC;
@@ -269,7 +303,7 @@ impl Buffers {
             covered_cells: storage(dev, "covered cells", n_entries * 4, none),
             list_count: storage(dev, "covered lists", 16, none),
             covered_args: storage(dev, "covered dispatch", 16, wgpu::BufferUsages::INDIRECT),
-            disc_state: storage(dev, "disc state", n_discs * DISC_STATE_BYTES, none),
+            disc_state: storage(dev, "disc state", records * DISC_STATE_BYTES, none),
             disc_static: storage(dev, "disc static", n_discs * 16, none),
             disc_force: storage(dev, "disc force", n_discs * FORCE_BYTES, readable),
             force_staging: dev.create_buffer(&wgpu::BufferDescriptor {
@@ -283,8 +317,8 @@ impl Buffers {
 }
 
 impl Cover {
-    /// The rasteriser over `b`: the rocks' entries [0, rocks), the moving discs' after; writes
-    /// its parameters and the lists' start; returns it and the bytes uploaded.
+    /// The rasteriser over `b` with the entries laid out as `at`; writes its parameters and
+    /// the lists' start; returns it and the bytes uploaded.
     #[allow(clippy::too_many_arguments)]
     fn new(
         dev: &wgpu::Device,
@@ -292,7 +326,8 @@ impl Cover {
         v: &CoverVariant,
         b: &Buffers,
         solid: &wgpu::Buffer,
-        (rocks, n_entries, n_discs): (u64, u64, u64),
+        at: EntryLayout,
+        n_discs: u64,
         max_dim: u32,
     ) -> (Self, u64) {
         let uniform = |label: &str, v: [u32; 4]| {
@@ -305,12 +340,20 @@ impl Cover {
             queue.write_buffer(&buf, 0, bytemuck::cast_slice(&v));
             buf
         };
-        let (n, r, d) = (n_entries as u32, rocks as u32, n_discs as u32);
+        let (n, r, f, d) = (
+            at.total as u32,
+            at.rocks as u32,
+            at.statics as u32,
+            n_discs as u32,
+        );
         let rocks_params = uniform("cover rocks", [0, r, d, 1]);
-        let moving_params = uniform("cover moving", [r, n - r, d, 0]);
-        queue.write_buffer(&b.list_count, 0, bytemuck::cast_slice(&[0u32, 0, r, 0]));
+        let static_params = uniform("cover obstacles", [r, f - r, d, 1]);
+        let moving_params = uniform("cover moving", [f, n - f, d, 0]);
+        // The moving discs' covered-cell list starts after every static entry.
+        queue.write_buffer(&b.list_count, 0, bytemuck::cast_slice(&[0u32, 0, f, 0]));
         let layout = cover_layout(dev);
-        let [init_pipe, clear_pipe, cover_pipe, args_pipe] = cover_pipelines(dev, v, &layout);
+        let [init_pipe, clear_pipe, cover_pipe, args_pipe, static_pipe] =
+            cover_pipelines(dev, v, &layout);
         let bind = |params: &wgpu::Buffer| {
             let bufs = [
                 &b.entries,
@@ -333,13 +376,16 @@ impl Cover {
             clear_pipe,
             cover_pipe,
             args_pipe,
+            static_pipe,
             rocks_group: bind(&rocks_params),
+            static_group: bind(&static_params),
             moving_group: bind(&moving_params),
             disc_groups: dispatch_size(n_discs, true, max_dim),
-            rocks_groups: dispatch_size(rocks, false, max_dim),
-            moving_groups: dispatch_size(n_entries - rocks, false, max_dim),
+            rocks_groups: dispatch_size(at.rocks, false, max_dim),
+            static_groups: dispatch_size(at.statics - at.rocks, false, max_dim),
+            moving_groups: dispatch_size(at.total - at.statics, false, max_dim),
         };
-        (cover, 3 * 16)
+        (cover, 4 * 16)
     }
 }
 
@@ -365,14 +411,37 @@ impl GpuImb {
         s: &ImbSetup,
     ) -> Result<(Self, u64), GpuError> {
         let n_discs = s.radii.len();
-        let (table, rocks, n_entries) = regions(s.radii, s.fixed);
+        let n_static = s.obstacle.len() as u64;
+        let (table, at) = regions(s.radii, s.fixed, n_static);
         let cells = s.cover.nx as u64 * s.cover.ny as u64;
-        let b = Buffers::new(dev, n_entries, cells, n_discs as u64);
+        let records = n_discs as u64 + u64::from(n_static > 0);
+        let b = Buffers::new(dev, at.total, cells, n_discs as u64, records);
         queue.write_buffer(&b.disc_static, 0, bytemuck::cast_slice(&table));
+        let mut uploaded = std::mem::size_of_val(table.as_slice()) as u64;
+        if n_static > 0 {
+            // The obstacles' entries, written once (the pseudo disc's state stays zero: at rest).
+            let pseudo = n_discs as u32;
+            let raw: Vec<[u32; 5]> = s
+                .obstacle
+                .iter()
+                .map(|&(cell, eps)| [cell, pseudo, eps.to_bits(), 0, 0])
+                .collect();
+            let raw: &[u8] = bytemuck::cast_slice(&raw);
+            queue.write_buffer(&b.entries, at.rocks * ENTRY_BYTES, raw);
+            uploaded += raw.len() as u64;
+        }
         let max_dim = limits.max_compute_workgroups_per_dimension;
-        let sizes = (rocks, n_entries, n_discs as u64);
-        let (cover, bytes) = Cover::new(dev, queue, &s.cover, &b, s.solid, sizes, max_dim);
-        let uploaded = bytes + std::mem::size_of_val(table.as_slice()) as u64;
+        let (cover, bytes) = Cover::new(
+            dev,
+            queue,
+            &s.cover,
+            &b,
+            s.solid,
+            at,
+            n_discs as u64,
+            max_dim,
+        );
+        uploaded += bytes;
 
         let covered_pipe =
             super::solver::pipeline_entry(dev, "covered", s.collide_source, "covered_main");
@@ -431,7 +500,8 @@ impl GpuImb {
             force_staging: b.force_staging,
             n_discs,
             reduce_groups: dispatch_size(n_discs as u64, false, max_dim),
-            has_rocks: rocks > 0,
+            has_rocks: at.rocks > 0,
+            has_static: n_static > 0,
             has_moving: !runs.is_empty(),
             moving_runs: runs,
             needs_init: true,
@@ -475,6 +545,11 @@ impl GpuImb {
             if self.has_rocks {
                 pass.set_pipeline(&c.cover_pipe);
                 pass.dispatch_workgroups(c.rocks_groups.0, c.rocks_groups.1, 1);
+            }
+            if self.has_static {
+                pass.set_bind_group(0, &c.static_group, &[]);
+                pass.set_pipeline(&c.static_pipe);
+                pass.dispatch_workgroups(c.static_groups.0, c.static_groups.1, 1);
             }
             pass.set_pipeline(&c.args_pipe);
             pass.dispatch_workgroups(1, 1, 1);
@@ -590,6 +665,7 @@ impl GpuImb {
 /// per-cell lists. Returns the count that fits and the first limit hit, if any.
 pub fn particle_capacity(
     radii: &[f64],
+    static_entries: usize,
     cells: usize,
     limits: &wgpu::Limits,
 ) -> (usize, Option<String>) {
@@ -604,7 +680,16 @@ pub fn particle_capacity(
             )),
         );
     }
-    let mut entries = 0u64;
+    // The immersed obstacles' static entries share the entry buffer.
+    let mut entries = static_entries as u64;
+    if entries * ENTRY_BYTES > binding {
+        return (
+            0,
+            Some(format!(
+                "{entries} immersed obstacle cells exceed the {binding}-byte entry limit"
+            )),
+        );
+    }
     for (k, &r) in radii.iter().enumerate() {
         if (k as u64 + 1) * DISC_STATE_BYTES > binding {
             return (k, Some(format!("disc buffer limit {binding} bytes")));
@@ -650,12 +735,19 @@ mod capacity_tests {
 
     #[test]
     fn rocks_regions_come_first() {
-        let (table, rocks, total) = regions(&[2.0, 10.0, 2.0], &[false, true, false]);
+        let (table, at) = regions(&[2.0, 10.0, 2.0], &[false, true, false], 0);
         // Sides 8, 24, 8: the rock's 576 entries first, then the moving discs' 64 each.
-        assert_eq!((rocks, total), (576, 576 + 2 * 64));
+        assert_eq!((at.rocks, at.statics, at.total), (576, 576, 576 + 2 * 64));
         assert_eq!(
             table.iter().map(|d| d.offset).collect::<Vec<_>>(),
             [576, 0, 640]
+        );
+        // 100 obstacle entries go between the rocks' regions and the moving discs'.
+        let (table, at) = regions(&[2.0, 10.0, 2.0], &[false, true, false], 100);
+        assert_eq!((at.rocks, at.statics, at.total), (576, 676, 676 + 2 * 64));
+        assert_eq!(
+            table.iter().map(|d| d.offset).collect::<Vec<_>>(),
+            [676, 0, 740]
         );
     }
 
@@ -669,13 +761,13 @@ mod capacity_tests {
         // A disc of R = 2 owns a region of side ⌈6.21⌉ + 1 = 8: 64 entries of 20 bytes;
         // 65 536 bytes hold 51 such regions (3 264 entries), not 52.
         let radii = vec![2.0; 100];
-        let (fits, why) = particle_capacity(&radii, 1000, &limits);
+        let (fits, why) = particle_capacity(&radii, 0, 1000, &limits);
         assert_eq!(fits, 51);
         assert!(why.unwrap().contains("entry limit"));
-        let (fits, why) = particle_capacity(&radii[..30], 1000, &limits);
+        let (fits, why) = particle_capacity(&radii[..30], 0, 1000, &limits);
         assert_eq!((fits, why), (30, None));
         // The cell slots (16 bytes a cell) of an 8 192-cell grid exceed 65 536 bytes.
-        let (fits, why) = particle_capacity(&radii[..1], 8192, &limits);
+        let (fits, why) = particle_capacity(&radii[..1], 0, 8192, &limits);
         assert_eq!(fits, 0);
         assert!(why.unwrap().contains("covered-cell lists"));
     }

@@ -116,7 +116,12 @@ impl<T: Real> GpuSolver<T> {
             });
         }
         let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
-        let (fits, why) = super::imb::particle_capacity(&radii, geo.cells(), &ctx.limits);
+        let (fits, why) = super::imb::particle_capacity(
+            &radii,
+            scene.obstacle_cells.len(),
+            geo.cells(),
+            &ctx.limits,
+        );
         if let Some(why) = why {
             return Err(GpuError::TooManyParticles {
                 adapter: ctx.describe(),
@@ -132,7 +137,9 @@ impl<T: Real> GpuSolver<T> {
             model.rheology.kind(),
             T::WGSL == "f64",
         );
-        variant.discs = !scene.particles.is_empty();
+        // Discs or immersed obstacles cover cells.
+        let immersed = !scene.particles.is_empty() || !scene.obstacle_cells.is_empty();
+        variant.discs = immersed;
         let dev = &ctx.device;
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
@@ -233,7 +240,7 @@ impl<T: Real> GpuSolver<T> {
             })
         };
         let guard_groups = [guard_group(0), guard_group(1)];
-        let imb = if scene.particles.is_empty() {
+        let imb = if !immersed {
             None
         } else {
             let step = StepBuffers {
@@ -498,6 +505,7 @@ fn coupling(
         solid: step.solid,
         radii: &radii,
         fixed: &fixed,
+        obstacle: &scene.obstacle_cells,
     };
     GpuImb::new(&ctx.device, &ctx.queue, &ctx.limits, &setup)
 }

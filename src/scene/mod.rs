@@ -9,6 +9,7 @@ pub mod sdf;
 
 use crate::case::{
     derived_parameters, Case, CaseError, CouplingCase, DerivedParameters, InitialKind,
+    ObstacleCoupling,
 };
 use crate::dem::{DemDomain, DemParams, Particle};
 use crate::fluid::{BoundaryKind, Geometry, InitialFlow};
@@ -27,6 +28,10 @@ pub struct Scene {
     pub coupling: CouplingCase,
     /// Solid fraction ε per cell of the fixed `[[obstacles]]` (empty without obstacles).
     pub obstacle_fraction: Vec<f32>,
+    /// With `[coupling] obstacles = "immersed"`: the obstacles' covered cells (x + nx·y, ε),
+    /// static entries of the immersed boundary with solid velocity 0, in cell order (empty
+    /// otherwise). Their slots name the pseudo-disc index `particles.len()`.
+    pub obstacle_cells: Vec<(u32, f32)>,
     /// The obstacles' distance field the moving discs touch (None without moving discs or
     /// obstacles).
     pub rock_field: Option<std::sync::Arc<crate::dem::wall_sdf::DistanceField>>,
@@ -53,7 +58,7 @@ impl Scene {
         let shapes = obstacles::shapes(&case.obstacles, u, file)?;
         let fixed =
             sdf::FixedGeometry::build(&shapes, nx, ny, periodic, band, case.coupling.samples);
-        let solid = fixed.solid.clone();
+        let mut solid = fixed.solid.clone();
         if !solid.is_empty() && solid.iter().all(|&e| e >= 1.0) {
             return Err(CaseError::Invalid {
                 file: file.to_path_buf(),
@@ -61,6 +66,12 @@ impl Scene {
                 value: format!("{} shapes", case.obstacles.len()),
                 reason: "the obstacles cover every cell: no fluid is left".into(),
             });
+        }
+        let mut obstacle_cells = Vec::new();
+        if case.coupling.obstacles == ObstacleCoupling::Immersed {
+            let immersed = fixed.immersed(nx, ny, periodic);
+            solid = immersed.solid;
+            obstacle_cells = immersed.cells;
         }
         let geometry = Geometry::new(nx, ny, case.boundary.x, case.boundary.y, solid);
         let initial = match case.initial.kind {
@@ -124,7 +135,9 @@ impl Scene {
             .filter(|p: &&Particle| p.fixed)
             .map(|p: &Particle| area_inside(p, &dem_domain))
             .sum();
-        let carrying_area = (geometry.fluid_cells() as f64 - rock_area).max(1.0);
+        // Immersed obstacle cells are fluid cells of the lattice shielded by their ε.
+        let obstacle_area: f64 = obstacle_cells.iter().map(|&(_, e)| e as f64).sum();
+        let carrying_area = (geometry.fluid_cells() as f64 - rock_area - obstacle_area).max(1.0);
         for a in 0..2 {
             if periodic[a] && excess != 0.0 {
                 derived.model.body_force[a] -= excess * dem.gravity[a] / (rho_f * carrying_area);
@@ -141,6 +154,7 @@ impl Scene {
             dem_domain,
             coupling: case.coupling.clone(),
             obstacle_fraction: fixed.fraction,
+            obstacle_cells,
             rock_field: fixed.field.map(std::sync::Arc::new),
         })
     }

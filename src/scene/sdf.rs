@@ -149,6 +149,66 @@ impl FixedGeometry {
     pub fn solid_area(&self) -> f64 {
         self.fraction.iter().map(|&e| e as f64).sum()
     }
+
+    /// The shapes as immersed-boundary cells (`[coupling] obstacles = "immersed"`): every cell
+    /// with ε > [`EPS_ROUND`] that is not deep inside becomes a static covered cell (index
+    /// x + nx·y, ε), in cell order; a cell is deep when it and its 8 neighbours are all full
+    /// (ε ≥ 1 − `EPS_ROUND`; a neighbour beyond a walled side counts as full) and stays a
+    /// bounce-back solid, returned as the new solid mask: the fluid there is shielded either
+    /// way (B = 1), and a rock interior costs no partially saturated collisions. ε within
+    /// `EPS_ROUND` of 0 or 1 is snapped there (round-off of the exact clipped areas).
+    pub fn immersed(&self, nx: usize, ny: usize, periodic: [bool; 2]) -> ImmersedCells {
+        if self.fraction.is_empty() {
+            return ImmersedCells::default();
+        }
+        let full = |x: i64, y: i64| -> bool {
+            let wrap = |v: i64, n: usize, per: bool| -> Option<usize> {
+                if (0..n as i64).contains(&v) {
+                    Some(v as usize)
+                } else if per {
+                    Some(v.rem_euclid(n as i64) as usize)
+                } else {
+                    None
+                }
+            };
+            match (wrap(x, nx, periodic[0]), wrap(y, ny, periodic[1])) {
+                (Some(a), Some(b)) => self.fraction[a + nx * b] >= 1.0 - EPS_ROUND,
+                _ => true,
+            }
+        };
+        let mut solid = vec![0.0f32; nx * ny];
+        let mut cells = Vec::new();
+        for y in 0..ny {
+            for x in 0..nx {
+                let k = x + nx * y;
+                let eps = self.fraction[k];
+                if eps <= EPS_ROUND {
+                    continue;
+                }
+                let (xi, yi) = (x as i64, y as i64);
+                let deep = (-1..=1).all(|dy| (-1..=1).all(|dx| full(xi + dx, yi + dy)));
+                if deep {
+                    solid[k] = 1.0;
+                } else {
+                    let eps = if eps >= 1.0 - EPS_ROUND { 1.0 } else { eps };
+                    cells.push((k as u32, eps));
+                }
+            }
+        }
+        ImmersedCells { solid, cells }
+    }
+}
+
+/// ε this close to 0 or 1 counts as 0 or 1 for the immersed obstacle cells.
+pub const EPS_ROUND: f32 = 1e-6;
+
+/// The obstacles as the immersed boundary sees them.
+#[derive(Clone, Debug, Default)]
+pub struct ImmersedCells {
+    /// 1 at the deep cells that stay bounce-back solids (index x + nx·y).
+    pub solid: Vec<f32>,
+    /// (x + nx·y, ε) of the cells the partially saturated collision covers, in cell order.
+    pub cells: Vec<(u32, f32)>,
 }
 
 /// Cells [lo, hi) whose square meets [a, b], clamped to the grid.
