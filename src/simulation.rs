@@ -685,6 +685,7 @@ fn channel_meter(
     crate::probes::channels::ChannelMeter::new(
         solver,
         &fixed,
+        &scene.rock_polygons,
         (scene.geometry.nx, scene.geometry.ny),
         case.boundary.y == crate::fluid::BoundaryKind::Periodic,
         d,

@@ -223,7 +223,10 @@ fn image_mask_of_two_circles_matches_the_circle_obstacles() {
     );
     let (qc2, qi2) = (flux(dir.path(), &cc, steps), flux(dir.path(), &ci, steps));
     eprintln!("immersed: image {qi2} vs circles {qc2}; bounce-back {qi} vs {qc}");
-    assert!(((qi2 - qc2) / qc2).abs() < 0.01, "immersed flux {qi2} vs {qc2}");
+    assert!(
+        ((qi2 - qc2) / qc2).abs() < 0.01,
+        "immersed flux {qi2} vs {qc2}"
+    );
 }
 
 #[test]

@@ -3,9 +3,13 @@
 //! tolerances, the rocks' area-weighted size distribution following the grading (a
 //! Kolmogorov–Smirnov bound), and bad keys named.
 
-use rockflow::case::{Case, SceneKind};
+use rockflow::backend::create_solver;
+use rockflow::case::{BackendChoice, Case, SceneKind};
+use rockflow::probes::channels::ChannelMeter;
 use rockflow::scene::generate::rockfill::{grading_cdf, ROCK_FRACTION_TOLERANCE};
 use rockflow::scene::generate::{rockfill, RockShape, RockfillParams};
+use rockflow::scene::polygon::{segment_distance, Polygon};
+use rockflow::scene::Scene;
 use std::path::Path;
 
 const CASE: &str = "[scene]\nkind = \"rockfill\"\nwidth = 240\nheight = 240\n\
@@ -168,4 +172,139 @@ fn bad_rockfill_keys_are_named() {
     );
     let ok = Case::from_toml_str(&text, Path::new("r.toml"), &["scene.rock_d_max=40".into()]);
     assert!(ok.is_ok(), "{:?}", ok.err());
+}
+
+/// The gap between two polygons (with the nearest periodic image in y), brute force: 400
+/// points along every edge of each against every edge of the other.
+fn brute_gap(a: &Polygon, b: &Polygon, height: Option<f64>) -> f64 {
+    let shifts: Vec<f64> = match height {
+        Some(h) => vec![0.0, -h, h],
+        None => vec![0.0],
+    };
+    let mut best = f64::INFINITY;
+    for sh in shifts {
+        let b = Polygon {
+            points: b.points.iter().map(|p| [p[0], p[1] + sh]).collect(),
+        };
+        for (p, q) in [(a, &b), (&b, a)] {
+            for (e0, e1) in p.edges() {
+                for k in 0..=400 {
+                    let t = k as f64 / 400.0;
+                    let s = [e0[0] + t * (e1[0] - e0[0]), e0[1] + t * (e1[1] - e0[1])];
+                    for (f0, f1) in q.edges() {
+                        best = best.min(segment_distance(s, f0, f1));
+                    }
+                }
+            }
+        }
+    }
+    best
+}
+
+/// The channel table of a scene as `channels.csv` reports it (before any step).
+fn channel_rows(c: &Case) -> Vec<rockflow::probes::channels::ChannelFlux> {
+    let scene = Scene::build(c, Path::new("rockfill.toml")).unwrap();
+    let mut s = create_solver(&scene, BackendChoice::Cpu, c.run.precision).unwrap();
+    let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
+    let d = c.scene.particle_diameter;
+    let meter = ChannelMeter::new(
+        s.as_mut(),
+        &fixed,
+        &scene.rock_polygons,
+        (scene.geometry.nx, scene.geometry.ny),
+        c.boundary.y == rockflow::fluid::BoundaryKind::Periodic,
+        d,
+        c.flux.channel_max_ar * d,
+        0,
+    )
+    .unwrap()
+    .expect("polygon rocks have throats");
+    meter.finish()
+}
+
+#[test]
+fn polygon_rockfill_throats_are_the_polygon_gaps() {
+    // Polygon rocks (fixed seed): the throats come from the polygons themselves, and each
+    // rock–rock width equals the brute-force polygon gap within ½ cell (the issue's bound;
+    // measured 1.4e-14: the closest vertex–edge pair is exact and the brute force's points
+    // include the vertices); a rock–wall width is the distance of its nearest vertex.
+    let c = load(&["scene.rock_shape=\"polygon\"", "scene.rock_fraction=0.25"]).unwrap();
+    let scene = Scene::build(&c, Path::new("rockfill.toml")).unwrap();
+    let polys = &scene.rock_polygons;
+    let rows = channel_rows(&c);
+    assert!(rows.len() >= 5, "{} throats", rows.len());
+    let h = scene.geometry.ny as f64;
+    let (mut pairs, mut worst) = (0, 0.0f64);
+    for r in &rows {
+        let ids: Vec<usize> = r
+            .between
+            .split(" – ")
+            .filter_map(|s| s.strip_prefix("rock ").and_then(|n| n.parse().ok()))
+            .collect();
+        let brute = match (ids.as_slice(), r.between.as_str()) {
+            ([i, j], _) => {
+                pairs += 1;
+                brute_gap(&polys[*i], &polys[*j], Some(h))
+            }
+            ([i], b) if b.ends_with("left wall") => polys[*i]
+                .points
+                .iter()
+                .map(|p| p[0])
+                .fold(f64::INFINITY, f64::min),
+            ([i], _) => {
+                scene.geometry.nx as f64 - polys[*i].points.iter().map(|p| p[0]).fold(0.0, f64::max)
+            }
+            _ => panic!("unexpected throat {}", r.between),
+        };
+        worst = worst.max((r.width - brute).abs());
+        assert!(
+            (r.width - brute).abs() < 0.5,
+            "{}: {} vs {brute}",
+            r.between,
+            r.width
+        );
+    }
+    eprintln!(
+        "{} throats, {pairs} rock–rock, worst |w − brute| = {worst:.2e}",
+        rows.len()
+    );
+    assert!(pairs > 0, "no rock–rock throat");
+}
+
+#[test]
+fn square_polygons_give_the_analytic_gap() {
+    // Two squares side by side 7 apart (faces overlapping in y) and a third off the corner of
+    // the first by (5, 5): throats 7 and 5√2 exactly (to round-off), and the first square's
+    // 10-wide passage to the left wall.
+    let square = |x: f64, y: f64| {
+        format!(
+            "[[obstacles]]\nshape = \"polygon\"\n\
+             points = [[{x}, {y}], [{}, {y}], [{}, {}], [{x}, {}]]\n",
+            x + 10.0,
+            x + 10.0,
+            y + 10.0,
+            y + 10.0
+        )
+    };
+    let text = format!(
+        "[domain]\nnx = 60\nny = 50\n[boundary]\nx = \"wall\"\ny = \"wall\"\n\
+         [fluid]\nviscosity = 0.1\n[flux]\nchannel_max_ar = 2.0\n[scene]\nparticle_diameter = 6.0\n\
+         [run]\nsteps = 10\n{}{}{}",
+        square(10.0, 10.0),
+        square(27.0, 12.0),
+        square(25.0, 25.0)
+    );
+    let c = Case::from_toml_str(&text, Path::new("squares.toml"), &[]).unwrap();
+    let rows = channel_rows(&c);
+    let width = |between: &str| {
+        rows.iter()
+            .find(|r| r.between == between)
+            .unwrap_or_else(|| panic!("no throat {between}: {rows:?}"))
+            .width
+    };
+    assert!((width("rock 0 – rock 1") - 7.0).abs() < 1e-12);
+    assert!((width("rock 0 – rock 2") - 5.0 * 2f64.sqrt()).abs() < 1e-12);
+    assert!((width("rock 0 – left wall") - 10.0).abs() < 1e-12);
+    // Squares 1 and 2 are 3 apart in y (their faces overlap in x over [27, 35]).
+    assert!((width("rock 1 – rock 2") - 3.0).abs() < 1e-12);
 }

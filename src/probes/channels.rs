@@ -1,5 +1,6 @@
 //! Per-channel fluxes of a rockfill (paper §4.2): every throat between neighbouring rocks (or
-//! a rock and a side wall), found automatically by `scene::generate::find_throats`, gets its
+//! a rock and a side wall), found automatically by `scene::generate::find_throats` (disc
+//! rocks) or `find_polygon_throats` (polygon rocks, when no disc rock is given), gets its
 //! fluid flux ∫(1 − ε)·u·n ds along the throat segment and its solid flux (signed disc area
 //! whose centre crosses the segment, per step), so the output names the "main stream" and
 //! "tributary" channels. The normal n points downstream (−y; +x for a vertical throat).
@@ -7,7 +8,8 @@
 use crate::backend::Solver;
 use crate::coupling::FluxProbe;
 use crate::domain::Axis;
-use crate::scene::generate::{find_throats, Disc, Side, Throat};
+use crate::scene::generate::{find_polygon_throats, find_throats, Disc, Side, Throat};
+use crate::scene::polygon::Polygon;
 use serde::Serialize;
 
 /// How far the flux line runs into a rock past its surface (cells): covered cells within
@@ -108,11 +110,14 @@ fn side_name(s: Side) -> String {
 }
 
 impl ChannelMeter {
-    /// `rocks` are the fixed discs (their indices in `fixed` order name the channels);
-    /// throats wider than `max_width` are not channels. Registers one flux probe per throat.
+    /// `rocks` are the fixed discs (their indices in `fixed` order name the channels); without
+    /// any, the `polygons` are the rocks (`find_polygon_throats`, named by their order).
+    /// Throats wider than `max_width` are not channels. Registers one flux probe per throat.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         solver: &mut dyn Solver,
         fixed: &[bool],
+        polygons: &[Polygon],
         grid: (usize, usize),
         period_y: bool,
         diameter: f64,
@@ -132,11 +137,14 @@ impl ChannelMeter {
                 radius,
             })
             .collect();
-        if rocks.is_empty() {
-            return Ok(None);
-        }
         let (nx, ny) = (grid.0 as f64, grid.1 as f64);
-        let throats = find_throats(&rocks, nx, ny, period_y, max_width);
+        let throats = if !rocks.is_empty() {
+            find_throats(&rocks, nx, ny, period_y, max_width)
+        } else if !polygons.is_empty() {
+            find_polygon_throats(polygons, nx, ny, period_y, max_width)
+        } else {
+            return Ok(None);
+        };
         let normals: Vec<[f64; 2]> = throats
             .iter()
             .map(|t| {

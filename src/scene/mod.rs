@@ -32,6 +32,9 @@ pub struct Scene {
     /// static entries of the immersed boundary with solid velocity 0, in cell order (empty
     /// otherwise). Their slots name the pseudo-disc index `particles.len()`.
     pub obstacle_cells: Vec<(u32, f32)>,
+    /// The `shape = "polygon"` obstacles (lattice cells), in case order: the rocks of a
+    /// polygon rockfill, whose throats the channel meter finds when no disc rocks are given.
+    pub rock_polygons: Vec<polygon::Polygon>,
     /// The obstacles' distance field the moving discs touch (None without moving discs or
     /// obstacles).
     pub rock_field: Option<std::sync::Arc<crate::dem::wall_sdf::DistanceField>>,
@@ -56,6 +59,13 @@ impl Scene {
             .fold(None, |m: Option<f64>, r| Some(m.unwrap_or(0.0).max(r)))
             .map(|r| r + 2.0);
         let shapes = obstacles::shapes(&case.obstacles, u, file)?;
+        let rock_polygons: Vec<polygon::Polygon> = shapes
+            .iter()
+            .filter_map(|s| match s {
+                sdf::Shape::Polygon(p) => Some(p.clone()),
+                _ => None,
+            })
+            .collect();
         let fixed =
             sdf::FixedGeometry::build(&shapes, nx, ny, periodic, band, case.coupling.samples);
         let mut solid = fixed.solid.clone();
@@ -155,6 +165,7 @@ impl Scene {
             coupling: case.coupling.clone(),
             obstacle_fraction: fixed.fraction,
             obstacle_cells,
+            rock_polygons,
             rock_field: fixed.field.map(std::sync::Arc::new),
         })
     }

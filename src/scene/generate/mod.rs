@@ -21,7 +21,7 @@ pub use packing::{pack_discs, DISC_CLEARANCE, WALL_CLEARANCE};
 pub use porous::{porous, PorousParams};
 pub use rockfill::{rockfill, RockShape, Rockfill, RockfillParams};
 pub use single_channel::{single_channel, RockLayout, SingleChannelParams};
-pub use throats::{find_throats, Side, Throat};
+pub use throats::{find_polygon_throats, find_throats, Side, Throat};
 
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

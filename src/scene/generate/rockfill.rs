@@ -23,7 +23,8 @@
 //! Reproducible from `seed` (the rocks use `seed`, the packing `seed + 1`).
 
 use super::packing::{obstacle_area_inside, pack_discs};
-use super::{find_throats, Disc, GenerateError, GeneratedScene, Rng};
+use super::{find_polygon_throats, find_throats, Disc, GenerateError, GeneratedScene, Rng};
+use crate::scene::polygon::Polygon;
 use std::f64::consts::PI;
 
 /// Largest |reached − target| accepted for the rock area fraction.
@@ -74,8 +75,8 @@ pub struct Rockfill {
     pub rock_diameters: Vec<f64>,
     /// Area of every rock placed, same order.
     pub rock_areas: Vec<f64>,
-    /// Ar = width / d of the throats between rocks (circumscribed circles for polygons) and
-    /// walls up to `max_ar`, as `find_throats` finds them.
+    /// Ar = width / d of the throats between rocks and walls up to `max_ar`, as
+    /// `find_throats` (discs) or `find_polygon_throats` (polygons) finds them.
     pub throat_ar: Vec<f64>,
 }
 
@@ -420,7 +421,17 @@ pub fn rockfill(p: &RockfillParams) -> Result<Rockfill, GenerateError> {
     })?;
     let disc_area = PI * 0.25 * p.particle_diameter * p.particle_diameter;
     let phi_s_reached = particles.len() as f64 * disc_area / free_true;
-    let throats = find_throats(&bounds, w, h, true, p.max_ar * p.particle_diameter);
+    let max_width = p.max_ar * p.particle_diameter;
+    let throats = if polygonal {
+        // The polygons' own gaps, as the channel meter will find them.
+        let rocks: Vec<Polygon> = polygons
+            .iter()
+            .filter_map(|pts| Polygon::new(pts.clone()).ok())
+            .collect();
+        find_polygon_throats(&rocks, w, h, true, max_width)
+    } else {
+        find_throats(&bounds, w, h, true, max_width)
+    };
     let throat_ar: Vec<f64> = throats
         .iter()
         .map(|t| t.width / p.particle_diameter)

@@ -15,6 +15,7 @@
 
 use super::Disc;
 use crate::domain::Axis;
+use crate::scene::polygon::{segment_distance, Polygon};
 
 /// One side of a throat.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -114,6 +115,154 @@ pub fn find_throats(
         }
     }
     throats
+}
+
+/// Throats among polygon rocks and the side walls, by the same definition as
+/// [`find_throats`] with each rock's own surface in place of a circle:
+/// - a rock pair's throat is the segment of closest approach between the two polygons (the
+///   nearest vertex–edge pair either way, which is where two disjoint polygons come closest),
+///   its width the polygon gap;
+/// - a rock–wall throat runs horizontally from the rock's leftmost (rightmost) vertex to the
+///   wall, its width that vertex's distance to the wall;
+/// - it counts when the width is in (0, max_width] and no third rock comes within the disc
+///   whose diameter is the segment (polygon–point distance below the radius, or containing
+///   the centre).
+///
+/// With periodic y the pairs and the blocking test use the nearest image in y (`p1` may then
+/// lie outside [0, height), as for discs). Order as [`find_throats`]: pairs (i < j), then each
+/// rock's left- and right-wall throats. Pairs whose bounding boxes are more than `max_width`
+/// apart are skipped before any distance is computed.
+pub fn find_polygon_throats(
+    rocks: &[Polygon],
+    width: f64,
+    height: f64,
+    periodic_y: bool,
+    max_width: f64,
+) -> Vec<Throat> {
+    let boxes: Vec<[f64; 4]> = rocks.iter().map(Polygon::bbox).collect();
+    let shifts: &[f64] = if periodic_y {
+        &[0.0, -height, height]
+    } else {
+        &[0.0]
+    };
+    // Gap between the boxes of a and of b shifted by sh in y.
+    let box_gap = |a: &[f64; 4], b: &[f64; 4], sh: f64| {
+        let gx = (b[0] - a[2]).max(a[0] - b[2]).max(0.0);
+        let gy = (b[1] + sh - a[3]).max(a[1] - b[3] - sh).max(0.0);
+        gx.hypot(gy)
+    };
+    // Whether a rock other than `skip` comes within the disc of diameter p0–p1.
+    let blocked = |p0: [f64; 2], p1: [f64; 2], skip: &[usize]| {
+        let m = [0.5 * (p0[0] + p1[0]), 0.5 * (p0[1] + p1[1])];
+        let half = 0.5 * (p1[0] - p0[0]).hypot(p1[1] - p0[1]);
+        let reach = half - 1e-9 * (1.0 + half);
+        let disc_box = [m[0] - half, m[1] - half, m[0] + half, m[1] + half];
+        rocks.iter().enumerate().any(|(k, poly)| {
+            !skip.contains(&k)
+                && shifts.iter().any(|&sh| {
+                    if box_gap(&disc_box, &boxes[k], sh) > half {
+                        return false;
+                    }
+                    let q = [m[0], m[1] - sh];
+                    poly.contains(q) || point_distance(poly, q) < reach
+                })
+        })
+    };
+    let in_range = |w: f64| w > 0.0 && w <= max_width;
+    let mut throats = Vec::new();
+    for i in 0..rocks.len() {
+        for j in i + 1..rocks.len() {
+            let best = shifts
+                .iter()
+                .filter(|&&sh| box_gap(&boxes[i], &boxes[j], sh) <= max_width)
+                .map(|&sh| closest_approach(&rocks[i], &rocks[j], sh))
+                .min_by(|a, b| a.2.total_cmp(&b.2));
+            let Some((p0, p1, w)) = best else {
+                continue;
+            };
+            if in_range(w) && !blocked(p0, p1, &[i, j]) {
+                throats.push(Throat {
+                    a: Side::Rock(i),
+                    b: Side::Rock(j),
+                    p0,
+                    p1,
+                    width: w,
+                });
+            }
+        }
+    }
+    for (i, poly) in rocks.iter().enumerate() {
+        let left = poly
+            .points
+            .iter()
+            .copied()
+            .min_by(|a, b| a[0].total_cmp(&b[0]));
+        let right = poly
+            .points
+            .iter()
+            .copied()
+            .max_by(|a, b| a[0].total_cmp(&b[0]));
+        let walls = [(Side::LeftWall, left, 0.0), (Side::RightWall, right, width)];
+        for (side, vertex, wall_x) in walls {
+            let Some(v) = vertex else { continue };
+            let w = (wall_x - v[0]).abs();
+            let p1 = [wall_x, v[1]];
+            if in_range(w) && !blocked(v, p1, &[i]) {
+                throats.push(Throat {
+                    a: Side::Rock(i),
+                    b: side,
+                    p0: v,
+                    p1,
+                    width: w,
+                });
+            }
+        }
+    }
+    throats
+}
+
+/// The nearest point to p on the segment a–b.
+fn nearest_on_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = ux * ux + uy * uy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    [a[0] + t * ux, a[1] + t * uy]
+}
+
+/// Distance from p to the polygon's boundary.
+fn point_distance(poly: &Polygon, p: [f64; 2]) -> f64 {
+    poly.edges()
+        .map(|(a, b)| segment_distance(p, a, b))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The segment of closest approach from polygon a to polygon b shifted by sh in y: (point on
+/// a, point on b shifted, gap), over every vertex of one against every edge of the other.
+fn closest_approach(a: &Polygon, b: &Polygon, sh: f64) -> ([f64; 2], [f64; 2], f64) {
+    let shift = |p: [f64; 2]| [p[0], p[1] + sh];
+    let mut best = ([0.0; 2], [0.0; 2], f64::INFINITY);
+    let mut consider = |pa: [f64; 2], pb: [f64; 2]| {
+        let d = (pb[0] - pa[0]).hypot(pb[1] - pa[1]);
+        if d < best.2 {
+            best = (pa, pb, d);
+        }
+    };
+    for &v in &a.points {
+        for (e0, e1) in b.edges() {
+            consider(v, nearest_on_segment(v, shift(e0), shift(e1)));
+        }
+    }
+    for &v in &b.points {
+        let v = shift(v);
+        for (e0, e1) in a.edges() {
+            consider(nearest_on_segment(v, e0, e1), v);
+        }
+    }
+    best
 }
 
 #[cfg(test)]
