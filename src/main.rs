@@ -193,6 +193,7 @@ fn main() -> ExitCode {
                         GpuError::GridTooLarge { .. }
                             | GpuError::NoF64 { .. }
                             | GpuError::TooManyParticles { .. }
+                            | GpuError::OutOfDeviceMemory { .. }
                     )
                 );
             rockflow::errln!("error: {e:#}");
@@ -249,6 +250,61 @@ fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)>
 /// `check`'s cost estimate: a short measured probe of the case's own solver (its backend,
 /// precision and particles; at most ~0.3 s or 2 000 steps after a 5-step warm-up) gives the
 /// MLUPS, and the case's steps × cells (× 3 for a [flux] case with rocks: the no-rock and
+/// A GPU set-up error that a smaller grid would avoid, as the case error naming the grid.
+fn grid_error(case: &std::path::Path, scene: &Scene, e: anyhow::Error) -> anyhow::Error {
+    match e.downcast_ref::<GpuError>() {
+        Some(g @ (GpuError::GridTooLarge { .. } | GpuError::OutOfDeviceMemory { .. })) => {
+            CaseError::Invalid {
+                file: case.to_path_buf(),
+                field: "domain.nx × domain.ny".into(),
+                value: format!("{} cells", scene.geometry.cells()),
+                reason: g.to_string(),
+            }
+            .into()
+        }
+        _ => e,
+    }
+}
+
+/// `check` on a case that runs on a GPU (`--backend gpu`, or auto with a hardware GPU): the
+/// device-memory estimate against the adapter's device-local memory and limits; a case that
+/// does not fit is refused (exit 2), as its run would be.
+fn print_device_memory(c: &Case, file: &std::path::Path, scene: &Scene) -> anyhow::Result<()> {
+    let want_gpu = match c.run.backend {
+        BackendChoice::Cpu => false,
+        BackendChoice::Gpu => true,
+        BackendChoice::Auto => rockflow::gpu::context::hardware_gpu_available(),
+    };
+    if !want_gpu {
+        return Ok(());
+    }
+    let ctx = match rockflow::gpu::context::GpuContext::new(
+        c.run.backend == BackendChoice::Gpu,
+        c.run.precision,
+    ) {
+        Ok(ctx) => ctx,
+        Err(e) => {
+            rockflow::outln!("  device memory: not estimated ({e})");
+            return Ok(());
+        }
+    };
+    let value_bytes = match c.run.precision {
+        rockflow::case::Precision::F32 => 4,
+        rockflow::case::Precision::F64 => 8,
+    };
+    let needed = rockflow::gpu::solver::fits_device(&ctx, scene, value_bytes)
+        .map_err(|e| grid_error(file, scene, e.into()))?;
+    let gib = |b: u64| rockflow::case::memory::gib(b as u128);
+    rockflow::outln!(
+        "  device memory estimate: {} on {}; device-local {}",
+        gib(needed),
+        ctx.describe(),
+        ctx.device_local_bytes
+            .map_or("not reported".to_string(), gib)
+    );
+    Ok(())
+}
+
 /// hydraulic references run too, taken as fast as the case) the time.
 fn print_wall_time_estimate(c: &Case, file: &std::path::Path, scene: &Scene) -> anyhow::Result<()> {
     let mut solver = rockflow::backend::create_solver(scene, c.run.backend, c.run.precision)
@@ -369,6 +425,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                     c.run.precision
                 )
             );
+            print_device_memory(&c, &case, &scene)?;
             print_derived(&scene);
             print_wall_time_estimate(&c, &case, &scene)?;
             Ok(ExitCode::SUCCESS)
@@ -405,16 +462,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 let mut solver =
                     rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)
-                        .map_err(|e| match e.downcast_ref::<GpuError>() {
-                            Some(g @ GpuError::GridTooLarge { .. }) => CaseError::Invalid {
-                                file: case.clone(),
-                                field: "domain.nx × domain.ny".into(),
-                                value: format!("{} cells", scene.geometry.cells()),
-                                reason: g.to_string(),
-                            }
-                            .into(),
-                            _ => e,
-                        })?;
+                        .map_err(|e| grid_error(&case, &scene, e))?;
                 rockflow::errln!(
                     "running {} on {} [{}], {}×{} cells, {} steps → {}",
                     case.display(),

@@ -113,6 +113,10 @@ fn main() -> std::process::ExitCode {
             "gpu_rasterises_the_hydraulic_radius",
             gpu_rasterises_the_hydraulic_radius,
         ),
+        (
+            "device_memory_estimate_matches_the_allocator",
+            device_memory_estimate_matches_the_allocator,
+        ),
     ])
 }
 
@@ -495,4 +499,60 @@ fn summary_reports_the_transfer_per_step() {
     assert!(t.submits_per_step <= 2.0);
     // The final fields and the two mass sums downloaded the state: 3 × 3 × 4 bytes a cell.
     assert_eq!(t.state_readback_bytes, 3 * 36 * 61 * 47);
+}
+
+/// `rockflow check`'s device-memory estimate (`gpu::solver::device_bytes_estimate`) against
+/// what the allocator reports once the solver is built (all its buffers, before any output
+/// download, so without the estimate's one state-sized staging buffer), for the discs and
+/// rocks of CASE and for a fluid-only grid; and a device-local memory below the estimate is
+/// refused as `OutOfDeviceMemory`, naming the bytes.
+fn device_memory_estimate_matches_the_allocator() {
+    use rockflow::gpu::solver::{device_bytes_estimate, fits_device};
+    let no_discs = CASE.split("[[particles]]").next().unwrap().to_string();
+    for (label, text) in [("discs", CASE.to_string()), ("fluid only", no_discs)] {
+        let case = common::case(&text, &[]);
+        let scene = Scene::build(&case, Path::new("case.toml")).expect("scene");
+        let estimate = device_bytes_estimate(&scene, 4);
+        let staging = 9 * 4 * scene.geometry.cells() as u64;
+        let ctx = GpuContext::new(true, Precision::F32).expect("adapter");
+        assert!(
+            ctx.device_local_bytes.is_some_and(|b| b > 0),
+            "a Vulkan adapter reports its device-local heap"
+        );
+        let dev = ctx.device.clone();
+        let _gpu = GpuSolver::<f32>::new(ctx, &scene).expect("gpu solver");
+        let Some(report) = dev.generate_allocator_report() else {
+            eprintln!("{label}: the allocator gives no report; estimate {estimate} B");
+            continue;
+        };
+        // The solver's own buffers; wgpu's internal ones are its zero-initialisation buffer
+        // (in the estimate as WGPU_INTERNAL_BYTES) and the set-up uploads' staging (freed).
+        let allocated: u64 = report
+            .allocations
+            .iter()
+            .filter(|a| !a.name.starts_with("(wgpu internal)"))
+            .map(|a| a.size)
+            .sum();
+        let built = estimate - staging - rockflow::gpu::solver::WGPU_INTERNAL_BYTES;
+        let rel = (allocated as f64 - built as f64).abs() / built as f64;
+        eprintln!(
+            "{label}: allocated {allocated} B, estimate without staging {built} B ({rel:.3e})"
+        );
+        // The buffers the estimate leaves out (parameters, guard, the rasteriser's uniforms:
+        // ≤ 116 B each) and the allocator's alignment of each buffer (to 4 B here).
+        assert!(
+            allocated.abs_diff(built) <= 2048,
+            "{label}: allocated {allocated} B vs estimated {built} B"
+        );
+        let mut small = GpuContext::new(true, Precision::F32).expect("adapter");
+        small.device_local_bytes = Some(estimate - 1);
+        match fits_device(&small, &scene, 4) {
+            Err(rockflow::gpu::GpuError::OutOfDeviceMemory { needed, .. }) => {
+                assert_eq!(needed, estimate)
+            }
+            other => panic!("{label}: expected OutOfDeviceMemory, got {other:?}"),
+        }
+        small.device_local_bytes = Some(estimate);
+        assert_eq!(fits_device(&small, &scene, 4).unwrap(), estimate);
+    }
 }

@@ -86,8 +86,14 @@ pub fn describe(cells: u128, discs: u128, precision: Precision) -> String {
     )
 }
 
-fn gib(bytes: u128) -> String {
-    format!("{:.1} GiB", bytes as f64 / (1u64 << 30) as f64)
+/// Bytes in GiB from 1 GiB up, else in MiB: "2.0 GiB", "3.1 MiB".
+pub fn gib(bytes: u128) -> String {
+    let b = bytes as f64;
+    if b >= (1u64 << 30) as f64 {
+        format!("{:.1} GiB", b / (1u64 << 30) as f64)
+    } else {
+        format!("{:.1} MiB", b / (1u64 << 20) as f64)
+    }
 }
 
 #[cfg(test)]

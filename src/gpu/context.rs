@@ -12,6 +12,9 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// SHADER_F64 is enabled (f64 precision, and the rasteriser's f64 positions).
     pub has_f64: bool,
+    /// The adapter's device-local memory, when its backend says (Vulkan: the largest
+    /// DEVICE_LOCAL heap); wgpu itself does not report it.
+    pub device_local_bytes: Option<u64>,
 }
 
 impl GpuContext {
@@ -55,12 +58,32 @@ impl GpuContext {
             info,
             limits,
             has_f64,
+            device_local_bytes: device_local_bytes(adapter),
         })
     }
 
     pub fn describe(&self) -> String {
         describe(&self.info)
     }
+}
+
+/// The largest DEVICE_LOCAL memory heap of a Vulkan adapter (vkGetPhysicalDeviceMemoryProperties
+/// through wgpu-hal: wgpu has no portable query); None on other backends. On a software adapter
+/// (lavapipe) the heap is host memory, so the host check applies as well.
+pub fn device_local_bytes(adapter: &wgpu::Adapter) -> Option<u64> {
+    // SAFETY: the hal adapter is only read (its instance and physical device handles), while
+    // `adapter` keeps it alive; no Vulkan object is created or destroyed.
+    let hal = unsafe { adapter.as_hal::<wgpu::hal::api::Vulkan>() }?;
+    let instance = hal.shared_instance().raw_instance();
+    // SAFETY: the physical device belongs to this instance.
+    let props =
+        unsafe { instance.get_physical_device_memory_properties(hal.raw_physical_device()) };
+    props
+        .memory_heaps_as_slice()
+        .iter()
+        .filter(|h| h.flags.contains(ash::vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
 }
 
 /// "name (type, backend, driver)".

@@ -316,6 +316,36 @@ impl Buffers {
     }
 }
 
+/// Bytes of the coupling's device buffers for discs of `radii` and `n_static` obstacle cells
+/// on `cells` cells: the sizes [`Buffers::new`] allocates (each at least 16 B), for
+/// `rockflow check`'s device-memory estimate.
+pub fn device_bytes(radii: &[f64], n_static: u64, cells: u64) -> u64 {
+    let n_discs = radii.len() as u64;
+    let records = n_discs + u64::from(n_static > 0);
+    let n_entries = n_static
+        + radii
+            .iter()
+            .map(|&r| (region_side(r) as u64).pow(2))
+            .sum::<u64>();
+    [
+        n_entries * ENTRY_BYTES,
+        n_entries * 4,
+        n_entries * 12,
+        cells * 8,
+        cells * 4 * MAX_SLOTS as u64,
+        n_entries * 4,
+        16,
+        16,
+        records * DISC_STATE_BYTES,
+        n_discs * 16,
+        n_discs * FORCE_BYTES,
+    ]
+    .iter()
+    .map(|&b| b.max(16))
+    .sum::<u64>()
+        + n_discs * FORCE_BYTES
+}
+
 impl Cover {
     /// The rasteriser over `b` with the entries laid out as `at`; writes its parameters and
     /// the lists' start; returns it and the bytes uploaded.

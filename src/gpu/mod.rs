@@ -7,8 +7,8 @@ pub mod probes;
 pub mod shadergen;
 pub mod solver;
 
-/// GPU set-up failures; `GridTooLarge`, `NoF64` and `TooManyParticles` are input problems
-/// (exit code 2).
+/// GPU set-up failures; `GridTooLarge`, `NoF64`, `TooManyParticles` and `OutOfDeviceMemory`
+/// are input problems (exit code 2).
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
     #[error("no GPU adapter found (install a Vulkan driver, e.g. Debian's mesa-vulkan-drivers for the lavapipe software GPU, or use --backend cpu)")]
@@ -29,6 +29,14 @@ pub enum GpuError {
         max: usize,
         count: usize,
         why: String,
+    },
+    #[error("case too large for {adapter}: its device buffers need about {needed} bytes ({cells} cells × {per_cell} B + the coupling's), but the device has {available} bytes of device-local memory; use a smaller domain.nx × domain.ny, f32, or --backend cpu")]
+    OutOfDeviceMemory {
+        adapter: String,
+        needed: u64,
+        cells: u64,
+        per_cell: u64,
+        available: u64,
     },
     #[error("GPU device request failed on {adapter}: {message}")]
     Device { adapter: String, message: String },

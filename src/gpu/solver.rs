@@ -90,47 +90,12 @@ pub struct GpuSolver<T: Real> {
 
 impl<T: Real> GpuSolver<T> {
     pub fn new(ctx: GpuContext, scene: &Scene) -> Result<Self, GpuError> {
+        fits_device(&ctx, scene, std::mem::size_of::<T>() as u64)?;
         let geo = scene.geometry.clone();
         let model = scene.derived.model.clone();
         let n = geo.cells() as u64;
         let buffer_bytes = POPS_PER_BUFFER as u64 * n * std::mem::size_of::<T>() as u64;
-        let limit = ctx
-            .limits
-            .max_storage_buffer_binding_size
-            .min(ctx.limits.max_buffer_size);
-        if buffer_bytes > limit {
-            return Err(GpuError::GridTooLarge {
-                adapter: ctx.describe(),
-                needed: buffer_bytes,
-                limit,
-            });
-        }
         let workgroups = ((geo.nx as u32).div_ceil(WORKGROUP_X), geo.ny as u32);
-        if workgroups.0 > ctx.limits.max_compute_workgroups_per_dimension
-            || workgroups.1 > ctx.limits.max_compute_workgroups_per_dimension
-        {
-            return Err(GpuError::GridTooLarge {
-                adapter: ctx.describe(),
-                needed: workgroups.0.max(workgroups.1) as u64,
-                limit: ctx.limits.max_compute_workgroups_per_dimension as u64,
-            });
-        }
-        let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
-        let (fits, why) = super::imb::particle_capacity(
-            &radii,
-            scene.obstacle_cells.len(),
-            geo.cells(),
-            &ctx.limits,
-        );
-        if let Some(why) = why {
-            return Err(GpuError::TooManyParticles {
-                adapter: ctx.describe(),
-                first_excess: fits,
-                max: fits,
-                count: radii.len(),
-                why,
-            });
-        }
         let mut variant = ShaderVariant::new(
             &geo,
             model.collision,
@@ -705,6 +670,85 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
     fn adapter(&self) -> String {
         self.ctx.describe()
     }
+}
+
+/// wgpu's own device memory in a solver: its zero-initialisation buffer (512 KiB, from the
+/// allocator's report on lavapipe, wgpu 30).
+pub const WGPU_INTERNAL_BYTES: u64 = 512 << 10;
+
+/// Device bytes a solver of `scene` allocates with `value_bytes`-byte populations: the
+/// population sets A and B and the guard's snapshot (3 × Q values per cell), the solid
+/// fraction (f32), the coupling's buffers when discs or obstacles cover cells
+/// ([`super::imb::device_bytes`]), and the one state-sized staging buffer an output download
+/// maps (Q values per cell), and wgpu's own [`WGPU_INTERNAL_BYTES`]. What `rockflow check` compares with the adapter's memory;
+/// tests/gpu_memory.rs checks it against the allocator's own report.
+pub fn device_bytes_estimate(scene: &Scene, value_bytes: u64) -> u64 {
+    let n = scene.geometry.cells() as u64;
+    let populations = 4 * Q as u64 * n * value_bytes;
+    let solid = 4 * n.max(1);
+    let immersed = !scene.particles.is_empty() || !scene.obstacle_cells.is_empty();
+    let coupling = if immersed {
+        let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
+        super::imb::device_bytes(&radii, scene.obstacle_cells.len() as u64, n)
+    } else {
+        0
+    };
+    populations + solid + coupling + WGPU_INTERNAL_BYTES
+}
+
+/// Whether a solver of `scene` with `value_bytes`-byte populations fits `ctx`'s adapter: the
+/// per-buffer and dispatch limits, the coupling's buffer limits, and the estimated total
+/// against the device-local memory (where the backend reports it). Returns the estimate.
+pub fn fits_device(ctx: &GpuContext, scene: &Scene, value_bytes: u64) -> Result<u64, GpuError> {
+    let geo = &scene.geometry;
+    let n = geo.cells() as u64;
+    let buffer_bytes = POPS_PER_BUFFER as u64 * n * value_bytes;
+    let limit = ctx
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.limits.max_buffer_size);
+    if buffer_bytes > limit {
+        return Err(GpuError::GridTooLarge {
+            adapter: ctx.describe(),
+            needed: buffer_bytes,
+            limit,
+        });
+    }
+    let workgroups = ((geo.nx as u32).div_ceil(WORKGROUP_X), geo.ny as u32);
+    if workgroups.0 > ctx.limits.max_compute_workgroups_per_dimension
+        || workgroups.1 > ctx.limits.max_compute_workgroups_per_dimension
+    {
+        return Err(GpuError::GridTooLarge {
+            adapter: ctx.describe(),
+            needed: workgroups.0.max(workgroups.1) as u64,
+            limit: ctx.limits.max_compute_workgroups_per_dimension as u64,
+        });
+    }
+    let radii: Vec<f64> = scene.particles.iter().map(|p| p.radius).collect();
+    let (fits, why) =
+        super::imb::particle_capacity(&radii, scene.obstacle_cells.len(), geo.cells(), &ctx.limits);
+    if let Some(why) = why {
+        return Err(GpuError::TooManyParticles {
+            adapter: ctx.describe(),
+            first_excess: fits,
+            max: fits,
+            count: radii.len(),
+            why,
+        });
+    }
+    let needed = device_bytes_estimate(scene, value_bytes);
+    if let Some(available) = ctx.device_local_bytes {
+        if needed > available {
+            return Err(GpuError::OutOfDeviceMemory {
+                adapter: ctx.describe(),
+                needed,
+                cells: n,
+                per_cell: 4 * Q as u64 * value_bytes + 4,
+                available,
+            });
+        }
+    }
+    Ok(needed)
 }
 
 /// Copy bandwidth (bytes read + written per second) of the plain copy kernel.
