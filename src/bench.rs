@@ -361,15 +361,18 @@ fn sweep_bench_row(
     let t = Instant::now();
     let summaries: Vec<simulation::Summary> = match jobs {
         None => {
-            let scenes: Vec<Scene> = cases
-                .iter()
-                .map(|c| Scene::build(c, case_file).map_err(anyhow::Error::from))
-                .collect::<anyhow::Result<_>>()?;
-            let mut solvers = scenes
-                .iter()
-                .zip(&cases)
-                .map(|(s, c)| create_solver(s, backend, c.run.precision))
-                .collect::<anyhow::Result<Vec<_>>>()?;
+            // As `run_flux_batch`: built in parallel on the CPU, one after another on a GPU.
+            let build = |c: &Case| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
+                let scene = Scene::build(c, case_file)?;
+                let solver = create_solver(&scene, backend, c.run.precision)?;
+                Ok((scene, solver))
+            };
+            let built: Vec<_> = if backend == BackendChoice::Cpu {
+                cases.par_iter().map(build).collect::<anyhow::Result<_>>()?
+            } else {
+                cases.iter().map(build).collect::<anyhow::Result<_>>()?
+            };
+            let (scenes, mut solvers): (Vec<Scene>, Vec<_>) = built.into_iter().unzip();
             let batch = cases
                 .iter()
                 .zip(&scenes)

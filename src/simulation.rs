@@ -343,9 +343,14 @@ pub struct BatchCase<'a> {
     pub opts: RunOptions,
 }
 
+/// Steps a case of a batch advances per round (at least; a round ends on a segment boundary).
+/// Results do not depend on it: each case does the same segments in the same order.
+pub const BATCH_ROUND_STEPS: u64 = 500;
+
 /// Runs K cases as one batch (`rockflow sweep --batch K`): every case has its own [`CaseRun`]
-/// (its meters, outputs, guard, checkpoints), and the batch steps them in lockstep, one
-/// segment (the steps up to each case's next guard, sample, output or checkpoint) per round.
+/// (its meters, outputs, guard, checkpoints), and the batch steps them in lockstep rounds:
+/// per round each case does its segments (the steps up to its next guard, sample, output or
+/// checkpoint) until it has advanced [`BATCH_ROUND_STEPS`].
 /// On the CPU a round is one rayon pass over the active cases: each task steps its case's
 /// lattice rows, coverage and DEM through the segment, so the batch forks and joins once per
 /// round, not once per case and step (grids of 16 384 cells and more split their rows into
@@ -353,7 +358,7 @@ pub struct BatchCase<'a> {
 /// another within the round. A case that goes unstable or fails stops alone with its own
 /// result; the others go on. The numbers of each case are those of [`run`] of it alone: the
 /// same code steps it, and no step reads another case's state.
-pub fn run_batch(cases: Vec<BatchCase<'_>>) -> Vec<anyhow::Result<Summary>> {
+pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> {
     use rayon::prelude::*;
     struct Slot<'a> {
         solver: &'a mut dyn Solver,
@@ -361,8 +366,7 @@ pub fn run_batch(cases: Vec<BatchCase<'_>>) -> Vec<anyhow::Result<Summary>> {
         result: Option<anyhow::Result<Summary>>,
     }
     let parallel = cases.iter().all(|c| c.solver.backend() == "cpu");
-    let mut slots: Vec<Slot<'_>> = Vec::with_capacity(cases.len());
-    for c in cases {
+    let start = |c: BatchCase<'a>| {
         let BatchCase {
             case,
             scene,
@@ -373,21 +377,29 @@ pub fn run_batch(cases: Vec<BatchCase<'_>>) -> Vec<anyhow::Result<Summary>> {
             Ok(r) => (Some(r), None),
             Err(e) => (None, Some(Err(e))),
         };
-        slots.push(Slot {
+        Slot {
             solver,
             run,
             result,
-        });
-    }
-    // One segment of one case; an error ends that case alone.
+        }
+    };
+    let mut slots: Vec<Slot<'_>> = if parallel {
+        cases.into_par_iter().map(start).collect()
+    } else {
+        cases.into_iter().map(start).collect()
+    };
+    // One round of one case: segments until it has advanced BATCH_ROUND_STEPS or stopped, so
+    // that a thread keeps one case's lattice in its cache for a while rather than switching
+    // case every flux sample. An error ends that case alone.
     let segment = |s: &mut Slot<'_>| {
         let Some(run) = &mut s.run else { return };
-        if !run.active() {
-            return;
-        }
-        if let Err(e) = run.segment(&mut *s.solver) {
-            s.run = None;
-            s.result = Some(Err(e));
+        let from = run.done;
+        while run.active() && run.done - from < BATCH_ROUND_STEPS {
+            if let Err(e) = run.segment(&mut *s.solver) {
+                s.run = None;
+                s.result = Some(Err(e));
+                return;
+            }
         }
     };
     let any_active = |slots: &[Slot<'_>]| {

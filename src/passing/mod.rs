@@ -182,20 +182,28 @@ pub struct FluxRun<'a> {
 pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, FluxStats)>> {
     let mut results: Vec<Option<anyhow::Result<(Summary, FluxStats)>>> =
         runs.iter().map(|_| None).collect();
+    // On the CPU the scenes (the packing) and solvers are built in parallel, like the runs of
+    // `--jobs`; GPU devices are opened one after another.
+    use rayon::prelude::*;
+    let make = |r: &FluxRun<'_>| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
+        if r.case.flux.windows == 0 {
+            anyhow::bail!(
+                "{}: `flux.windows` = 0: a passing study needs flux windows (set flux.windows and flux.window)",
+                r.case_file.display()
+            );
+        }
+        let scene = Scene::build(r.case, r.case_file)?;
+        let solver = create_solver(&scene, r.backend, r.case.run.precision)?;
+        Ok((scene, solver))
+    };
+    let made: Vec<_> = if runs.iter().all(|r| r.backend == BackendChoice::Cpu) {
+        runs.par_iter().map(make).collect()
+    } else {
+        runs.iter().map(make).collect()
+    };
     let mut built: Vec<(usize, Scene, Box<dyn crate::backend::Solver>)> = Vec::new();
-    for (k, r) in runs.iter().enumerate() {
-        let made = (|| -> anyhow::Result<_> {
-            if r.case.flux.windows == 0 {
-                anyhow::bail!(
-                    "{}: `flux.windows` = 0: a passing study needs flux windows (set flux.windows and flux.window)",
-                    r.case_file.display()
-                );
-            }
-            let scene = Scene::build(r.case, r.case_file)?;
-            let solver = create_solver(&scene, r.backend, r.case.run.precision)?;
-            Ok((scene, solver))
-        })();
-        match made {
+    for (k, m) in made.into_iter().enumerate() {
+        match m {
             Ok((scene, solver)) => built.push((k, scene, solver)),
             Err(e) => results[k] = Some(Err(e)),
         }
