@@ -207,8 +207,9 @@ fn signed_area(pts: &[[f64; 2]]) -> f64 {
         .sum::<f64>()
 }
 
-/// Distance from p to the segment a–b.
-pub fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+/// The parameter t ∈ [0, 1] of the point of the segment a–b nearest to p, with the segment's
+/// direction b − a (t = 0 for a degenerate segment).
+fn nearest_parameter(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64, f64) {
     let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = ux * ux + uy * uy;
     let t = if len2 > 0.0 {
@@ -216,6 +217,18 @@ pub fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     } else {
         0.0
     };
+    (t, ux, uy)
+}
+
+/// The point of the segment a–b nearest to p.
+pub fn nearest_on_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    let (t, ux, uy) = nearest_parameter(p, a, b);
+    [a[0] + t * ux, a[1] + t * uy]
+}
+
+/// Distance from p to the segment a–b.
+pub fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (t, ux, uy) = nearest_parameter(p, a, b);
     let (dx, dy) = (p[0] - a[0] - t * ux, p[1] - a[1] - t * uy);
     (dx * dx + dy * dy).sqrt()
 }

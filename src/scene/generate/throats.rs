@@ -15,7 +15,7 @@
 
 use super::Disc;
 use crate::domain::Axis;
-use crate::scene::polygon::{segment_distance, Polygon};
+use crate::scene::polygon::{nearest_on_segment, segment_distance, Polygon};
 
 /// One side of a throat.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -219,18 +219,6 @@ pub fn find_polygon_throats(
         }
     }
     throats
-}
-
-/// The nearest point to p on the segment a–b.
-fn nearest_on_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
-    let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = ux * ux + uy * uy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    [a[0] + t * ux, a[1] + t * uy]
 }
 
 /// Distance from p to the polygon's boundary.
