@@ -437,6 +437,8 @@ fn shipped_sweeps_plan() {
     // porous case (the rockfills differ), one per Ar in the fluid-only baseline.
     for (file, cases, refs, hydraulic) in [
         ("paper_single_channel.toml", 135, 9, 45),
+        // 15 Ar × 2 φ_s × 4 replicas at one Gn: the replicas share their point's references.
+        ("paper_single_channel_replicas.toml", 120, 2, 15),
         ("porous.toml", 3, 1, 3),
         ("hydraulic_baseline.toml", 15, 1, 15),
     ] {
