@@ -40,7 +40,9 @@ struct Point {
     jammed: bool,
 }
 
-fn points<'a>(rows: impl Iterator<Item = &'a ResultRow>, norm: Norm) -> Vec<Point> {
+/// With `one_gn` (a table without a `gn` axis: a sweep of one Gn) every row is that Gn;
+/// otherwise a row without a Gn value does not count.
+fn points<'a>(rows: impl Iterator<Item = &'a ResultRow>, norm: Norm, one_gn: bool) -> Vec<Point> {
     rows.filter(|r| r.ok())
         .filter_map(|r: &ResultRow| {
             let p = r.passing.as_ref()?;
@@ -51,7 +53,12 @@ fn points<'a>(rows: impl Iterator<Item = &'a ResultRow>, norm: Norm) -> Vec<Poin
             Some(Point {
                 ar: r.axis_f64("ar")?,
                 phi: r.axis_f64("phi_s")?,
-                gn: r.axis_f64("gn")?,
+                // One Gn: NaN groups all the points together.
+                gn: match r.axis_f64("gn") {
+                    Some(g) => g,
+                    None if one_gn => f64::NAN,
+                    None => return None,
+                },
                 pf: p.pf * scale,
                 pf_s: p.pf_s * scale,
                 pf_f: p.pf_f * scale,
@@ -92,7 +99,12 @@ fn key(x: f64) -> i64 {
 /// The findings of the paper's §4.1 on `table`, read on the literal PF, all runs pooled
 /// (needs the axes ar, phi_s and gn).
 pub fn findings(table: &ResultsTable) -> Vec<Finding> {
-    findings_of(&points(table.rows.iter(), Norm::Literal))
+    findings_of(&points(table.rows.iter(), Norm::Literal, one_gn(table)))
+}
+
+/// Whether no row of `table` has a Gn value: a sweep of one Gn, set outside the axes.
+fn one_gn(table: &ResultsTable) -> bool {
+    table.rows.iter().all(|r| r.axis_f64("gn").is_none())
 }
 
 /// The findings of a set of points.
@@ -237,7 +249,13 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
     });
 
     // 6. Gn has a weak effect: the spread over Gn at fixed (Ar, φ_s) is small next to the
-    // spread over Ar.
+    // spread over Ar. Not evaluated on a sweep of one Gn.
+    let mut gns: Vec<i64> = pts.iter().map(|p| key(p.gn)).collect();
+    gns.sort_unstable();
+    gns.dedup();
+    if gns.len() < 2 {
+        return out;
+    }
     let mut by_ar_phi: BTreeMap<(i64, i64), Vec<f64>> = BTreeMap::new();
     for p in pts {
         by_ar_phi
@@ -330,7 +348,8 @@ pub fn evaluate(table: &ResultsTable) -> Evaluation {
     replica_values.sort();
     replica_values.dedup();
     let read = |norm: Norm| -> Vec<Evaluated> {
-        let pooled = findings_of(&points(table.rows.iter(), norm));
+        let single = one_gn(table);
+        let pooled = findings_of(&points(table.rows.iter(), norm, single));
         let per_replica: Vec<Vec<Finding>> = if replica_values.len() > 1 {
             replica_values
                 .iter()
@@ -341,6 +360,7 @@ pub fn evaluate(table: &ResultsTable) -> Evaluation {
                                 == Some(v.as_str())
                         }),
                         norm,
+                        single,
                     ))
                 })
                 .filter(|f| f.len() == pooled.len())
@@ -598,6 +618,30 @@ mod tests {
         assert_eq!(claims, CLAIMS);
         let bad = (0..f.len()).filter(|&i| !f[i].holds).collect();
         (f, bad)
+    }
+
+    #[test]
+    fn a_sweep_of_one_gn_without_a_gn_axis_has_every_finding_but_the_gn_one() {
+        // The paper-like table at its middle Gn, with the gn axis left out of the rows (a
+        // sweep that sets Gn in `set`): the first six findings as on the full table, and
+        // no verdict on the effect of Gn.
+        let full = BASE.table();
+        let mut rows: Vec<ResultRow> = full
+            .rows
+            .into_iter()
+            .filter(|r| r.axis_f64("gn") == Some(GN[1]))
+            .collect();
+        for r in &mut rows {
+            r.axes.retain(|(k, _)| k != "gn");
+        }
+        let one_gn = ResultsTable {
+            axis_keys: vec!["ar".into(), "phi_s".into()],
+            rows,
+        };
+        let f = findings(&one_gn);
+        let claims: Vec<&str> = f.iter().map(|x| x.claim).collect();
+        assert_eq!(claims, CLAIMS[..CLAIMS.len() - 1].to_vec());
+        assert!(f.iter().all(|x| x.holds), "{f:#?}");
     }
 
     #[test]
