@@ -377,6 +377,17 @@ fn bad_cases() -> Vec<Bad> {
             reason: &["must lie in [1, 16]"],
         },
         Bad {
+            // Without particles too: a circle obstacle's ε is sub-sampled samples² times per
+            // cell, and a huge value hung the scene build (found by tests/fuzz_cases.rs).
+            name: "coupling.samples = 100000 with an obstacle and no particles",
+            toml: "[domain]\nnx = 16\nny = 16\n\n\
+                   [[obstacles]]\nshape = \"circle\"\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\
+                   [coupling]\nsamples = 100000\n",
+            set: &[],
+            field: "coupling.samples",
+            reason: &["must lie in [1, 16]"],
+        },
+        Bad {
             name: "unknown solid_fraction method",
             toml: "[domain]\nnx = 16\nny = 16\n\n\
                    [[particles]]\nx = 8.0\ny = 8.0\nradius = 3.0\n\n\

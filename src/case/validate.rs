@@ -657,6 +657,7 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             }
         }
     }
+    validate_coupling(case, file)?;
     validate_particles(case, file, &derived)?;
     validate_flux(case, file)?;
     Ok(())
@@ -1011,6 +1012,12 @@ fn validate_particles(
     }
     finite(file, "dem.gravity[0]", dem.gravity[0])?;
     finite(file, "dem.gravity[1]", dem.gravity[1])?;
+    Ok(())
+}
+
+/// `[coupling]`, checked with or without particles: the obstacles' sub-sampled ε uses
+/// `samples` too (unchecked, a huge value hung the scene build: samples² points per cell).
+fn validate_coupling(case: &Case, file: &Path) -> Result<(), CaseError> {
     let c = &case.coupling;
     if !(1..=16).contains(&c.samples) {
         return Err(invalid(
