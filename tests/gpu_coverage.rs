@@ -10,7 +10,7 @@ mod common;
 use common::*;
 use rockflow::case::{BackendChoice, Precision};
 use rockflow::coupling::{CoupledSolver, FluxProbe, Solver, Transfer};
-use rockflow::fluid::imb::{rasterize, Coverage, DiscState};
+use rockflow::fluid::imb::{rasterize, Coverage};
 use rockflow::gpu::context::GpuContext;
 use rockflow::gpu::solver::GpuSolver;
 use rockflow::scene::Scene;
@@ -120,25 +120,6 @@ fn main() -> std::process::ExitCode {
     ])
 }
 
-fn gpu_solver(scene: &Scene, f64_positions: bool) -> CoupledSolver<GpuSolver<f32>> {
-    let mut ctx = GpuContext::new(true, Precision::F32).expect("adapter");
-    ctx.has_f64 &= f64_positions;
-    let gpu = GpuSolver::<f32>::new(ctx, scene).expect("gpu solver");
-    CoupledSolver::new(scene, gpu).expect("coupled")
-}
-
-fn discs(rows: &[rockflow::coupling::ParticleRow], scene: &Scene) -> Vec<DiscState> {
-    rows.iter()
-        .zip(&scene.particles)
-        .map(|(r, p)| DiscState {
-            pos: r.pos,
-            vel: r.vel,
-            omega: r.omega,
-            radius: scene.coupling.coverage_radius(p.radius, p.fixed),
-        })
-        .collect()
-}
-
 /// Compares two coverages cell by cell: the same cells with the same discs in the same
 /// slots. Returns the largest ε difference, the cells under three or more discs and the
 /// cells on the edge rows y = 0 and y = ny − 1 (the periodic seam).
@@ -169,10 +150,10 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
     for method in ["sampled", "linear"] {
         let c = case(CASE, &[&format!("coupling.solid_fraction=\"{method}\"")]);
         let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-        let mut gpu = gpu_solver(&scene, true);
+        let mut gpu = coupled_gpu_solver(&scene, true);
         for step in [0u64, 40] {
             gpu.advance(step).unwrap();
-            let here = discs(&gpu.particle_rows(), &scene);
+            let here = disc_states(&gpu.particle_rows(), &scene);
             let cpu = rasterize(
                 &here,
                 &scene.geometry,
@@ -220,7 +201,7 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
         // A rasterisation no step used (the download above), then a restore of the disc
         // states (to the start): the unused counts are cleared before the next rasterisation.
         gpu.restore_snapshot().unwrap();
-        let here = discs(&gpu.particle_rows(), &scene);
+        let here = disc_states(&gpu.particle_rows(), &scene);
         let cpu = rasterize(
             &here,
             &scene.geometry,
@@ -243,9 +224,9 @@ fn gpu_rasterises_the_hydraulic_radius() {
     let full = Scene::build(&case(CASE, &[]), Path::new("<test>")).unwrap();
     let c = case(CASE, &["coupling.hydraulic_radius=0.8"]);
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-    let mut gpu = gpu_solver(&scene, true);
+    let mut gpu = coupled_gpu_solver(&scene, true);
     gpu.advance(20).unwrap();
-    let here = discs(&gpu.particle_rows(), &scene);
+    let here = disc_states(&gpu.particle_rows(), &scene);
     for (d, p) in here.iter().zip(&scene.particles) {
         let want = if p.fixed { p.radius } else { 0.8 * p.radius };
         assert_eq!(d.radius, want);
@@ -261,7 +242,7 @@ fn gpu_rasterises_the_hydraulic_radius() {
     // f64 positions and ε on the device: equal to the last bit (measured 0).
     assert!(worst <= 1e-7, "max |Δε| = {worst:e}");
     let at_full = rasterize(
-        &discs(&gpu.particle_rows(), &full),
+        &disc_states(&gpu.particle_rows(), &full),
         &full.geometry,
         c.coupling.solid_fraction,
         c.coupling.samples,
@@ -286,8 +267,8 @@ fn gpu_rasterises_the_hydraulic_radius() {
 fn f32_rasterisation_differs_at_most_by_flipped_samples() {
     let c = case(CASE, &[]);
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-    let mut gpu = gpu_solver(&scene, false);
-    let here = discs(&gpu.particle_rows(), &scene);
+    let mut gpu = coupled_gpu_solver(&scene, false);
+    let here = disc_states(&gpu.particle_rows(), &scene);
     let cpu = rasterize(
         &here,
         &scene.geometry,
@@ -311,7 +292,7 @@ fn gpu_flux_probes_equal_the_host_evaluation() {
     );
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
     let (_, mut cpu) = solver(&c, BackendChoice::Cpu);
-    let mut gpu = gpu_solver(&scene, true);
+    let mut gpu = coupled_gpu_solver(&scene, true);
     let nx = scene.geometry.nx;
     let n = [0.0, -1.0];
     // Rows through the rocks' triple overlap, the junction, the seam and the block.
@@ -391,7 +372,7 @@ stiffness_normal = 1.0
         &[],
     );
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-    let mut s = gpu_solver(&scene, true);
+    let mut s = coupled_gpu_solver(&scene, true);
     let t0 = s.transfer().run;
     assert_eq!(t0, Transfer::default(), "set-up is counted apart");
     let mut last = t0;
@@ -478,7 +459,7 @@ fn summary_reports_the_transfer_per_step() {
         &[],
     );
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-    let mut s = gpu_solver(&scene, true);
+    let mut s = coupled_gpu_solver(&scene, true);
     let dir = tempfile::tempdir().unwrap();
     let opts = rockflow::simulation::RunOptions {
         out_dir: dir.path().to_path_buf(),

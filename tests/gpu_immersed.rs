@@ -8,12 +8,10 @@
 
 mod common;
 use common::*;
-use rockflow::case::{BackendChoice, Precision};
-use rockflow::coupling::{CoupledSolver, Solver};
+use rockflow::case::BackendChoice;
+use rockflow::coupling::Solver;
 use rockflow::fluid::coverage::IncrementalCoverage;
-use rockflow::fluid::imb::{Coverage, DiscState};
-use rockflow::gpu::context::GpuContext;
-use rockflow::gpu::solver::GpuSolver;
+use rockflow::fluid::imb::Coverage;
 use rockflow::scene::Scene;
 use std::path::Path;
 
@@ -69,24 +67,9 @@ fn main() -> std::process::ExitCode {
     ])
 }
 
-fn gpu_solver(scene: &Scene) -> CoupledSolver<GpuSolver<f32>> {
-    let ctx = GpuContext::new(true, Precision::F32).expect("adapter");
-    let gpu = GpuSolver::<f32>::new(ctx, scene).expect("gpu solver");
-    CoupledSolver::new(scene, gpu).expect("coupled")
-}
-
 /// The CPU's covered cells of the scene's discs at `rows` plus the static obstacle cells.
 fn cpu_coverage(scene: &Scene, rows: &[rockflow::coupling::ParticleRow]) -> Coverage {
-    let discs: Vec<DiscState> = rows
-        .iter()
-        .zip(&scene.particles)
-        .map(|(r, p)| DiscState {
-            pos: r.pos,
-            vel: r.vel,
-            omega: r.omega,
-            radius: scene.coupling.coverage_radius(p.radius, p.fixed),
-        })
-        .collect();
+    let discs = disc_states(rows, scene);
     let fixed: Vec<bool> = scene.particles.iter().map(|p| p.fixed).collect();
     let g = &scene.geometry;
     let c = &scene.coupling;
@@ -104,7 +87,7 @@ fn gpu_static_cells_equal_the_cpu_cells() {
     let scene = Scene::build(&case(CASE, &[]), Path::new("<test>")).unwrap();
     assert!(scene.obstacle_cells.len() > 50, "the rock's edge cells");
     let pseudo = scene.particles.len() as u32;
-    let mut gpu = gpu_solver(&scene);
+    let mut gpu = coupled_gpu_solver(&scene, true);
     for steps in [0u64, 30] {
         gpu.advance(steps).unwrap();
         let cpu = cpu_coverage(&scene, &gpu.particle_rows());
@@ -189,7 +172,7 @@ fn static_cells_add_no_per_step_traffic() {
     for coupling in ["immersed", "bounce_back"] {
         let c = case(CASE, &[&format!("coupling.obstacles=\"{coupling}\"")]);
         let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-        let mut s = gpu_solver(&scene);
+        let mut s = coupled_gpu_solver(&scene, true);
         let t0 = s.transfer().run;
         s.advance(10).unwrap();
         let t = s.transfer().run - t0;

@@ -249,3 +249,31 @@ fields_every = 400
 frames_every = 400
 checkpoint_every = 100
 "#;
+
+/// The coupled f32 GPU solver of `scene` on the best adapter (lavapipe allowed); with
+/// `f64_positions` false the rasteriser's f64 disc positions are turned off.
+pub fn coupled_gpu_solver(
+    scene: &Scene,
+    f64_positions: bool,
+) -> rockflow::coupling::CoupledSolver<rockflow::gpu::solver::GpuSolver<f32>> {
+    let mut ctx = rockflow::gpu::context::GpuContext::new(true, Precision::F32).expect("adapter");
+    ctx.has_f64 &= f64_positions;
+    let gpu = rockflow::gpu::solver::GpuSolver::<f32>::new(ctx, scene).expect("gpu solver");
+    rockflow::coupling::CoupledSolver::new(scene, gpu).expect("coupled")
+}
+
+/// The discs' states at `rows` as the coverage sees them (the coupling's covering radius).
+pub fn disc_states(
+    rows: &[rockflow::coupling::ParticleRow],
+    scene: &Scene,
+) -> Vec<rockflow::fluid::imb::DiscState> {
+    rows.iter()
+        .zip(&scene.particles)
+        .map(|(r, p)| rockflow::fluid::imb::DiscState {
+            pos: r.pos,
+            vel: r.vel,
+            omega: r.omega,
+            radius: scene.coupling.coverage_radius(p.radius, p.fixed),
+        })
+        .collect()
+}
