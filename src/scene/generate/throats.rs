@@ -82,13 +82,7 @@ pub fn find_throats(
             let p0 = [a.x + a.radius * ux, a.y + a.radius * uy];
             let p1 = [a.x + (dist - b.radius) * ux, a.y + (dist - b.radius) * uy];
             if !blocked(p0, p1, &[i, j]) {
-                throats.push(Throat {
-                    a: Side::Rock(i),
-                    b: Side::Rock(j),
-                    p0,
-                    p1,
-                    width: w,
-                });
+                throats.push(Throat::from_rock(i, Side::Rock(j), p0, p1, w));
             }
         }
     }
@@ -104,17 +98,24 @@ pub fn find_throats(
             let p0 = [a.x + dir * a.radius, a.y];
             let p1 = [wall_x, a.y];
             if !blocked(p0, p1, &[i]) {
-                throats.push(Throat {
-                    a: Side::Rock(i),
-                    b: side,
-                    p0,
-                    p1,
-                    width: w,
-                });
+                throats.push(Throat::from_rock(i, side, p0, p1, w));
             }
         }
     }
     throats
+}
+
+impl Throat {
+    /// The throat from rock `i` to `b` along p0 → p1, of width `width`.
+    fn from_rock(i: usize, b: Side, p0: [f64; 2], p1: [f64; 2], width: f64) -> Throat {
+        Throat {
+            a: Side::Rock(i),
+            b,
+            p0,
+            p1,
+            width,
+        }
+    }
 }
 
 /// Throats among polygon rocks and the side walls, by the same definition as
@@ -181,13 +182,7 @@ pub fn find_polygon_throats(
                 continue;
             };
             if in_range(w) && !blocked(p0, p1, &[i, j]) {
-                throats.push(Throat {
-                    a: Side::Rock(i),
-                    b: Side::Rock(j),
-                    p0,
-                    p1,
-                    width: w,
-                });
+                throats.push(Throat::from_rock(i, Side::Rock(j), p0, p1, w));
             }
         }
     }
@@ -208,13 +203,7 @@ pub fn find_polygon_throats(
             let w = (wall_x - v[0]).abs();
             let p1 = [wall_x, v[1]];
             if in_range(w) && !blocked(v, p1, &[i]) {
-                throats.push(Throat {
-                    a: Side::Rock(i),
-                    b: side,
-                    p0: v,
-                    p1,
-                    width: w,
-                });
+                throats.push(Throat::from_rock(i, side, v, p1, w));
             }
         }
     }
