@@ -305,7 +305,9 @@ fn print_device_memory(c: &Case, file: &std::path::Path, scene: &Scene) -> anyho
     Ok(())
 }
 
-/// hydraulic references run too, taken as fast as the case) the time.
+/// `check`'s estimate of a case's wall time: a quick measured MLUPS probe of its solver times
+/// its steps × cells, for every run a passing study makes (the case and, when it has rocks,
+/// its no-rock, hydraulic and open-channel references, each taken as fast as the case).
 fn print_wall_time_estimate(c: &Case, file: &std::path::Path, scene: &Scene) -> anyhow::Result<()> {
     let mut solver = rockflow::backend::create_solver(scene, c.run.backend, c.run.precision)
         .with_context(|| format!("{}: the speed probe's solver", file.display()))?;
@@ -322,7 +324,7 @@ fn print_wall_time_estimate(c: &Case, file: &std::path::Path, scene: &Scene) -> 
     let cells = scene.geometry.cells() as f64;
     let mlups = cells * steps as f64 / seconds / 1e6;
     let runs = if c.flux.windows > 0 && rockflow::passing::has_rocks(c) {
-        3
+        4
     } else {
         1
     };
@@ -330,7 +332,7 @@ fn print_wall_time_estimate(c: &Case, file: &std::path::Path, scene: &Scene) -> 
     let wall = total * cells / (mlups * 1e6);
     rockflow::errln!(
         "estimated wall time: {runs} run{} × {} steps × {} cells at {mlups:.2} MLUPS (measured over {steps} steps on {}) ≈ {}",
-        if runs > 1 { "s (case, no-rock and hydraulic references)" } else { "" },
+        if runs > 1 { "s (the case, and the no-rock, hydraulic and open-channel references)" } else { "" },
         c.total_steps(),
         scene.geometry.cells(),
         solver.backend(),
@@ -394,7 +396,7 @@ fn report(summary: &simulation::Summary) {
         );
         if let (Some(h), Some(r)) = (p.pf_hyd, p.pf_rel) {
             rockflow::errln!(
-                "hydraulic reference (the rocks, no moving discs): PF_hyd = {h:.3}; PF_rel = PF/PF_hyd = {r:.3}"
+                "hydraulic references (fluid only, the rocks against the open channel): PF_hyd = {h:.3}; PF_rel = PF/PF_hyd = {r:.3}"
             );
         }
     }
@@ -676,17 +678,28 @@ fn sweep(
     let runner = sweep::SimulationRunner { backend };
     let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;
     rockflow::errln!(
-        "sweep{}: {} cases ({} run, {} already done), {} references ({} run, {} already done), {} hydraulic references ({} run, {} already done) → {}",
+        "sweep{}: {} cases ({} run, {} already done{}), {} references ({} run, {} already done), {} hydraulic references ({} run, {} already done), {} open-channel references ({} run, {} already done) → {}",
         shard.map_or(String::new(), |s| format!(" shard {s}")),
         report.cases,
         report.cases_run,
         report.cases_reused,
+        if report.cases_repassed > 0 {
+            format!(
+                ", {} of them with passing factors recomputed against the open channel",
+                report.cases_repassed
+            )
+        } else {
+            String::new()
+        },
         report.references,
         report.references_run,
         report.references_reused,
         report.hydraulic,
         report.hydraulic_run,
         report.hydraulic_reused,
+        report.open,
+        report.open_run,
+        report.open_reused,
         report.results_csv.display()
     );
     for (id, msg) in &report.failed_references {

@@ -389,11 +389,12 @@ fn a_finished_run_deletes_its_checkpoint_unless_kept() {
     let o = run(&out, &["--resume", "--set", "run.keep_checkpoints=true"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert_eq!(summary(&out)["resumed_from"], TOTAL);
-    // Kept by every run (the no-rock and the hydraulic references' too); apart from them, the
-    // same outputs.
+    // Kept by every run (the no-rock, hydraulic and open-channel references' too); apart from
+    // them, the same outputs.
     std::fs::remove_file(out.join("checkpoint.bin")).expect("kept after the resume");
     std::fs::remove_file(out.join("reference/checkpoint.bin")).expect("the reference's kept");
     std::fs::remove_file(out.join("hydraulic/checkpoint.bin")).expect("the hydraulic one's kept");
+    std::fs::remove_file(out.join("open/checkpoint.bin")).expect("the open channel's kept");
     assert_same_outputs("kept checkpoint", &whole(), &out);
 }
 

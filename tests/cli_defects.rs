@@ -380,6 +380,7 @@ fn results_survive_the_json_round_trip_bit_for_bit() {
         case_hash: "h".into(),
         reference: "r".into(),
         hydraulic: "h".into(),
+        open: "o".into(),
         axes: vec![("ar".into(), "1.3".into())],
         flux: FluxStats::default(),
         passing: PassingResult {

@@ -154,8 +154,13 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
     };
     let report = run_sweep(&spec, &out, &opts, &runner).unwrap();
     assert_eq!(
-        (report.cases, report.references, report.hydraulic),
-        (2, 1, 2)
+        (
+            report.cases,
+            report.references,
+            report.hydraulic,
+            report.open
+        ),
+        (2, 1, 2, 1)
     );
     assert!(!report.any_failed());
     let table = rockflow::sweep::results::read_csv(&out.join("results.csv")).unwrap();
@@ -281,6 +286,7 @@ fn passing_of(
     c: &rockflow::case::Case,
     no_rock: &FluxStats,
     hydraulic: &FluxStats,
+    open: &FluxStats,
 ) -> rockflow::passing::PassingResult {
     let dir = tempfile::tempdir().unwrap();
     let (s, _) = passing::run_flux(
@@ -290,6 +296,7 @@ fn passing_of(
         passing::References {
             no_rock: Some(no_rock),
             hydraulic: Some(hydraulic),
+            open: Some(open),
         },
         &RunOptions {
             out_dir: dir.path().to_path_buf(),
@@ -304,12 +311,13 @@ fn passing_of(
     s.passing.unwrap()
 }
 
-/// The hydraulic reference: the same scene with its rocks and no moving discs.
-/// - A scene with no moving discs (φ_s = 0) is its own hydraulic reference: run twice it
-///   gives the same fluxes (the CPU run is deterministic), so PF_rel = 1 within 1e-6, and it
-///   reports `jammed` as null, not as a jam.
-/// - PF_hyd of a case with particles is the fluid-only section flux ratio
-///   Q_f(rocks, no discs)/(Q_s0 + Q_f0), and PF_rel = PF/PF_hyd.
+/// The hydraulic references: the same scene with its rocks and no moving discs, and the open
+/// channel with neither (both fluid only).
+/// - A scene with no moving discs (φ_s = 0) is its own hydraulic reference, and its no-rock
+///   reference is its open channel: each pair run twice gives the same fluxes (the CPU run is
+///   deterministic), so PF_rel = 1 within 1e-6, and it reports `jammed` as null, not as a jam.
+/// - PF_hyd of a case with particles is the fluid-only section flux ratio Q_f(rocks, no
+///   discs)/Q_f(no rocks, no discs), and PF_rel = PF/PF_hyd.
 #[test]
 fn hydraulic_reference_of_the_same_rocks() {
     let f = Path::new("<test>");
@@ -321,15 +329,23 @@ fn hydraulic_reference_of_the_same_rocks() {
     let hydraulic = run(&hyd_case).1;
     assert_eq!(hydraulic.q_s, 0.0);
     assert_eq!(hydraulic.jammed, None, "no moving disc, nothing to jam");
-    let q0 = no_rock.q_s + no_rock.q_f;
+    let open_case = passing::open_case(&c, f).unwrap();
+    assert!(
+        open_case.particles.is_empty(),
+        "the open channel has no discs"
+    );
+    let open = run(&open_case).1;
+    assert_eq!(open.q_s, 0.0);
 
-    // The fluid-only scene against itself.
+    // The fluid-only scene against its own references.
     let fluid_only = case(
         TINY,
         &[&["scene.ar=1.5", "scene.phi_s=0.0"][..], &short].concat(),
     );
     assert_eq!(passing::hydraulic_case(&fluid_only, f).unwrap(), hyd_case);
-    let p = passing_of(&fluid_only, &no_rock, &hydraulic);
+    assert_eq!(passing::open_case(&fluid_only, f).unwrap(), open_case);
+    let own_no_rock = run(&passing::reference_case(&fluid_only, f).unwrap()).1;
+    let p = passing_of(&fluid_only, &own_no_rock, &hydraulic, &open);
     eprintln!(
         "fluid only: PF = {}, PF_hyd = {:?}, PF_rel = {:?}",
         p.pf, p.pf_hyd, p.pf_rel
@@ -343,8 +359,8 @@ fn hydraulic_reference_of_the_same_rocks() {
 
     // With particles: PF_hyd is the fluid-only flux ratio, PF_rel = PF/PF_hyd (f64 division:
     // a few ulp).
-    let p = passing_of(&c, &no_rock, &hydraulic);
-    let want = hydraulic.q_f / q0;
+    let p = passing_of(&c, &no_rock, &hydraulic, &open);
+    let want = hydraulic.q_f / open.q_f;
     eprintln!(
         "Ar 1.5, φ_s 0.25: PF = {:.4}, PF_hyd = {:.4}, PF_rel = {:.4}",
         p.pf,
@@ -434,13 +450,15 @@ sample_every = 10
 fn shipped_sweeps_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/sweeps");
     // Hydraulic references: one per (Ar, Gn) in the paper's matrix (not per φ_s), one per
-    // porous case (the rockfills differ), one per Ar in the fluid-only baseline.
-    for (file, cases, refs, hydraulic) in [
-        ("paper_single_channel.toml", 135, 9, 45),
+    // porous case (the rockfills differ), one per Ar in the fluid-only baseline. Open channels:
+    // one per Gn of a single-channel sweep; the porous cases share one (the same seed's
+    // rockfill with every throat wide, fluid only).
+    for (file, cases, refs, hydraulic, open) in [
+        ("paper_single_channel.toml", 135, 9, 45, 3),
         // 15 Ar × 2 φ_s × 4 replicas at one Gn: the replicas share their point's references.
-        ("paper_single_channel_replicas.toml", 120, 2, 15),
-        ("porous.toml", 3, 1, 3),
-        ("hydraulic_baseline.toml", 15, 1, 15),
+        ("paper_single_channel_replicas.toml", 120, 2, 15, 1),
+        ("porous.toml", 3, 1, 3, 1),
+        ("hydraulic_baseline.toml", 15, 1, 15, 1),
     ] {
         let plan = rockflow::sweep::SweepSpec::load(&dir.join(file))
             .unwrap()
@@ -450,9 +468,10 @@ fn shipped_sweeps_plan() {
             (
                 plan.cases.len(),
                 plan.references.len(),
-                plan.hydraulic.len()
+                plan.hydraulic.len(),
+                plan.open.len()
             ),
-            (cases, refs, hydraulic),
+            (cases, refs, hydraulic, open),
             "{file}"
         );
     }

@@ -1,5 +1,6 @@
 //! The passing study (paper §4.1, Eqs 14–15), above the run loop: a case's references (the
-//! same scene with the rocks removed, and the hydraulic one: its rocks with no moving discs),
+//! same scene with the rocks removed; the hydraulic one, its rocks with no moving discs; and
+//! the open channel, neither rocks nor moving discs),
 //! the runs, and the passing factors of the case against them. The run loop
 //! (`crate::simulation`) only feeds the probes (`crate::probes`: the section flux meter and the
 //! throat meter) and knows nothing of references; sweeps and replicas (`crate::sweep`) sit
@@ -16,12 +17,28 @@ use crate::simulation::{self, RunOptions, Status, Summary};
 use anyhow::Context;
 use std::path::Path;
 
-/// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference, and with the hydraulic
-/// reference (rocks, no moving discs) PF_hyd and PF_rel.
+/// The hydraulic pair of references: the case's rocks with no moving discs, and the open
+/// channel (no rocks, no moving discs). Both are fluid only.
+#[derive(Clone, Copy, Debug)]
+pub struct Hydraulic<'a> {
+    /// The rocks kept, no moving discs: Q_hyd.
+    pub rocks: &'a FluxStats,
+    /// No rocks, no moving discs: Q_open.
+    pub open: &'a FluxStats,
+}
+
+/// PF, PF_s, PF_f and φ_s^p of a run against its no-rock reference (Eqs 14–15), and with the
+/// hydraulic pair PF_hyd = Q_hyd/Q_open (the rocks' hydraulic resistance, fluid only) and
+/// PF_rel = PF/PF_hyd.
+///
+/// PF_rel is a double ratio, (Q/Q_hyd)·(Q_open/Q0): the suspension's flux through the rocks
+/// against the fluid's through the same rocks, over the same ratio in the open channel. It is
+/// 1 where the rocks leave the particles as free as the open channel does (a case without rocks,
+/// or a scene without moving discs), whatever the particles cost in the open channel.
 pub fn passing_factor(
     run: &FluxStats,
     reference: &FluxStats,
-    hydraulic: Option<&FluxStats>,
+    hydraulic: Option<Hydraulic<'_>>,
 ) -> PassingResult {
     let q0 = reference.q_s + reference.q_f;
     let per_window = |q: &[f64]| -> f64 {
@@ -35,8 +52,10 @@ pub fn passing_factor(
         .map(|(s, f)| s + f)
         .collect();
     let q = run.q_s + run.q_f;
+    let pf = q / q0;
+    let pf_hyd = hydraulic.map(|h| (h.rocks.q_s + h.rocks.q_f) / (h.open.q_s + h.open.q_f));
     PassingResult {
-        pf: q / q0,
+        pf,
         pf_s: run.q_s / q0,
         pf_f: run.q_f / q0,
         phi_s_passed: if q != 0.0 { run.q_s / q } else { 0.0 },
@@ -50,8 +69,8 @@ pub fn passing_factor(
         pf_f_window_std: per_window(&run.q_f_windows),
         jammed: run.jammed,
         phi_s_reached: run.phi_s_reached,
-        pf_hyd: hydraulic.map(|h| (h.q_s + h.q_f) / q0),
-        pf_rel: hydraulic.map(|h| q / (h.q_s + h.q_f)),
+        pf_hyd,
+        pf_rel: pf_hyd.map(|h| pf / h),
     }
 }
 
@@ -115,6 +134,14 @@ pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
     r.regenerated(file)
 }
 
+/// The open-channel reference of a case: no rocks and no moving discs (fluid only), the
+/// hydraulic reference with its rocks removed as for the no-rock reference. PF_hyd is the
+/// hydraulic reference's flux against it. Like the hydraulic reference it depends only on the
+/// geometry, Gn and the fluid, so a sweep shares it among cases.
+pub fn open_case(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
+    reference_case(&hydraulic_case(case, file)?, file)
+}
+
 /// Whether a case has rocks to remove (so its passing factor needs a reference run).
 pub fn has_rocks(case: &Case) -> bool {
     match case.scene.kind {
@@ -133,8 +160,20 @@ pub fn has_rocks(case: &Case) -> bool {
 pub struct References<'a> {
     /// The no-rock reference (Eq 14's Q_s0 + Q_f0); without it there is no passing factor.
     pub no_rock: Option<&'a FluxStats>,
-    /// The hydraulic reference (rocks, no moving discs): PF_hyd and PF_rel.
+    /// The hydraulic reference (rocks, no moving discs): with `open`, PF_hyd and PF_rel.
     pub hydraulic: Option<&'a FluxStats>,
+    /// The open-channel reference (no rocks, no moving discs).
+    pub open: Option<&'a FluxStats>,
+}
+
+impl<'a> References<'a> {
+    /// The hydraulic pair, when both of its runs are there.
+    pub fn hydraulic_pair(&self) -> Option<Hydraulic<'a>> {
+        Some(Hydraulic {
+            rocks: self.hydraulic?,
+            open: self.open?,
+        })
+    }
 }
 
 /// Runs a case with `[flux]` statistics and returns them; writes the usual outputs to
@@ -162,7 +201,7 @@ pub fn run_flux(
         .clone()
         .ok_or_else(|| anyhow::anyhow!("the run produced no flux statistics"))?;
     if let Some(r) = references.no_rock {
-        summary.passing = Some(passing_factor(&stats, r, references.hydraulic));
+        summary.passing = Some(passing_factor(&stats, r, references.hydraulic_pair()));
         simulation::write_summary(opts, &summary)?;
     }
     Ok((summary, stats))
@@ -226,7 +265,11 @@ pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, Flux
                 .clone()
                 .ok_or_else(|| anyhow::anyhow!("the run produced no flux statistics"))?;
             if let Some(no_rock) = r.references.no_rock {
-                summary.passing = Some(passing_factor(&stats, no_rock, r.references.hydraulic));
+                summary.passing = Some(passing_factor(
+                    &stats,
+                    no_rock,
+                    r.references.hydraulic_pair(),
+                ));
                 simulation::write_summary(&r.opts, &summary)?;
             }
             Ok((summary, stats))
@@ -239,18 +282,19 @@ pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, Flux
 }
 
 /// The passing study of one case (`rockflow run` of a case with `[flux]` windows): when the
-/// case has rocks, the no-rock reference (into OUT/reference) and the hydraulic reference, the
-/// same rocks with no moving discs (into OUT/hydraulic), then the case itself with its
-/// passing factors. With `opts.resume` a completed reference is reused from its summary.json
-/// and an interrupted one resumed from its checkpoint; an interrupted reference ends the study
-/// with its own summary (status `interrupted`).
+/// case has rocks, the no-rock reference (into OUT/reference), the hydraulic reference, the
+/// same rocks with no moving discs (into OUT/hydraulic), and the open channel, neither rocks
+/// nor moving discs (into OUT/open), then the case itself with its passing factors. With
+/// `opts.resume` a completed reference is reused from its summary.json and an interrupted one
+/// resumed from its checkpoint; an interrupted reference ends the study with its own summary
+/// (status `interrupted`).
 pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow::Result<Summary> {
     use crate::run::checkpoint;
     let (out, progress) = (opts.out_dir.as_path(), opts.progress);
     let rocks = has_rocks(c);
     let any_checkpoint = checkpoint::exists(out)
         || (rocks
-            && ["reference", "hydraulic"]
+            && ["reference", "hydraulic", "open"]
                 .iter()
                 .any(|f| checkpoint::exists(&out.join(f))));
     if opts.resume && !any_checkpoint {
@@ -297,7 +341,7 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
             Ok(Ok(stats))
         };
     let mut main_resume = opts.resume;
-    let (reference, hydraulic) = if rocks {
+    let (reference, hydraulic, open) = if rocks {
         // With --resume, the case starts afresh when only its references got to a checkpoint.
         main_resume = opts.resume && checkpoint::exists(out);
         let no_rock = match reference_run(&reference_case(c, case)?, "reference run", "reference")?
@@ -313,9 +357,17 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
             Ok(stats) => stats,
             Err(interrupted) => return Ok(interrupted),
         };
-        (Some(no_rock), Some(hydraulic))
+        let open = match reference_run(
+            &open_case(c, case)?,
+            "open-channel reference run (no rocks, no moving discs)",
+            "open",
+        )? {
+            Ok(stats) => stats,
+            Err(interrupted) => return Ok(interrupted),
+        };
+        (Some(no_rock), Some(hydraulic), Some(open))
     } else {
-        (None, None)
+        (None, None, None)
     };
     crate::errln!("running {} → {}", case.display(), out.display());
     let (summary, _) = run_flux(
@@ -325,6 +377,7 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
         References {
             no_rock: reference.as_ref(),
             hydraulic: hydraulic.as_ref(),
+            open: open.as_ref(),
         },
         &RunOptions {
             resume: main_resume,

@@ -51,13 +51,14 @@ pub struct PassingResult {
     /// See [`FluxStats::jammed`].
     pub jammed: Option<bool>,
     pub phi_s_reached: f64,
-    /// The hydraulic passing factor PF_hyd = Q_hyd/(Q_s0 + Q_f0): the same scene with its
-    /// rocks and no moving discs, against the no-rock reference (the rocks' hydraulic
-    /// resistance alone). `None` when the run had no hydraulic reference.
+    /// The hydraulic passing factor PF_hyd = Q_hyd/Q_open: the same scene with its rocks and
+    /// no moving discs against the open channel (no rocks, no moving discs), both fluid only:
+    /// the rocks' hydraulic resistance alone. `None` when the run had no hydraulic references.
     #[serde(default)]
     pub pf_hyd: Option<f64>,
-    /// PF_rel = PF/PF_hyd = (Q_s + Q_f)/Q_hyd: what the moving particles cost against the
-    /// same rocks (1 for a scene with no moving discs).
+    /// PF_rel = PF/PF_hyd = (Q/Q_hyd)·(Q_open/Q0): what the moving particles lose to the rocks
+    /// beyond what they lose in the open channel (1 for a scene with no moving discs, and
+    /// for rocks that leave the channel open).
     #[serde(default)]
     pub pf_rel: Option<f64>,
 }

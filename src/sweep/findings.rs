@@ -24,8 +24,8 @@ pub struct Finding {
 pub enum Norm {
     /// The paper's PF against the no-rock reference.
     Literal,
-    /// PF_rel = PF/PF_hyd against the same rocks with no moving discs (PF_s and PF_f divided
-    /// by PF_hyd too).
+    /// PF_rel = PF/PF_hyd, PF_hyd the fluid-only flux through the rocks against the open
+    /// channel's (PF_s and PF_f divided by PF_hyd too).
     Relative,
 }
 
@@ -439,7 +439,7 @@ pub fn evaluation_markdown(e: &Evaluation) -> String {
     for (title, list) in [
         ("Literal PF (against the no-rock reference)", &e.literal),
         (
-            "PF_rel = PF/PF_hyd (against the same rocks with no moving discs)",
+            "PF_rel = PF/PF_hyd (PF_hyd: the rocks with no moving discs against the open channel, fluid only)",
             &e.relative,
         ),
     ] {

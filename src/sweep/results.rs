@@ -34,6 +34,10 @@ pub struct CaseResult {
     /// Id of the hydraulic reference run (folder under `hydraulic/`).
     #[serde(default)]
     pub hydraulic: String,
+    /// Id of the open-channel reference run (folder under `open/`); empty in a result written
+    /// before it existed, whose passing factors the next sweep recomputes.
+    #[serde(default)]
+    pub open: String,
     /// (axis key, value), in axis order.
     pub axes: Vec<(String, String)>,
     pub flux: FluxStats,
@@ -50,6 +54,8 @@ pub struct FailedRun {
     pub reference: String,
     #[serde(default)]
     pub hydraulic: String,
+    #[serde(default)]
+    pub open: String,
     /// "error" or "unstable".
     pub status: String,
     pub message: String,

@@ -9,7 +9,7 @@ use super::results::{
 use super::spec::{PlannedCase, PlannedReference, Shard, SweepError, SweepPlan, SweepSpec};
 use crate::case::{BackendChoice, Case};
 use crate::output::atomic::{write_atomic, write_json_atomic};
-use crate::passing::{passing_factor, FluxStats, PassingResult, References};
+use crate::passing::{passing_factor, FluxStats, Hydraulic, PassingResult, References};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -20,7 +20,8 @@ use std::time::{Duration, Instant};
 
 /// Runs one case (or reference) and returns its flux statistics. `out_dir` exists and is
 /// empty apart from `case.toml`; the runner writes its own outputs there. A case gets its
-/// no-rock and hydraulic references' fluxes (for summary.json's `passing`), a reference
+/// no-rock, hydraulic and open-channel references' fluxes (for summary.json's `passing`), a
+/// reference
 /// none. A run that ended unstable should return an [`UnstableRun`] error, so the sweep
 /// records it as "unstable".
 pub trait CaseRunner: Sync {
@@ -32,12 +33,13 @@ pub trait CaseRunner: Sync {
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats>;
 
-    /// Runs a batch of cases of one [`batch_key`] (`--batch K`); one result per run, in order.
-    /// By default one after another with [`CaseRunner::run`].
     /// The [`batch_key`] of a case as this runner will run it.
     fn batch_key(&self, case: &Case) -> String {
         batch_key(case, None)
     }
+
+    /// Runs a batch of cases of one [`batch_key`] (`--batch K`); one result per run, in order.
+    /// By default one after another with [`CaseRunner::run`].
 
     fn run_batch(&self, runs: &[BatchRun<'_>]) -> Vec<anyhow::Result<FluxStats>> {
         runs.iter()
@@ -234,9 +236,18 @@ pub struct SweepReport {
     pub hydraulic: usize,
     pub hydraulic_run: usize,
     pub hydraulic_reused: usize,
+    /// Open-channel references (no rocks, no moving discs) needed by this shard's cases.
+    pub open: usize,
+    pub open_run: usize,
+    pub open_reused: usize,
+    /// Cases whose result.json was there but whose passing factors were recomputed, from
+    /// their own fluxes and the references (a result written before the open-channel
+    /// reference existed). Counted in `cases_reused` too.
+    pub cases_repassed: usize,
     /// Rows of the failed cases (status "error" or "unstable", with the message).
     pub failed: Vec<ResultRow>,
-    /// (id, message) of failed references (hydraulic ones as `hydraulic <id>`).
+    /// (id, message) of failed references (hydraulic ones as `hydraulic <id>`, open-channel
+    /// ones as `open <id>`).
     pub failed_references: Vec<(String, String)>,
     pub results_csv: PathBuf,
     pub plots: PlotReport,
@@ -264,13 +275,20 @@ pub fn hydraulic_dir(out: &Path, r: &PlannedReference) -> PathBuf {
     out.join(RefKind::Hydraulic.folder()).join(&r.id)
 }
 
-/// The two kinds of reference run.
+/// The folder of an open-channel reference.
+pub fn open_dir(out: &Path, r: &PlannedReference) -> PathBuf {
+    out.join(RefKind::Open.folder()).join(&r.id)
+}
+
+/// The three kinds of reference run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum RefKind {
     /// The rocks removed (Eq 14).
     NoRock,
     /// The rocks kept, no moving discs.
     Hydraulic,
+    /// Neither rocks nor moving discs.
+    Open,
 }
 
 impl RefKind {
@@ -279,6 +297,7 @@ impl RefKind {
         match self {
             RefKind::NoRock => "references",
             RefKind::Hydraulic => "hydraulic",
+            RefKind::Open => "open",
         }
     }
 
@@ -287,6 +306,7 @@ impl RefKind {
         match self {
             RefKind::NoRock => format!("reference {}", r.id),
             RefKind::Hydraulic => format!("hydraulic {}", r.id),
+            RefKind::Open => format!("open {}", r.id),
         }
     }
 }
@@ -344,10 +364,16 @@ pub fn run_plan(
                 .into_iter()
                 .map(|r| (RefKind::Hydraulic, r)),
         )
+        .chain(
+            needed_of(|c| c.open)
+                .into_iter()
+                .map(|r| (RefKind::Open, r)),
+        )
         .collect();
     let planned = |(kind, r): (RefKind, usize)| match kind {
         RefKind::NoRock => &plan.references[r],
         RefKind::Hydraulic => &plan.hydraulic[r],
+        RefKind::Open => &plan.open[r],
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     // Before anything in the folder is touched: a live sweep there keeps it.
@@ -359,6 +385,7 @@ pub fn run_plan(
         cases: selected.len(),
         references: count(RefKind::NoRock),
         hydraulic: count(RefKind::Hydraulic),
+        open: count(RefKind::Open),
         results_csv: csv_path(out, opts.shard),
         ..Default::default()
     };
@@ -374,6 +401,7 @@ pub fn run_plan(
                 match n.0 {
                     RefKind::NoRock => report.references_reused += 1,
                     RefKind::Hydraulic => report.hydraulic_reused += 1,
+                    RefKind::Open => report.open_reused += 1,
                 }
             }
             None => ref_todo.push(n),
@@ -381,8 +409,14 @@ pub fn run_plan(
     }
     let rows: Mutex<BTreeMap<usize, ResultRow>> = Mutex::new(BTreeMap::new());
     let mut case_todo: Vec<&PlannedCase> = Vec::new();
+    // Done cases whose passing factors predate their open-channel reference: recomputed below.
+    let mut repass: Vec<(&PlannedCase, CaseResult)> = Vec::new();
     for c in &selected {
         match done_case(&case_dir(out, c), c) {
+            Some(res) if res.open != plan.open[c.open].id => {
+                repass.push((c, res));
+                report.cases_reused += 1;
+            }
             Some(res) => {
                 rows.lock().unwrap().insert(c.index, ResultRow::from(&res));
                 report.cases_reused += 1;
@@ -393,7 +427,10 @@ pub fn run_plan(
 
     let progress = Progress::new(
         (needed.len() + selected.len()) as u64,
-        (report.references_reused + report.hydraulic_reused + report.cases_reused) as u64,
+        (report.references_reused
+            + report.hydraulic_reused
+            + report.open_reused
+            + report.cases_reused) as u64,
         opts.progress,
     );
     let axis_keys: Vec<String> = plan.spec.column_keys();
@@ -437,7 +474,7 @@ pub fn run_plan(
             outcomes[t] = Some(r);
         }
     }
-    for kind in [RefKind::NoRock, RefKind::Hydraulic] {
+    for kind in [RefKind::NoRock, RefKind::Hydraulic, RefKind::Open] {
         // Empty unless a killed run left a folder there.
         let _ = std::fs::remove_dir(out.join(kind.folder()).join(".partial"));
     }
@@ -445,6 +482,7 @@ pub fn run_plan(
         match n.0 {
             RefKind::NoRock => report.references_run += 1,
             RefKind::Hydraulic => report.hydraulic_run += 1,
+            RefKind::Open => report.open_run += 1,
         }
         let entry = match outcome.expect("every reference ran") {
             Ok(flux) => Ok(flux),
@@ -458,6 +496,23 @@ pub fn run_plan(
         ref_flux.insert(n, entry);
     }
 
+    // Done cases to recompute against the references; one whose references failed runs again
+    // (and fails with them).
+    for (c, res) in repass {
+        match repassed(
+            &case_dir(out, c),
+            c,
+            res,
+            case_references(plan, &ref_flux, c),
+        ) {
+            Some(res) => {
+                rows.lock().unwrap().insert(c.index, ResultRow::from(&res));
+                report.cases_repassed += 1;
+            }
+            None => case_todo.push(c),
+        }
+    }
+
     // Cases.
     let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let case_batches = batches(&(0..case_todo.len()).collect::<Vec<_>>(), &|t| {
@@ -468,30 +523,14 @@ pub fn run_plan(
         let mut runnable: Vec<CaseTask<'_>> = Vec::new();
         for &t in b {
             let c = case_todo[t];
-            let pr = &plan.references[c.reference];
-            let ph = &plan.hydraulic[c.hydraulic];
-            let no_rock = &ref_flux[&(RefKind::NoRock, c.reference)];
-            let hydraulic = &ref_flux[&(RefKind::Hydraulic, c.hydraulic)];
-            match (no_rock, hydraulic) {
-                (Ok(flux), Ok(hyd)) => runnable.push(CaseTask {
+            match case_references(plan, &ref_flux, c) {
+                Ok((refs, fluxes)) => runnable.push(CaseTask {
                     case: c,
-                    refs: (pr, ph),
-                    fluxes: (flux, hyd),
+                    refs,
+                    fluxes,
                 }),
-                (Err(msg), _) | (_, Err(msg)) => {
-                    let failed = if no_rock.is_err() {
-                        RefKind::NoRock.label(pr)
-                    } else {
-                        RefKind::Hydraulic.label(ph)
-                    };
-                    let row = record_failure(
-                        &case_dir(out, c),
-                        c,
-                        (pr, ph),
-                        "error",
-                        format!("{failed} failed: {msg}"),
-                        0.0,
-                    );
+                Err((refs, msg)) => {
+                    let row = record_failure(&case_dir(out, c), c, refs, "error", msg, 0.0);
                     progress.finish(&c.name, false);
                     rows_out.push(row);
                 }
@@ -784,6 +823,7 @@ fn finish_reference(
                 axes: Vec::new(),
                 reference: r.id.clone(),
                 hydraulic: String::new(),
+                open: String::new(),
                 status: status.clone(),
                 message: message.clone(),
                 seconds,
@@ -809,12 +849,105 @@ fn finish_reference(
     Ok(outcome)
 }
 
-/// A case to run with its no-rock and hydraulic references and their fluxes.
+/// A case's three references (or their fluxes): the rocks removed, the rocks without moving
+/// discs, and the open channel.
+struct Refs<'a, T> {
+    no_rock: &'a T,
+    hydraulic: &'a T,
+    open: &'a T,
+}
+
+// By hand: the derive would ask for `T: Copy`.
+impl<T> Clone for Refs<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Refs<'_, T> {}
+
+/// Fluxes of the reference runs, by kind and index into the plan's list of that kind.
+type RefFluxes = BTreeMap<(RefKind, usize), Result<FluxStats, String>>;
+
+/// A case's references and, when all three ran, their fluxes; else the first failure's message.
+#[allow(clippy::type_complexity)]
+fn case_references<'a>(
+    plan: &'a SweepPlan,
+    ref_flux: &'a RefFluxes,
+    c: &PlannedCase,
+) -> Result<(Refs<'a, PlannedReference>, Refs<'a, FluxStats>), (Refs<'a, PlannedReference>, String)>
+{
+    let refs = Refs {
+        no_rock: &plan.references[c.reference],
+        hydraulic: &plan.hydraulic[c.hydraulic],
+        open: &plan.open[c.open],
+    };
+    let flux = |kind: RefKind, r: usize, planned: &PlannedReference| match &ref_flux[&(kind, r)] {
+        Ok(f) => Ok(f),
+        Err(msg) => Err(format!("{} failed: {msg}", kind.label(planned))),
+    };
+    let all = (|| {
+        Ok(Refs {
+            no_rock: flux(RefKind::NoRock, c.reference, refs.no_rock)?,
+            hydraulic: flux(RefKind::Hydraulic, c.hydraulic, refs.hydraulic)?,
+            open: flux(RefKind::Open, c.open, refs.open)?,
+        })
+    })();
+    match all {
+        Ok(fluxes) => Ok((refs, fluxes)),
+        Err(msg) => Err((refs, msg)),
+    }
+}
+
+/// The passing factors of a case's fluxes against its references' fluxes.
+fn passing_of(flux: &FluxStats, refs: Refs<'_, FluxStats>) -> PassingResult {
+    passing_factor(
+        flux,
+        refs.no_rock,
+        Some(Hydraulic {
+            rocks: refs.hydraulic,
+            open: refs.open,
+        }),
+    )
+}
+
+/// A done case's result with its passing factors recomputed from its own fluxes and the
+/// references', written back to its result.json and summary.json; `None` (run it again) when a
+/// reference failed or a file cannot be written.
+#[allow(clippy::type_complexity)]
+fn repassed(
+    dir: &Path,
+    c: &PlannedCase,
+    mut res: CaseResult,
+    refs: Result<
+        (Refs<'_, PlannedReference>, Refs<'_, FluxStats>),
+        (Refs<'_, PlannedReference>, String),
+    >,
+) -> Option<CaseResult> {
+    let (refs, fluxes) = refs.ok()?;
+    let passing = passing_of(&res.flux, fluxes);
+    if !passing_finite(&passing) {
+        return None;
+    }
+    res.passing = passing;
+    res.reference = refs.no_rock.id.clone();
+    res.hydraulic = refs.hydraulic.id.clone();
+    res.open = refs.open.id.clone();
+    let summary = dir.join("summary.json");
+    if let Some(mut v) = read_json::<serde_json::Value>(&summary) {
+        v["passing"] = serde_json::to_value(&res.passing).ok()?;
+        write_json_atomic(&summary, &v).ok()?;
+    }
+    write_json_atomic(&dir.join(RESULT_FILE), &res).ok()?;
+    debug_assert_eq!(res.case_hash, c.hash);
+    Some(res)
+}
+
+/// A case to run with its references and their fluxes.
 #[derive(Clone, Copy)]
 struct CaseTask<'a> {
     case: &'a PlannedCase,
-    refs: (&'a PlannedReference, &'a PlannedReference),
-    fluxes: (&'a FluxStats, &'a FluxStats),
+    refs: Refs<'a, PlannedReference>,
+    fluxes: Refs<'a, FluxStats>,
 }
 
 /// Runs a batch of cases, each in `cases/<name>/` (cleared first, unless it holds a
@@ -840,8 +973,9 @@ fn run_case_batch(
             case: &tasks[k].case.case,
             case_file: base_file,
             references: References {
-                no_rock: Some(tasks[k].fluxes.0),
-                hydraulic: Some(tasks[k].fluxes.1),
+                no_rock: Some(tasks[k].fluxes.no_rock),
+                hydraulic: Some(tasks[k].fluxes.hydraulic),
+                open: Some(tasks[k].fluxes.open),
             },
             out_dir: &dirs[k],
         })
@@ -874,7 +1008,7 @@ fn finish_case(
         Ok(flux) => flux,
         Err((status, message)) => return record_failure(dir, c, refs, &status, message, seconds),
     };
-    let passing = passing_factor(&flux, fluxes.0, Some(fluxes.1));
+    let passing = passing_of(&flux, fluxes);
     if !flux_finite(&flux) || !passing_finite(&passing) {
         return record_failure(
             dir,
@@ -889,8 +1023,9 @@ fn finish_case(
         index: c.index,
         name: c.name.clone(),
         case_hash: c.hash.clone(),
-        reference: refs.0.id.clone(),
-        hydraulic: refs.1.id.clone(),
+        reference: refs.no_rock.id.clone(),
+        hydraulic: refs.hydraulic.id.clone(),
+        open: refs.open.id.clone(),
         axes: c.values.clone(),
         flux,
         passing,
@@ -906,7 +1041,7 @@ fn finish_case(
 fn record_failure(
     dir: &Path,
     c: &PlannedCase,
-    refs: (&PlannedReference, &PlannedReference),
+    refs: Refs<'_, PlannedReference>,
     status: &str,
     message: String,
     seconds: f64,
@@ -915,8 +1050,9 @@ fn record_failure(
         index: Some(c.index),
         name: c.name.clone(),
         axes: c.values.clone(),
-        reference: refs.0.id.clone(),
-        hydraulic: refs.1.id.clone(),
+        reference: refs.no_rock.id.clone(),
+        hydraulic: refs.hydraulic.id.clone(),
+        open: refs.open.id.clone(),
         status: status.into(),
         message,
         seconds,

@@ -353,6 +353,7 @@ impl SweepSpec {
         let mut cases: Vec<PlannedCase> = Vec::with_capacity(self.case_count());
         let mut references = ReferenceSet::default();
         let mut hydraulic = ReferenceSet::default();
+        let mut open = ReferenceSet::default();
         for point in 0..self.point_count() {
             let coords = self.coordinates(point);
             let point_values: Vec<(String, String)> = self
@@ -408,11 +409,11 @@ impl SweepSpec {
                 };
                 let text = case_text(&case, &self.file)?;
                 let rf = references.add(reference.clone(), index, &self.file)?;
-                let h = hydraulic.add(
-                    hydraulic_case(&case, &self.file).map_err(combination)?,
-                    index,
-                    &self.file,
-                )?;
+                // The open channel is the hydraulic case without its rocks (`open_case`).
+                let hyd_case = hydraulic_case(&case, &self.file).map_err(combination)?;
+                let open_case = reference_case(&hyd_case, &self.file).map_err(combination)?;
+                let h = hydraulic.add(hyd_case, index, &self.file)?;
+                let o = open.add(open_case, index, &self.file)?;
                 cases.push(PlannedCase {
                     index,
                     name: raw_name,
@@ -422,6 +423,7 @@ impl SweepSpec {
                     text,
                     reference: rf,
                     hydraulic: h,
+                    open: o,
                 });
             }
         }
@@ -431,6 +433,7 @@ impl SweepSpec {
             cases,
             references: references.finish(),
             hydraulic: hydraulic.finish(),
+            open: open.finish(),
         })
     }
 }
@@ -488,6 +491,9 @@ pub struct SweepPlan {
     /// only on the geometry, Gn and the fluid, so cases differing only in φ_s or the seed
     /// share one.
     pub hydraulic: Vec<PlannedReference>,
+    /// Open-channel references (no rocks, no moving discs), in order of first use: PF_hyd is
+    /// the hydraulic reference against its open channel. Shared like the hydraulic ones.
+    pub open: Vec<PlannedReference>,
 }
 
 /// One case of the sweep.
@@ -508,6 +514,8 @@ pub struct PlannedCase {
     pub reference: usize,
     /// Index into [`SweepPlan::hydraulic`].
     pub hydraulic: usize,
+    /// Index into [`SweepPlan::open`].
+    pub open: usize,
 }
 
 /// A reference run (the case without rocks, or the hydraulic one: its rocks without moving

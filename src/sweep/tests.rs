@@ -16,6 +16,8 @@ enum Kind {
     NoRock,
     /// The rocks kept, no moving discs (φ_s = 0).
     Hydraulic,
+    /// Neither rocks nor moving discs.
+    Open,
 }
 
 /// One call of the fake runner.
@@ -28,6 +30,7 @@ struct Call {
     gn: f64,
     reference: Option<FluxStats>,
     hydraulic: Option<FluxStats>,
+    open: Option<FluxStats>,
 }
 
 /// How the fake runner misbehaves for a case.
@@ -75,6 +78,9 @@ impl FakeRunner {
     fn hydraulic_calls(&self) -> Vec<Call> {
         self.of_kind(Kind::Hydraulic)
     }
+    fn open_calls(&self) -> Vec<Call> {
+        self.of_kind(Kind::Open)
+    }
 }
 
 /// Synthetic fluxes: references depend on (φ_s, Gn); cases scale them by a factor that grows
@@ -116,6 +122,7 @@ impl CaseRunner for FakeRunner {
         out_dir: &Path,
     ) -> anyhow::Result<FluxStats> {
         let kind = match (case.scene.rocks, case.scene.phi_s) {
+            (false, 0.0) => Kind::Open,
             (false, _) => Kind::NoRock,
             (true, 0.0) => Kind::Hydraulic,
             _ => Kind::Case,
@@ -128,6 +135,7 @@ impl CaseRunner for FakeRunner {
             gn: case.scene.gn,
             reference: references.no_rock.cloned(),
             hydraulic: references.hydraulic.cloned(),
+            open: references.open.cloned(),
         });
         assert!(
             out_dir.join("case.toml").is_file(),
@@ -377,6 +385,12 @@ fn shared_references_run_once_and_feed_their_cases() {
         "each (Ar, Gn) hydraulic reference ran once"
     );
     assert!(hyd.iter().all(|c| c.rocks && c.phi_s == 0.0));
+    // Open channels depend on Gn alone here (the single channel's Ar is its rocks).
+    assert_eq!((report.open, report.open_run), (2, 2));
+    let open = runner.open_calls();
+    let mut gns: Vec<f64> = open.iter().map(|c| c.gn).collect();
+    gns.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert_eq!(gns, [67.0, 266.0], "each Gn's open channel ran once");
     let refs = runner.reference_calls();
     assert_eq!(refs.len(), 4);
     let mut groups: Vec<(f64, f64)> = refs.iter().map(|c| (c.phi_s, c.gn)).collect();
@@ -401,6 +415,13 @@ fn shared_references_run_once_and_feed_their_cases() {
             c.hydraulic.as_ref(),
             Some(&fake_flux(&hc)),
             "the case got its own hydraulic reference"
+        );
+        let mut oc = Case::default();
+        (oc.scene.rocks, oc.scene.gn, oc.scene.phi_s) = (false, c.gn, 0.0);
+        assert_eq!(
+            c.open.as_ref(),
+            Some(&fake_flux(&oc)),
+            "the case got its own open channel"
         );
     }
     assert_eq!(
@@ -459,6 +480,41 @@ fn plan_case(spec: &Path, index: usize) -> Case {
         .clone()
 }
 
+/// A result.json written before the open-channel reference existed (no `open` id) is not run
+/// again: its passing factors are recomputed from its own fluxes against the references, and
+/// written back, equal to those of a fresh sweep.
+#[test]
+fn a_result_without_its_open_channel_gets_its_passing_factors_recomputed() {
+    let (dir, spec) = setup(MATRIX_3X2X2);
+    let out = dir.path().join("out");
+    run_sweep(&spec, &out, &opts(), &FakeRunner::new()).unwrap();
+    let fresh = read_csv(&out.join("results.csv")).unwrap();
+    // Make one result old: no open id, and another PF_hyd/PF_rel.
+    let old = out.join("cases/ar=4.0_phi_s=0.25_gn=67").join(RESULT_FILE);
+    let mut r: CaseResult = results::read_json(&old).unwrap();
+    r.open = String::new();
+    (r.passing.pf_hyd, r.passing.pf_rel) = (Some(0.5), Some(0.25));
+    std::fs::write(&old, serde_json::to_string(&r).unwrap()).unwrap();
+    let runner = FakeRunner::new();
+    let report = run_sweep(&spec, &out, &opts(), &runner).unwrap();
+    assert_eq!(runner.calls().len(), 0, "nothing ran again");
+    assert_eq!((report.cases_reused, report.cases_repassed), (12, 1));
+    let again = read_csv(&out.join("results.csv")).unwrap();
+    for (a, b) in fresh.rows.iter().zip(&again.rows) {
+        assert_same_pf(a, b);
+    }
+    let r: CaseResult = results::read_json(&old).unwrap();
+    assert!(!r.open.is_empty(), "the open id is written back");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(old.with_file_name("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        summary["passing"]["pf_rel"].as_f64(),
+        r.passing.pf_rel,
+        "summary.json too"
+    );
+}
+
 #[test]
 fn a_resumed_sweep_reruns_only_what_is_missing() {
     let (dir, spec) = setup(MATRIX_3X2X2);
@@ -470,7 +526,15 @@ fn a_resumed_sweep_reruns_only_what_is_missing() {
     let runner = FakeRunner::new();
     let report = run_sweep(&spec, &out, &opts(), &runner).unwrap();
     assert_eq!(runner.calls().len(), 0);
-    assert_eq!((report.cases_reused, report.references_reused), (12, 4));
+    assert_eq!(
+        (
+            report.cases_reused,
+            report.references_reused,
+            report.open_reused,
+            report.cases_repassed
+        ),
+        (12, 4, 2, 0)
+    );
 
     // One case lost its result (killed mid-run: a half-written folder).
     let victim = out.join("cases/ar=10.0_phi_s=0.46_gn=67");
@@ -744,8 +808,8 @@ fn plots_degrade_when_axes_are_missing_or_single() {
     let out = dir.path().join("out");
     let report = run_sweep(&spec, &out, &opts(), &FakeRunner::failing(|_| Fault::Error)).unwrap();
     assert!(report.plots.written.is_empty());
-    // One no-rock reference, and one hydraulic reference per Ar.
-    assert!(report.failed_references.len() == 3 && report.failed.len() == 2);
+    // One no-rock reference, one hydraulic reference per Ar, one open channel.
+    assert!(report.failed_references.len() == 4 && report.failed.len() == 2);
 }
 
 #[test]
