@@ -40,7 +40,6 @@ pub trait CaseRunner: Sync {
 
     /// Runs a batch of cases of one [`batch_key`] (`--batch K`); one result per run, in order.
     /// By default one after another with [`CaseRunner::run`].
-
     fn run_batch(&self, runs: &[BatchRun<'_>]) -> Vec<anyhow::Result<FluxStats>> {
         runs.iter()
             .map(|r| self.run(r.case, r.case_file, r.references, r.out_dir))
