@@ -244,13 +244,13 @@ pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotRe
     plots.push((
         PLOT_FILES[4],
         format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("φs", phi_max)),
-        "PF_rel (against the same rocks, no moving discs)",
+        "PF_rel (PF over the fluid-only PF_hyd of the rocks)",
         series_by(&at(&ok, "phi_s", phi_max), "gn", "Gn", pf_rel),
     ));
     plots.push((
         PLOT_FILES[5],
         format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("Gn", gn_max)),
-        "PF_rel (against the same rocks, no moving discs)",
+        "PF_rel (PF over the fluid-only PF_hyd of the rocks)",
         series_by(&at(&ok, "gn", gn_max), "phi_s", "φs", pf_rel),
     ));
     plots.push((
