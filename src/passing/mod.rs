@@ -341,43 +341,40 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
             Ok(Ok(stats))
         };
     let mut main_resume = opts.resume;
-    let (reference, hydraulic, open) = if rocks {
+    // The no-rock, hydraulic and open-channel fluxes, in that order.
+    let mut fluxes: Vec<FluxStats> = Vec::new();
+    if rocks {
         // With --resume, the case starts afresh when only its references got to a checkpoint.
         main_resume = opts.resume && checkpoint::exists(out);
-        let no_rock = match reference_run(&reference_case(c, case)?, "reference run", "reference")?
-        {
-            Ok(stats) => stats,
-            Err(interrupted) => return Ok(interrupted),
-        };
-        let hydraulic = match reference_run(
-            &hydraulic_case(c, case)?,
-            "hydraulic reference run (the rocks, no moving discs)",
-            "hydraulic",
-        )? {
-            Ok(stats) => stats,
-            Err(interrupted) => return Ok(interrupted),
-        };
-        let open = match reference_run(
-            &open_case(c, case)?,
-            "open-channel reference run (no rocks, no moving discs)",
-            "open",
-        )? {
-            Ok(stats) => stats,
-            Err(interrupted) => return Ok(interrupted),
-        };
-        (Some(no_rock), Some(hydraulic), Some(open))
-    } else {
-        (None, None, None)
-    };
+        let runs = [
+            (reference_case(c, case)?, "reference run", "reference"),
+            (
+                hydraulic_case(c, case)?,
+                "hydraulic reference run (the rocks, no moving discs)",
+                "hydraulic",
+            ),
+            (
+                open_case(c, case)?,
+                "open-channel reference run (no rocks, no moving discs)",
+                "open",
+            ),
+        ];
+        for (rc, what, folder) in &runs {
+            match reference_run(rc, what, folder)? {
+                Ok(stats) => fluxes.push(stats),
+                Err(interrupted) => return Ok(interrupted),
+            }
+        }
+    }
     crate::errln!("running {} → {}", case.display(), out.display());
     let (summary, _) = run_flux(
         c,
         case,
         c.run.backend,
         References {
-            no_rock: reference.as_ref(),
-            hydraulic: hydraulic.as_ref(),
-            open: open.as_ref(),
+            no_rock: fluxes.first(),
+            hydraulic: fluxes.get(1),
+            open: fluxes.get(2),
         },
         &RunOptions {
             resume: main_resume,
