@@ -107,6 +107,10 @@ pub struct TransferSummary {
     pub syncs_per_step: f64,
     pub setup_upload_bytes: u64,
     pub state_readback_bytes: u64,
+    /// Set for a case of a GPU ensemble (`--batch K`): the counters above are then the whole
+    /// batch's traffic (all K cases) per batch step, not this case's alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub batch_cases: Option<usize>,
 }
 
 impl TransferSummary {
@@ -126,6 +130,7 @@ impl TransferSummary {
             syncs_per_step: per(t.run.syncs),
             setup_upload_bytes: t.setup.upload_bytes,
             state_readback_bytes: t.setup.state_bytes + t.run.state_bytes,
+            batch_cases: t.batch_cases,
         }
     }
 }
@@ -354,8 +359,10 @@ pub const BATCH_ROUND_STEPS: u64 = 500;
 /// On the CPU a round is one rayon pass over the active cases: each task steps its case's
 /// lattice rows, coverage and DEM through the segment, so the batch forks and joins once per
 /// round, not once per case and step (grids of 16 384 cells and more split their rows into
-/// row-block tasks of the same pool). GPU cases (each its own device queue) go one after
-/// another within the round. A case that goes unstable or fails stops alone with its own
+/// row-block tasks of the same pool). On a GPU a round is one segment of every case: all
+/// book their steps first (`CaseRun::begin_segment`), then each ends its segment, so the cases
+/// of a GPU ensemble (`backend::create_batch_solvers`) step together; cases with solvers of
+/// their own go one after another. A case that goes unstable or fails stops alone with its own
 /// result; the others go on. The numbers of each case are those of [`run`] of it alone: the
 /// same code steps it, and no step reads another case's state.
 pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> {
@@ -402,6 +409,36 @@ pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> 
             }
         }
     };
+    // One round on a device: every active case books its segment's steps, then each does
+    // what is due at its segment's end; the first of them to need a state runs the booked
+    // steps of all (a GPU ensemble: one dispatch per step for the K cases).
+    let device_round = |slots: &mut [Slot<'_>]| {
+        let mut begun = Vec::with_capacity(slots.len());
+        for s in slots.iter_mut() {
+            let b = match &mut s.run {
+                Some(run) if run.active() => run.begin_segment(&mut *s.solver),
+                _ => {
+                    begun.push(None);
+                    continue;
+                }
+            };
+            match b {
+                Ok(b) => begun.push(Some(b)),
+                Err(e) => {
+                    (s.run, s.result) = (None, Some(Err(e)));
+                    begun.push(None);
+                }
+            }
+        }
+        for (s, b) in slots.iter_mut().zip(begun) {
+            let (Some(run), Some(b)) = (&mut s.run, b) else {
+                continue;
+            };
+            if let Err(e) = run.end_segment(&mut *s.solver, b) {
+                (s.run, s.result) = (None, Some(Err(e)));
+            }
+        }
+    };
     let any_active = |slots: &[Slot<'_>]| {
         slots
             .iter()
@@ -411,7 +448,7 @@ pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> 
         if parallel {
             slots.par_iter_mut().for_each(segment);
         } else {
-            slots.iter_mut().for_each(segment);
+            device_round(&mut slots);
         }
     }
     let finish = |s: &mut Slot<'_>| {
@@ -607,10 +644,27 @@ impl<'a> CaseRun<'a> {
     /// Steps to the next due step and does what is due there (guard and snapshot, flux
     /// samples, outputs, checkpoint); an instability or a stop signal ends the run.
     pub fn segment(&mut self, solver: &mut dyn Solver) -> anyhow::Result<()> {
-        let r = &self.case.run;
+        let begun = self.begin_segment(solver)?;
+        self.end_segment(solver, begun)
+    }
+
+    /// The first half of [`CaseRun::segment`]: asks the solver for the steps to the next due
+    /// step (a GPU ensemble only books them, to run them with the other cases' at the next
+    /// sync). Returns the steps and when they were asked for.
+    pub fn begin_segment(&mut self, solver: &mut dyn Solver) -> anyhow::Result<(u64, Instant)> {
         let n = self.segment_length();
         let t = Instant::now();
         solver.advance(n)?;
+        Ok((n, t))
+    }
+
+    /// The second half of [`CaseRun::segment`]: what is due at the step reached.
+    pub fn end_segment(
+        &mut self,
+        solver: &mut dyn Solver,
+        (n, t): (u64, Instant),
+    ) -> anyhow::Result<()> {
+        let r = &self.case.run;
         let end = self.done + n;
         // The guard (a device sync on the GPU) and the snapshot run every check_every steps
         // and before anything is written, not after every flux sample.

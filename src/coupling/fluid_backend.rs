@@ -148,6 +148,9 @@ pub struct TransferCount {
     pub setup: Transfer,
     pub run: Transfer,
     pub steps: u64,
+    /// Some(K): the counters are those of a GPU ensemble of K cases stepped as one (its whole
+    /// traffic, per batch step); None: of this run alone.
+    pub batch_cases: Option<usize>,
 }
 
 /// What the coupled solver needs of a fluid backend.
@@ -184,6 +187,11 @@ pub trait FluidBackend {
     fn adapter(&self) -> String;
     /// Device memory allocated now (bytes), where the device reports it.
     fn device_memory_bytes(&self) -> Option<u64> {
+        None
+    }
+    /// Some(K) when the backend is one case of K stepped as one, whose `transfer` counts the
+    /// whole batch's traffic.
+    fn batch_cases(&self) -> Option<usize> {
         None
     }
 }

@@ -280,6 +280,7 @@ impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
             setup: self.setup,
             run: self.fluid.transfer() - self.setup,
             steps: self.steps,
+            batch_cases: self.fluid.batch_cases(),
         }
     }
     fn add_probe(&mut self, probe: FluxProbe) -> anyhow::Result<usize> {

@@ -24,6 +24,9 @@ pub const GUARD_TEMPLATE: &str = include_str!("../../shaders/guard.wgsl");
 pub const COPY_SHADER: &str = include_str!("../../shaders/copy.wgsl");
 pub const REDUCE_FORCES_SHADER: &str = include_str!("../../shaders/reduce_forces.wgsl");
 pub const COVER_TEMPLATE: &str = include_str!("../../shaders/cover.wgsl");
+pub const COLLIDE_STREAM_BATCH_TEMPLATE: &str =
+    include_str!("../../shaders/collide_stream_batch.wgsl");
+pub const GUARD_BATCH_TEMPLATE: &str = include_str!("../../shaders/guard_batch.wgsl");
 
 /// Covered-cell entries one cell can list on the GPU. The CPU keeps every disc of a cell and
 /// uses the two of largest ε; three discs on one cell need contacts, four would need discs
@@ -46,6 +49,10 @@ pub struct ShaderVariant {
     pub discs: bool,
     pub nx: u32,
     pub ny: u32,
+    /// Some(K): the batched layout of K cases (`collide_stream_batch.wgsl`): populations
+    /// indexed through the case's `read_base`/`write_base`, the solid fraction through
+    /// `solid_base`.
+    pub batch: Option<u32>,
 }
 
 impl ShaderVariant {
@@ -65,6 +72,7 @@ impl ShaderVariant {
             discs: false,
             nx: geo.nx as u32,
             ny: geo.ny as u32,
+            batch: None,
         }
     }
 
@@ -75,7 +83,25 @@ impl ShaderVariant {
     /// Index expression of population i at cell expression `cell`, in buffer family `prefix`.
     fn slot(&self, prefix: &str, i: usize, cell: &str) -> String {
         let offset = (i % POPS_PER_BUFFER) as u64 * self.cells();
-        format!("{prefix}{}[{offset}u + {cell}]", i / POPS_PER_BUFFER)
+        let b = i / POPS_PER_BUFFER;
+        if self.batch.is_none() {
+            return format!("{prefix}{b}[{offset}u + {cell}]");
+        }
+        // Batched: one buffer per population group holds both halves of every case.
+        let base = if prefix == "f_out" {
+            "write_base"
+        } else {
+            "read_base"
+        };
+        format!("pop{b}[{base} + {offset}u + {cell}]")
+    }
+
+    /// Index expression of the solid fraction at cell expression `cell`.
+    fn solid_at(&self, cell: &str) -> String {
+        match self.batch {
+            None => format!("solid[{cell}]"),
+            Some(_) => format!("solid[solid_base + {cell}]"),
+        }
     }
 }
 
@@ -95,6 +121,14 @@ pub fn header(v: &ShaderVariant) -> String {
     let _ = writeln!(s, "const NX: u32 = {}u;", v.nx);
     let _ = writeln!(s, "const NY: u32 = {}u;", v.ny);
     let _ = writeln!(s, "const WG_X: u32 = {WORKGROUP_X}u;");
+    if let Some(k) = v.batch {
+        // Values per case block of one population buffer, and the case count.
+        let stride = POPS_PER_BUFFER as u64 * v.cells();
+        let _ = writeln!(
+            s,
+            "const CASES: u32 = {k}u;\nconst CASE_STRIDE: u32 = {stride}u;"
+        );
+    }
     let _ = writeln!(
         s,
         "const MRT: bool = {};",
@@ -345,7 +379,8 @@ fn stream_functions(v: &ShaderVariant) -> String {
         if v.solids {
             let _ = writeln!(
                 s,
-                "        if (!bounce) {{ bounce = solid[{src}] >= 1.0; }}"
+                "        if (!bounce) {{ bounce = {} >= 1.0; }}",
+                v.solid_at(src)
             );
         }
         let _ = writeln!(
@@ -389,6 +424,62 @@ pub fn collide_stream_source(v: &ShaderVariant) -> String {
     )
 }
 
+/// The declarations of collide_stream.wgsl that the batched kernel replaces: the nine
+/// populations' two sets become the three two-half buffers `pop{b}`, the uniform `params`
+/// the per-case table `case_params` (read into the private `params` by `batch_main`).
+const BATCH_REWRITES: [(&str, &str); 2] = [
+    (
+        "@group(0) @binding(0) var<storage, read> f_in0: array<real>;
+@group(0) @binding(1) var<storage, read> f_in1: array<real>;
+@group(0) @binding(2) var<storage, read> f_in2: array<real>;
+@group(0) @binding(3) var<storage, read_write> f_out0: array<real>;
+@group(0) @binding(4) var<storage, read_write> f_out1: array<real>;
+@group(0) @binding(5) var<storage, read_write> f_out2: array<real>;",
+        "@group(0) @binding(0) var<storage, read_write> pop0: array<real>;
+@group(0) @binding(1) var<storage, read_write> pop1: array<real>;
+@group(0) @binding(2) var<storage, read_write> pop2: array<real>;",
+    ),
+    (
+        "@group(0) @binding(7) var<uniform> params: Params;",
+        "@group(0) @binding(7) var<storage, read> case_params: array<Params>;",
+    ),
+];
+
+/// The batched collide–stream kernel (entry `batch_main`) of a variant with `v.batch` set:
+/// collide_stream.wgsl with [`BATCH_REWRITES`] and the per-case solid index, then
+/// collide_stream_batch.wgsl.
+pub fn batch_collide_source(v: &ShaderVariant) -> String {
+    assert!(
+        v.batch.is_some() && !v.discs,
+        "a fluid-only batched variant"
+    );
+    let mut template = COLLIDE_STREAM_TEMPLATE.to_string();
+    for (from, to) in BATCH_REWRITES {
+        assert!(
+            template.contains(from),
+            "collide_stream.wgsl declares {from}"
+        );
+        template = template.replace(from, to);
+    }
+    let template = template.replace("solid[", "solid[solid_base + ");
+    format!(
+        "{}{}{}\n{template}\n{COLLIDE_STREAM_BATCH_TEMPLATE}",
+        header(v),
+        rheology::wgsl(v.rheology),
+        stream_functions(v)
+    )
+}
+
+/// The batched stability guard (guard_batch.wgsl) of a variant with `v.batch` set.
+pub fn batch_guard_source(v: &ShaderVariant) -> String {
+    assert!(v.batch.is_some(), "a batched variant");
+    format!(
+        "{}{}\n{GUARD_BATCH_TEMPLATE}",
+        header(v),
+        load_state_function(v)
+    )
+}
+
 /// The stability-guard kernel of a variant.
 pub fn guard_source(v: &ShaderVariant) -> String {
     format!("{}{}\n{GUARD_TEMPLATE}", header(v), load_state_function(v))
@@ -417,6 +508,7 @@ pub fn all_variants() -> Vec<ShaderVariant> {
                                 discs,
                                 nx: 37,
                                 ny: 23,
+                                batch: None,
                             });
                         }
                     }

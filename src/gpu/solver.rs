@@ -19,10 +19,10 @@ use crate::real::Real;
 use crate::scene::Scene;
 use std::marker::PhantomData;
 
-const BUFFERS: usize = Q / POPS_PER_BUFFER;
+pub(crate) const BUFFERS: usize = Q / POPS_PER_BUFFER;
 
 /// CPU layout `[y][i][x]` → GPU layout: buffer b holds `[i % 3][y][x]` for i = 3b..3b+2.
-fn to_gpu_layout<T: Real>(f: &[T], nx: usize, ny: usize) -> [Vec<T>; BUFFERS] {
+pub(crate) fn to_gpu_layout<T: Real>(f: &[T], nx: usize, ny: usize) -> [Vec<T>; BUFFERS] {
     let n = nx * ny;
     std::array::from_fn(|b| {
         let mut out = vec![T::zero(); POPS_PER_BUFFER * n];
@@ -37,7 +37,7 @@ fn to_gpu_layout<T: Real>(f: &[T], nx: usize, ny: usize) -> [Vec<T>; BUFFERS] {
     })
 }
 
-fn from_gpu_layout<T: Real>(bufs: &[Vec<T>; BUFFERS], nx: usize, ny: usize) -> Vec<T> {
+pub(crate) fn from_gpu_layout<T: Real>(bufs: &[Vec<T>; BUFFERS], nx: usize, ny: usize) -> Vec<T> {
     let n = nx * ny;
     let mut f = vec![T::zero(); Q * n];
     for (b, buf) in bufs.iter().enumerate() {
@@ -491,14 +491,14 @@ fn cover_variant(ctx: &GpuContext, scene: &Scene) -> CoverVariant {
     }
 }
 
-fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+pub(crate) fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry {
         binding,
         resource: buf.as_entire_binding(),
     }
 }
 
-fn buffer_init(
+pub(crate) fn buffer_init(
     dev: &wgpu::Device,
     label: &str,
     bytes: &[u8],

@@ -1,0 +1,201 @@
+//! GPU ensembles (issue 9, item 3): K fluid-only cases of one compiled variant in one set of
+//! buffers, stepped by one dispatch per kernel and step (`gpu::ensemble`). Each case of a batch
+//! must give the numbers of the same case in its own `GpuSolver`, "within f32 round-off"; the
+//! kernels are the same generated arithmetic indexed through the case's block, and lavapipe
+//! measured them identical (max |Δρ|/ρ = 0, max |Δu|/|u|max = 0), so the bounds below, 1e-6 and
+//! 1e-5, are those of f32 round-off grown over a few hundred steps, and far below what
+//! cross-talk between the cases gives (the three cases differ in viscosity, body force and
+//! obstacle position: swapping any two of their parameter rows or solid grids moves u by
+//! O(1) of |u|max). Cases are stepped by different step counts (odd and even) so that the
+//! masking of cases out of a dispatch and the halves of the ping-pong pair are exercised.
+//! A batch in which one case goes unstable stops that case alone, at the step its single run
+//! stops, and the others complete with their single-run numbers.
+//! Runs under its own harness (`harness = false`): skipped without an adapter, failing in CI.
+
+mod common;
+use common::*;
+use rockflow::backend::{create_batch_solvers, create_solver, Solver};
+use rockflow::case::{BackendChoice, Case};
+use rockflow::scene::Scene;
+use rockflow::simulation::{self, BatchCase, RunOptions, Status};
+use std::path::Path;
+
+const CASE: &str = r#"
+[domain]
+nx = 37
+ny = 23
+[boundary]
+x = "periodic"
+y = "wall"
+[fluid]
+viscosity = 0.08
+body_force = [2e-5, 3e-6]
+[[obstacles]]
+shape = "circle"
+x = 12.3
+y = 10.7
+radius = 4.2
+[run]
+steps = 300
+check_every = 50
+frames_every = 0
+fields_every = 0
+"#;
+
+/// Three cases of one variant (Newtonian MRT f32, periodic x, walls y, one obstacle) that
+/// differ in everything a batch lets differ.
+const CASES: [&[&str]; 3] = [
+    &[],
+    &[
+        "fluid.viscosity=0.05",
+        "fluid.body_force=[-1e-5,4e-6]",
+        "obstacles.0.x=25.0",
+    ],
+    &[
+        "fluid.viscosity=0.12",
+        "fluid.body_force=[3e-5,-2e-6]",
+        "obstacles.0.y=8.0",
+        "obstacles.0.radius=3.1",
+    ],
+];
+
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[
+        (
+            "batched_cases_equal_their_single_runs",
+            batched_cases_equal_their_single_runs,
+        ),
+        ("an_unstable_case_stops_alone", an_unstable_case_stops_alone),
+    ])
+}
+
+fn scene(c: &Case) -> Scene {
+    Scene::build(c, Path::new("<test>")).expect("scene")
+}
+
+/// max |Δρ|/ρ and max |Δu|/|u|max between two solvers' current fields.
+fn deviation(a: &mut dyn Solver, b: &mut dyn Solver) -> (f64, f64, f64) {
+    let (ma, mb) = (a.macroscopic().unwrap(), b.macroscopic().unwrap());
+    let umax = ma.max_speed();
+    let (mut drho, mut du) = (0.0f64, 0.0f64);
+    for k in 0..ma.density.len() {
+        drho = drho.max((ma.density[k] - mb.density[k]).abs() / ma.density[k]);
+        let d = [0, 1].map(|c| ma.velocity[k][c] - mb.velocity[k][c]);
+        du = du.max(d[0].hypot(d[1]) / umax);
+    }
+    (drho, du, umax)
+}
+
+fn batched_cases_equal_their_single_runs() {
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.expect("batch solver"))
+        .collect();
+    for s in &batch {
+        assert_eq!(
+            s.transfer().batch_cases,
+            Some(3),
+            "the cases share one ensemble"
+        );
+    }
+    // Different step counts, booked before any is run: masks and odd/even halves.
+    let steps = [301u64, 200, 257];
+    for (s, &n) in batch.iter_mut().zip(&steps) {
+        s.advance(n).unwrap();
+    }
+    let mut fields = Vec::new();
+    for (k, s) in batch.iter_mut().enumerate() {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        single.advance(steps[k]).unwrap();
+        let (drho, du, umax) = deviation(single.as_mut(), s.as_mut());
+        println!("case {k}: |u|max {umax:.3e}, Δρ/ρ {drho:.2e}, Δu/|u|max {du:.2e}");
+        assert!(umax > 1e-3, "case {k}: the test flow must move: {umax}");
+        assert!(drho <= 1e-6, "case {k}: Δρ/ρ = {drho:e}");
+        assert!(du <= 1e-5, "case {k}: Δu/|u|max = {du:e}");
+        assert!(single.check(0.5).unwrap().is_none() && s.check(0.5).unwrap().is_none());
+        fields.push(s.macroscopic().unwrap());
+    }
+    // The cases differ by far more than the bound: a mixed-up table would be caught.
+    let u = |k: usize| fields[k].velocity.iter().map(|v| v[0]).collect::<Vec<_>>();
+    for (a, b) in [(0, 1), (1, 2), (0, 2)] {
+        assert!(rel_l2(&u(a), &u(b)) > 0.1, "cases {a} and {b} differ");
+    }
+    // A snapshot restores one case alone.
+    batch[1].snapshot().unwrap();
+    let before = batch[1].state().unwrap();
+    batch[0].advance(10).unwrap();
+    batch[1].advance(7).unwrap();
+    batch[1].restore_snapshot().unwrap();
+    assert_eq!(
+        batch[1].state().unwrap(),
+        before,
+        "restore brings case 1 back"
+    );
+}
+
+/// Body force 60× the first case's with a quarter of its viscosity: measured on its own to
+/// exceed the default Mach limit at step 176 of 300 (the guard every 50 steps finds it at 200
+/// and replays from the snapshot of step 150).
+const UNSTABLE: &[&str] = &["fluid.viscosity=0.02", "fluid.body_force=[1.2e-3,0.0]"];
+
+fn an_unstable_case_stops_alone() {
+    let over: Vec<Vec<&str>> = vec![CASES[0].to_vec(), UNSTABLE.to_vec(), CASES[2].to_vec()];
+    let cases: Vec<Case> = over.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let dir = tempfile::tempdir().unwrap();
+    let opts = |tag: &str, k: usize| RunOptions {
+        out_dir: dir.path().join(format!("{tag}{k}")),
+        ..Default::default()
+    };
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let jobs = batch
+        .iter_mut()
+        .enumerate()
+        .map(|(k, s)| BatchCase {
+            case: &cases[k],
+            scene: &scenes[k],
+            solver: s.as_mut(),
+            opts: opts("batch", k),
+        })
+        .collect();
+    let batched: Vec<_> = simulation::run_batch(jobs)
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
+    assert_eq!(batched[0].transfer.batch_cases, Some(3));
+    for k in 0..3 {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        let alone =
+            simulation::run(&cases[k], &scenes[k], single.as_mut(), &opts("one", k)).unwrap();
+        let b = &batched[k];
+        println!(
+            "case {k}: {:?} at {} ({:?}), alone {:?} at {}",
+            b.status, b.steps_done, b.unstable_step, alone.status, alone.steps_done
+        );
+        let want = if k == 1 {
+            Status::Unstable
+        } else {
+            Status::Completed
+        };
+        assert_eq!(alone.status, want, "case {k} alone");
+        assert_eq!(b.status, want, "case {k} batched");
+        assert_eq!(b.steps_done, alone.steps_done, "case {k}");
+        assert_eq!(b.unstable_step, alone.unstable_step, "case {k}");
+        assert_eq!(b.message, alone.message, "case {k}");
+        let (drho, du, _) = deviation(single.as_mut(), batch[k].as_mut());
+        println!("case {k}: final Δρ/ρ {drho:.2e}, Δu/|u|max {du:.2e}");
+        assert!(
+            drho <= 1e-6 && du <= 1e-5,
+            "case {k}: Δρ/ρ {drho:e}, Δu {du:e}"
+        );
+    }
+}
