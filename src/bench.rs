@@ -362,17 +362,27 @@ fn sweep_bench_row(
     let summaries: Vec<simulation::Summary> = match jobs {
         None => {
             // As `run_flux_batch`: built in parallel on the CPU, one after another on a GPU.
+            // On a GPU as one batch: the fluid-only runs share an ensemble.
             let build = |c: &Case| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
                 let scene = Scene::build(c, case_file)?;
                 let solver = create_solver(&scene, backend, c.run.precision)?;
                 Ok((scene, solver))
             };
-            let built: Vec<_> = if backend == BackendChoice::Cpu {
-                cases.par_iter().map(build).collect::<anyhow::Result<_>>()?
+            let (scenes, mut solvers): (Vec<Scene>, Vec<_>) = if backend == BackendChoice::Cpu {
+                let built: Vec<_> = cases.par_iter().map(build).collect::<anyhow::Result<_>>()?;
+                built.into_iter().unzip()
             } else {
-                cases.iter().map(build).collect::<anyhow::Result<_>>()?
+                let scenes: Vec<Scene> = cases
+                    .iter()
+                    .map(|c| Scene::build(c, case_file))
+                    .collect::<Result<_, _>>()?;
+                let refs: Vec<&Scene> = scenes.iter().collect();
+                let precision = cases[0].run.precision;
+                let solvers = crate::backend::create_batch_solvers(&refs, backend, precision)
+                    .into_iter()
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                (scenes, solvers)
             };
-            let (scenes, mut solvers): (Vec<Scene>, Vec<_>) = built.into_iter().unzip();
             let batch = cases
                 .iter()
                 .zip(&scenes)

@@ -10,6 +10,12 @@
 //! masking of cases out of a dispatch and the halves of the ping-pong pair are exercised.
 //! A batch in which one case goes unstable stops that case alone, at the step its single run
 //! stops, and the others complete with their single-run numbers.
+//! The transfer counters of an ensemble count the whole batch: for 3 cases, 300 steps and one
+//! guard they are exactly 2 step submissions (256 + 44 steps) and the guard's, one sync reading
+//! back 3 flags (12 bytes), and 96 bytes up (the 3 cases' control rows and guard limits).
+//! A flux probe of a fluid-only case reads the same flux from an ensemble case (evaluated on
+//! the host from its downloaded state) as from its own solver (reduced on the device), to f32
+//! round-off of the sum (relative 1e-5; measured below 1e-6); the latter once failed to bind.
 //! Runs under its own harness (`harness = false`): skipped without an adapter, failing in CI.
 
 mod common;
@@ -66,6 +72,8 @@ fn main() -> std::process::ExitCode {
             batched_cases_equal_their_single_runs,
         ),
         ("an_unstable_case_stops_alone", an_unstable_case_stops_alone),
+        ("ensemble_transfer_counters", ensemble_transfer_counters),
+        ("fluid_only_flux_probes", fluid_only_flux_probes),
     ])
 }
 
@@ -197,5 +205,80 @@ fn an_unstable_case_stops_alone() {
             drho <= 1e-6 && du <= 1e-5,
             "case {k}: Δρ/ρ {drho:e}, Δu {du:e}"
         );
+    }
+}
+
+fn ensemble_transfer_counters() {
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let mut batch: Vec<Box<dyn Solver>> =
+        create_batch_solvers(&refs, BackendChoice::Gpu, cases[0].run.precision)
+            .into_iter()
+            .map(|s| s.unwrap())
+            .collect();
+    let setup = batch[0].transfer().setup;
+    // Three cases' initial states (3 buffers × 3 populations × 851 cells × 4 B each), their
+    // solid grids (851 × 4 B) and parameter rows (16 × 4 B).
+    assert_eq!(setup.upload_bytes, 3 * (9 * 851 * 4 + 851 * 4 + 64));
+    for s in &mut batch {
+        s.advance(300).unwrap();
+    }
+    for s in &mut batch {
+        assert!(s.check(0.5).unwrap().is_none());
+    }
+    for s in &batch {
+        let t = s.transfer();
+        assert_eq!(t.batch_cases, Some(3));
+        assert_eq!(t.steps, 300);
+        assert_eq!(
+            t.run.submits, 3,
+            "two step submissions and the guard's: {t:?}"
+        );
+        assert_eq!(t.run.syncs, 1, "{t:?}");
+        assert_eq!(t.run.readback_bytes, 12, "{t:?}");
+        assert_eq!(t.run.upload_bytes, 3 * 16 + 3 * 16, "{t:?}");
+        assert_eq!(t.run.state_bytes, 0, "{t:?}");
+    }
+}
+
+fn fluid_only_flux_probes() {
+    use rockflow::coupling::FluxProbe;
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let probes = [
+        FluxProbe::Row {
+            y: 11,
+            normal: [1.0, 0.0],
+        },
+        FluxProbe::Cells {
+            cells: (3..20).map(|y| (30 + 37 * y, 1.0)).collect(),
+            normal: [1.0, 0.0],
+        },
+    ];
+    for (k, s) in batch.iter_mut().enumerate() {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        for p in &probes {
+            s.add_probe(p.clone()).unwrap();
+            single.add_probe(p.clone()).unwrap();
+        }
+        s.advance(200).unwrap();
+        single.advance(200).unwrap();
+        let (a, b) = (single.probe_fluxes().unwrap(), s.probe_fluxes().unwrap());
+        for p in 0..probes.len() {
+            let rel = (a[p] - b[p]).abs() / a[p].abs();
+            println!(
+                "case {k} probe {p}: {:.6e} vs {:.6e}, relative {rel:.1e}",
+                a[p], b[p]
+            );
+            assert!(a[p].abs() > 1e-3, "the flux must be measurable: {}", a[p]);
+            assert!(rel <= 1e-5, "case {k} probe {p}: {} vs {}", a[p], b[p]);
+        }
     }
 }

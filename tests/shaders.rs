@@ -9,8 +9,9 @@
 //! is shown to reject broken shaders, so a pass means something.
 
 use rockflow::gpu::shadergen::{
-    all_cover_variants, all_variants, collide_stream_source, cover_source, guard_source,
-    ShaderVariant, COLLIDE_STREAM_TEMPLATE, COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
+    all_cover_variants, all_variants, batch_collide_source, batch_guard_source,
+    collide_stream_source, cover_source, guard_source, ShaderVariant, COLLIDE_STREAM_TEMPLATE,
+    COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
 };
 
 fn try_validate(source: &str, caps: naga::valid::Capabilities) -> Result<naga::Module, String> {
@@ -69,6 +70,18 @@ fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) 
     );
 }
 
+/// The batched (ensemble) form of every fluid-only variant, for 3 cases.
+fn batch_variants(variants: &[ShaderVariant]) -> Vec<ShaderVariant> {
+    variants
+        .iter()
+        .filter(|v| !v.discs)
+        .map(|v| ShaderVariant {
+            batch: Some(3),
+            ..*v
+        })
+        .collect()
+}
+
 #[test]
 fn every_shader_and_variant_validates() {
     let variants = all_variants();
@@ -123,12 +136,25 @@ fn every_shader_and_variant_validates() {
                     count += 1;
                 }
             }
+            "collide_stream_batch.wgsl" => {
+                // The ensemble's kernels (src/gpu/ensemble.rs) exist for fluid-only variants.
+                for v in batch_variants(&variants) {
+                    check_variant(&name, &batch_collide_source(&v), &v, &["batch_main"]);
+                    count += 1;
+                }
+            }
+            "guard_batch.wgsl" => {
+                for v in batch_variants(&variants) {
+                    check_variant(&name, &batch_guard_source(&v), &v, &["main"]);
+                    count += 1;
+                }
+            }
             other => panic!("shaders/{other} has no generator in this test"),
         }
     }
     assert_eq!(
         count,
-        2 + 2 * variants.len() + all_cover_variants().len(),
+        2 + 2 * variants.len() + all_cover_variants().len() + 2 * batch_variants(&variants).len(),
         "a shader file is missing"
     );
 }

@@ -150,11 +150,13 @@ impl GpuProbes {
                 ],
             })
         });
-        // Without discs the coverage bindings get placeholders the kernel never reads.
-        let placeholder = buffer(dev, "no coverage", &[0; 16], storage);
+        // Without discs the coverage bindings get placeholders the kernel never reads: one
+        // each (`cell_count` is read-write, the others read-only), each sized for one `Entry`
+        // (20 bytes), the smallest binding the layout accepts.
+        let placeholders = [0; 3].map(|_| buffer(dev, "no coverage", &[0; 32], storage));
         let (entries, count_buf, slots) = match inputs.imb {
             Some(imb) => (&imb.entries, &imb.cell_count, &imb.cell_slots),
-            None => (&placeholder, &placeholder, &placeholder),
+            None => (&placeholders[0], &placeholders[1], &placeholders[2]),
         };
         let group1 = dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("probe coverage"),

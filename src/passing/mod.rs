@@ -183,23 +183,29 @@ pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, Flux
     let mut results: Vec<Option<anyhow::Result<(Summary, FluxStats)>>> =
         runs.iter().map(|_| None).collect();
     // On the CPU the scenes (the packing) and solvers are built in parallel, like the runs of
-    // `--jobs`; GPU devices are opened one after another.
+    // `--jobs`; on a GPU the scenes are built one after another and the solvers as one batch
+    // (`create_batch_solvers`: the fluid-only runs of one variant share an ensemble).
     use rayon::prelude::*;
-    let make = |r: &FluxRun<'_>| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
+    let scene = |r: &FluxRun<'_>| -> anyhow::Result<Scene> {
         if r.case.flux.windows == 0 {
             anyhow::bail!(
                 "{}: `flux.windows` = 0: a passing study needs flux windows (set flux.windows and flux.window)",
                 r.case_file.display()
             );
         }
-        let scene = Scene::build(r.case, r.case_file)?;
-        let solver = create_solver(&scene, r.backend, r.case.run.precision)?;
-        Ok((scene, solver))
+        Ok(Scene::build(r.case, r.case_file)?)
     };
-    let made: Vec<_> = if runs.iter().all(|r| r.backend == BackendChoice::Cpu) {
-        runs.par_iter().map(make).collect()
+    let cpu = runs.iter().all(|r| r.backend == BackendChoice::Cpu);
+    let made: Vec<anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)>> = if cpu {
+        runs.par_iter()
+            .map(|r| {
+                let scene = scene(r)?;
+                let solver = create_solver(&scene, r.backend, r.case.run.precision)?;
+                Ok((scene, solver))
+            })
+            .collect()
     } else {
-        runs.iter().map(make).collect()
+        device_batch(runs, runs.iter().map(scene).collect())
     };
     let mut built: Vec<(usize, Scene, Box<dyn crate::backend::Solver>)> = Vec::new();
     for (k, m) in made.into_iter().enumerate() {
@@ -235,6 +241,36 @@ pub fn run_flux_batch(runs: &[FluxRun<'_>]) -> Vec<anyhow::Result<(Summary, Flux
     results
         .into_iter()
         .map(|r| r.expect("every run built or failed"))
+        .collect()
+}
+
+/// The solvers of a device batch for the scenes that were built: one
+/// [`crate::backend::create_batch_solvers`] batch when the runs share backend and precision
+/// (they do within one batch key), else one solver each.
+fn device_batch(
+    runs: &[FluxRun<'_>],
+    scenes: Vec<anyhow::Result<Scene>>,
+) -> Vec<anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)>> {
+    let (backend, precision) = (runs[0].backend, runs[0].case.run.precision);
+    let shared = runs
+        .iter()
+        .all(|r| r.backend == backend && r.case.run.precision == precision);
+    let ok: Vec<&Scene> = scenes.iter().filter_map(|s| s.as_ref().ok()).collect();
+    let mut solvers = if shared {
+        crate::backend::create_batch_solvers(&ok, backend, precision)
+    } else {
+        let ok_runs = runs.iter().zip(&scenes).filter(|(_, s)| s.is_ok());
+        ok_runs
+            .map(|(r, s)| create_solver(s.as_ref().expect("ok"), r.backend, r.case.run.precision))
+            .collect()
+    }
+    .into_iter();
+    scenes
+        .into_iter()
+        .map(|s| {
+            let scene = s?;
+            Ok((scene, solvers.next().expect("one solver per scene")?))
+        })
         .collect()
 }
 
