@@ -13,9 +13,10 @@
 //! The transfer counters of an ensemble count the whole batch: for 3 cases, 300 steps and one
 //! guard they are exactly 2 step submissions (256 + 44 steps) and the guard's, one sync reading
 //! back 3 flags (12 bytes), and 96 bytes up (the 3 cases' control rows and guard limits).
-//! A flux probe of a fluid-only case reads the same flux from an ensemble case (evaluated on
-//! the host from its downloaded state) as from its own solver (reduced on the device), to f32
-//! round-off of the sum (relative 1e-5; measured below 1e-6); the latter once failed to bind.
+//! A flux probe of a fluid-only case reads the same flux from an ensemble case (all cases'
+//! probes reduced in one dispatch) as from its own solver, to f32 round-off of the sum
+//! (relative 1e-5; measured 0 on lavapipe: the same summation order); the single solver's
+//! fluid-only probes once failed to bind.
 //! Runs under its own harness (`harness = false`): skipped without an adapter, failing in CI.
 
 mod common;

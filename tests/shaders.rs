@@ -139,7 +139,12 @@ fn every_shader_and_variant_validates() {
             "collide_stream_batch.wgsl" => {
                 // The ensemble's kernels (src/gpu/ensemble.rs) exist for fluid-only variants.
                 for v in batch_variants(&variants) {
-                    check_variant(&name, &batch_collide_source(&v), &v, &["batch_main"]);
+                    check_variant(
+                        &name,
+                        &batch_collide_source(&v),
+                        &v,
+                        &["batch_main", "batch_probe_main"],
+                    );
                     count += 1;
                 }
             }

@@ -3,8 +3,9 @@
 //! populations live in one set of buffers, each case in its own block, with a per-case
 //! parameter table (relaxation rates, body force, ρ0, the rheology's coefficients: whatever
 //! differs between the cases); one dispatch per kernel and step serves all K (workgroup z is
-//! the case, `shaders/collide_stream_batch.wgsl`), and one guard dispatch with one read-back
-//! flags all K (`shaders/guard_batch.wgsl`).
+//! the case, `shaders/collide_stream_batch.wgsl`), one guard dispatch with one read-back
+//! flags all K (`shaders/guard_batch.wgsl`), and one probe dispatch with one read-back gives
+//! every case's flux probes (`batch_probe_main`).
 //!
 //! Each case is an [`EnsembleCase`], a [`FluidBackend`] of its own, so the run loop, the meters,
 //! the outputs and the guard of every case are those of a single run. Stepping is deferred:
@@ -22,11 +23,11 @@ use super::solver::{
     buffer_init, entry, from_gpu_layout, map_read, pipeline_entry, to_gpu_layout, BUFFERS,
 };
 use super::GpuError;
-use crate::coupling::probes::{self, FluxProbe};
+use crate::coupling::probes::FluxProbe;
 use crate::coupling::{Changed, FluidBackend, State, StateRef, Transfer};
 use crate::fluid::cpu::initial_state;
 use crate::fluid::geometry::Geometry;
-use crate::fluid::imb::{Coverage, DiscState};
+use crate::fluid::imb::DiscState;
 use crate::fluid::macroscopic::{self, BadCell};
 use crate::fluid::FluidModel;
 use crate::lattice::Q;
@@ -57,6 +58,8 @@ struct Device {
     pops: [wgpu::Buffer; BUFFERS],
     /// Per population group: [case][i % 3][y][x], the last state known good.
     snapshot: [wgpu::Buffer; BUFFERS],
+    solid: wgpu::Buffer,
+    params: wgpu::Buffer,
     control: wgpu::Buffer,
     limits: wgpu::Buffer,
     guard_result: wgpu::Buffer,
@@ -88,6 +91,13 @@ struct Ensemble<T: Real> {
     /// Counts the changes of any case's state; the guard flags of `guard_cache` hold at one.
     epoch: u64,
     guard_cache: Option<(u64, Vec<bool>)>,
+    /// Each case's flux probes; their device tables (None: to be built at the next sample)
+    /// and the fluxes of all probes at one epoch.
+    probes: Vec<Vec<FluxProbe>>,
+    probe_tables: Option<ProbeTables>,
+    probe_cache: Option<(u64, Vec<f64>)>,
+    /// The batched probe kernel, kept from set-up to build `probe_tables`.
+    probe_pipe: wgpu::ComputePipeline,
     /// The whole ensemble's traffic.
     transfer: Transfer,
     _real: std::marker::PhantomData<T>,
@@ -100,7 +110,6 @@ pub struct EnsembleCase<T: Real> {
     cases: usize,
     geometry: Geometry,
     model: FluidModel,
-    probes: Vec<FluxProbe>,
     host_state: Vec<T>,
 }
 
@@ -123,6 +132,12 @@ pub fn ensemble<T: Real>(
         ..base
     };
     let (dev, setup_bytes) = device::<T>(&ctx, scenes, &variant)?;
+    let probe_pipe = pipeline_entry(
+        &ctx.device,
+        "ensemble probes",
+        &shadergen::batch_collide_source(&variant),
+        "batch_probe_main",
+    );
     let cells = scenes[0].geometry.cells() as u64;
     let k = scenes.len();
     let ens = Ensemble::<T> {
@@ -139,6 +154,10 @@ pub fn ensemble<T: Real>(
         limits: vec![f64::NAN; k],
         epoch: 0,
         guard_cache: None,
+        probes: vec![Vec::new(); k],
+        probe_tables: None,
+        probe_cache: None,
+        probe_pipe,
         transfer: Transfer {
             upload_bytes: setup_bytes,
             ..Default::default()
@@ -155,7 +174,6 @@ pub fn ensemble<T: Real>(
             cases: k,
             geometry: s.geometry.clone(),
             model: s.derived.model.clone(),
-            probes: Vec::new(),
             host_state: Vec::new(),
         })
         .collect())
@@ -243,6 +261,8 @@ fn device<T: Real>(
     let dev = Device {
         pops,
         snapshot,
+        solid,
+        params,
         control,
         limits,
         guard_result,
@@ -291,6 +311,91 @@ fn param_table<T: Real>(scenes: &[&Scene]) -> Vec<T> {
         .iter()
         .flat_map(|s| shadergen::collide_params::<T>(&s.derived.model))
         .collect()
+}
+
+/// The concatenated flux probes of all cases on the device (`batch_probe_main`).
+struct ProbeTables {
+    group: wgpu::BindGroup,
+    out: wgpu::Buffer,
+    /// The probes of case j are `ranges[j]` of the concatenated list.
+    ranges: Vec<std::ops::Range<usize>>,
+    count: u32,
+    value_bytes: u64,
+}
+
+/// The probe tables of `probes` (per case, in order) for the kernel `pipe`: the pieces, their
+/// weights, each probe's offsets, normal and case; returns them and the bytes uploaded.
+fn probe_tables<T: Real>(
+    dev: &wgpu::Device,
+    pipe: &wgpu::ComputePipeline,
+    d: &Device,
+    probes: &[Vec<FluxProbe>],
+    nx: usize,
+) -> (ProbeTables, u64) {
+    let (mut cells, mut weights, mut offsets) = (Vec::<u32>::new(), Vec::<T>::new(), vec![0u32]);
+    let (mut normals, mut case_of, mut ranges) = (Vec::<T>::new(), Vec::<u32>::new(), Vec::new());
+    for (case, list) in probes.iter().enumerate() {
+        ranges.push(case_of.len()..case_of.len() + list.len());
+        for p in list {
+            for (c, w) in p.pieces(nx) {
+                cells.push(c as u32);
+                weights.push(T::lit(w));
+            }
+            offsets.push(cells.len() as u32);
+            normals.extend(p.normal().map(T::lit));
+            case_of.push(case as u32);
+        }
+    }
+    let storage = wgpu::BufferUsages::STORAGE;
+    let bytes = |v: &[u8]| {
+        if v.is_empty() {
+            vec![0u8; 16]
+        } else {
+            v.to_vec()
+        }
+    };
+    let tables: [Vec<u8>; 5] = [
+        bytes(bytemuck::cast_slice(&cells)),
+        bytes(bytemuck::cast_slice(&weights)),
+        bytes(bytemuck::cast_slice(&offsets)),
+        bytes(bytemuck::cast_slice(&normals)),
+        bytes(bytemuck::cast_slice(&case_of)),
+    ];
+    let uploaded = tables.iter().map(|t| t.len() as u64).sum();
+    let bufs = tables.map(|t| buffer_init(dev, "ensemble probe table", &t, storage));
+    let value_bytes = std::mem::size_of::<T>() as u64;
+    let out = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("ensemble probe out"),
+        size: (case_of.len() as u64 * value_bytes).max(16),
+        usage: storage | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let mut e: Vec<_> = (0..BUFFERS).map(|b| entry(b as u32, &d.pops[b])).collect();
+    e.extend([
+        entry(6, &d.solid),
+        entry(7, &d.params),
+        entry(8, &d.control),
+    ]);
+    e.extend(
+        bufs.iter()
+            .enumerate()
+            .map(|(k, b)| entry(10 + k as u32, b)),
+    );
+    e.push(entry(15, &out));
+    let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("ensemble probes"),
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &e,
+    });
+    let count = case_of.len() as u32;
+    let t = ProbeTables {
+        group,
+        out,
+        ranges,
+        count,
+        value_bytes,
+    };
+    (t, uploaded)
 }
 
 impl<T: Real> Ensemble<T> {
@@ -363,7 +468,15 @@ impl<T: Real> Ensemble<T> {
             }
         }
         self.write_limits(case, mach_limit);
-        // The guard reads the half in `phase`; the step bits are kept as they are.
+        self.write_phases();
+        let flags = self.run_guard()?;
+        self.guard_cache = Some((self.epoch, flags.clone()));
+        Ok(flags[case])
+    }
+
+    /// Writes each case's current half as its `phase` (read by the guard and the probes); the
+    /// step bits are kept as they are.
+    fn write_phases(&mut self) {
         let want = (0..self.cases)
             .map(|j| {
                 let step = self.control.as_ref().map_or(0, |c| c[j][0]);
@@ -371,9 +484,63 @@ impl<T: Real> Ensemble<T> {
             })
             .collect();
         self.write_control(want);
-        let flags = self.run_guard()?;
-        self.guard_cache = Some((self.epoch, flags.clone()));
-        Ok(flags[case])
+    }
+
+    /// The fluxes of `case`'s probes: from the last probe dispatch when no state changed
+    /// since, else from a new one over every case's probes (one submit, one read-back).
+    fn probe_fluxes(&mut self, case: usize, nx: usize) -> Result<Vec<f64>, GpuError> {
+        self.flush();
+        let fresh = matches!(&self.probe_cache, Some((e, _)) if *e == self.epoch);
+        if !fresh || self.probe_tables.is_none() {
+            if self.probe_tables.is_none() {
+                let (t, bytes) = probe_tables::<T>(
+                    &self.ctx.device,
+                    &self.probe_pipe,
+                    &self.dev,
+                    &self.probes,
+                    nx,
+                );
+                self.transfer.upload_bytes += bytes;
+                self.probe_tables = Some(t);
+            }
+            self.write_phases();
+            let values = self.run_probes()?;
+            self.probe_cache = Some((self.epoch, values));
+        }
+        let range = self.probe_tables.as_ref().expect("built").ranges[case].clone();
+        Ok(self.probe_cache.as_ref().expect("evaluated").1[range].to_vec())
+    }
+
+    /// One dispatch of every case's probes and the read-back of their fluxes.
+    fn run_probes(&mut self) -> Result<Vec<f64>, GpuError> {
+        let t = self.probe_tables.as_ref().expect("built");
+        if t.count == 0 {
+            return Ok(Vec::new());
+        }
+        let dev = &self.ctx.device;
+        let size = t.count as u64 * t.value_bytes;
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("ensemble probe read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.probe_pipe);
+            pass.set_bind_group(0, &t.group, &[]);
+            pass.dispatch_workgroups(t.count, 1, 1);
+        }
+        enc.copy_buffer_to_buffer(&t.out, 0, &staging, 0, size);
+        self.ctx.queue.submit([enc.finish()]);
+        let bytes = map_read(dev, &staging)?;
+        let tr = &mut self.transfer;
+        tr.submits += 1;
+        tr.syncs += 1;
+        tr.readback_bytes += size;
+        let v: Vec<T> = bytemuck::pod_collect_to_vec(&bytes);
+        Ok(v.into_iter().map(|x| x.to_f64_lossless()).collect())
     }
 
     /// Sets `case`'s guard limit (and that of the cases with none yet) and writes the table.
@@ -545,22 +712,17 @@ impl<T: Real> FluidBackend for EnsembleCase<T> {
         ))
     }
     fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
-        self.probes = probes.to_vec();
+        let mut ens = self.ens();
+        ens.probes[self.case] = probes.to_vec();
+        // Built again, for every case, at the next sample.
+        (ens.probe_tables, ens.probe_cache) = (None, None);
         Ok(())
     }
-    /// Evaluated on the host from the case's downloaded state (the ensemble has no on-device
-    /// probe reduction yet): a state download per sample.
+    /// Every case's probes reduced on the device in one dispatch; one number per probe of
+    /// the batch comes back.
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        if self.probes.is_empty() {
-            return Ok(Vec::new());
-        }
-        self.download_state()?;
-        let (geo, model, cov) = (&self.geometry, &self.model, &Coverage::default());
-        Ok(self
-            .probes
-            .iter()
-            .map(|p| probes::evaluate(p, &self.host_state, geo, model, cov))
-            .collect())
+        let nx = self.geometry.nx;
+        Ok(self.ens().probe_fluxes(self.case, nx)?)
     }
     /// The whole ensemble's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {
