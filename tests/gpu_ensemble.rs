@@ -17,6 +17,10 @@
 //! probes reduced in one dispatch) as from its own solver, to f32 round-off of the sum
 //! (relative 1e-5; measured 0 on lavapipe: the same summation order); the single solver's
 //! fluid-only probes once failed to bind.
+//! Through the binary, a GPU sweep of fluid-only single channels (no rocks, no discs) with
+//! `--batch 3` writes the references' fluxes.csv, particles.csv and .vti files byte for byte
+//! as with `--batch 1`, and the same results.csv apart from its seconds; the Gn = 4000 run
+//! goes unstable at the same step in both (measured: step 261) while the others complete.
 //! Runs under its own harness (`harness = false`): skipped without an adapter, failing in CI.
 
 mod common;
@@ -75,6 +79,10 @@ fn main() -> std::process::ExitCode {
         ("an_unstable_case_stops_alone", an_unstable_case_stops_alone),
         ("ensemble_transfer_counters", ensemble_transfer_counters),
         ("fluid_only_flux_probes", fluid_only_flux_probes),
+        (
+            "gpu_sweep_batch_equals_unbatched",
+            gpu_sweep_batch_equals_unbatched,
+        ),
     ])
 }
 
@@ -282,4 +290,126 @@ fn fluid_only_flux_probes() {
             assert!(rel <= 1e-5, "case {k} probe {p}: {} vs {}", a[p], b[p]);
         }
     }
+}
+
+/// A fluid-only single channel (no rocks, no discs), 36 × 48, 900 steps on the GPU.
+const FLUID_CHANNEL: &str = r#"
+[scene]
+kind = "single_channel"
+ar = 3.0
+phi_s = 0.0
+rocks = false
+gn = 266
+particle_diameter = 6
+width = 36
+height = 48
+seed = 3
+[flux]
+section = 12.0
+warmup = 300
+window = 300
+windows = 2
+jam_windows = 2
+sample_every = 10
+[run]
+backend = "gpu"
+check_every = 100
+frames_every = 300
+fields_every = 900
+"#;
+
+/// Every file under `dir`, relative, sorted.
+fn files(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn gpu_sweep_batch_equals_unbatched() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("fluid.toml"), FLUID_CHANNEL).unwrap();
+    let spec = d.path().join("sweep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"fluid.toml\"\n[axes]\ngn = [133, 266, 4000]\n",
+    )
+    .unwrap();
+    for (out, batch) in [("b1", "1"), ("b3", "3")] {
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_rockflow"))
+            .args([
+                "sweep",
+                spec.to_str().unwrap(),
+                "--quiet",
+                "--batch",
+                batch,
+                "--out",
+            ])
+            .arg(d.path().join(out))
+            .status()
+            .unwrap();
+        // Exit 1: the Gn = 4000 case failed (its reference went unstable).
+        assert_eq!(status.code(), Some(1), "--batch {batch}");
+    }
+    let (b1, b3) = (d.path().join("b1"), d.path().join("b3"));
+    let outputs: Vec<_> = files(&b1)
+        .into_iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "csv" || e == "vti"))
+        .filter(|f| f.starts_with("references"))
+        .collect();
+    assert!(outputs.len() >= 9, "the references' outputs: {outputs:?}");
+    assert_eq!(files(&b1), files(&b3), "the same files");
+    for f in &outputs {
+        let same = std::fs::read(b1.join(f)).unwrap() == std::fs::read(b3.join(f)).unwrap();
+        assert!(
+            same,
+            "{} differs between --batch 1 and --batch 3",
+            f.display()
+        );
+    }
+    // results.csv without its seconds column.
+    let rows = |dir: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let at = head.iter().position(|&h| h == "seconds").unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| {
+                let mut c: Vec<&str> = l.split(',').collect();
+                c.remove(at);
+                c.join(",")
+            })
+            .collect()
+    };
+    // The batched references did share an ensemble (the unbatched ones did not).
+    let batched = |dir: &Path| {
+        files(dir)
+            .iter()
+            .filter(|f| f.starts_with("references") && f.ends_with("summary.json"))
+            .filter(|f| {
+                let text = std::fs::read_to_string(dir.join(f)).unwrap();
+                text.contains("\"batch_cases\": 3")
+            })
+            .count()
+    };
+    assert_eq!((batched(&b1), batched(&b3)), (0, 3));
+    let (r1, r3) = (rows(&b1), rows(&b3));
+    assert_eq!(r1, r3);
+    assert_eq!(
+        r1.iter().filter(|r| r.contains(",ok,")).count(),
+        2,
+        "{r1:?}"
+    );
+    assert!(r1[2].contains("unstable at step 261"), "{}", r1[2]);
 }
