@@ -91,6 +91,9 @@ struct Ensemble<T: Real> {
     /// Counts the changes of any case's state; the guard flags of `guard_cache` hold at one.
     epoch: u64,
     guard_cache: Option<(u64, Vec<bool>)>,
+    /// Cases whose snapshot was asked for and not yet copied: the copies of all of them go in
+    /// one submission, before anything changes a state.
+    pending_snapshots: Vec<usize>,
     /// Each case's flux probes; their device tables (None: to be built at the next sample)
     /// and the fluxes of all probes at one epoch.
     probes: Vec<Vec<FluxProbe>>,
@@ -154,6 +157,7 @@ pub fn ensemble<T: Real>(
         limits: vec![f64::NAN; k],
         epoch: 0,
         guard_cache: None,
+        pending_snapshots: Vec::new(),
         probes: vec![Vec::new(); k],
         probe_tables: None,
         probe_cache: None,
@@ -428,6 +432,7 @@ impl<T: Real> Ensemble<T> {
                 return;
             };
             let n = n.min(STEPS_PER_SUBMIT);
+            self.commit_snapshots();
             let want = (0..self.cases)
                 .map(|j| [(left[j] > 0) as u32, self.half[j], 0, 0])
                 .collect();
@@ -620,29 +625,51 @@ impl<T: Real> Ensemble<T> {
         Ok(from_gpu_layout(&bufs, nx, ny))
     }
 
-    /// Copies a case's state to its snapshot block, or back (`restore`).
-    fn copy_snapshot(&mut self, case: usize, restore: bool) {
+    /// Keeps a copy of a case's current state: booked, and copied with the other cases'
+    /// snapshots before the next change of any state ([`Ensemble::commit_snapshots`]).
+    fn snapshot(&mut self, case: usize) {
         self.flush();
-        let (live, snap) = (self.block(case, self.half[case]), self.block(case, 0));
+        if !self.pending_snapshots.contains(&case) {
+            self.pending_snapshots.push(case);
+        }
+    }
+
+    /// Copies the booked snapshots, all cases in one submission.
+    fn commit_snapshots(&mut self) {
+        if self.pending_snapshots.is_empty() {
+            return;
+        }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        for b in 0..BUFFERS {
-            let (pops, saved) = (&self.dev.pops[b], &self.dev.snapshot[b]);
-            if restore {
-                enc.copy_buffer_to_buffer(saved, snap, pops, live, self.block_bytes);
-            } else {
+        for case in std::mem::take(&mut self.pending_snapshots) {
+            let (live, snap) = (self.block(case, self.half[case]), self.block(case, 0));
+            for b in 0..BUFFERS {
+                let (pops, saved) = (&self.dev.pops[b], &self.dev.snapshot[b]);
                 enc.copy_buffer_to_buffer(pops, live, saved, snap, self.block_bytes);
             }
         }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
-        if restore {
-            self.epoch += 1;
+    }
+
+    /// Returns a case to its last snapshot.
+    fn restore(&mut self, case: usize) {
+        self.flush();
+        self.commit_snapshots();
+        let (live, snap) = (self.block(case, self.half[case]), self.block(case, 0));
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        for b in 0..BUFFERS {
+            let (pops, saved) = (&self.dev.pops[b], &self.dev.snapshot[b]);
+            enc.copy_buffer_to_buffer(saved, snap, pops, live, self.block_bytes);
         }
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+        self.epoch += 1;
     }
 
     /// Replaces a case's state (CPU layout).
     fn upload(&mut self, case: usize, f: &[T], nx: usize, ny: usize) {
         self.flush();
+        self.commit_snapshots();
         let at = self.block(case, self.half[case]);
         for (b, buf) in to_gpu_layout(f, nx, ny).iter().enumerate() {
             self.ctx
@@ -681,11 +708,11 @@ impl<T: Real> FluidBackend for EnsembleCase<T> {
         Ok(())
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
-        self.ens().copy_snapshot(self.case, false);
+        self.ens().snapshot(self.case);
         Ok(())
     }
     fn restore(&mut self) -> anyhow::Result<()> {
-        self.ens().copy_snapshot(self.case, true);
+        self.ens().restore(self.case);
         Ok(())
     }
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
