@@ -1,0 +1,415 @@
+//! GPU ensembles (issue 9, item 3): K fluid-only cases of one compiled variant in one set of
+//! buffers, stepped by one dispatch per kernel and step (`gpu::ensemble`). Each case of a batch
+//! must give the numbers of the same case in its own `GpuSolver`, "within f32 round-off"; the
+//! kernels are the same generated arithmetic indexed through the case's block, and lavapipe
+//! measured them identical (max |Δρ|/ρ = 0, max |Δu|/|u|max = 0), so the bounds below, 1e-6 and
+//! 1e-5, are those of f32 round-off grown over a few hundred steps, and far below what
+//! cross-talk between the cases gives (the three cases differ in viscosity, body force and
+//! obstacle position: swapping any two of their parameter rows or solid grids moves u by
+//! O(1) of |u|max). Cases are stepped by different step counts (odd and even) so that the
+//! masking of cases out of a dispatch and the halves of the ping-pong pair are exercised.
+//! A batch in which one case goes unstable stops that case alone, at the step its single run
+//! stops, and the others complete with their single-run numbers.
+//! The transfer counters of an ensemble count the whole batch: for 3 cases, 300 steps and one
+//! guard they are exactly 2 step submissions (256 + 44 steps) and the guard's, one sync reading
+//! back 3 flags (12 bytes), and 96 bytes up (the 3 cases' control rows and guard limits).
+//! A flux probe of a fluid-only case reads the same flux from an ensemble case (all cases'
+//! probes reduced in one dispatch) as from its own solver, to f32 round-off of the sum
+//! (relative 1e-5; measured 0 on lavapipe: the same summation order); the single solver's
+//! fluid-only probes once failed to bind.
+//! Through the binary, a GPU sweep of fluid-only single channels (no rocks, no discs) with
+//! `--batch 3` writes the references' fluxes.csv, particles.csv and .vti files byte for byte
+//! as with `--batch 1`, and the same results.csv apart from its seconds; the Gn = 4000 run
+//! goes unstable at the same step in both (measured: step 261) while the others complete.
+//! Runs under its own harness (`harness = false`): skipped without an adapter, failing in CI.
+
+mod common;
+use common::*;
+use rockflow::backend::{create_batch_solvers, create_solver, Solver};
+use rockflow::case::{BackendChoice, Case};
+use rockflow::scene::Scene;
+use rockflow::simulation::{self, BatchCase, RunOptions, Status};
+use std::path::Path;
+
+const CASE: &str = r#"
+[domain]
+nx = 37
+ny = 23
+[boundary]
+x = "periodic"
+y = "wall"
+[fluid]
+viscosity = 0.08
+body_force = [2e-5, 3e-6]
+[[obstacles]]
+shape = "circle"
+x = 12.3
+y = 10.7
+radius = 4.2
+[run]
+steps = 300
+check_every = 50
+frames_every = 0
+fields_every = 0
+"#;
+
+/// Three cases of one variant (Newtonian MRT f32, periodic x, walls y, one obstacle) that
+/// differ in everything a batch lets differ.
+const CASES: [&[&str]; 3] = [
+    &[],
+    &[
+        "fluid.viscosity=0.05",
+        "fluid.body_force=[-1e-5,4e-6]",
+        "obstacles.0.x=25.0",
+    ],
+    &[
+        "fluid.viscosity=0.12",
+        "fluid.body_force=[3e-5,-2e-6]",
+        "obstacles.0.y=8.0",
+        "obstacles.0.radius=3.1",
+    ],
+];
+
+fn main() -> std::process::ExitCode {
+    gpu_test_main(&[
+        (
+            "batched_cases_equal_their_single_runs",
+            batched_cases_equal_their_single_runs,
+        ),
+        ("an_unstable_case_stops_alone", an_unstable_case_stops_alone),
+        ("ensemble_transfer_counters", ensemble_transfer_counters),
+        ("fluid_only_flux_probes", fluid_only_flux_probes),
+        (
+            "gpu_sweep_batch_equals_unbatched",
+            gpu_sweep_batch_equals_unbatched,
+        ),
+    ])
+}
+
+fn scene(c: &Case) -> Scene {
+    Scene::build(c, Path::new("<test>")).expect("scene")
+}
+
+/// max |Δρ|/ρ and max |Δu|/|u|max between two solvers' current fields.
+fn deviation(a: &mut dyn Solver, b: &mut dyn Solver) -> (f64, f64, f64) {
+    let (ma, mb) = (a.macroscopic().unwrap(), b.macroscopic().unwrap());
+    let umax = ma.max_speed();
+    let (mut drho, mut du) = (0.0f64, 0.0f64);
+    for k in 0..ma.density.len() {
+        drho = drho.max((ma.density[k] - mb.density[k]).abs() / ma.density[k]);
+        let d = [0, 1].map(|c| ma.velocity[k][c] - mb.velocity[k][c]);
+        du = du.max(d[0].hypot(d[1]) / umax);
+    }
+    (drho, du, umax)
+}
+
+fn batched_cases_equal_their_single_runs() {
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.expect("batch solver"))
+        .collect();
+    for s in &batch {
+        assert_eq!(
+            s.transfer().batch_cases,
+            Some(3),
+            "the cases share one ensemble"
+        );
+    }
+    // Different step counts, booked before any is run: masks and odd/even halves.
+    let steps = [301u64, 200, 257];
+    for (s, &n) in batch.iter_mut().zip(&steps) {
+        s.advance(n).unwrap();
+    }
+    let mut fields = Vec::new();
+    for (k, s) in batch.iter_mut().enumerate() {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        single.advance(steps[k]).unwrap();
+        let (drho, du, umax) = deviation(single.as_mut(), s.as_mut());
+        println!("case {k}: |u|max {umax:.3e}, Δρ/ρ {drho:.2e}, Δu/|u|max {du:.2e}");
+        assert!(umax > 1e-3, "case {k}: the test flow must move: {umax}");
+        assert!(drho <= 1e-6, "case {k}: Δρ/ρ = {drho:e}");
+        assert!(du <= 1e-5, "case {k}: Δu/|u|max = {du:e}");
+        assert!(single.check(0.5).unwrap().is_none() && s.check(0.5).unwrap().is_none());
+        fields.push(s.macroscopic().unwrap());
+    }
+    // The cases differ by far more than the bound: a mixed-up table would be caught.
+    let u = |k: usize| fields[k].velocity.iter().map(|v| v[0]).collect::<Vec<_>>();
+    for (a, b) in [(0, 1), (1, 2), (0, 2)] {
+        assert!(rel_l2(&u(a), &u(b)) > 0.1, "cases {a} and {b} differ");
+    }
+    // A snapshot restores one case alone.
+    batch[1].snapshot().unwrap();
+    let before = batch[1].state().unwrap();
+    batch[0].advance(10).unwrap();
+    batch[1].advance(7).unwrap();
+    batch[1].restore_snapshot().unwrap();
+    assert_eq!(
+        batch[1].state().unwrap(),
+        before,
+        "restore brings case 1 back"
+    );
+}
+
+/// Body force 60× the first case's with a quarter of its viscosity: measured on its own to
+/// exceed the default Mach limit at step 176 of 300 (the guard every 50 steps finds it at 200
+/// and replays from the snapshot of step 150).
+const UNSTABLE: &[&str] = &["fluid.viscosity=0.02", "fluid.body_force=[1.2e-3,0.0]"];
+
+fn an_unstable_case_stops_alone() {
+    let over: Vec<Vec<&str>> = vec![CASES[0].to_vec(), UNSTABLE.to_vec(), CASES[2].to_vec()];
+    let cases: Vec<Case> = over.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let dir = tempfile::tempdir().unwrap();
+    let opts = |tag: &str, k: usize| RunOptions {
+        out_dir: dir.path().join(format!("{tag}{k}")),
+        ..Default::default()
+    };
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let jobs = batch
+        .iter_mut()
+        .enumerate()
+        .map(|(k, s)| BatchCase {
+            case: &cases[k],
+            scene: &scenes[k],
+            solver: s.as_mut(),
+            opts: opts("batch", k),
+        })
+        .collect();
+    let batched: Vec<_> = simulation::run_batch(jobs)
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
+    assert_eq!(batched[0].transfer.batch_cases, Some(3));
+    for k in 0..3 {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        let alone =
+            simulation::run(&cases[k], &scenes[k], single.as_mut(), &opts("one", k)).unwrap();
+        let b = &batched[k];
+        println!(
+            "case {k}: {:?} at {} ({:?}), alone {:?} at {}",
+            b.status, b.steps_done, b.unstable_step, alone.status, alone.steps_done
+        );
+        let want = if k == 1 {
+            Status::Unstable
+        } else {
+            Status::Completed
+        };
+        assert_eq!(alone.status, want, "case {k} alone");
+        assert_eq!(b.status, want, "case {k} batched");
+        assert_eq!(b.steps_done, alone.steps_done, "case {k}");
+        assert_eq!(b.unstable_step, alone.unstable_step, "case {k}");
+        assert_eq!(b.message, alone.message, "case {k}");
+        let (drho, du, _) = deviation(single.as_mut(), batch[k].as_mut());
+        println!("case {k}: final Δρ/ρ {drho:.2e}, Δu/|u|max {du:.2e}");
+        assert!(
+            drho <= 1e-6 && du <= 1e-5,
+            "case {k}: Δρ/ρ {drho:e}, Δu {du:e}"
+        );
+    }
+}
+
+fn ensemble_transfer_counters() {
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let mut batch: Vec<Box<dyn Solver>> =
+        create_batch_solvers(&refs, BackendChoice::Gpu, cases[0].run.precision)
+            .into_iter()
+            .map(|s| s.unwrap())
+            .collect();
+    let setup = batch[0].transfer().setup;
+    // Three cases' initial states (3 buffers × 3 populations × 851 cells × 4 B each), their
+    // solid grids (851 × 4 B) and parameter rows (16 × 4 B).
+    assert_eq!(setup.upload_bytes, 3 * (9 * 851 * 4 + 851 * 4 + 64));
+    for s in &mut batch {
+        s.advance(300).unwrap();
+    }
+    for s in &mut batch {
+        assert!(s.check(0.5).unwrap().is_none());
+    }
+    for s in &batch {
+        let t = s.transfer();
+        assert_eq!(t.batch_cases, Some(3));
+        assert_eq!(t.steps, 300);
+        assert_eq!(
+            t.run.submits, 3,
+            "two step submissions and the guard's: {t:?}"
+        );
+        assert_eq!(t.run.syncs, 1, "{t:?}");
+        assert_eq!(t.run.readback_bytes, 12, "{t:?}");
+        assert_eq!(t.run.upload_bytes, 3 * 16 + 3 * 16, "{t:?}");
+        assert_eq!(t.run.state_bytes, 0, "{t:?}");
+    }
+}
+
+fn fluid_only_flux_probes() {
+    use rockflow::coupling::FluxProbe;
+    let cases: Vec<Case> = CASES.iter().map(|o| case(CASE, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let probes = [
+        FluxProbe::Row {
+            y: 11,
+            normal: [1.0, 0.0],
+        },
+        FluxProbe::Cells {
+            cells: (3..20).map(|y| (30 + 37 * y, 1.0)).collect(),
+            normal: [1.0, 0.0],
+        },
+    ];
+    for (k, s) in batch.iter_mut().enumerate() {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        for p in &probes {
+            s.add_probe(p.clone()).unwrap();
+            single.add_probe(p.clone()).unwrap();
+        }
+        s.advance(200).unwrap();
+        single.advance(200).unwrap();
+        let (a, b) = (single.probe_fluxes().unwrap(), s.probe_fluxes().unwrap());
+        for p in 0..probes.len() {
+            let rel = (a[p] - b[p]).abs() / a[p].abs();
+            println!(
+                "case {k} probe {p}: {:.6e} vs {:.6e}, relative {rel:.1e}",
+                a[p], b[p]
+            );
+            assert!(a[p].abs() > 1e-3, "the flux must be measurable: {}", a[p]);
+            assert!(rel <= 1e-5, "case {k} probe {p}: {} vs {}", a[p], b[p]);
+        }
+    }
+}
+
+/// A fluid-only single channel (no rocks, no discs), 36 × 48, 900 steps on the GPU.
+const FLUID_CHANNEL: &str = r#"
+[scene]
+kind = "single_channel"
+ar = 3.0
+phi_s = 0.0
+rocks = false
+gn = 266
+particle_diameter = 6
+width = 36
+height = 48
+seed = 3
+[flux]
+section = 12.0
+warmup = 300
+window = 300
+windows = 2
+jam_windows = 2
+sample_every = 10
+[run]
+backend = "gpu"
+check_every = 100
+frames_every = 300
+fields_every = 900
+"#;
+
+/// Every file under `dir`, relative, sorted.
+fn files(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn gpu_sweep_batch_equals_unbatched() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("fluid.toml"), FLUID_CHANNEL).unwrap();
+    let spec = d.path().join("sweep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"fluid.toml\"\n[axes]\ngn = [133, 266, 4000]\n",
+    )
+    .unwrap();
+    for (out, batch) in [("b1", "1"), ("b3", "3")] {
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_rockflow"))
+            .args([
+                "sweep",
+                spec.to_str().unwrap(),
+                "--quiet",
+                "--batch",
+                batch,
+                "--out",
+            ])
+            .arg(d.path().join(out))
+            .status()
+            .unwrap();
+        // Exit 1: the Gn = 4000 case failed (its reference went unstable).
+        assert_eq!(status.code(), Some(1), "--batch {batch}");
+    }
+    let (b1, b3) = (d.path().join("b1"), d.path().join("b3"));
+    let outputs: Vec<_> = files(&b1)
+        .into_iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "csv" || e == "vti"))
+        .filter(|f| f.starts_with("references"))
+        .collect();
+    assert!(outputs.len() >= 9, "the references' outputs: {outputs:?}");
+    assert_eq!(files(&b1), files(&b3), "the same files");
+    for f in &outputs {
+        let same = std::fs::read(b1.join(f)).unwrap() == std::fs::read(b3.join(f)).unwrap();
+        assert!(
+            same,
+            "{} differs between --batch 1 and --batch 3",
+            f.display()
+        );
+    }
+    // results.csv without its seconds column.
+    let rows = |dir: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let at = head.iter().position(|&h| h == "seconds").unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| {
+                let mut c: Vec<&str> = l.split(',').collect();
+                c.remove(at);
+                c.join(",")
+            })
+            .collect()
+    };
+    // The batched references did share an ensemble (the unbatched ones did not).
+    let batched = |dir: &Path| {
+        files(dir)
+            .iter()
+            .filter(|f| f.starts_with("references") && f.ends_with("summary.json"))
+            .filter(|f| {
+                let text = std::fs::read_to_string(dir.join(f)).unwrap();
+                text.contains("\"batch_cases\": 3")
+            })
+            .count()
+    };
+    assert_eq!((batched(&b1), batched(&b3)), (0, 3));
+    let (r1, r3) = (rows(&b1), rows(&b3));
+    assert_eq!(r1, r3);
+    assert_eq!(
+        r1.iter().filter(|r| r.contains(",ok,")).count(),
+        2,
+        "{r1:?}"
+    );
+    assert!(r1[2].contains("unstable at step 261"), "{}", r1[2]);
+}
