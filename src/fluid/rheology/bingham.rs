@@ -72,20 +72,57 @@ pub fn one_minus_exp_over_z_with<T: Real>(z: T, exp_minus_z: T) -> T {
     }
 }
 
+/// 1 − e^{−z} given e^{−z}: z times the series of (1 − e^{−z})/z below the series threshold,
+/// where the difference cancels (the same series as [`one_minus_exp_over_z_with`]).
+#[inline(always)]
+pub fn one_minus_exp_with<T: Real>(z: T, exp_minus_z: T) -> T {
+    if z < T::lit(SERIES_THRESHOLD) {
+        z * (T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0))))
+    } else {
+        T::one() - exp_minus_z
+    }
+}
+
+/// One Newton step on φ(z) = a z + b (1 − e^{−z}) − c: (next z, step). One exp, the lanes'
+/// branch-free exp (`rheology::lanes`), so the scalar and the lane solve are the same
+/// operations on every cell (see `LANES_ENV`).
+#[inline(always)]
+fn newton_step<T: Real>(a: T, b: T, c: T, z: T) -> (T, T) {
+    let e = (-z).exp_lane();
+    let phi = a * z + b * one_minus_exp_with(z, e) - c;
+    let step = phi / (a + b * e);
+    (z - step, step)
+}
+
+/// Whether a Newton step has converged. From the lower bound the iterates climb (φ concave, the
+/// step φ/φ' negative), so a step that does not climb by more than the tolerance, one that
+/// descends included, is round-off: stop there. (Testing |step| instead kept about 2 % of the lane groups of the 256² bench
+/// channel running all NEWTON_MAX_ITERATIONS, their steps bouncing at the noise floor of φ
+/// near the yield surface: 29 % of all Newton iterations, measured.)
+#[inline(always)]
+fn newton_done<T: Real>(step: T, z_next: T) -> bool {
+    -step <= T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon() * z_next
+}
+
+/// s_ν = 1/(a + b (1 − e^{−z})/z) at the root z. Measured alternatives that save this exp
+/// (f32 Bingham Poiseuille, relative L2 error against the regularised solution; f64 2.13e-4,
+/// this form 2.16e-4): s_ν = z/c, exact at the root, 2.26e-4, as it carries z's round-off into
+/// the plug's s_ν; (1 − e^{−z})/z at the last iterate 2.20e-4, extrapolated from it to first
+/// order 2.07e-4: each moves the f32 error further from the f64 one than the 2.5 % that
+/// tests/poiseuille.rs allows.
+#[inline(always)]
+fn rate_at_root<T: Real>(a: T, b: T, z: T) -> T {
+    T::one() / (a + b * one_minus_exp_over_z(z))
+}
+
 /// Solves for z = m|γ̇| given c = m A and b = 3τ0 m/ρ.
 #[inline(always)]
 pub fn solve_z<T: Real>(a: T, b: T, c: T) -> T {
     let mut z = (c / (a + b)).max((c - b) / a);
-    let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
     for _ in 0..NEWTON_MAX_ITERATIONS {
-        // 1 − e^{−z} as z·g(z): no cancellation at small shear. One exp per iteration, the
-        // lanes' branch-free exp (`rheology::lanes`), so this solve and the lane solve are the
-        // same operations on every cell (see `LANES_ENV`).
-        let e = (-z).exp_lane();
-        let phi = a * z + b * z * one_minus_exp_over_z_with(z, e) - c;
-        let step = phi / (a + b * e);
-        z = z - step;
-        if step.abs() <= tol * z {
+        let (next, step) = newton_step(a, b, c, z);
+        z = next;
+        if newton_done(step, z) {
             break;
         }
     }
@@ -103,9 +140,9 @@ pub fn relaxation_rate<T: Real>(
 ) -> (T, T) {
     let (amp, inv_rho) = stress_amplitude(rho, pxx_neq, pxy_neq);
     let b = k.b_times_rho * inv_rho;
-    let z = solve_z(k.a, b, k.m * amp);
-    let s = T::one() / (k.a + b * one_minus_exp_over_z(z));
-    (s, z / k.m)
+    let c = k.m * amp;
+    let z = solve_z(k.a, b, c);
+    (rate_at_root(k.a, b, z), z / k.m)
 }
 
 impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
@@ -181,26 +218,18 @@ pub fn relaxation_rates_lanes<T: Real>(
         c[l] = k.m * amp;
         z[l] = (c[l] / (a + b[l])).max((c[l] - b[l]) / a);
     }
-    let tol = T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon();
     let mut done = [false; LANES];
     for _ in 0..NEWTON_MAX_ITERATIONS {
         for l in 0..LANES {
-            let e = (-z[l]).exp_lane();
-            let phi = a * z[l] + b[l] * z[l] * one_minus_exp_over_z_with(z[l], e) - c[l];
-            let step = phi / (a + b[l] * e);
-            let next = z[l] - step;
-            let converged = step.abs() <= tol * next;
+            let (next, step) = newton_step(a, b[l], c[l], z[l]);
             z[l] = if done[l] { z[l] } else { next };
-            done[l] |= converged;
+            done[l] |= newton_done(step, next);
         }
         if done.iter().all(|&d| d) {
             break;
         }
     }
-    std::array::from_fn(|l| {
-        let omz = one_minus_exp_over_z_with(z[l], (-z[l]).exp_lane());
-        T::one() / (a + b[l] * omz)
-    })
+    std::array::from_fn(|l| rate_at_root(a, b[l], z[l]))
 }
 
 impl<T: Real> BinghamCoefficients<T> {

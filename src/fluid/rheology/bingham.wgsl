@@ -2,20 +2,32 @@
 // operation for operation. k.p0 = (a = 3ν_p + 1/2, 3τ0·m, m, Newton tolerance).
 const SHEAR_DEPENDENT: bool = true;
 
+// 1 − e^{−z}, e^{−z} given: z times the series of (1 − e^{−z})/z below the threshold
+// (mirrors bingham.rs::one_minus_exp_with).
+fn one_minus_exp(z: real, exp_minus_z: real) -> real {
+    if (z < SERIES_THRESHOLD) {
+        return z * (1.0 - z * (0.5 - z * (1.0 / 6.0 - z * (1.0 / 24.0))));
+    }
+    return 1.0 - exp_minus_z;
+}
+
+// Newton from the lower bound climbs (z − step with step < 0): a step that does not climb past
+// the tolerance, one that descends included, is round-off (bingham.rs::newton_done).
 fn solve_z(a: real, b: real, c: real, tol: real) -> real {
     var z = max(c / (a + b), (c - b) / a);
     for (var k = 0u; k < NEWTON_MAX_ITERATIONS; k++) {
         let e = exp_r(-z);
-        let phi = a * z + b * z * one_minus_exp_over_z(z, e) - c;
+        let phi = a * z + b * one_minus_exp(z, e) - c;
         let step = phi / (a + b * e);
         z = z - step;
-        if (abs(step) <= tol * z) {
+        if (-step <= tol * z) {
             break;
         }
     }
     return z;
 }
 
+// s_ν = 1/(a + b (1 − e^{−z})/z) at the root (bingham.rs::rate_at_root).
 fn shear_relaxation(rho: real, pxx_neq: real, pxy_neq: real, k: Rheo) -> vec2<real> {
     let inv_rho = 1.0 / rho;
     let amp = 3.0 * inv_rho * sqrt(0.25 * pxx_neq * pxx_neq + pxy_neq * pxy_neq);
