@@ -9,7 +9,7 @@
 
 use super::collision::{cell_rate, collide_with_rate, shear_inputs, CollisionParams};
 use super::geometry::Geometry;
-use super::imb::{collide_covered, Coverage, CoveredCell, DiscState};
+use super::imb::{collide_covered, collide_fully_covered, Coverage, CoveredCell, DiscState};
 use super::rheology::{RheologyKernel, ShearLaw};
 use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
@@ -62,38 +62,50 @@ pub fn gather_row<T: Real>(src: &[T], row: &mut [T], y: usize, geo: &Geometry) {
     }
 }
 
-/// Collides a span with AVX2 + FMA code when the processor has them (detected at start-up),
-/// so one portable binary still runs the vectorised loop 8 floats wide. Measured on this
-/// project's 2-core Xeon, 512² MRT f32: 130 MLUPS with the SSE2 baseline, 201 with AVX2.
+/// Steps a row with AVX2 + FMA code when the processor has them (detected at start-up), so one
+/// portable binary still runs the bulk loop 8 floats wide. Measured on this project's 2-core
+/// Xeon, 512² MRT f32: 130 MLUPS with the SSE2 baseline, 201 with AVX2. The whole row is
+/// compiled so, its covered cells too (their f64 nearest-image `round` was a libm call in the
+/// baseline build: 2.4 % of the shipped single channel's run time, measured with perf).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn collide_span_dispatch<T: Real, R: ShearLaw<T>>(
-    input: &[&[T]; Q],
-    out: &mut [&mut [T]; Q],
+fn stream_collide_row<T: Real, R: ShearLaw<T>>(
+    src: &[T],
+    out: &mut [T],
     rates: &mut [T],
+    y: usize,
+    geo: &Geometry,
     p: &CollisionParams<T>,
     law: &R,
     wide: bool,
+    covered: &mut [CoveredCell],
+    discs: &[DiscState],
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` is true only when avx2 and fma were detected on this processor.
-        unsafe { collide_span_avx2(input, out, rates, p, law) };
+        unsafe { stream_collide_row_avx2(src, out, rates, y, geo, p, law, covered, discs) };
         return;
     }
     let _ = wide;
-    collide_span(input, out, rates, p, law);
+    stream_collide_row_with(src, out, rates, y, geo, p, law, covered, discs);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn collide_span_avx2<T: Real, R: ShearLaw<T>>(
-    input: &[&[T]; Q],
-    out: &mut [&mut [T]; Q],
+#[allow(clippy::too_many_arguments)]
+unsafe fn stream_collide_row_avx2<T: Real, R: ShearLaw<T>>(
+    src: &[T],
+    out: &mut [T],
     rates: &mut [T],
+    y: usize,
+    geo: &Geometry,
     p: &CollisionParams<T>,
     law: &R,
+    covered: &mut [CoveredCell],
+    discs: &[DiscState],
 ) {
-    collide_span(input, out, rates, p, law);
+    stream_collide_row_with(src, out, rates, y, geo, p, law, covered, discs);
 }
 
 /// Whether the wide (AVX2 + FMA) kernel can run here.
@@ -187,7 +199,8 @@ pub fn gather_cell<T: Real>(src: &[T], geo: &Geometry, x: usize, y: usize) -> [T
 /// discs then take the partially saturated collision, reusing the plain collision and the
 /// shear rate the row computed for them (`rates`, length nx, scratch).
 #[allow(clippy::too_many_arguments)]
-fn stream_collide_row<T: Real, R: ShearLaw<T>>(
+#[inline(always)]
+fn stream_collide_row_with<T: Real, R: ShearLaw<T>>(
     src: &[T],
     out: &mut [T],
     rates: &mut [T],
@@ -195,7 +208,6 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
     geo: &Geometry,
     p: &CollisionParams<T>,
     law: &R,
-    wide: bool,
     covered: &mut [CoveredCell],
     discs: &[DiscState],
 ) {
@@ -218,7 +230,7 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
         let mut it = out.chunks_exact_mut(nx);
         let mut bulk: [&mut [T]; Q] =
             std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
-        collide_span_dispatch(input, &mut bulk, &mut rates[1..nx - 1], p, law, wide);
+        collide_span(input, &mut bulk, &mut rates[1..nx - 1], p, law);
     }
     let edges = [0, nx - 1];
     let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };
@@ -246,14 +258,14 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
             }
             _ => gather_cell(src, geo, x, y),
         };
-        let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
-        // A cell wholly inside one disc has B = 1 whatever its τ: no viscosity needed.
-        let s_nu = if cell.fully_covered() || !R::SHEAR_DEPENDENT {
-            p.s_nu
+        if cell.fully_covered() {
+            // B = 1 whatever τ: neither the plain collision nor the viscosity enters.
+            collide_fully_covered(&mut f, p, cell, y, discs, geo);
         } else {
-            rates[x]
-        };
-        collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
+            let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
+            let s_nu = if R::SHEAR_DEPENDENT { rates[x] } else { p.s_nu };
+            collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
+        }
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }

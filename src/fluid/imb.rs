@@ -299,10 +299,10 @@ fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
 
 /// Partially saturated collision of one covered cell (x, y) with shear rate s_nu, given its
 /// streamed populations `f` and their plain collision at rate s_nu (`fluid`; the CPU bulk
-/// kernel has computed it for every cell of the row). A fully covered cell gives the fluid
-/// collision weight 0, so any finite `fluid` gives the same result there. Writes the slot
-/// forces into `cell`.
+/// kernel has computed it for every cell of the row). Writes the slot forces into `cell`.
+/// A cell wholly inside one disc takes [`collide_fully_covered`] instead (the same numbers).
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub fn collide_covered<T: Real>(
     f: &mut [T; Q],
     fluid: &[T; Q],
@@ -330,26 +330,89 @@ pub fn collide_covered<T: Real>(
         b[1] = b[1] / total;
     }
     let keep = T::one() - (b[0] + b[1]);
-    let mut out = [T::zero(); Q];
     for i in 0..Q {
-        out[i] = f_pre[i] + keep * (fluid[i] - f_pre[i]);
+        f[i] = f_pre[i] + keep * (fluid[i] - f_pre[i]);
     }
-    let (cx, cy) = (cell.x as f64 + 0.5, y as f64 + 0.5);
+    let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
+    let solid = SolidSide {
+        f_pre: &f_pre,
+        drho,
+        rho,
+        feq_fluid: &feq_fluid,
+    };
     for s in 0..2 {
         cell.force[s] = [0.0; 3];
-        if cell.ids[s] == NO_PARTICLE {
-            continue;
+        if cell.ids[s] != NO_PARTICLE {
+            let d = &discs[cell.ids[s] as usize];
+            cell.force[s] = solid.add_collision(f, b[s], d, centre, p, geo);
         }
-        let d = &discs[cell.ids[s] as usize];
+    }
+}
+
+/// The collision of a cell wholly inside one disc (ε = 1, one slot): B = 1, so
+/// f ← f + Ω^s and neither the fluid collision nor the viscosity enters. Bitwise the numbers
+/// [`collide_covered`] gives such a cell (its B is eps·t/(0 + t) = 1 exactly), without the
+/// plain collision it would discard: in the shipped single channel about two thirds of the
+/// covered cells are inside the rocks and discs.
+#[inline(always)]
+pub fn collide_fully_covered<T: Real>(
+    f: &mut [T; Q],
+    p: &CollisionParams<T>,
+    cell: &mut CoveredCell,
+    y: usize,
+    discs: &[DiscState],
+    geo: &Geometry,
+) {
+    let f_pre = *f;
+    let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
+    let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
+    let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
+    let solid = SolidSide {
+        f_pre: &f_pre,
+        drho,
+        rho,
+        feq_fluid: &feq_fluid,
+    };
+    let d = &discs[cell.ids[0] as usize];
+    cell.force = [
+        solid.add_collision(f, T::one(), d, centre, p, geo),
+        [0.0; 3],
+    ];
+}
+
+/// What the solid collision Ω^s of a covered cell reads of its fluid.
+struct SolidSide<'a, T> {
+    f_pre: &'a [T; Q],
+    drho: T,
+    rho: T,
+    feq_fluid: &'a [T; Q],
+}
+
+impl<T: Real> SolidSide<'_, T> {
+    /// Adds B Ω^s of one disc to `out` (paper Eq 7) and returns the (fx, fy, torque) on it:
+    /// Ω^s_i = f_{−i} − f_i + f^eq_i(ρ, u_s) − f^eq_{−i}(ρ, u), u_s the disc's surface velocity
+    /// at the cell centre.
+    #[inline(always)]
+    fn add_collision(
+        &self,
+        out: &mut [T; Q],
+        b: T,
+        d: &DiscState,
+        centre: [f64; 2],
+        p: &CollisionParams<T>,
+        geo: &Geometry,
+    ) -> [f64; 3] {
+        let f_pre = self.f_pre;
         // Torque arm: from the disc's centre to the cell's, nearest image.
-        let [rx, ry] = geo.periodicity().separation(d.pos, [cx, cy]);
+        let [rx, ry] = geo.periodicity().separation(d.pos, centre);
         let usx = T::lit(d.vel[0] - d.omega * ry);
         let usy = T::lit(d.vel[1] + d.omega * rx);
-        let feq_solid = equilibrium_shifted(drho, rho, usx, usy);
+        let feq_solid = equilibrium_shifted(self.drho, self.rho, usx, usy);
         let (mut mx, mut my) = (T::zero(), T::zero());
         for i in 0..Q {
-            let omega_s = f_pre[OPPOSITE[i]] - f_pre[i] + feq_solid[i] - feq_fluid[OPPOSITE[i]];
-            let term = b[s] * omega_s;
+            let omega_s =
+                f_pre[OPPOSITE[i]] - f_pre[i] + feq_solid[i] - self.feq_fluid[OPPOSITE[i]];
+            let term = b * omega_s;
             out[i] = out[i] + term;
             mx = mx + term * T::lit(C[i][0] as f64);
             my = my + term * T::lit(C[i][1] as f64);
@@ -357,11 +420,10 @@ pub fn collide_covered<T: Real>(
         // The collision forces this cell's fluid with weight 1 − B only; the shielded share
         // B·ρ·a of its body force goes to the disc, so the fluid a disc carries along costs
         // the disc nothing and a uniformly driven mixture accelerates as one.
-        let fx = (-mx + b[s] * rho * p.accel[0]).to_f64_lossless();
-        let fy = (-my + b[s] * rho * p.accel[1]).to_f64_lossless();
-        cell.force[s] = [fx, fy, rx * fy - ry * fx];
+        let fx = (-mx + b * self.rho * p.accel[0]).to_f64_lossless();
+        let fy = (-my + b * self.rho * p.accel[1]).to_f64_lossless();
+        [fx, fy, rx * fy - ry * fx]
     }
-    *f = out;
 }
 
 impl CoveredCell {
