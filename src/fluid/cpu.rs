@@ -19,6 +19,10 @@ use rayon::prelude::*;
 
 /// Grids smaller than this are stepped on one thread.
 const SERIAL_BELOW_CELLS: usize = 16384;
+/// The same for grids whose cells cost several times a Newtonian cell (a shear-dependent law,
+/// or cells under discs): the shipped 80 × 100 single channel (Bingham, half its cells covered)
+/// then takes two threads.
+const SERIAL_BELOW_HEAVY_CELLS: usize = 4096;
 /// Cells per rayon task at least.
 const PARALLEL_GRAIN_CELLS: usize = 4096;
 /// Distribution state (both copies) above which rows are written with streaming stores.
@@ -345,10 +349,16 @@ impl<T: Real> CpuSolver<T> {
              (y, (row, covered)): (usize, (&mut [T], &mut Vec<CoveredCell>))| {
                 stream_collide_row(src, row, rates, y, geo, p, law, wide, covered, discs);
             };
-        let rows_per_task = (PARALLEL_GRAIN_CELLS / nx).max(1);
         let cov = &mut self.coverage.rows;
         // Small grids are dominated by thread hand-off: run them on the calling thread.
-        if geo.cells() < SERIAL_BELOW_CELLS {
+        let heavy = R::SHEAR_DEPENDENT || cov.iter().any(|row| !row.is_empty());
+        let (serial_below, grain) = if heavy {
+            (SERIAL_BELOW_HEAVY_CELLS, PARALLEL_GRAIN_CELLS / 4)
+        } else {
+            (SERIAL_BELOW_CELLS, PARALLEL_GRAIN_CELLS)
+        };
+        let rows_per_task = (grain / nx).max(1);
+        if geo.cells() < serial_below {
             let rates = &mut self.rates;
             self.scratch
                 .chunks_mut(Q * nx)
