@@ -457,6 +457,8 @@ fn shipped_sweeps_plan() {
         ("paper_single_channel.toml", 135, 9, 45, 3),
         // 15 Ar × 2 φ_s × 4 replicas at one Gn: the replicas share their point's references.
         ("paper_single_channel_replicas.toml", 120, 2, 15, 1),
+        // 15 Ar × 3 Gn × 4 replicas at φ_s = 0.46.
+        ("paper_single_channel_replicas_gn.toml", 180, 3, 45, 3),
         ("porous.toml", 3, 1, 3, 1),
         ("hydraulic_baseline.toml", 15, 1, 15, 1),
     ] {
