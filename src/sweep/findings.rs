@@ -213,17 +213,16 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
         .iter()
         .map(|&f| format!("φ_s = {f}: {:.3}", pf_at(f)))
         .collect();
-    let (lo, hi) = (phis[0], phis[phis.len() - 1]);
-    out.push(Finding {
-        claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
-        holds: phis.len() > 1 && pf_at(hi) < pf_at(lo),
-        margins: if phis.len() > 1 {
-            vec![pf_at(lo) - pf_at(hi)]
-        } else {
-            vec![f64::NAN]
-        },
-        detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
-    });
+    // A sweep of one φ_s has nothing to compare: no verdict (as a sweep of one Gn below).
+    if phis.len() > 1 {
+        let (lo, hi) = (phis[0], phis[phis.len() - 1]);
+        out.push(Finding {
+            claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
+            holds: pf_at(hi) < pf_at(lo),
+            margins: vec![pf_at(lo) - pf_at(hi)],
+            detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
+        });
+    }
 
     // 5b. Jams (no particle crossing over the last windows) appear below Ar ≈ 2 (the paper's
     // critical Ar, §5).
@@ -645,6 +644,30 @@ mod tests {
     }
 
     #[test]
+    fn a_sweep_of_one_phi_s_has_every_finding_but_the_phi_s_one() {
+        // The paper-like table at its largest φ_s (a phi_s axis of one value): no verdict on
+        // φ_s (before, "failed" on a NaN margin), the other six as on the full table; the
+        // same at its smallest φ_s.
+        let low = findings(&BASE.table_over(&[PHI[0]]));
+        assert!(low.iter().all(|x| x.holds && x.claim != CLAIMS[4]), "{low:#?}");
+        let full = BASE.table();
+        let one_phi = ResultsTable {
+            axis_keys: full.axis_keys.clone(),
+            rows: full
+                .rows
+                .into_iter()
+                .filter(|r| r.axis_f64("phi_s") == Some(PHI[1]))
+                .collect(),
+        };
+        let f = findings(&one_phi);
+        let claims: Vec<&str> = f.iter().map(|x| x.claim).collect();
+        let mut want = CLAIMS.to_vec();
+        want.remove(4);
+        assert_eq!(claims, want);
+        assert!(f.iter().all(|x| x.holds), "{f:#?}");
+    }
+
+    #[test]
     fn every_finding_holds_on_the_paper_like_table() {
         let (f, bad) = failing(&BASE.table());
         assert!(bad.is_empty(), "{f:#?}");
@@ -935,12 +958,6 @@ mod tests {
                 if holds { "hold" } else { "fail" }
             );
         }
-    }
-
-    #[test]
-    fn one_phi_value_cannot_show_the_phi_effect() {
-        let (f, bad) = failing(&BASE.table_over(&[0.25]));
-        assert_eq!(bad, [4], "{f:#?}");
     }
 
     /// Failed cases, rows without passing results and rows lacking an axis are left out; the

@@ -411,7 +411,7 @@ pub fn run_plan(
     // Done cases whose passing factors predate their open-channel reference: recomputed below.
     let mut repass: Vec<(&PlannedCase, CaseResult)> = Vec::new();
     for c in &selected {
-        match done_case(&case_dir(out, c), c) {
+        match done_case(&case_dir(out, c), c).map(|res| placed(&case_dir(out, c), c, res)) {
             Some(res) if res.open != plan.open[c.open].id => {
                 repass.push((c, res));
                 report.cases_reused += 1;
@@ -907,6 +907,18 @@ fn passing_of(flux: &FluxStats, refs: Refs<'_, FluxStats>) -> PassingResult {
             open: refs.open,
         }),
     )
+}
+
+/// A done case's result placed where this plan has it: the plan's index, name and axis values
+/// (the result.json of the same case text may come from a sweep with other axes), written
+/// back when they changed.
+fn placed(dir: &Path, c: &PlannedCase, mut res: CaseResult) -> CaseResult {
+    if (res.index, &res.name, &res.axes) != (c.index, &c.name, &c.values) {
+        (res.index, res.name, res.axes) = (c.index, c.name.clone(), c.values.clone());
+        // Best effort: the row below is right either way.
+        let _ = write_json_atomic(&dir.join(RESULT_FILE), &res);
+    }
+    res
 }
 
 /// A done case's result with its passing factors recomputed from its own fluxes and the

@@ -515,6 +515,32 @@ fn a_result_without_its_open_channel_gets_its_passing_factors_recomputed() {
     );
 }
 
+/// A result.json of the same case text from a sweep with other axes (its folder copied under
+/// this plan's name) is reused with this plan's index, name and axis values.
+#[test]
+fn a_reused_result_takes_this_plans_place() {
+    let (dir, spec) = setup(MATRIX_3X2X2);
+    let out = dir.path().join("out");
+    run_sweep(&spec, &out, &opts(), &FakeRunner::new()).unwrap();
+    let fresh = read_csv(&out.join("results.csv")).unwrap();
+    let file = out.join("cases/ar=4.0_phi_s=0.25_gn=67").join(RESULT_FILE);
+    let mut r: CaseResult = results::read_json(&file).unwrap();
+    (r.index, r.name) = (99, "ar=4.0".into());
+    r.axes.retain(|(k, _)| k == "ar");
+    std::fs::write(&file, serde_json::to_string(&r).unwrap()).unwrap();
+    let runner = FakeRunner::new();
+    run_sweep(&spec, &out, &opts(), &runner).unwrap();
+    assert_eq!(runner.calls().len(), 0, "nothing ran again");
+    let again = read_csv(&out.join("results.csv")).unwrap();
+    assert_eq!(row_map(&fresh.rows), row_map(&again.rows));
+    assert_eq!(
+        fresh.rows.iter().map(|r| &r.axes).collect::<Vec<_>>(),
+        again.rows.iter().map(|r| &r.axes).collect::<Vec<_>>()
+    );
+    let r: CaseResult = results::read_json(&file).unwrap();
+    assert_eq!((r.index, r.axes.len()), (4, 3), "written back");
+}
+
 #[test]
 fn a_resumed_sweep_reruns_only_what_is_missing() {
     let (dir, spec) = setup(MATRIX_3X2X2);
