@@ -649,7 +649,10 @@ mod tests {
         // φ_s (before, "failed" on a NaN margin), the other six as on the full table; the
         // same at its smallest φ_s.
         let low = findings(&BASE.table_over(&[PHI[0]]));
-        assert!(low.iter().all(|x| x.holds && x.claim != CLAIMS[4]), "{low:#?}");
+        assert!(
+            low.iter().all(|x| x.holds && x.claim != CLAIMS[4]),
+            "{low:#?}"
+        );
         let full = BASE.table();
         let one_phi = ResultsTable {
             axis_keys: full.axis_keys.clone(),
