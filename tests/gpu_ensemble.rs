@@ -318,24 +318,6 @@ frames_every = 300
 fields_every = 900
 "#;
 
-/// Every file under `dir`, relative, sorted.
-fn files(dir: &Path) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 fn gpu_sweep_batch_equals_unbatched() {
     let d = tempfile::tempdir().unwrap();
     std::fs::write(d.path().join("fluid.toml"), FLUID_CHANNEL).unwrap();

@@ -8,6 +8,8 @@
 //! - a batched sweep stopped by SIGINT while its cases run marks them interrupted, and the
 //!   next sweep resumes them to the same outputs as the uninterrupted batched sweep.
 
+mod common;
+use common::files;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -71,24 +73,6 @@ fn setup(extra: &str) -> (tempfile::TempDir, PathBuf) {
     let spec = d.path().join("sweep.toml");
     std::fs::write(&spec, format!("base = \"tiny.toml\"\n{extra}\n{AXES}")).unwrap();
     (d, spec)
-}
-
-/// Every file under `dir`, relative, sorted.
-fn files(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// A JSON file without the keys that are measurements of this machine's time and memory.
