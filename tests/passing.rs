@@ -454,11 +454,13 @@ fn shipped_sweeps_plan() {
     // one per Gn of a single-channel sweep; the porous cases share one (the same seed's
     // rockfill with every throat wide, fluid only).
     for (file, cases, refs, hydraulic, open) in [
-        ("paper_single_channel.toml", 135, 9, 45, 3),
-        // 15 Ar × 2 φ_s × 4 replicas at one Gn: the replicas share their point's references.
+        // 135 points × 4 replicas: the replicas share their point's references.
+        ("paper_single_channel.toml", 540, 9, 45, 3),
+        // 15 Ar × 2 φ_s × 4 replicas at one Gn.
         ("paper_single_channel_replicas.toml", 120, 2, 15, 1),
-        // 15 Ar × 3 Gn × 4 replicas at φ_s = 0.46.
-        ("paper_single_channel_replicas_gn.toml", 180, 3, 45, 3),
+        // The Gn = 133 slice at hydraulic radius 0.9 R and 0.8 R: as the slice at R.
+        ("paper_single_channel_replicas_rh09.toml", 120, 2, 15, 1),
+        ("paper_single_channel_replicas_rh08.toml", 120, 2, 15, 1),
         ("porous.toml", 3, 1, 3, 1),
         ("hydraulic_baseline.toml", 15, 1, 15, 1),
     ] {
