@@ -462,6 +462,10 @@ fn shipped_sweeps_plan() {
         ("paper_single_channel_replicas_rh09.toml", 120, 2, 15, 1),
         ("paper_single_channel_replicas_rh08.toml", 120, 2, 15, 1),
         ("porous.toml", 3, 1, 3, 1),
+        // 3 N × 4 replicas: each replica's seed lays out its own rockfill, so each run has its
+        // own hydraulic reference and each seed its own open channel; the no-rock reference is
+        // the point's (the base seed's), shared as in the single channel.
+        ("porous_replicas.toml", 12, 1, 12, 4),
         ("hydraulic_baseline.toml", 15, 1, 15, 1),
     ] {
         let plan = rockflow::sweep::SweepSpec::load(&dir.join(file))
