@@ -83,6 +83,22 @@ fn main() -> std::process::ExitCode {
             "gpu_sweep_batch_equals_unbatched",
             gpu_sweep_batch_equals_unbatched,
         ),
+        (
+            "coupled_batch_equals_single_runs",
+            coupled_batch_equals_single_runs,
+        ),
+        (
+            "an_unstable_coupled_case_stops_alone",
+            an_unstable_coupled_case_stops_alone,
+        ),
+        (
+            "coupled_ensemble_transfer_counters",
+            coupled_ensemble_transfer_counters,
+        ),
+        (
+            "gpu_coupled_sweep_batch_equals_unbatched",
+            gpu_coupled_sweep_batch_equals_unbatched,
+        ),
     ])
 }
 
@@ -394,4 +410,321 @@ fn gpu_sweep_batch_equals_unbatched() {
         "{r1:?}"
     );
     assert!(r1[2].contains("unstable at step 261"), "{}", r1[2]);
+}
+
+// ---- Coupled cases (discs: fixed rocks and moving discs) in one ensemble ----
+//
+// `gpu::coupled_ensemble`: per batch step one submission records every case's coupled step,
+// one wait reads back all cases' per-disc forces, the DEMs run on the CPU, one queue write
+// uploads all moving-disc states. A case's device commands are those of its single run, so
+// its numbers are expected to be the single run's exactly; the bounds asserted are those of
+// f32 round-off over a few hundred coupled steps (Δρ/ρ 1e-6, Δu/|u|max 1e-5, disc positions
+// 1e-5 cells, velocities 1e-6), far below what a mixed-up case gives (the three cases differ in
+// φ_s, seed and Gn, hence in their disc counts and flows).
+
+/// A 36 × 48 single channel with two rocks and moving discs (d = 6), 900 steps as a flux case.
+const COUPLED_CHANNEL: &str = r#"
+[scene]
+kind = "single_channel"
+ar = 3.0
+phi_s = 0.25
+gn = 266
+particle_diameter = 6
+width = 36
+height = 48
+seed = 3
+[dem]
+substeps = 2
+stiffness_normal = 2.0
+stiffness_tangential = 1.0
+friction = 0.5
+[flux]
+section = 12.0
+warmup = 300
+window = 300
+windows = 2
+jam_windows = 2
+sample_every = 10
+[run]
+backend = "gpu"
+check_every = 100
+particles_every = 200
+frames_every = 300
+fields_every = 900
+"#;
+
+/// Three coupled cases of one grid and variant that differ in φ_s, seed and Gn.
+const COUPLED_CASES: [&[&str]; 3] = [
+    &[],
+    &["scene.phi_s=0.3", "scene.seed=5", "scene.gn=133"],
+    &["scene.phi_s=0.2", "scene.seed=7", "scene.gn=400"],
+];
+
+fn coupled_batch(over: &[&[&str]]) -> (Vec<Case>, Vec<Scene>) {
+    let cases: Vec<Case> = over.iter().map(|o| case(COUPLED_CHANNEL, o)).collect();
+    let scenes: Vec<Scene> = cases.iter().map(scene).collect();
+    (cases, scenes)
+}
+
+/// max |Δpos| (cells) and max |Δvel| over the discs of two solvers.
+fn disc_deviation(a: &dyn Solver, b: &dyn Solver) -> (f64, f64) {
+    let (ra, rb) = (a.particle_rows(), b.particle_rows());
+    assert_eq!(ra.len(), rb.len(), "the same discs");
+    let (mut dx, mut dv) = (0.0f64, 0.0f64);
+    for (p, q) in ra.iter().zip(&rb) {
+        dx = dx.max((p.pos[0] - q.pos[0]).hypot(p.pos[1] - q.pos[1]));
+        dv = dv.max((p.vel[0] - q.vel[0]).hypot(p.vel[1] - q.vel[1]));
+    }
+    (dx, dv)
+}
+
+/// How far the moving discs went from their initial positions (the test must move them).
+fn max_travel(s: &dyn Solver, scene: &Scene) -> f64 {
+    s.particle_rows()
+        .iter()
+        .zip(&scene.particles)
+        .filter(|(_, p)| !p.fixed)
+        .map(|(r, p)| (r.pos[0] - p.pos[0]).hypot(r.pos[1] - p.pos[1]))
+        .fold(0.0, f64::max)
+}
+
+fn coupled_batch_equals_single_runs() {
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.expect("batch solver"))
+        .collect();
+    for s in &batch {
+        assert_eq!(s.transfer().batch_cases, Some(3), "one coupled ensemble");
+    }
+    let counts: Vec<usize> = scenes.iter().map(|s| s.particles.len()).collect();
+    assert!(
+        counts[1] != counts[2],
+        "the cases differ in disc count: {counts:?}"
+    );
+    // Different step counts, booked before any is run: cases drop out of the batch steps.
+    let steps = [301u64, 200, 257];
+    for (s, &n) in batch.iter_mut().zip(&steps) {
+        s.advance(n).unwrap();
+    }
+    for (k, s) in batch.iter_mut().enumerate() {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        assert_eq!(single.transfer().batch_cases, None);
+        single.advance(steps[k]).unwrap();
+        let travel = max_travel(single.as_ref(), &scenes[k]);
+        let (dx, dv) = disc_deviation(single.as_ref(), s.as_ref());
+        let (drho, du, umax) = deviation(single.as_mut(), s.as_mut());
+        let same = single.state().unwrap() == s.state().unwrap();
+        println!(
+            "case {k}: {} discs, travel {travel:.3}, |u|max {umax:.3e}: Δpos {dx:.1e}, \
+             Δvel {dv:.1e}, Δρ/ρ {drho:.1e}, Δu/|u|max {du:.1e}, bitwise equal: {same}",
+            counts[k]
+        );
+        assert!(travel > 1e-2, "case {k}: the discs must move: {travel}");
+        assert!(umax > 1e-4, "case {k}: the flow must move: {umax}");
+        assert!(
+            dx <= 1e-5 && dv <= 1e-6,
+            "case {k}: Δpos {dx:e}, Δvel {dv:e}"
+        );
+        assert!(
+            drho <= 1e-6 && du <= 1e-5,
+            "case {k}: Δρ {drho:e}, Δu {du:e}"
+        );
+        assert!(s.check(0.5).unwrap().is_none());
+    }
+    // A snapshot restores one case alone: its lattice and its discs.
+    batch[1].snapshot().unwrap();
+    let (state, rows) = (batch[1].state().unwrap(), batch[1].particle_rows());
+    batch[0].advance(10).unwrap();
+    batch[1].advance(7).unwrap();
+    assert_ne!(batch[1].particle_rows(), rows, "the discs moved");
+    batch[1].restore_snapshot().unwrap();
+    assert_eq!(
+        batch[1].state().unwrap(),
+        state,
+        "restore brings case 1 back"
+    );
+    assert_eq!(batch[1].particle_rows(), rows, "and its discs");
+}
+
+/// Gn = 4000 with an eighth of the plastic viscosity: measured on its own (lavapipe) to exceed
+/// the default Mach limit at step 138 (the guard every 100 steps finds it at 200 and replays
+/// from the snapshot of step 100: lattice and DEM restored inside the batch).
+const COUPLED_UNSTABLE: &[&str] = &["scene.gn=4000", "scene.plastic_viscosity=0.05"];
+
+fn an_unstable_coupled_case_stops_alone() {
+    let over = [COUPLED_CASES[0], COUPLED_UNSTABLE, COUPLED_CASES[2]];
+    let (cases, scenes) = coupled_batch(&over);
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let dir = tempfile::tempdir().unwrap();
+    let opts = |tag: &str, k: usize| RunOptions {
+        out_dir: dir.path().join(format!("{tag}{k}")),
+        ..Default::default()
+    };
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let jobs = batch
+        .iter_mut()
+        .enumerate()
+        .map(|(k, s)| BatchCase {
+            case: &cases[k],
+            scene: &scenes[k],
+            solver: s.as_mut(),
+            opts: opts("batch", k),
+        })
+        .collect();
+    let batched: Vec<_> = simulation::run_batch(jobs)
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
+    assert_eq!(batched[0].transfer.batch_cases, Some(3));
+    for k in 0..3 {
+        let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
+        let alone =
+            simulation::run(&cases[k], &scenes[k], single.as_mut(), &opts("one", k)).unwrap();
+        let b = &batched[k];
+        println!(
+            "case {k}: {:?} at {} ({:?}: {}), alone {:?} at {}",
+            b.status, b.steps_done, b.unstable_step, b.message, alone.status, alone.steps_done
+        );
+        let want = if k == 1 {
+            Status::Unstable
+        } else {
+            Status::Completed
+        };
+        assert_eq!(alone.status, want, "case {k} alone");
+        assert_eq!(b.status, want, "case {k} batched");
+        assert_eq!(b.steps_done, alone.steps_done, "case {k}");
+        assert_eq!(b.unstable_step, alone.unstable_step, "case {k}");
+        assert_eq!(b.message, alone.message, "case {k}");
+        let (dx, dv) = disc_deviation(single.as_ref(), batch[k].as_ref());
+        let (drho, du, _) = deviation(single.as_mut(), batch[k].as_mut());
+        println!("case {k}: final Δpos {dx:.1e}, Δvel {dv:.1e}, Δρ/ρ {drho:.1e}, Δu {du:.1e}");
+        assert!(
+            dx <= 1e-5 && dv <= 1e-6,
+            "case {k}: Δpos {dx:e}, Δvel {dv:e}"
+        );
+        if k != 1 {
+            assert!(
+                drho <= 1e-6 && du <= 1e-5,
+                "case {k}: Δρ {drho:e}, Δu {du:e}"
+            );
+        }
+        // The per-case outputs are the single run's, byte for byte.
+        let (x, y) = (opts("batch", k).out_dir, opts("one", k).out_dir);
+        let read = |d: &Path| std::fs::read(d.join("particles.csv")).expect("particles.csv");
+        assert!(read(&x) == read(&y), "case {k}: particles.csv");
+        assert_eq!(files(&x), files(&y), "case {k}: the same files");
+    }
+}
+
+fn coupled_ensemble_transfer_counters() {
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let prec = cases[0].run.precision;
+    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.unwrap())
+        .collect();
+    let discs: u64 = scenes.iter().map(|s| s.particles.len() as u64).sum();
+    let moving: u64 = scenes
+        .iter()
+        .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
+        .sum();
+    // The set-up is the three single runs' set-up: states, tables, the first disc states.
+    let single: u64 = scenes
+        .iter()
+        .map(|s| {
+            let solver = create_solver(s, BackendChoice::Gpu, prec).unwrap();
+            solver.transfer().setup.upload_bytes
+        })
+        .sum();
+    assert_eq!(batch[0].transfer().setup.upload_bytes, single);
+    let n = 120u64;
+    for s in &mut batch {
+        s.advance(n).unwrap();
+    }
+    for s in &mut batch {
+        assert!(s.check(0.5).unwrap().is_none());
+    }
+    for s in &batch {
+        let t = s.transfer();
+        println!("{discs} discs, {moving} moving: {t:?}");
+        assert_eq!(t.batch_cases, Some(3));
+        assert_eq!(t.steps, n);
+        let r = t.run;
+        // Per batch step: 12 B of force and torque per disc back, 28 B per moving disc up (one
+        // queue write), one submission and one wait; then the end of the flush submits the
+        // last step's disc copies, and each case's guard submits twice and reads 16 B (its
+        // limit, 16 B, written once).
+        assert_eq!(r.readback_bytes, n * 12 * discs + 3 * 16, "{t:?}");
+        assert_eq!(r.upload_bytes, n * 28 * moving + 3 * 16, "{t:?}");
+        assert_eq!(r.submits, n + 1 + 3 * 2, "{t:?}");
+        assert_eq!(r.syncs, n + 3, "{t:?}");
+        assert_eq!(r.state_bytes, 0, "no covered-cell or state traffic: {t:?}");
+        // The issue's bounds per batch step: 16 B per disc + 64 per case back, 32 B per moving
+        // disc + 64 up, at most 2 submissions.
+        let per = |v: u64| v as f64 / n as f64;
+        assert!(per(r.readback_bytes) <= (16 * discs + 64 * 3) as f64);
+        assert!(per(r.upload_bytes) <= (32 * moving + 64) as f64);
+        assert!(per(r.submits) <= 2.0);
+    }
+}
+
+fn gpu_coupled_sweep_batch_equals_unbatched() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("tiny.toml"), COUPLED_CHANNEL).unwrap();
+    let spec = d.path().join("sweep.toml");
+    std::fs::write(
+        &spec,
+        "base = \"tiny.toml\"\n[axes]\nar = [2.0, 3.0]\ngn = [133, 266]\n",
+    )
+    .unwrap();
+    for (out, batch) in [("b1", "1"), ("b3", "3")] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rockflow"))
+            .args(["sweep", spec.to_str().unwrap(), "--quiet", "--batch", batch])
+            .arg("--out")
+            .arg(d.path().join(out))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "--batch {batch}: {err}");
+    }
+    let (b1, b3) = (d.path().join("b1"), d.path().join("b3"));
+    assert_eq!(files(&b1), files(&b3), "the same files");
+    let outputs: Vec<_> = files(&b1)
+        .into_iter()
+        .filter(|f| f.extension().is_some_and(|e| e == "csv" || e == "vti"))
+        .filter(|f| !f.ends_with("results.csv") && !f.ends_with("summary.csv"))
+        .collect();
+    let particles = outputs.iter().filter(|f| f.ends_with("particles.csv"));
+    assert!(particles.count() >= 4, "the cases' particles: {outputs:?}");
+    for f in &outputs {
+        let same = std::fs::read(b1.join(f)).unwrap() == std::fs::read(b3.join(f)).unwrap();
+        assert!(
+            same,
+            "{} differs between --batch 1 and --batch 3",
+            f.display()
+        );
+    }
+    // The batched cases did share coupled ensembles (the unbatched ones did not).
+    let batched = |dir: &Path| {
+        files(dir)
+            .iter()
+            .filter(|f| f.ends_with("summary.json"))
+            .filter(|f| {
+                let text = std::fs::read_to_string(dir.join(f)).unwrap();
+                text.contains("\"batch_cases\": ")
+            })
+            .count()
+    };
+    let (n1, n3) = (batched(&b1), batched(&b3));
+    println!("summaries of batched runs: {n1} with --batch 1, {n3} with --batch 3");
+    assert_eq!(n1, 0);
+    assert!(n3 >= 3, "{n3}");
 }

@@ -128,6 +128,19 @@ pub struct Transfer {
     pub state_bytes: u64,
 }
 
+impl std::ops::Add for Transfer {
+    type Output = Transfer;
+    fn add(self, o: Transfer) -> Transfer {
+        Transfer {
+            upload_bytes: self.upload_bytes + o.upload_bytes,
+            readback_bytes: self.readback_bytes + o.readback_bytes,
+            submits: self.submits + o.submits,
+            syncs: self.syncs + o.syncs,
+            state_bytes: self.state_bytes + o.state_bytes,
+        }
+    }
+}
+
 impl std::ops::Sub for Transfer {
     type Output = Transfer;
     fn sub(self, o: Transfer) -> Transfer {
@@ -194,4 +207,14 @@ pub trait FluidBackend {
     fn batch_cases(&self) -> Option<usize> {
         None
     }
+    /// Offers the backend the case's DEM. A backend that takes it (returns true: a coupled GPU
+    /// ensemble case) runs the coupled steps itself, DEM included ([`super::CaseDem`]):
+    /// `step(n, true)` then books n coupled steps, run with the other cases' when a state is
+    /// needed. Others return false and the coupled solver runs the DEM.
+    fn attach_dem(&mut self, _dem: &super::SharedDem) -> bool {
+        false
+    }
+    /// Runs whatever steps are booked, so that the DEM shared by [`Self::attach_dem`] is
+    /// current (a failure is reported by the next fallible call).
+    fn settle(&self) {}
 }

@@ -17,11 +17,12 @@ pub use particles::{ParticleRow, ParticleSystem};
 pub use probes::FluxProbe;
 
 use crate::dem::DemState;
-use crate::fluid::imb::coverage_fraction;
+use crate::fluid::imb::{coverage_fraction, DiscState};
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
 use crate::fluid::{FluidModel, Geometry};
 use crate::scene::Scene;
-use std::time::Instant;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 /// Accumulated time of the parts of a coupled step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -41,6 +42,37 @@ impl TimeSplit {
         self.fluid += forces_ready - start;
         self.dem += dem_done - forces_ready;
         self.coverage += dem_done.elapsed();
+    }
+
+    /// Books the parts' durations directly (a coupled ensemble, whose fluid part is the
+    /// whole batch's step).
+    pub fn add(&mut self, fluid: Duration, dem: Duration, coverage: Duration) {
+        self.fluid += fluid;
+        self.dem += dem;
+        self.coverage += coverage;
+    }
+}
+
+/// The DEM side of a case's coupled step: its discs and where the coupled step's time went.
+/// Shared ([`SharedDem`]) with a backend that runs the DEM itself: a coupled GPU ensemble
+/// (`gpu::coupled_ensemble`) steps the DEMs of all its cases in lock-step with their lattices.
+pub struct CaseDem {
+    pub particles: ParticleSystem,
+    pub split: TimeSplit,
+}
+
+/// A case's DEM as the coupled solver and its backend share it.
+pub type SharedDem = Arc<Mutex<CaseDem>>;
+
+impl CaseDem {
+    /// The DEM half of one coupled step (paper §2): the fluid step's per-disc forces drive the
+    /// DEM substeps; returns the discs' new states when the covered cells must move. The one
+    /// place the coupled step's DEM part is written: [`CoupledSolver`] and the coupled
+    /// ensemble both call it.
+    pub fn after_fluid_step(&mut self, forces: &[[f64; 3]]) -> Option<Vec<DiscState>> {
+        self.particles
+            .apply_forces(forces)
+            .then(|| self.particles.discs())
     }
 }
 
@@ -94,9 +126,10 @@ pub struct CoupledSolver<B: FluidBackend> {
     fluid: B,
     geometry: Geometry,
     model: FluidModel,
-    particles: Option<ParticleSystem>,
+    particles: Option<SharedDem>,
+    /// The backend steps the DEM itself ([`FluidBackend::attach_dem`]).
+    backend_dem: bool,
     dem_snapshot: DemState,
-    split: TimeSplit,
     probes: Vec<FluxProbe>,
     /// The last probe evaluation and the step it was taken at.
     probe_cache: Option<(u64, Vec<f64>)>,
@@ -111,17 +144,25 @@ pub struct CoupledSolver<B: FluidBackend> {
 impl<B: FluidBackend> CoupledSolver<B> {
     /// Couples the scene's discs (if any) to a backend built for the same scene.
     pub fn new(scene: &Scene, fluid: B) -> anyhow::Result<Self> {
+        let mut fluid = fluid;
         let particles = ParticleSystem::from_scene(scene);
         let dem_snapshot = particles
             .as_ref()
             .map_or_else(Default::default, |p| p.dem.save());
+        let particles = particles.map(|particles| {
+            Arc::new(Mutex::new(CaseDem {
+                particles,
+                split: TimeSplit::default(),
+            }))
+        });
+        let backend_dem = particles.as_ref().is_some_and(|d| fluid.attach_dem(d));
         let mut s = Self {
             fluid,
             geometry: scene.geometry.clone(),
             model: scene.derived.model.clone(),
             particles,
+            backend_dem,
             dem_snapshot,
-            split: TimeSplit::default(),
             probes: Vec::new(),
             probe_cache: None,
             steps: 0,
@@ -138,9 +179,19 @@ impl<B: FluidBackend> CoupledSolver<B> {
         &mut self.fluid
     }
 
+    /// The case's DEM, once the backend has run every step booked (None without particles).
+    /// The lock is never held across a call into the backend, which may lock it to step.
+    fn dem(&self) -> Option<MutexGuard<'_, CaseDem>> {
+        self.fluid.settle();
+        self.particles
+            .as_ref()
+            .map(|d| d.lock().expect("a DEM step panicked"))
+    }
+
     fn cover(&mut self, changed: Changed) -> anyhow::Result<()> {
-        if let Some(ps) = &self.particles {
-            self.fluid.cover(&ps.discs(), changed)?;
+        let discs = self.dem().map(|d| d.particles.discs());
+        if let Some(discs) = discs {
+            self.fluid.cover(&discs, changed)?;
         } else if self.static_cover && changed == Changed::All {
             // Immersed obstacles without discs: their static cells only.
             self.fluid.cover(&[], changed)?;
@@ -155,22 +206,28 @@ impl<B: FluidBackend> CoupledSolver<B> {
         self.fluid.step(1, true)?;
         let forces = self.fluid.disc_forces()?;
         let t1 = Instant::now();
-        let ps = self.particles.as_mut().expect("coupled");
-        let moved = ps.apply_forces(&forces);
+        let moved = self.dem().expect("coupled").after_fluid_step(&forces);
         let t2 = Instant::now();
-        if moved {
-            self.cover(Changed::Moving)?;
+        if let Some(discs) = moved {
+            self.fluid.cover(&discs, Changed::Moving)?;
         }
-        self.split.record(t0, t1, t2);
+        self.dem().expect("coupled").split.record(t0, t1, t2);
         Ok(())
     }
 }
 
 impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
-        match &mut self.particles {
+        // Not `dem()`: booking steps must not run those already booked (a fixed property).
+        let moving = self
+            .particles
+            .as_ref()
+            .map(|d| d.lock().expect("DEM").particles.moving);
+        match moving {
             None => self.fluid.step(steps, false)?,
-            Some(ps) if !ps.moving => {
+            // The backend runs the coupled steps (DEM included) when a state is needed.
+            Some(_) if self.backend_dem => self.fluid.step(steps, true)?,
+            Some(false) => {
                 // Fixed rocks only: the covered cells never change and no DEM runs, so the
                 // steps go as one batch and only the last step's forces (for the outputs) are
                 // needed, exactly as if taken every step.
@@ -179,11 +236,12 @@ impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
                     self.fluid.step(steps, true)?;
                     let forces = self.fluid.disc_forces()?;
                     let t1 = Instant::now();
-                    ps.apply_forces(&forces);
-                    self.split.record(t0, t1, Instant::now());
+                    let mut d = self.dem().expect("coupled");
+                    d.particles.apply_forces(&forces);
+                    d.split.record(t0, t1, Instant::now());
                 }
             }
-            Some(_) => {
+            Some(true) => {
                 for _ in 0..steps {
                     self.coupled_step()?;
                 }
@@ -194,15 +252,15 @@ impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.fluid.snapshot()?;
-        if let Some(ps) = &self.particles {
-            self.dem_snapshot = ps.dem.save();
+        if let Some(saved) = self.dem().map(|d| d.particles.dem.save()) {
+            self.dem_snapshot = saved;
         }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
         self.fluid.restore()?;
-        if let Some(ps) = &mut self.particles {
-            ps.dem.restore(&self.dem_snapshot);
+        if let Some(mut d) = self.dem() {
+            d.particles.dem.restore(&self.dem_snapshot);
         }
         self.probe_cache = None;
         self.cover(Changed::All)
@@ -228,14 +286,16 @@ impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
         Ok(self.fluid.download()?.to_owned())
     }
     fn save_state(&mut self) -> anyhow::Result<SolverState> {
+        let populations = self.fluid.download()?.to_owned();
         Ok(SolverState {
-            populations: self.fluid.download()?.to_owned(),
-            dem: self.particles.as_ref().map(|ps| ps.dem.save()),
+            populations,
+            dem: self.dem().map(|d| d.particles.dem.save()),
         })
     }
     fn load_state(&mut self, state: &SolverState) -> anyhow::Result<()> {
-        match (&mut self.particles, &state.dem) {
-            (Some(ps), Some(dem)) => {
+        match (self.dem(), &state.dem) {
+            (Some(mut d), Some(dem)) => {
+                let ps = &mut d.particles;
                 if dem.len() != ps.dem.particles.len() {
                     anyhow::bail!(
                         "the saved state has {} discs but the scene {}",
@@ -260,20 +320,20 @@ impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
         self.fluid.adapter()
     }
     fn particle_rows(&self) -> Vec<ParticleRow> {
-        self.particles.as_ref().map_or(Vec::new(), |p| p.rows())
+        self.dem().map_or(Vec::new(), |d| d.particles.rows())
     }
     fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
         // Rasterised here on the host for outputs: the same cells and ε as the backend's.
-        self.particles.as_ref().map(|ps| {
+        self.dem().map(|d| {
             let g = &self.geometry;
-            coverage_fraction(&ps.coverage(g), g.nx, g.ny)
+            coverage_fraction(&d.particles.coverage(g), g.nx, g.ny)
         })
     }
     fn particle_radii(&self) -> Vec<f64> {
-        self.particles.as_ref().map_or(Vec::new(), |p| p.radii())
+        self.dem().map_or(Vec::new(), |d| d.particles.radii())
     }
     fn time_split(&self) -> TimeSplit {
-        self.split
+        self.dem().map_or_else(TimeSplit::default, |d| d.split)
     }
     fn transfer(&self) -> TransferCount {
         TransferCount {

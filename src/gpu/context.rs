@@ -4,7 +4,9 @@
 use super::GpuError;
 use crate::case::Precision;
 
-/// An open device with what the solver needs to know about it.
+/// An open device with what the solver needs to know about it. A clone shares the device and
+/// its queue (the solvers of a coupled ensemble, `gpu::coupled_ensemble`).
+#[derive(Clone)]
 pub struct GpuContext {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,

@@ -543,6 +543,19 @@ impl GpuImb {
 
     /// Uploads the states of the discs that changed; returns the bytes written.
     pub fn upload(&mut self, queue: &wgpu::Queue, discs: &[DiscState], changed: Changed) -> u64 {
+        let mut bytes = 0;
+        for (at, raw) in self.state_records(discs, changed) {
+            queue.write_buffer(&self.disc_state, at, &raw);
+            bytes += raw.len() as u64;
+        }
+        bytes
+    }
+
+    /// The device records of the discs that changed, as (byte offset in the disc-state buffer,
+    /// bytes), and marks the moving discs for rasterisation. `upload` writes them; a coupled
+    /// ensemble writes those of all its cases with one queue write and copies them into place
+    /// ([`Self::disc_state_buffer`]) at the start of its next step's submission.
+    pub fn state_records(&mut self, discs: &[DiscState], changed: Changed) -> Vec<(u64, Vec<u8>)> {
         let record = |d: &DiscState| {
             let [xh, xl] = split(d.pos[0]);
             let [yh, yl] = split(d.pos[1]);
@@ -554,15 +567,32 @@ impl GpuImb {
             Changed::All => &all,
             Changed::Moving => &self.moving_runs,
         };
-        let mut bytes = 0;
-        for &(a, b) in runs {
-            let data: Vec<[f32; DISC_STATE as usize]> = discs[a..b].iter().map(record).collect();
-            let raw: &[u8] = bytemuck::cast_slice(&data);
-            queue.write_buffer(&self.disc_state, a as u64 * DISC_STATE_BYTES, raw);
-            bytes += raw.len() as u64;
-        }
+        let out = runs
+            .iter()
+            .map(|&(a, b)| {
+                let data: Vec<[f32; DISC_STATE as usize]> =
+                    discs[a..b].iter().map(record).collect();
+                let raw: &[u8] = bytemuck::cast_slice(&data);
+                (a as u64 * DISC_STATE_BYTES, raw.to_vec())
+            })
+            .collect();
         self.stale = true;
-        bytes
+        out
+    }
+
+    /// The discs' device states (7 f32 per disc, `DISC_STATE_BYTES`).
+    pub fn disc_state_buffer(&self) -> &wgpu::Buffer {
+        &self.disc_state
+    }
+
+    /// The per-disc forces the reduction writes (`force_bytes()` of them).
+    pub fn disc_force_buffer(&self) -> &wgpu::Buffer {
+        &self.disc_force
+    }
+
+    /// Whether any disc moves (only then are states uploaded after a DEM step).
+    pub fn has_moving(&self) -> bool {
+        self.has_moving
     }
 
     /// Records the rasterisation: once the rocks, and the moving discs when they moved.

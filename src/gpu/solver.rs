@@ -271,26 +271,40 @@ impl<T: Real> GpuSolver<T> {
     /// cells and the per-disc force reduction; with `forces`, the copy of the last step's
     /// forces for reading.
     fn submit_coupled(&mut self, steps: u64, forces: bool) {
-        let imb = self.imb.as_mut().expect("coupled");
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for _ in 0..steps {
-                imb.record_cover(&mut pass);
-                pass.set_pipeline(&self.collide);
-                pass.set_bind_group(0, &self.step_groups[self.current], &[]);
-                pass.set_bind_group(1, imb.main_group1(), &[]);
-                pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
-                imb.record_step(&mut pass, self.current);
-                self.current = 1 - self.current;
+                self.record_coupled_step(&mut pass);
             }
         }
+        let imb = self.imb.as_ref().expect("coupled");
         if forces {
             imb.record_force_copy(&mut enc);
         }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
         self.forces_staged = forces;
+    }
+
+    /// Records one step with the covered cells into `pass`: the rasterisation of the moving
+    /// discs (when they moved), collide–stream, the covered cells' collision and the per-disc
+    /// force reduction. The one recording of a coupled step: a single run's submissions and a
+    /// coupled ensemble's (`gpu::coupled_ensemble`, all its cases in one pass) use it.
+    pub(crate) fn record_coupled_step(&mut self, pass: &mut wgpu::ComputePass<'_>) {
+        let imb = self.imb.as_mut().expect("coupled");
+        imb.record_cover(pass);
+        pass.set_pipeline(&self.collide);
+        pass.set_bind_group(0, &self.step_groups[self.current], &[]);
+        pass.set_bind_group(1, imb.main_group1(), &[]);
+        pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
+        imb.record_step(pass, self.current);
+        self.current = 1 - self.current;
+    }
+
+    /// The coupling's device side (None without discs or immersed obstacles).
+    pub(crate) fn imb_mut(&mut self) -> Option<&mut GpuImb> {
+        self.imb.as_mut()
     }
 
     /// The covered cells of the discs' current states as the device rasterised them, in the

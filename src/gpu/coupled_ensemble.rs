@@ -1,0 +1,426 @@
+//! Coupled cases in a GPU ensemble (issue 9, item 3): K cases with discs (fixed rocks of the
+//! immersed boundary and moving discs) of one grid and compiled variant, stepped in lock-step on
+//! one device. Per batch step: one submission records every active case's coupled step
+//! (rasterisation of the moving discs, collide–stream, the covered cells' collision, the
+//! per-disc force reduction: [`GpuSolver::record_coupled_step`]) and the copy of all K cases'
+//! per-disc forces into one staging buffer; one wait reads them all back; the K DEMs run on
+//! the CPU, one rayon task per case ([`crate::coupling::CaseDem::after_fluid_step`], the coupled step's DEM part
+//! as `CoupledSolver` runs it alone); one queue write uploads all K cases' moving-disc states,
+//! copied into each case's disc-state buffer at the start of the next step's submission.
+//!
+//! Each case is a [`CoupledCase`], a [`FluidBackend`] that takes its case's DEM
+//! ([`FluidBackend::attach_dem`]), so the run loop, meters, outputs, guard and checkpoints of
+//! every case are those of a single run. Stepping is deferred as in the fluid-only ensemble
+//! (`super::ensemble`): `step` books coupled steps, and the first call needing a state (guard,
+//! sample, snapshot, download, the DEM's discs) runs the booked steps of every case, step by
+//! step, the cases with nothing booked left out.
+//!
+//! Each case keeps the buffers, pipelines and bind groups of its own [`GpuSolver`], and its
+//! commands in a batch step are those of its single run's step, so its numbers are the single
+//! run's exactly (tests/gpu_ensemble.rs). What is batched is the host side: one submit, one
+//! wait, one read-back and one upload per batch step for all K. The dispatches stay one per
+//! case and kernel (the kernels of a case index its own buffers); merging them into one
+//! dispatch per kernel (case = workgroup z, as `collide_stream_batch.wgsl` does for
+//! fluid-only cases) is not done.
+
+use super::context::GpuContext;
+use super::solver::{map_read, GpuSolver};
+use super::GpuError;
+use crate::coupling::probes::FluxProbe;
+use crate::coupling::{
+    Changed, FluidBackend, ParticleSystem, SharedDem, State, StateRef, Transfer,
+};
+use crate::fluid::imb::DiscState;
+use crate::fluid::macroscopic::BadCell;
+use crate::real::Real;
+use crate::scene::Scene;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Steps of fixed-rock-only cases recorded into one submission at most (as a single run).
+const STEPS_PER_SUBMIT: u64 = 256;
+
+/// Whether a scene can join a coupled ensemble: it has discs (fixed rocks, moving discs).
+pub fn coupled(scene: &Scene) -> bool {
+    !scene.particles.is_empty()
+}
+
+/// The compiled variant of a coupled scene (its grid, operator, law, walls, solids, discs);
+/// scenes of equal variants go into one ensemble.
+pub fn variant_of(scene: &Scene, f64: bool) -> super::shadergen::ShaderVariant {
+    super::shadergen::ShaderVariant {
+        discs: true,
+        ..super::ensemble::variant_of(scene, f64)
+    }
+}
+
+/// The shared state of a coupled ensemble; each [`CoupledCase`] holds it behind one mutex.
+struct Ensemble<T: Real> {
+    ctx: GpuContext,
+    /// Each case's lattice and coupling on the device.
+    solvers: Vec<GpuSolver<T>>,
+    /// Each case's DEM, once its coupled solver has attached it.
+    dems: Vec<Option<SharedDem>>,
+    /// Whether each case has moving discs (else no DEM runs and only the last step's forces of
+    /// a submission are read).
+    moving: Vec<bool>,
+    /// Coupled steps each case asked for, and steps run.
+    requested: Vec<u64>,
+    stepped: Vec<u64>,
+    /// Each case's per-disc forces in `staging`: byte offset and length.
+    force_at: Vec<(u64, u64)>,
+    staging: wgpu::Buffer,
+    /// All cases' moving-disc states of the last DEM step, one queue write.
+    upload: wgpu::Buffer,
+    /// Copies of `upload` into the cases' disc-state buffers not yet recorded: (case, from,
+    /// to, bytes). Recorded at the start of the next batch step, or submitted at the end of a
+    /// flush, so none is left when anything else touches a case.
+    pending: Vec<(usize, u64, u64, u64)>,
+    /// The disc states each case's coupling got at set-up (its coupled solver's first `cover`
+    /// is then already done).
+    initial: Vec<Option<Vec<DiscState>>>,
+    /// The batch steps' own traffic (each solver counts the rest: set-up, guards, snapshots,
+    /// probes, downloads).
+    transfer: Transfer,
+    /// A failed batch step fails every later call of every case.
+    error: Option<String>,
+}
+
+/// One case of a coupled ensemble: a fluid backend for its own run.
+pub struct CoupledCase<T: Real> {
+    shared: Arc<Mutex<Ensemble<T>>>,
+    case: usize,
+    cases: usize,
+    /// The last download.
+    host_state: State,
+}
+
+/// Builds the coupled ensemble of `scenes` (with discs, all of one [`variant_of`]) on `ctx`:
+/// one backend per scene, in order. Each case's coupling gets its scene's initial disc states.
+pub fn coupled_ensemble<T: Real>(
+    ctx: GpuContext,
+    scenes: &[&Scene],
+) -> Result<Vec<CoupledCase<T>>, GpuError> {
+    let f64 = T::WGSL == "f64";
+    let base = variant_of(scenes[0], f64);
+    assert!(
+        scenes
+            .iter()
+            .all(|s| coupled(s) && variant_of(s, f64) == base),
+        "a coupled ensemble's scenes have discs and share one variant"
+    );
+    let k = scenes.len();
+    let mut solvers = Vec::with_capacity(k);
+    let mut initial = Vec::with_capacity(k);
+    for s in scenes {
+        let mut solver = GpuSolver::<T>::new(ctx.clone(), s)?;
+        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        solver.cover(&discs, Changed::All).expect("a GPU cover");
+        solvers.push(solver);
+        initial.push(Some(discs));
+    }
+    let (mut force_at, mut at) = (Vec::with_capacity(k), 0u64);
+    for s in &mut solvers {
+        let bytes = s.imb_mut().expect("coupled").force_bytes();
+        force_at.push((at, bytes));
+        at += bytes;
+    }
+    let moving_bytes: u64 = scenes
+        .iter()
+        .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
+        .sum::<u64>()
+        * super::imb::DISC_STATE_BYTES;
+    let buffer = |label: &str, size: u64, usage| {
+        ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(16),
+            usage,
+            mapped_at_creation: false,
+        })
+    };
+    use wgpu::BufferUsages as U;
+    let staging = buffer("ensemble forces", at, U::MAP_READ | U::COPY_DST);
+    let upload = buffer(
+        "ensemble disc states",
+        moving_bytes,
+        U::COPY_SRC | U::COPY_DST,
+    );
+    let ens = Ensemble::<T> {
+        ctx,
+        solvers,
+        dems: vec![None; k],
+        moving: scenes
+            .iter()
+            .map(|s| s.particles.iter().any(|p| !p.fixed))
+            .collect(),
+        requested: vec![0; k],
+        stepped: vec![0; k],
+        force_at,
+        staging,
+        upload,
+        pending: Vec::new(),
+        initial,
+        transfer: Transfer::default(),
+        error: None,
+    };
+    let shared = Arc::new(Mutex::new(ens));
+    Ok((0..k)
+        .map(|case| CoupledCase {
+            shared: shared.clone(),
+            case,
+            cases: k,
+            host_state: State::F32(Vec::new()),
+        })
+        .collect())
+}
+
+/// What one batch step's DEMs hand back per case: the discs to re-cover (when they moved)
+/// and the DEM's time.
+type DemResult = (usize, Option<Vec<DiscState>>, Duration);
+
+impl<T: Real> Ensemble<T> {
+    /// Runs the booked steps of every case (step by step while any case has moving discs);
+    /// a failure is kept and fails every later call.
+    fn flush(&mut self) -> anyhow::Result<()> {
+        if let Some(e) = &self.error {
+            anyhow::bail!("the coupled ensemble failed: {e}");
+        }
+        let r = self.run_booked();
+        if let Err(e) = &r {
+            self.error = Some(format!("{e:#}"));
+        }
+        r
+    }
+
+    fn run_booked(&mut self) -> anyhow::Result<()> {
+        loop {
+            let active: Vec<usize> = (0..self.solvers.len())
+                .filter(|&j| self.requested[j] > self.stepped[j])
+                .collect();
+            let Some(least) = active
+                .iter()
+                .map(|&j| self.requested[j] - self.stepped[j])
+                .min()
+            else {
+                break;
+            };
+            // The DEM needs the forces of every step; fixed rocks only need the last one.
+            let n = if active.iter().any(|&j| self.moving[j]) {
+                1
+            } else {
+                least.min(STEPS_PER_SUBMIT)
+            };
+            self.batch_step(&active, n)?;
+        }
+        self.commit_uploads();
+        Ok(())
+    }
+
+    /// `n` coupled steps of the `active` cases: one submission, one read-back of all their
+    /// forces, their DEMs, one upload of their moved discs.
+    fn batch_step(&mut self, active: &[usize], n: u64) -> anyhow::Result<()> {
+        let t0 = Instant::now();
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_uploads(&mut enc);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for &j in active {
+                for _ in 0..n {
+                    self.solvers[j].record_coupled_step(&mut pass);
+                }
+            }
+        }
+        for &j in active {
+            let (at, bytes) = self.force_at[j];
+            let imb = self.solvers[j].imb_mut().expect("coupled");
+            enc.copy_buffer_to_buffer(imb.disc_force_buffer(), 0, &self.staging, at, bytes);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let raw = map_read(&self.ctx.device, &self.staging)?;
+        let t = &mut self.transfer;
+        t.submits += 1;
+        t.syncs += 1;
+        t.readback_bytes += self.staging.size();
+        for &j in active {
+            self.stepped[j] += n;
+        }
+        let t1 = Instant::now();
+        let moved = self.run_dems(active, &raw)?;
+        let t2 = Instant::now();
+        self.stage_uploads(&moved);
+        let upload = t2.elapsed();
+        for &(j, _, dem) in &moved {
+            let d = self.dems[j].as_ref().expect("attached");
+            let mut d = d.lock().expect("a DEM step panicked");
+            d.split.add(t1 - t0, dem, upload);
+        }
+        Ok(())
+    }
+
+    /// The DEM part of the coupled step of each active case from its forces in `raw`, one
+    /// rayon task per case.
+    fn run_dems(&self, active: &[usize], raw: &[u8]) -> anyhow::Result<Vec<DemResult>> {
+        use rayon::prelude::*;
+        let jobs: Vec<(usize, SharedDem)> = active
+            .iter()
+            .map(|&j| {
+                let d = self.dems[j].clone();
+                d.map(|d| (j, d))
+                    .ok_or_else(|| anyhow::anyhow!("case {j} of a coupled ensemble has no DEM"))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok(jobs
+            .into_par_iter()
+            .map(|(j, dem)| {
+                let (at, bytes) = self.force_at[j];
+                let floats: Vec<f32> =
+                    bytemuck::pod_collect_to_vec(&raw[at as usize..(at + bytes) as usize]);
+                let forces: Vec<[f64; 3]> = floats
+                    .chunks_exact(3)
+                    .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+                    .collect();
+                let t = Instant::now();
+                let moved = dem.lock().expect("DEM").after_fluid_step(&forces);
+                (j, moved, t.elapsed())
+            })
+            .collect())
+    }
+
+    /// Writes the moved discs' states of all cases with one queue write; their copies into
+    /// place are recorded at the start of the next submission.
+    fn stage_uploads(&mut self, moved: &[DemResult]) {
+        let mut all = Vec::new();
+        for (j, discs, _) in moved {
+            let Some(discs) = discs else { continue };
+            let imb = self.solvers[*j].imb_mut().expect("coupled");
+            for (to, raw) in imb.state_records(discs, Changed::Moving) {
+                let bytes = raw.len() as u64;
+                self.pending.push((*j, all.len() as u64, to, bytes));
+                all.extend_from_slice(&raw);
+            }
+        }
+        if !all.is_empty() {
+            self.ctx.queue.write_buffer(&self.upload, 0, &all);
+            self.transfer.upload_bytes += all.len() as u64;
+        }
+    }
+
+    /// Records the pending copies of the uploaded disc states into their cases' buffers.
+    fn record_uploads(&mut self, enc: &mut wgpu::CommandEncoder) {
+        for (j, from, to, bytes) in std::mem::take(&mut self.pending) {
+            let imb = self.solvers[j].imb_mut().expect("coupled");
+            enc.copy_buffer_to_buffer(&self.upload, from, imb.disc_state_buffer(), to, bytes);
+        }
+    }
+
+    /// Submits the pending copies on their own (the end of a flush).
+    fn commit_uploads(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_uploads(&mut enc);
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+    }
+}
+
+impl<T: Real> CoupledCase<T> {
+    fn ens(&self) -> MutexGuard<'_, Ensemble<T>> {
+        self.shared
+            .lock()
+            .expect("a coupled ensemble case panicked")
+    }
+
+    /// The case's own solver, after every booked step has run.
+    fn with<R>(&self, f: impl FnOnce(&mut GpuSolver<T>) -> anyhow::Result<R>) -> anyhow::Result<R> {
+        let mut ens = self.ens();
+        ens.flush()?;
+        f(&mut ens.solvers[self.case])
+    }
+}
+
+impl<T: Real> FluidBackend for CoupledCase<T> {
+    /// Books `steps` coupled steps (DEM included), run with the other cases' when a state is
+    /// needed.
+    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
+        let mut ens = self.ens();
+        anyhow::ensure!(
+            ens.dems[self.case].is_some(),
+            "a coupled ensemble case steps only with its DEM attached"
+        );
+        ens.requested[self.case] += steps;
+        Ok(())
+    }
+    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
+        anyhow::bail!("a coupled ensemble case hands its forces to its DEM itself")
+    }
+    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        let case = self.case;
+        let mut ens = self.ens();
+        ens.flush()?;
+        if changed == Changed::All && ens.initial[case].as_deref() == Some(discs) {
+            // Uploaded at set-up.
+            ens.initial[case] = None;
+            return Ok(());
+        }
+        ens.initial[case] = None;
+        ens.solvers[case].cover(discs, changed)
+    }
+    fn snapshot(&mut self) -> anyhow::Result<()> {
+        self.with(|s| s.snapshot())
+    }
+    fn restore(&mut self) -> anyhow::Result<()> {
+        self.with(|s| s.restore())
+    }
+    fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
+        // Kept in the case: the state outlives the lock.
+        self.host_state = self.with(|s| Ok(s.download()?.to_owned()))?;
+        Ok(match &self.host_state {
+            State::F32(v) => StateRef::F32(v),
+            State::F64(v) => StateRef::F64(v),
+        })
+    }
+    fn upload(&mut self, state: &State) -> anyhow::Result<()> {
+        self.with(|s| s.upload(state))
+    }
+    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+        self.with(|s| s.guard(mach_limit))
+    }
+    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        self.with(|s| s.set_probes(probes))
+    }
+    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
+        self.with(|s| s.probe_fluxes())
+    }
+    /// The whole ensemble's traffic (all K cases): per batch step, not per case.
+    fn transfer(&self) -> Transfer {
+        let ens = self.ens();
+        ens.solvers
+            .iter()
+            .map(|s| s.transfer())
+            .fold(ens.transfer, |a, b| a + b)
+    }
+    fn batch_cases(&self) -> Option<usize> {
+        Some(self.cases)
+    }
+    fn name(&self) -> &'static str {
+        "gpu"
+    }
+    fn adapter(&self) -> String {
+        self.ens().ctx.describe()
+    }
+    fn device_memory_bytes(&self) -> Option<u64> {
+        let ens = self.ens();
+        let report = ens.ctx.device.generate_allocator_report();
+        report.map(|r| r.total_allocated_bytes)
+    }
+    fn attach_dem(&mut self, dem: &SharedDem) -> bool {
+        self.ens().dems[self.case] = Some(dem.clone());
+        true
+    }
+    fn settle(&self) {
+        // A failure is kept in the ensemble and returned by the next fallible call.
+        let _ = self.ens().flush();
+    }
+}
