@@ -84,6 +84,14 @@ struct Ensemble<T: Real> {
     transfer: Transfer,
     /// A failed batch step fails every later call of every case.
     error: Option<String>,
+    /// Counts the changes of any case's state (lattice or discs); the caches hold at one.
+    epoch: u64,
+    /// Each case's guard limit as last used (NaN: none yet), and the flags of every case's
+    /// guard at an epoch.
+    limits: Vec<f64>,
+    guard_cache: Option<(u64, Vec<bool>)>,
+    /// The fluxes of every case's probes at an epoch (None: a case without probes).
+    probe_cache: Option<(u64, Vec<Option<Vec<f64>>>)>,
 }
 
 /// One case of a coupled ensemble: a fluid backend for its own run.
@@ -162,6 +170,10 @@ pub fn coupled_ensemble<T: Real>(
         initial,
         transfer: Transfer::default(),
         error: None,
+        epoch: 0,
+        limits: vec![f64::NAN; k],
+        guard_cache: None,
+        probe_cache: None,
     };
     let shared = Arc::new(Mutex::new(ens));
     Ok((0..k)
@@ -244,6 +256,7 @@ impl<T: Real> Ensemble<T> {
         for &j in active {
             self.stepped[j] += n;
         }
+        self.epoch += 1;
         let t1 = Instant::now();
         let moved = self.run_dems(active, &raw)?;
         let t2 = Instant::now();
@@ -313,6 +326,92 @@ impl<T: Real> Ensemble<T> {
         }
     }
 
+    /// The guard flag of `case` with limit `mach_limit`: from the last guard submission when
+    /// no state changed since and the case's limit is the same, else from a new one over all
+    /// cases (each case's guard kernel, one submit, one wait reading back K flags).
+    fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<bool> {
+        self.flush()?;
+        if let Some((epoch, flags)) = &self.guard_cache {
+            if *epoch == self.epoch && self.limits[case] == mach_limit {
+                return Ok(flags[case]);
+            }
+        }
+        self.limits[case] = mach_limit;
+        for l in self.limits.iter_mut().filter(|l| l.is_nan()) {
+            *l = mach_limit;
+        }
+        let k = self.solvers.len() as u64;
+        let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("ensemble guard read-back"),
+            size: 16 * k,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        for (j, s) in self.solvers.iter_mut().enumerate() {
+            let flag = s.record_guard(&mut enc, self.limits[j]);
+            enc.copy_buffer_to_buffer(flag, 0, &staging, 16 * j as u64, 16);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let raw = map_read(&self.ctx.device, &staging)?;
+        let t = &mut self.transfer;
+        t.submits += 1;
+        t.syncs += 1;
+        t.readback_bytes += 16 * k;
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&raw);
+        let flags: Vec<bool> = (0..k as usize).map(|j| words[4 * j] != 0).collect();
+        let bad = flags[case];
+        self.guard_cache = Some((self.epoch, flags));
+        Ok(bad)
+    }
+
+    /// The fluxes of `case`'s probes: from the last probe submission when no state changed
+    /// since, else from a new one over every case's probes (one submit, one wait).
+    fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
+        self.flush()?;
+        if let Some((epoch, values)) = &self.probe_cache {
+            if *epoch == self.epoch {
+                return Ok(values[case].clone().unwrap_or_default());
+            }
+        }
+        let dev = self.ctx.device.clone();
+        let mut enc = dev.create_command_encoder(&Default::default());
+        // Each case's fluxes into its own staging buffer: mapped together, one wait.
+        let mut staged = Vec::with_capacity(self.solvers.len());
+        for s in &mut self.solvers {
+            staged.push(s.record_probes(&mut enc).map(|(out, bytes)| {
+                let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("ensemble probe read-back"),
+                    size: bytes,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                });
+                enc.copy_buffer_to_buffer(out, 0, &staging, 0, bytes);
+                staging
+            }));
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let buffers: Vec<&wgpu::Buffer> = staged.iter().flatten().collect();
+        let raw = map_read_all(&dev, &buffers)?;
+        let mut raw = raw.into_iter();
+        let values: Vec<Option<Vec<f64>>> = staged
+            .iter()
+            .map(|b| {
+                b.as_ref().map(|_| {
+                    let v: Vec<T> = bytemuck::pod_collect_to_vec(&raw.next().expect("mapped"));
+                    v.into_iter().map(|x| x.to_f64_lossless()).collect()
+                })
+            })
+            .collect();
+        let t = &mut self.transfer;
+        t.submits += 1;
+        t.syncs += 1;
+        t.readback_bytes += buffers.iter().map(|b| b.size()).sum::<u64>();
+        let mine = values[case].clone().unwrap_or_default();
+        self.probe_cache = Some((self.epoch, values));
+        Ok(mine)
+    }
+
     /// Submits the pending copies on their own (the end of a flush).
     fn commit_uploads(&mut self) {
         if self.pending.is_empty() {
@@ -323,6 +422,30 @@ impl<T: Real> Ensemble<T> {
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
     }
+}
+
+/// Maps several MAP_READ buffers with one wait for the device, and copies their contents out.
+fn map_read_all(dev: &wgpu::Device, bufs: &[&wgpu::Buffer]) -> Result<Vec<Vec<u8>>, GpuError> {
+    let err = |e: &dyn std::fmt::Display| GpuError::Readback(e.to_string());
+    let waits: Vec<_> = bufs
+        .iter()
+        .map(|b| {
+            let (tx, rx) = std::sync::mpsc::channel();
+            b.map_async(wgpu::MapMode::Read, .., move |r| {
+                let _ = tx.send(r);
+            });
+            rx
+        })
+        .collect();
+    dev.poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| err(&e))?;
+    let mut out = Vec::with_capacity(bufs.len());
+    for (b, rx) in bufs.iter().zip(waits) {
+        rx.recv().map_err(|e| err(&e))?.map_err(|e| err(&e))?;
+        out.push(b.get_mapped_range(..).map_err(|e| err(&e))?.to_vec());
+        b.unmap();
+    }
+    Ok(out)
 }
 
 impl<T: Real> CoupledCase<T> {
@@ -365,12 +488,14 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
             return Ok(());
         }
         ens.initial[case] = None;
+        ens.epoch += 1;
         ens.solvers[case].cover(discs, changed)
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
         self.with(|s| s.snapshot())
     }
     fn restore(&mut self) -> anyhow::Result<()> {
+        self.ens().epoch += 1;
         self.with(|s| s.restore())
     }
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
@@ -382,16 +507,24 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         })
     }
     fn upload(&mut self, state: &State) -> anyhow::Result<()> {
+        self.ens().epoch += 1;
         self.with(|s| s.upload(state))
     }
+    /// Every case's guard in one submission; the failing cell is then searched on the case's
+    /// own (its solver's guard and download).
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+        if !self.ens().guard(self.case, mach_limit)? {
+            return Ok(None);
+        }
         self.with(|s| s.guard(mach_limit))
     }
     fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        self.ens().probe_cache = None;
         self.with(|s| s.set_probes(probes))
     }
+    /// Every case's probes in one submission; one wait reads back all their fluxes.
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        self.with(|s| s.probe_fluxes())
+        Ok(self.ens().probe_fluxes(self.case)?)
     }
     /// The whole ensemble's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {

@@ -218,6 +218,11 @@ impl GpuProbes {
         Ok(v.into_iter().map(|x| x.to_f64_lossless()).collect())
     }
 
+    /// The probes' fluxes as the reduction leaves them (`out_bytes` of them).
+    pub fn out(&self) -> &wgpu::Buffer {
+        &self.out
+    }
+
     /// Bytes one sample reads back.
     pub fn out_bytes(&self) -> u64 {
         self.out_bytes

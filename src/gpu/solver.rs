@@ -394,6 +394,24 @@ impl<T: Real> GpuSolver<T> {
 
     /// Runs the guard kernel; true when some cell failed it.
     fn guard_flags(&mut self, mach_limit: f64) -> Result<bool, GpuError> {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_guard(&mut enc, mach_limit);
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+        let result = self.guard_result.clone();
+        let bytes = self.read_bytes(&result, 16, false)?;
+        Ok(bytemuck::pod_read_unaligned::<u32>(&bytes[..4]) != 0)
+    }
+
+    /// Records the guard kernel over the current state into `enc` (writing the limit first when
+    /// it changed); returns the 16-byte buffer whose first word is nonzero when some cell
+    /// failed. A single run submits it alone; a coupled ensemble records every case's into
+    /// one submission (`gpu::coupled_ensemble`).
+    pub(crate) fn record_guard(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        mach_limit: f64,
+    ) -> &wgpu::Buffer {
         if self.guard_written != Some(mach_limit) {
             let lim2 = (mach_limit * mach_limit / 3.0) as f32;
             let rho0 = self.model.density as f32;
@@ -404,7 +422,6 @@ impl<T: Real> GpuSolver<T> {
             self.transfer.upload_bytes += std::mem::size_of_val(&limit) as u64;
             self.guard_written = Some(mach_limit);
         }
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&self.guard_result, 0, None);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
@@ -412,11 +429,26 @@ impl<T: Real> GpuSolver<T> {
             pass.set_bind_group(0, &self.guard_groups[self.current], &[]);
             pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
         }
-        self.ctx.queue.submit([enc.finish()]);
-        self.transfer.submits += 1;
-        let result = self.guard_result.clone();
-        let bytes = self.read_bytes(&result, 16, false)?;
-        Ok(bytemuck::pod_read_unaligned::<u32>(&bytes[..4]) != 0)
+        &self.guard_result
+    }
+
+    /// Records the flux probes' reduction over the current state into `enc`, the covered
+    /// cells of the discs' current states first; returns the buffer of their fluxes (one value
+    /// of T per probe) and its bytes, None without probes. A single run submits it alone; a
+    /// coupled ensemble records every case's into one submission.
+    pub(crate) fn record_probes(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+    ) -> Option<(&wgpu::Buffer, u64)> {
+        let probes = self.probes.as_ref()?;
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if let Some(imb) = &mut self.imb {
+                imb.record_cover(&mut pass);
+            }
+            probes.record(&mut pass, self.current);
+        }
+        Some((probes.out(), probes.out_bytes()))
     }
 }
 
@@ -653,19 +685,13 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
         Ok(())
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        let Some(probes) = &self.probes else {
-            return Ok(Vec::new());
-        };
         // The covered cells of the discs' current states, then the reduction; one number per
         // probe comes back.
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            if let Some(imb) = &mut self.imb {
-                imb.record_cover(&mut pass);
-            }
-            probes.record(&mut pass, self.current);
+        if self.record_probes(&mut enc).is_none() {
+            return Ok(Vec::new());
         }
+        let probes = self.probes.as_ref().expect("registered");
         probes.record_copy(&mut enc);
         self.ctx.queue.submit([enc.finish()]);
         let values = probes.read::<T>(&self.ctx.device)?;
