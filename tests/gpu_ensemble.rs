@@ -618,7 +618,10 @@ fn an_unstable_coupled_case_stops_alone() {
         // The per-case outputs are the single run's, byte for byte.
         let (x, y) = (opts("batch", k).out_dir, opts("one", k).out_dir);
         let read = |d: &Path, f: &str| std::fs::read(d.join(f)).expect(f);
-        assert!(read(&x, "particles.csv") == read(&y, "particles.csv"), "case {k}");
+        assert!(
+            read(&x, "particles.csv") == read(&y, "particles.csv"),
+            "case {k}"
+        );
         if k != 1 {
             // The fluxes sampled every 10 steps, all cases' probes in one submission.
             assert!(read(&x, "fluxes.csv") == read(&y, "fluxes.csv"), "case {k}");
@@ -663,12 +666,12 @@ fn coupled_ensemble_transfer_counters() {
         assert_eq!(t.steps, n);
         let r = t.run;
         // Per batch step: 12 B of force and torque per disc back, 28 B per moving disc up (one
-        // queue write), one submission and one wait; then the end of the flush submits the
-        // last step's disc copies, and the three guards go in one submission with one wait
-        // reading 16 B per case (each case's limit, 16 B, written once).
+        // queue write), one submission and one wait; then the three guards go in one
+        // submission (with the last step's disc copies) and one wait reading 16 B per case
+        // (each case's limit, 16 B, written once).
         assert_eq!(r.readback_bytes, n * 12 * discs + 3 * 16, "{t:?}");
         assert_eq!(r.upload_bytes, n * 28 * moving + 3 * 16, "{t:?}");
-        assert_eq!(r.submits, n + 1 + 1, "{t:?}");
+        assert_eq!(r.submits, n + 1, "{t:?}");
         assert_eq!(r.syncs, n + 1, "{t:?}");
         assert_eq!(r.state_bytes, 0, "no covered-cell or state traffic: {t:?}");
         // The bounds per batch step: 16 B per disc + 64 per case back, 32 B per moving

@@ -73,9 +73,12 @@ struct Ensemble<T: Real> {
     /// All cases' moving-disc states of the last DEM step, one queue write.
     upload: wgpu::Buffer,
     /// Copies of `upload` into the cases' disc-state buffers not yet recorded: (case, from,
-    /// to, bytes). Recorded at the start of the next batch step, or submitted at the end of a
-    /// flush, so none is left when anything else touches a case.
+    /// to, bytes). Recorded at the start of the next submission (a batch step, the probes,
+    /// the guards, a restore); dropped for a case whose discs are written anew (`cover`).
     pending: Vec<(usize, u64, u64, u64)>,
+    /// Cases whose snapshot was asked for and not yet copied: recorded at the start of the
+    /// next submission, before anything changes a state.
+    pending_snapshots: Vec<usize>,
     /// The disc states each case's coupling got at set-up (its coupled solver's first `cover`
     /// is then already done).
     initial: Vec<Option<Vec<DiscState>>>,
@@ -167,6 +170,7 @@ pub fn coupled_ensemble<T: Real>(
         staging,
         upload,
         pending: Vec::new(),
+        pending_snapshots: Vec::new(),
         initial,
         transfer: Transfer::default(),
         error: None,
@@ -224,7 +228,6 @@ impl<T: Real> Ensemble<T> {
             };
             self.batch_step(&active, n)?;
         }
-        self.commit_uploads();
         Ok(())
     }
 
@@ -233,7 +236,7 @@ impl<T: Real> Ensemble<T> {
     fn batch_step(&mut self, active: &[usize], n: u64) -> anyhow::Result<()> {
         let t0 = Instant::now();
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        self.record_uploads(&mut enc);
+        self.record_pending(&mut enc);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for &j in active {
@@ -318,8 +321,11 @@ impl<T: Real> Ensemble<T> {
         }
     }
 
-    /// Records the pending copies of the uploaded disc states into their cases' buffers.
-    fn record_uploads(&mut self, enc: &mut wgpu::CommandEncoder) {
+    /// Records the pending snapshots and the pending copies of the uploaded disc states.
+    fn record_pending(&mut self, enc: &mut wgpu::CommandEncoder) {
+        for j in std::mem::take(&mut self.pending_snapshots) {
+            self.solvers[j].record_copy_set(enc, false);
+        }
         for (j, from, to, bytes) in std::mem::take(&mut self.pending) {
             let imb = self.solvers[j].imb_mut().expect("coupled");
             enc.copy_buffer_to_buffer(&self.upload, from, imb.disc_state_buffer(), to, bytes);
@@ -348,6 +354,7 @@ impl<T: Real> Ensemble<T> {
             mapped_at_creation: false,
         });
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_pending(&mut enc);
         for (j, s) in self.solvers.iter_mut().enumerate() {
             let flag = s.record_guard(&mut enc, self.limits[j]);
             enc.copy_buffer_to_buffer(flag, 0, &staging, 16 * j as u64, 16);
@@ -376,6 +383,7 @@ impl<T: Real> Ensemble<T> {
         }
         let dev = self.ctx.device.clone();
         let mut enc = dev.create_command_encoder(&Default::default());
+        self.record_pending(&mut enc);
         // Each case's fluxes into its own staging buffer: mapped together, one wait.
         let mut staged = Vec::with_capacity(self.solvers.len());
         for s in &mut self.solvers {
@@ -412,13 +420,18 @@ impl<T: Real> Ensemble<T> {
         Ok(mine)
     }
 
-    /// Submits the pending copies on their own (the end of a flush).
-    fn commit_uploads(&mut self) {
-        if self.pending.is_empty() {
+    /// Submits the pending copies and snapshots (with `restore`, then `case`'s return to its
+    /// snapshot), when there is anything to submit.
+    fn commit_pending(&mut self, restore: Option<usize>) {
+        if self.pending.is_empty() && self.pending_snapshots.is_empty() && restore.is_none() {
             return;
         }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        self.record_uploads(&mut enc);
+        self.record_pending(&mut enc);
+        if let Some(j) = restore {
+            self.solvers[j].record_copy_set(&mut enc, true);
+            self.epoch += 1;
+        }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
     }
@@ -489,14 +502,24 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         }
         ens.initial[case] = None;
         ens.epoch += 1;
+        // The discs written now supersede the case's pending copies (every moving disc).
+        ens.pending.retain(|p| p.0 != case);
         ens.solvers[case].cover(discs, changed)
     }
+    /// Booked, and copied at the start of the ensemble's next submission.
     fn snapshot(&mut self) -> anyhow::Result<()> {
-        self.with(|s| s.snapshot())
+        let mut ens = self.ens();
+        ens.flush()?;
+        if !ens.pending_snapshots.contains(&self.case) {
+            ens.pending_snapshots.push(self.case);
+        }
+        Ok(())
     }
     fn restore(&mut self) -> anyhow::Result<()> {
-        self.ens().epoch += 1;
-        self.with(|s| s.restore())
+        let mut ens = self.ens();
+        ens.flush()?;
+        ens.commit_pending(Some(self.case));
+        Ok(())
     }
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
         // Kept in the case: the state outlives the lock.
@@ -507,8 +530,12 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         })
     }
     fn upload(&mut self, state: &State) -> anyhow::Result<()> {
-        self.ens().epoch += 1;
-        self.with(|s| s.upload(state))
+        let mut ens = self.ens();
+        ens.flush()?;
+        // A queue write lands before the next submission's copies: those go first.
+        ens.commit_pending(None);
+        ens.epoch += 1;
+        ens.solvers[self.case].upload(state)
     }
     /// Every case's guard in one submission; the failing cell is then searched on the case's
     /// own (its solver's guard and download).

@@ -379,17 +379,24 @@ impl<T: Real> GpuSolver<T> {
     }
 
     fn copy_set(&mut self, from_snapshot: bool) {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_copy_set(&mut enc, from_snapshot);
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+    }
+
+    /// Records the copy of the current state to the snapshot (`from_snapshot`: back) into
+    /// `enc`. A single run submits it alone; a coupled ensemble records its cases' snapshots
+    /// into its next submission (`gpu::coupled_ensemble`).
+    pub(crate) fn record_copy_set(&self, enc: &mut wgpu::CommandEncoder, from_snapshot: bool) {
         let (from, to) = if from_snapshot {
             (&self.snapshot, &self.sets[self.current])
         } else {
             (&self.sets[self.current], &self.snapshot)
         };
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         for b in 0..BUFFERS {
             enc.copy_buffer_to_buffer(&from[b], 0, &to[b], 0, self.buffer_bytes);
         }
-        self.ctx.queue.submit([enc.finish()]);
-        self.transfer.submits += 1;
     }
 
     /// Runs the guard kernel; true when some cell failed it.
