@@ -551,7 +551,7 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
     }
     /// Every case's probes in one submission; one wait reads back all their fluxes.
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        Ok(self.ens().probe_fluxes(self.case)?)
+        self.ens().probe_fluxes(self.case)
     }
     /// The whole ensemble's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {
