@@ -4,9 +4,12 @@
 //! (rasterisation of the moving discs, collide–stream, the covered cells' collision, the
 //! per-disc force reduction: [`GpuSolver::record_coupled_step`]) and the copy of all K cases'
 //! per-disc forces into one staging buffer; one wait reads them all back; the K DEMs run on
-//! the CPU, one rayon task per case ([`crate::coupling::CaseDem::after_fluid_step`], the coupled step's DEM part
-//! as `CoupledSolver` runs it alone); one queue write uploads all K cases' moving-disc states,
-//! copied into each case's disc-state buffer at the start of the next step's submission.
+//! the CPU, one rayon task per case ([`crate::coupling::CaseDem::after_fluid_step`], the
+//! coupled step's DEM part as `CoupledSolver` runs it alone); one queue write uploads all K
+//! cases' moving-disc states, copied into each case's disc-state buffer at the start of the
+//! next step's submission. The K cases' guards go in one submission with one wait, and so do
+//! their flux probes (cached until a state changes); their snapshots are recorded into the
+//! next submission.
 //!
 //! Each case is a [`CoupledCase`], a [`FluidBackend`] that takes its case's DEM
 //! ([`FluidBackend::attach_dem`]), so the run loop, meters, outputs, guard and checkpoints of
@@ -121,15 +124,7 @@ pub fn coupled_ensemble<T: Real>(
         "a coupled ensemble's scenes have discs and share one variant"
     );
     let k = scenes.len();
-    let mut solvers = Vec::with_capacity(k);
-    let mut initial = Vec::with_capacity(k);
-    for s in scenes {
-        let mut solver = GpuSolver::<T>::new(ctx.clone(), s)?;
-        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
-        solver.cover(&discs, Changed::All).expect("a GPU cover");
-        solvers.push(solver);
-        initial.push(Some(discs));
-    }
+    let (mut solvers, initial) = case_solvers::<T>(&ctx, scenes)?;
     let (mut force_at, mut at) = (Vec::with_capacity(k), 0u64);
     for s in &mut solvers {
         let bytes = s.imb_mut().expect("coupled").force_bytes();
@@ -188,6 +183,24 @@ pub fn coupled_ensemble<T: Real>(
             host_state: State::F32(Vec::new()),
         })
         .collect())
+}
+
+/// The cases' solvers and the disc states their couplings got at set-up.
+type CaseSolvers<T> = (Vec<GpuSolver<T>>, Vec<Option<Vec<DiscState>>>);
+
+/// Each scene's own solver on the shared device, its coupling given the scene's initial disc
+/// states (what its coupled solver's first `cover` would upload), and those states.
+fn case_solvers<T: Real>(ctx: &GpuContext, scenes: &[&Scene]) -> Result<CaseSolvers<T>, GpuError> {
+    let (mut solvers, mut initial) = (Vec::new(), Vec::new());
+    for s in scenes {
+        let mut solver = GpuSolver::<T>::new(ctx.clone(), s)?;
+        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        // A GPU solver's cover only writes the queue: it does not fail.
+        solver.cover(&discs, Changed::All).expect("a GPU cover");
+        solvers.push(solver);
+        initial.push(Some(discs));
+    }
+    Ok((solvers, initial))
 }
 
 /// What one batch step's DEMs hand back per case: the discs to re-cover (when they moved)
