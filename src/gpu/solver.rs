@@ -271,26 +271,40 @@ impl<T: Real> GpuSolver<T> {
     /// cells and the per-disc force reduction; with `forces`, the copy of the last step's
     /// forces for reading.
     fn submit_coupled(&mut self, steps: u64, forces: bool) {
-        let imb = self.imb.as_mut().expect("coupled");
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for _ in 0..steps {
-                imb.record_cover(&mut pass);
-                pass.set_pipeline(&self.collide);
-                pass.set_bind_group(0, &self.step_groups[self.current], &[]);
-                pass.set_bind_group(1, imb.main_group1(), &[]);
-                pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
-                imb.record_step(&mut pass, self.current);
-                self.current = 1 - self.current;
+                self.record_coupled_step(&mut pass);
             }
         }
+        let imb = self.imb.as_ref().expect("coupled");
         if forces {
             imb.record_force_copy(&mut enc);
         }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
         self.forces_staged = forces;
+    }
+
+    /// Records one step with the covered cells into `pass`: the rasterisation of the moving
+    /// discs (when they moved), collide–stream, the covered cells' collision and the per-disc
+    /// force reduction. The one recording of a coupled step: a single run's submissions and a
+    /// coupled ensemble's (`gpu::coupled_ensemble`, all its cases in one pass) use it.
+    pub(crate) fn record_coupled_step(&mut self, pass: &mut wgpu::ComputePass<'_>) {
+        let imb = self.imb.as_mut().expect("coupled");
+        imb.record_cover(pass);
+        pass.set_pipeline(&self.collide);
+        pass.set_bind_group(0, &self.step_groups[self.current], &[]);
+        pass.set_bind_group(1, imb.main_group1(), &[]);
+        pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
+        imb.record_step(pass, self.current);
+        self.current = 1 - self.current;
+    }
+
+    /// The coupling's device side (None without discs or immersed obstacles).
+    pub(crate) fn imb_mut(&mut self) -> Option<&mut GpuImb> {
+        self.imb.as_mut()
     }
 
     /// The covered cells of the discs' current states as the device rasterised them, in the
@@ -365,21 +379,46 @@ impl<T: Real> GpuSolver<T> {
     }
 
     fn copy_set(&mut self, from_snapshot: bool) {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_copy_set(&mut enc, from_snapshot);
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+    }
+
+    /// Records the copy of the current state to the snapshot (`from_snapshot`: back) into
+    /// `enc`. A single run submits it alone; a coupled ensemble records its cases' snapshots
+    /// into its next submission (`gpu::coupled_ensemble`).
+    pub(crate) fn record_copy_set(&self, enc: &mut wgpu::CommandEncoder, from_snapshot: bool) {
         let (from, to) = if from_snapshot {
             (&self.snapshot, &self.sets[self.current])
         } else {
             (&self.sets[self.current], &self.snapshot)
         };
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         for b in 0..BUFFERS {
             enc.copy_buffer_to_buffer(&from[b], 0, &to[b], 0, self.buffer_bytes);
         }
-        self.ctx.queue.submit([enc.finish()]);
-        self.transfer.submits += 1;
     }
 
     /// Runs the guard kernel; true when some cell failed it.
     fn guard_flags(&mut self, mach_limit: f64) -> Result<bool, GpuError> {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_guard(&mut enc, mach_limit);
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+        let result = self.guard_result.clone();
+        let bytes = self.read_bytes(&result, 16, false)?;
+        Ok(bytemuck::pod_read_unaligned::<u32>(&bytes[..4]) != 0)
+    }
+
+    /// Records the guard kernel over the current state into `enc` (writing the limit first when
+    /// it changed); returns the 16-byte buffer whose first word is nonzero when some cell
+    /// failed. A single run submits it alone; a coupled ensemble records every case's into
+    /// one submission (`gpu::coupled_ensemble`).
+    pub(crate) fn record_guard(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        mach_limit: f64,
+    ) -> &wgpu::Buffer {
         if self.guard_written != Some(mach_limit) {
             let lim2 = (mach_limit * mach_limit / 3.0) as f32;
             let rho0 = self.model.density as f32;
@@ -390,7 +429,6 @@ impl<T: Real> GpuSolver<T> {
             self.transfer.upload_bytes += std::mem::size_of_val(&limit) as u64;
             self.guard_written = Some(mach_limit);
         }
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&self.guard_result, 0, None);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
@@ -398,11 +436,26 @@ impl<T: Real> GpuSolver<T> {
             pass.set_bind_group(0, &self.guard_groups[self.current], &[]);
             pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
         }
-        self.ctx.queue.submit([enc.finish()]);
-        self.transfer.submits += 1;
-        let result = self.guard_result.clone();
-        let bytes = self.read_bytes(&result, 16, false)?;
-        Ok(bytemuck::pod_read_unaligned::<u32>(&bytes[..4]) != 0)
+        &self.guard_result
+    }
+
+    /// Records the flux probes' reduction over the current state into `enc`, the covered
+    /// cells of the discs' current states first; returns the buffer of their fluxes (one value
+    /// of T per probe) and its bytes, None without probes. A single run submits it alone; a
+    /// coupled ensemble records every case's into one submission.
+    pub(crate) fn record_probes(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+    ) -> Option<(&wgpu::Buffer, u64)> {
+        let probes = self.probes.as_ref()?;
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if let Some(imb) = &mut self.imb {
+                imb.record_cover(&mut pass);
+            }
+            probes.record(&mut pass, self.current);
+        }
+        Some((probes.out(), probes.out_bytes()))
     }
 }
 
@@ -639,19 +692,13 @@ impl<T: Real> FluidBackend for GpuSolver<T> {
         Ok(())
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        let Some(probes) = &self.probes else {
-            return Ok(Vec::new());
-        };
         // The covered cells of the discs' current states, then the reduction; one number per
         // probe comes back.
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            if let Some(imb) = &mut self.imb {
-                imb.record_cover(&mut pass);
-            }
-            probes.record(&mut pass, self.current);
+        if self.record_probes(&mut enc).is_none() {
+            return Ok(Vec::new());
         }
+        let probes = self.probes.as_ref().expect("registered");
         probes.record_copy(&mut enc);
         self.ctx.queue.submit([enc.finish()]);
         let values = probes.read::<T>(&self.ctx.device)?;
