@@ -50,7 +50,13 @@ pub struct Coverage {
     pub overfull_cells: usize,
 }
 
+/// Slack of the sampled method's all-or-none shortcuts, in cells: far above the round-off of a
+/// sample's squared distance (about 1e-15 cells²), far below the 0.18 cell by which the
+/// original cut-offs R ± 1/√2 sat inside the band where the count is all or none.
+const SHORTCUT_SLACK: f64 = 1e-6;
+
 /// Solid fraction of the cell centred at offset (dx, dy) from a disc's centre.
+#[inline(always)]
 pub fn solid_fraction(
     dx: f64,
     dy: f64,
@@ -63,12 +69,20 @@ pub fn solid_fraction(
             (radius - (dx * dx + dy * dy).sqrt() + 0.5).clamp(0.0, 1.0) as f32
         }
         SolidFractionMethod::Sampled => {
-            let dist = (dx * dx + dy * dy).sqrt();
-            // Fully inside or outside: skip the sampling.
-            if dist <= radius - std::f64::consts::FRAC_1_SQRT_2 {
+            // All or none: a cell whose farthest sub-cell point, (½ − ½/N)·√2 from its centre,
+            // lies inside the disc counts every point, and one whose nearest point lies outside
+            // counts none, so these tests return exactly what the count would (squared: no
+            // sqrt). They are tighter than the 1/√2 of the cell's corners used before, which
+            // left about a quarter more cells to the count (same results, bit for bit:
+            // `tests::shortcuts_equal_the_count`).
+            let d2 = dx * dx + dy * dy;
+            let spread = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2 + SHORTCUT_SLACK;
+            let inner = radius - spread;
+            if inner > 0.0 && d2 < inner * inner {
                 return 1.0;
             }
-            if dist >= radius + std::f64::consts::FRAC_1_SQRT_2 {
+            let outer = radius + spread;
+            if d2 > outer * outer {
                 return 0.0;
             }
             let r2 = radius * radius;
@@ -76,21 +90,24 @@ pub fn solid_fraction(
                 // The default and the common choices, unrolled (the same arithmetic).
                 4 => sampled_fraction::<4>(dx, dy, r2),
                 8 => sampled_fraction::<8>(dx, dy, r2),
-                _ => {
-                    let n = samples as f64;
-                    let mut inside = 0usize;
-                    for a in 0..samples {
-                        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
-                        for b in 0..samples {
-                            let sy = dy - 0.5 + (b as f64 + 0.5) / n;
-                            inside += usize::from(sx * sx + sy * sy <= r2);
-                        }
-                    }
-                    inside as f32 / (samples * samples) as f32
-                }
+                _ => sampled_fraction_general(dx, dy, r2, samples),
             }
         }
     }
+}
+
+/// The count of `solid_fraction` for any N: N × N sub-cell points within r².
+fn sampled_fraction_general(dx: f64, dy: f64, r2: f64, samples: usize) -> f32 {
+    let n = samples as f64;
+    let mut inside = 0usize;
+    for a in 0..samples {
+        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+        for b in 0..samples {
+            let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+            inside += usize::from(sx * sx + sy * sy <= r2);
+        }
+    }
+    inside as f32 / (samples * samples) as f32
 }
 
 /// The fraction of N × N sub-cell points within r² of the disc centre, for a cell centred at
@@ -162,6 +179,9 @@ pub(crate) type CellEntry = (u32, u32, f32);
 /// From this many discs the rasterisation runs on the thread pool.
 pub(crate) const PARALLEL_DISCS: usize = 256;
 
+/// Discs per task of the parallel rasterisation.
+const DISCS_PER_TASK: usize = 32;
+
 /// Appends the cells of discs `which` (ascending indices) to the row buckets, each bucket in
 /// the order of `which`.
 pub(crate) fn bucket_discs(
@@ -173,13 +193,14 @@ pub(crate) fn bucket_discs(
     buckets: &mut [Vec<CellEntry>],
 ) {
     if which.len() >= PARALLEL_DISCS {
+        // One list per chunk of discs, not per disc (allocations), concatenated in order.
         let entries: Vec<Vec<(usize, CellEntry)>> = which
-            .par_iter()
-            .map(|&k| {
+            .par_chunks(DISCS_PER_TASK)
+            .map(|chunk| {
                 let mut out = Vec::new();
-                disc_cells(k, &discs[k], geo, method, samples, &mut |y, e| {
-                    out.push((y, e))
-                });
+                for &k in chunk {
+                    disc_cells(k, &discs[k], geo, method, samples, |y, e| out.push((y, e)));
+                }
                 out
             })
             .collect();
@@ -191,7 +212,7 @@ pub(crate) fn bucket_discs(
     } else {
         // Few discs: threads would cost more than they save; no per-disc lists either.
         for &k in which {
-            disc_cells(k, &discs[k], geo, method, samples, &mut |y, e| {
+            disc_cells(k, &discs[k], geo, method, samples, |y, e| {
                 buckets[y].push(e)
             });
         }
@@ -205,7 +226,7 @@ fn disc_cells(
     geo: &Geometry,
     method: SolidFractionMethod,
     samples: usize,
-    sink: &mut dyn FnMut(usize, CellEntry),
+    mut sink: impl FnMut(usize, CellEntry),
 ) {
     let (nx, ny) = (geo.nx as i64, geo.ny as i64);
     let reach = d.radius + 1.0;
@@ -240,10 +261,12 @@ fn disc_cells(
     }
 }
 
-/// Orders a row bucket by (x, disc): a stable sort by x keeps the disc order of the bucket,
-/// and merges its few sorted runs (one per disc) in linear time.
+/// Orders a row bucket by (x, disc). A disc covers a cell at most once, so the key is unique
+/// and the unstable sort (in place, no allocation) gives the order the stable sort by x gave
+/// on buckets filled in disc order; for static cells too, whose pseudo disc has the largest
+/// index.
 pub(crate) fn sort_by_cell(bucket: &mut [CellEntry]) {
-    bucket.sort_by_key(|e| e.0);
+    bucket.sort_unstable_by_key(|e| (e.0, e.1));
 }
 
 /// The covered cells of one row from its entries ordered by (x, disc), and how many cells
@@ -505,6 +528,25 @@ mod tests {
             }
         }
         assert!(partial > 500, "the cut cells were reached: {partial}");
+    }
+
+    /// The all-or-none shortcuts return what the count gives: every cell of a sweep of
+    /// offsets and radii (cells just inside and outside both cut-offs included), N = 1 to 8.
+    #[test]
+    fn shortcuts_equal_the_count() {
+        for n in 1..=8 {
+            let spread = (0.5 - 0.5 / n as f64) * std::f64::consts::SQRT_2;
+            for k in 0..20000 {
+                let r = 0.3 + 0.00037 * k as f64;
+                let t = k as f64 * 0.61803;
+                let base = if k % 2 == 0 { r - spread } else { r + spread };
+                let d = (base + 1e-4 * ((k % 13) as f64 - 6.0)).max(0.0);
+                let (dx, dy) = (d * t.cos(), d * t.sin());
+                let count = sampled_fraction_general(dx, dy, r * r, n);
+                let fast = solid_fraction(dx, dy, r, SolidFractionMethod::Sampled, n);
+                assert_eq!(fast.to_bits(), count.to_bits(), "n {n} r {r} ({dx}, {dy})");
+            }
+        }
     }
 
     /// The sampled fraction integrates to the disc area; the linear one is close to it.
