@@ -124,10 +124,7 @@ fn batched_cases_equal_their_single_runs() {
     let scenes: Vec<Scene> = cases.iter().map(scene).collect();
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.expect("batch solver"))
-        .collect();
+    let mut batch = gpu_batch(&refs, prec);
     for s in &batch {
         assert_eq!(
             s.transfer().batch_cases,
@@ -182,28 +179,8 @@ fn an_unstable_case_stops_alone() {
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
     let dir = tempfile::tempdir().unwrap();
-    let opts = |tag: &str, k: usize| RunOptions {
-        out_dir: dir.path().join(format!("{tag}{k}")),
-        ..Default::default()
-    };
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.unwrap())
-        .collect();
-    let jobs = batch
-        .iter_mut()
-        .enumerate()
-        .map(|(k, s)| BatchCase {
-            case: &cases[k],
-            scene: &scenes[k],
-            solver: s.as_mut(),
-            opts: opts("batch", k),
-        })
-        .collect();
-    let batched: Vec<_> = simulation::run_batch(jobs)
-        .into_iter()
-        .map(|r| r.unwrap())
-        .collect();
+    let opts = |tag: &str, k: usize| out_in(dir.path(), tag, k);
+    let (mut batch, batched) = run_as_batch(&cases, &scenes, &refs, prec, dir.path());
     assert_eq!(batched[0].transfer.batch_cases, Some(3));
     for k in 0..3 {
         let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
@@ -273,10 +250,7 @@ fn fluid_only_flux_probes() {
     let scenes: Vec<Scene> = cases.iter().map(scene).collect();
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.unwrap())
-        .collect();
+    let mut batch = gpu_batch(&refs, prec);
     let probes = [
         FluxProbe::Row {
             y: 11,
@@ -492,10 +466,7 @@ fn coupled_batch_equals_single_runs() {
     let (cases, scenes) = coupled_batch(&COUPLED_CASES);
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.expect("batch solver"))
-        .collect();
+    let mut batch = gpu_batch(&refs, prec);
     for s in &batch {
         assert_eq!(s.transfer().batch_cases, Some(3), "one coupled ensemble");
     }
@@ -560,28 +531,8 @@ fn an_unstable_coupled_case_stops_alone() {
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
     let dir = tempfile::tempdir().unwrap();
-    let opts = |tag: &str, k: usize| RunOptions {
-        out_dir: dir.path().join(format!("{tag}{k}")),
-        ..Default::default()
-    };
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.unwrap())
-        .collect();
-    let jobs = batch
-        .iter_mut()
-        .enumerate()
-        .map(|(k, s)| BatchCase {
-            case: &cases[k],
-            scene: &scenes[k],
-            solver: s.as_mut(),
-            opts: opts("batch", k),
-        })
-        .collect();
-    let batched: Vec<_> = simulation::run_batch(jobs)
-        .into_iter()
-        .map(|r| r.unwrap())
-        .collect();
+    let opts = |tag: &str, k: usize| out_in(dir.path(), tag, k);
+    let (mut batch, batched) = run_as_batch(&cases, &scenes, &refs, prec, dir.path());
     assert_eq!(batched[0].transfer.batch_cases, Some(3));
     for k in 0..3 {
         let mut single = create_solver(&scenes[k], BackendChoice::Gpu, prec).unwrap();
@@ -634,10 +585,7 @@ fn coupled_ensemble_transfer_counters() {
     let (cases, scenes) = coupled_batch(&COUPLED_CASES);
     let refs: Vec<&Scene> = scenes.iter().collect();
     let prec = cases[0].run.precision;
-    let mut batch: Vec<Box<dyn Solver>> = create_batch_solvers(&refs, BackendChoice::Gpu, prec)
-        .into_iter()
-        .map(|s| s.unwrap())
-        .collect();
+    let mut batch = gpu_batch(&refs, prec);
     let discs: u64 = scenes.iter().map(|s| s.particles.len() as u64).sum();
     let moving: u64 = scenes
         .iter()
@@ -734,4 +682,47 @@ fn gpu_coupled_sweep_batch_equals_unbatched() {
     println!("summaries of batched runs: {n1} with --batch 1, {n3} with --batch 3");
     assert_eq!(n1, 0);
     assert!(n3 >= 3, "{n3}");
+}
+
+/// The GPU batch solvers of `scenes` (one ensemble per grid and variant).
+fn gpu_batch(scenes: &[&Scene], prec: rockflow::case::Precision) -> Vec<Box<dyn Solver>> {
+    create_batch_solvers(scenes, BackendChoice::Gpu, prec)
+        .into_iter()
+        .map(|s| s.expect("batch solver"))
+        .collect()
+}
+
+/// Run options writing into `dir/{tag}{k}`.
+fn out_in(dir: &std::path::Path, tag: &str, k: usize) -> RunOptions {
+    RunOptions {
+        out_dir: dir.join(format!("{tag}{k}")),
+        ..Default::default()
+    }
+}
+
+/// Runs the cases as one GPU batch (`simulation::run_batch`), outputs in `dir/batch{k}`;
+/// returns the batch's solvers (holding the final states) and the summaries.
+fn run_as_batch(
+    cases: &[Case],
+    scenes: &[Scene],
+    refs: &[&Scene],
+    prec: rockflow::case::Precision,
+    dir: &std::path::Path,
+) -> (Vec<Box<dyn Solver>>, Vec<simulation::Summary>) {
+    let mut batch = gpu_batch(refs, prec);
+    let jobs = batch
+        .iter_mut()
+        .enumerate()
+        .map(|(k, s)| BatchCase {
+            case: &cases[k],
+            scene: &scenes[k],
+            solver: s.as_mut(),
+            opts: out_in(dir, "batch", k),
+        })
+        .collect();
+    let summaries = simulation::run_batch(jobs)
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
+    (batch, summaries)
 }

@@ -67,6 +67,13 @@ impl GpuContext {
     pub fn describe(&self) -> String {
         describe(&self.info)
     }
+    /// Bytes wgpu has allocated on this device (its allocator report; None where the backend
+    /// gives none): the `device_memory_bytes` of every GPU backend.
+    pub fn allocated_bytes(&self) -> Option<u64> {
+        self.device
+            .generate_allocator_report()
+            .map(|r| r.total_allocated_bytes)
+    }
 }
 
 /// The largest DEVICE_LOCAL memory heap of a Vulkan adapter (vkGetPhysicalDeviceMemoryProperties

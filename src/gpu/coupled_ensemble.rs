@@ -584,9 +584,7 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         self.ens().ctx.describe()
     }
     fn device_memory_bytes(&self) -> Option<u64> {
-        let ens = self.ens();
-        let report = ens.ctx.device.generate_allocator_report();
-        report.map(|r| r.total_allocated_bytes)
+        self.ens().ctx.allocated_bytes()
     }
     fn attach_dem(&mut self, dem: &SharedDem) -> bool {
         self.ens().dems[self.case] = Some(dem.clone());

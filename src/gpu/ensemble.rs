@@ -765,8 +765,6 @@ impl<T: Real> FluidBackend for EnsembleCase<T> {
         self.ens().ctx.describe()
     }
     fn device_memory_bytes(&self) -> Option<u64> {
-        let ens = self.ens();
-        let report = ens.ctx.device.generate_allocator_report();
-        report.map(|r| r.total_allocated_bytes)
+        self.ens().ctx.allocated_bytes()
     }
 }

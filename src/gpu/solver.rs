@@ -592,10 +592,7 @@ pub(crate) fn pipeline_entry(
 
 impl<T: Real> FluidBackend for GpuSolver<T> {
     fn device_memory_bytes(&self) -> Option<u64> {
-        self.ctx
-            .device
-            .generate_allocator_report()
-            .map(|r| r.total_allocated_bytes)
+        self.ctx.allocated_bytes()
     }
     fn step(&mut self, steps: u64, forces: bool) -> anyhow::Result<()> {
         if self.imb.is_some() {
