@@ -344,6 +344,22 @@ fn hydraulic_reference_of_the_same_rocks() {
     );
     assert_eq!(passing::hydraulic_case(&fluid_only, f).unwrap(), hyd_case);
     assert_eq!(passing::open_case(&fluid_only, f).unwrap(), open_case);
+    // The hydraulic radius shrinks only moving discs: a case at r_h = 0.8 shares both
+    // fluid-only references with r_h = 1 (its no-rock reference, with moving discs, does not).
+    let slim = case(
+        TINY,
+        &[
+            &["scene.ar=1.5", "coupling.hydraulic_radius=0.8"][..],
+            &short,
+        ]
+        .concat(),
+    );
+    assert_eq!(passing::hydraulic_case(&slim, f).unwrap(), hyd_case);
+    assert_eq!(passing::open_case(&slim, f).unwrap(), open_case);
+    assert_ne!(
+        passing::reference_case(&slim, f).unwrap(),
+        passing::reference_case(&c, f).unwrap()
+    );
     let own_no_rock = run(&passing::reference_case(&fluid_only, f).unwrap()).1;
     let p = passing_of(&fluid_only, &own_no_rock, &hydraulic, &open);
     eprintln!(

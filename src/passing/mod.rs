@@ -114,10 +114,13 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
 /// particles. It depends only on the geometry, Gn and the fluid: parameters that then do not
 /// matter are reset to their defaults, so cases that differ only in them (φ_s, and for the
 /// single channel, whose rocks are not random, the seed) share one reference. A porous scene
-/// or a rockfill keeps its seed: its rocks are placed at random.
+/// or a rockfill keeps its seed: its rocks are placed at random. `coupling.hydraulic_radius`
+/// shrinks only moving discs (fixed rocks always cover with R), so it is reset too: the r_h
+/// slices of a study share the r_h = 1 hydraulic and open-channel references.
 pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::CaseError> {
     let mut r = case.clone();
     let defaults = crate::case::SceneCase::default();
+    r.coupling.hydraulic_radius = crate::case::CouplingCase::default().hydraulic_radius;
     match r.scene.kind {
         SceneKind::None => r.particles.retain(|p| p.fixed),
         SceneKind::SingleChannel => {
