@@ -99,6 +99,7 @@ fn main() -> std::process::ExitCode {
             "gpu_coupled_sweep_batch_equals_unbatched",
             gpu_coupled_sweep_batch_equals_unbatched,
         ),
+        ("coupled_batch_layout", coupled_batch_layout),
     ])
 }
 
@@ -734,4 +735,86 @@ fn gpu_coupled_sweep_batch_equals_unbatched() {
     println!("summaries of batched runs: {n1} with --batch 1, {n3} with --batch 3");
     assert_eq!(n1, 0);
     assert!(n3 >= 3, "{n3}");
+}
+
+/// The batched coupled layout (`gpu::coupled_batch`, not wired yet) of the three coupled
+/// cases plus one with immersed obstacles: each case's disc rows are its single run's
+/// (`gpu::imb::regions_of`) with the region offsets shifted, and the regions and obstacle
+/// entries of all cases tile the entries exactly, rocks first, then obstacles, then moving
+/// discs, each pass one contiguous range over all cases.
+fn coupled_batch_layout() {
+    use rockflow::gpu::coupled_batch::{BatchLayout, CaseDiscs};
+    use rockflow::gpu::imb::{region_side, regions_of};
+    let (_, mut scenes) = coupled_batch(&COUPLED_CASES);
+    let with_obstacles = scenes[1].clone();
+    scenes.push(with_obstacles);
+    // The fourth case's obstacle entries (only their count matters to the layout).
+    scenes[3].obstacle_cells = vec![(0, 0.5); 37];
+    let radii: Vec<Vec<f64>> = scenes
+        .iter()
+        .map(|s| s.particles.iter().map(|p| p.radius + 0.25).collect())
+        .collect();
+    let fixed: Vec<Vec<bool>> = scenes
+        .iter()
+        .map(|s| s.particles.iter().map(|p| p.fixed).collect())
+        .collect();
+    let discs: Vec<CaseDiscs> = (0..scenes.len())
+        .map(|c| CaseDiscs {
+            radii: &radii[c],
+            fixed: &fixed[c],
+            n_static: scenes[c].obstacle_cells.len() as u64,
+        })
+        .collect();
+    let cells = 1000;
+    let l = BatchLayout::new(&discs, cells);
+    // Every global entry range: (start, length, pass 0 rocks / 1 obstacles / 2 moving).
+    let mut ranges = Vec::new();
+    let (mut n_discs, mut records, mut list_len) = (0usize, 0u64, 0u64);
+    for (c, d) in discs.iter().enumerate() {
+        let (rows, at) = regions_of(d.radii, d.fixed, d.n_static);
+        let row = l.cases[c];
+        assert_eq!(row.disc_base as usize, n_discs, "case {c} disc base");
+        assert_eq!(row.record_base as u64, records, "case {c} record base");
+        assert_eq!(row.cell_base as u64, c as u64 * cells, "case {c} cell base");
+        assert_eq!(row.list_base as u64, list_len, "case {c} list base");
+        assert_eq!(
+            row.moving_list as u64, at.statics,
+            "case {c}: the single run's F"
+        );
+        for (k, r) in rows.iter().enumerate() {
+            let g = &l.discs[n_discs + k];
+            assert_eq!([g[0], g[1], g[3]], [r[0], r[1], r[3]], "case {c} disc {k}");
+            assert_eq!(r[3], region_side(d.radii[k]), "case {c} disc {k} side");
+            assert_eq!(g[2], row.global_entry(at, r[2]), "case {c} disc {k} offset");
+            assert_eq!(l.disc_case[n_discs + k] as usize, c);
+            ranges.push((
+                g[2] as u64,
+                (r[3] as u64).pow(2),
+                if d.fixed[k] { 0 } else { 2 },
+            ));
+        }
+        if d.n_static > 0 {
+            ranges.push((row.statics_at as u64, d.n_static, 1));
+        }
+        n_discs += rows.len();
+        records += d.radii.len() as u64 + u64::from(d.n_static > 0);
+        list_len += at.total;
+    }
+    assert_eq!(
+        (l.discs.len(), l.records, l.list_len),
+        (n_discs, records, list_len)
+    );
+    ranges.sort();
+    let mut next = 0;
+    for &(start, len, pass) in &ranges {
+        assert_eq!(start, next, "the entry ranges tile [0, total)");
+        let (lo, hi) = [(0, l.rocks), (l.rocks, l.statics), (l.statics, l.total)][pass];
+        assert!(
+            start >= lo && start + len <= hi,
+            "pass {pass} range in its block"
+        );
+        next = start + len;
+    }
+    assert_eq!(next, l.total);
+    assert!(l.rocks > 0 && l.total > l.statics && l.statics - l.rocks == 37);
 }

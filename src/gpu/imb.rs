@@ -111,10 +111,10 @@ pub struct ImbSetup<'a> {
 /// Where the entries lie: the rocks' regions [0, rocks), the immersed obstacles' static
 /// entries [rocks, statics), the moving discs' regions [statics, total).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct EntryLayout {
-    rocks: u64,
-    statics: u64,
-    total: u64,
+pub struct EntryLayout {
+    pub rocks: u64,
+    pub statics: u64,
+    pub total: u64,
 }
 
 /// The static disc table: each disc's region, the rocks' first, then `n_static` entries of
@@ -156,6 +156,17 @@ fn regions(radii: &[f64], fixed: &[bool], n_static: u64) -> (Vec<DiscStatic>, En
         total: offset,
     };
     (table, layout)
+}
+
+/// [`regions`] as the raw rows of `disc_static` (radius hi and lo as f32 bits, offset, side),
+/// for the batched layout (`super::coupled_batch`) and its checks.
+pub fn regions_of(radii: &[f64], fixed: &[bool], n_static: u64) -> (Vec<[u32; 4]>, EntryLayout) {
+    let (table, at) = regions(radii, fixed, n_static);
+    let rows = table
+        .iter()
+        .map(|d| [d.r_hi.to_bits(), d.r_lo.to_bits(), d.offset, d.side])
+        .collect();
+    (rows, at)
 }
 
 /// The rasteriser's buffers, pipelines and bind groups (shaders/cover.wgsl).

@@ -2,6 +2,7 @@
 //! device selection (`context`), and the solver that owns the buffers and pipelines (`solver`).
 
 pub mod context;
+pub mod coupled_batch;
 pub mod coupled_ensemble;
 pub mod ensemble;
 pub mod imb;
