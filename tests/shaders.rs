@@ -9,7 +9,7 @@
 //! is shown to reject broken shaders, so a pass means something.
 
 use rockflow::gpu::shadergen::{
-    all_cover_variants, all_variants, batch_collide_source, batch_guard_source,
+    all_cover_variants, all_variants, batch_collide_source, batch_cover_source, batch_guard_source,
     collide_stream_source, cover_source, guard_source, ShaderVariant, COLLIDE_STREAM_TEMPLATE,
     COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
 };
@@ -123,6 +123,33 @@ fn every_shader_and_variant_validates() {
                     count += 1;
                 }
             }
+            "cover_batch.wgsl" => {
+                // The batched rasteriser of K coupled cases (src/gpu/coupled_batch.rs, not
+                // wired yet): the same entries and workgroup sizes.
+                for v in all_cover_variants() {
+                    let src = batch_cover_source(&v);
+                    // No single-run index is left: every list, cell and disc-state access
+                    // goes through the case.
+                    for single in [
+                        "list_count[0]",
+                        "list_count[1]",
+                        "cell_count[2u * cell",
+                        "[cell * MAX_SLOTS",
+                        "solid[cell]",
+                        "[k * DISC_STATE",
+                        "covered_cells[cover.first",
+                    ] {
+                        assert!(!src.contains(single), "{name} {v:?}: {single} left");
+                    }
+                    let m = validate(&format!("{name} {v:?}"), &src, v.f64);
+                    for e in ["init_main", "clear_main", "cover_main", "static_main"] {
+                        assert_entry(&name, &m, e, 64);
+                    }
+                    assert_entry(&name, &m, "args_main", 1);
+                    assert_eq!(uses_f64(&m), v.f64, "{name} {v:?}: precision");
+                    count += 1;
+                }
+            }
             "collide_stream.wgsl" => {
                 for v in &variants {
                     let src = collide_stream_source(v);
@@ -159,7 +186,9 @@ fn every_shader_and_variant_validates() {
     }
     assert_eq!(
         count,
-        2 + 2 * variants.len() + all_cover_variants().len() + 2 * batch_variants(&variants).len(),
+        2 + 2 * variants.len()
+            + 2 * all_cover_variants().len()
+            + 2 * batch_variants(&variants).len(),
         "a shader file is missing"
     );
 }

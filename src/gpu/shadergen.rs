@@ -24,6 +24,7 @@ pub const GUARD_TEMPLATE: &str = include_str!("../../shaders/guard.wgsl");
 pub const COPY_SHADER: &str = include_str!("../../shaders/copy.wgsl");
 pub const REDUCE_FORCES_SHADER: &str = include_str!("../../shaders/reduce_forces.wgsl");
 pub const COVER_TEMPLATE: &str = include_str!("../../shaders/cover.wgsl");
+pub const COVER_BATCH_TEMPLATE: &str = include_str!("../../shaders/cover_batch.wgsl");
 pub const COLLIDE_STREAM_BATCH_TEMPLATE: &str =
     include_str!("../../shaders/collide_stream_batch.wgsl");
 pub const GUARD_BATCH_TEMPLATE: &str = include_str!("../../shaders/guard_batch.wgsl");
@@ -248,6 +249,69 @@ fn offset_from(v: i32, k: u32, a: u32) -> rreal {
     s += coord;
     s += COVER_TEMPLATE;
     s
+}
+
+/// What [`batch_cover_source`] rewrites in the rasteriser (each present in cover.wgsl or its
+/// generated `disc_coord`/`offset_from`): global disc → the case's disc and record, the
+/// case's cells from `cb`, its lists from its own bases and lengths, each pass entered per
+/// case, and the covered-cell dispatch sized by the largest case with z = case.
+const COVER_BATCH_REWRITES: [(&str, &str); 11] = [
+    ("k * DISC_STATE", "disc_record(k) * DISC_STATE"),
+    ("Entry(NO_CELL, k,", "Entry(NO_CELL, local_disc(k),"),
+    ("Entry(cell, k,", "Entry(cell, local_disc(k),"),
+    ("2u * cell", "2u * (cb + cell)"),
+    (
+        "cell_slots[cell * MAX_SLOTS",
+        "cell_slots[(cb + cell) * MAX_SLOTS",
+    ),
+    ("solid[cell]", "solid[cb + cell]"),
+    (
+        "covered_cells[atomicAdd(&list_count[0], 1u)]",
+        "covered_cells[case_cover[case_id].list_base + atomicAdd(&list_count[4u * case_id], 1u)]",
+    ),
+    (
+        "covered_cells[cover.first + atomicAdd(&list_count[1], 1u)]",
+        "covered_cells[moving_list_base() + atomicAdd(&list_count[4u * case_id + 1u], 1u)]",
+    ),
+    (
+        "    if (j == 0u) {\n        atomicStore(&list_count[1], 0u);\n    }\n    let cell",
+        "    if (!enter_case(cover.first + j, true)) {\n        return;\n    }\n    \
+         atomicStore(&list_count[4u * case_id + 1u], 0u);\n    let cell",
+    ),
+    (
+        "let groups = (atomicLoad(&list_count[0]) + atomicLoad(&list_count[1]) + 63u) / 64u;",
+        "var groups = 0u;\n    for (var c = 0u; c < arrayLength(&case_cover); c++) {\n        \
+         groups = max(groups, (atomicLoad(&list_count[4u * c]) + \
+         atomicLoad(&list_count[4u * c + 1u]) + 63u) / 64u);\n    }",
+    ),
+    (
+        "covered_args[2] = 1u;",
+        "covered_args[2] = arrayLength(&case_cover);",
+    ),
+];
+
+/// The first line of `static_main` and `cover_main` after their range test, where the batched
+/// rasteriser enters the entry's case.
+const COVER_ENTRY: &str = "    let e = cover.first + j;\n";
+
+/// The batched rasteriser of K coupled cases (`super::coupled_batch`; not wired yet): the
+/// single run's [`cover_source`] with [`COVER_BATCH_REWRITES`] and the case entered in each
+/// pass, then cover_batch.wgsl. Same arithmetic, only indices change.
+pub fn batch_cover_source(v: &CoverVariant) -> String {
+    let mut s = cover_source(v);
+    for (from, to) in COVER_BATCH_REWRITES {
+        assert!(s.contains(from), "cover.wgsl has {from}");
+        s = s.replace(from, to);
+    }
+    assert_eq!(
+        s.matches(COVER_ENTRY).count(),
+        2,
+        "static_main and cover_main"
+    );
+    let entered =
+        "    let e = cover.first + j;\n    if (!enter_case(e, false)) {\n        return;\n    }\n";
+    s = s.replace(COVER_ENTRY, entered);
+    s + COVER_BATCH_TEMPLATE
 }
 
 /// Every rasteriser variant family on a small odd grid, for shader validation.
