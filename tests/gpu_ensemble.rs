@@ -100,6 +100,10 @@ fn main() -> std::process::ExitCode {
             gpu_coupled_sweep_batch_equals_unbatched,
         ),
         ("coupled_batch_layout", coupled_batch_layout),
+        (
+            "batched_rasteriser_equals_single_runs",
+            batched_rasteriser_equals_single_runs,
+        ),
     ])
 }
 
@@ -817,4 +821,34 @@ fn coupled_batch_layout() {
     }
     assert_eq!(next, l.total);
     assert!(l.rocks > 0 && l.total > l.statics && l.statics - l.rocks == 37);
+}
+
+/// The batched rasteriser (`gpu::coupled_batch::BatchCover`, not wired yet): one dispatch per
+/// pass for the three coupled cases gives each case the covered cells, slots and ε of its own
+/// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ).
+fn batched_rasteriser_equals_single_runs() {
+    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem};
+    use rockflow::gpu::context::GpuContext;
+    use rockflow::gpu::coupled_batch::BatchCover;
+    use rockflow::gpu::solver::GpuSolver;
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let batch = BatchCover::new(&ctx, &refs);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        batch.record_first_cover(&mut pass);
+    }
+    ctx.queue.submit([enc.finish()]);
+    for (c, s) in scenes.iter().enumerate() {
+        let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
+        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        single.cover(&discs, Changed::All).expect("cover");
+        let one = single.download_coverage().expect("read").expect("discs");
+        let all = batch.coverage(&ctx, c).expect("read");
+        let covered: usize = one.rows.iter().map(Vec::len).sum();
+        assert!(covered > 0, "case {c} covers cells");
+        assert_eq!(format!("{all:?}"), format!("{one:?}"), "case {c}: coverage");
+    }
 }

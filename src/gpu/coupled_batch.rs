@@ -56,7 +56,16 @@
 //! 4. Batched collide–stream with discs (`is_covered` through `solid_base`).
 //! 5. The coupled ensemble switched to them (tests (a)–(d) and the transfer counters).
 
-use super::imb::{regions_of, EntryLayout};
+use super::context::GpuContext;
+use super::imb::{
+    disc_record, dispatch_size, group, numbered, regions_of, storage, EntryLayout,
+    DISC_STATE_BYTES, ENTRY_BYTES,
+};
+use super::shadergen::{self, CoverVariant, MAX_SLOTS};
+use super::GpuError;
+use crate::coupling::ParticleSystem;
+use crate::fluid::imb::Coverage;
+use crate::scene::Scene;
 
 /// One case's row of the per-case table, as the batched kernels will read it.
 #[repr(C)]
@@ -164,5 +173,280 @@ impl CaseCover {
             self.moving_at as u64 + e - a.statics
         };
         g as u32
+    }
+}
+
+/// Bindings of the batched rasteriser: cover.wgsl's 0–11, then the case table, the discs'
+/// cases and the control rows (read-only storage).
+fn batch_cover_layout(dev: &wgpu::Device) -> wgpu::BindGroupLayout {
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..15)
+        .map(|binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: if binding == 10 {
+                    wgpu::BufferBindingType::Uniform
+                } else {
+                    wgpu::BufferBindingType::Storage {
+                        read_only: (7..10).contains(&binding) || binding >= 12,
+                    }
+                },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect();
+    dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("batch cover"),
+        entries: &entries,
+    })
+}
+
+/// The batched rasteriser's pipelines: init, clear, cover, args, static.
+fn batch_cover_pipelines(
+    dev: &wgpu::Device,
+    v: &CoverVariant,
+    layout: &wgpu::BindGroupLayout,
+) -> [wgpu::ComputePipeline; 5] {
+    let source = shadergen::batch_cover_source(v);
+    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("batch cover"),
+        source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+    });
+    let shared = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("batch cover"),
+        bind_group_layouts: &[Some(layout)],
+        immediate_size: 0,
+    });
+    [
+        "init_main",
+        "clear_main",
+        "cover_main",
+        "args_main",
+        "static_main",
+    ]
+    .map(|entry| {
+        dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(&shared),
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    })
+}
+
+/// The batched rasteriser on a device (step 2, not wired into the ensemble): every case's
+/// discs of `scenes` in one set of buffers, each pass one dispatch for all K.
+pub struct BatchCover {
+    layout: BatchLayout,
+    nx: usize,
+    cells: u64,
+    pipes: [wgpu::ComputePipeline; 5],
+    /// Bound for the rocks' pass, the obstacles' pass and the moving discs' pass.
+    groups: [wgpu::BindGroup; 3],
+    entries: wgpu::Buffer,
+    cell_count: wgpu::Buffer,
+    cell_slots: wgpu::Buffer,
+    max_dim: u32,
+}
+
+/// The batched rasteriser's device buffers, in binding order 0–9, 11–14 (10 is per pass).
+fn batch_buffers(
+    ctx: &GpuContext,
+    l: &BatchLayout,
+    cells: u64,
+    solids: bool,
+) -> [wgpu::Buffer; 14] {
+    let dev = &ctx.device;
+    let k = l.cases.len() as u64;
+    let (none, read) = (wgpu::BufferUsages::empty(), wgpu::BufferUsages::COPY_SRC);
+    let slots = MAX_SLOTS as u64;
+    let n_discs = l.discs.len() as u64;
+    [
+        storage(dev, "batch entries", l.total * ENTRY_BYTES, read),
+        storage(dev, "batch entry disc", l.total * 4, none),
+        storage(dev, "batch entry force", l.total * 12, none),
+        storage(dev, "batch cell count", k * cells * 8, read),
+        storage(dev, "batch cell slots", k * cells * 4 * slots, read),
+        storage(dev, "batch covered cells", l.list_len * 4, none),
+        storage(dev, "batch covered lists", k * 16, none),
+        storage(dev, "batch disc state", l.records * DISC_STATE_BYTES, none),
+        storage(dev, "batch disc static", n_discs * 16, none),
+        storage(
+            dev,
+            "batch solid",
+            if solids { k * cells * 4 } else { 0 },
+            none,
+        ),
+        storage(
+            dev,
+            "batch covered dispatch",
+            16,
+            wgpu::BufferUsages::INDIRECT,
+        ),
+        storage(dev, "batch case table", k * 32, none),
+        storage(dev, "batch disc case", n_discs * 4, none),
+        storage(dev, "batch control", k * 16, none),
+    ]
+}
+
+/// Each scene's rasteriser radii and fixed flags (as `super::solver` gives its coupling).
+fn case_discs(scenes: &[&Scene]) -> Vec<(Vec<f64>, Vec<bool>)> {
+    scenes
+        .iter()
+        .map(|s| {
+            let p = &s.particles;
+            let radii = p
+                .iter()
+                .map(|p| s.coupling.coverage_radius(p.radius, p.fixed))
+                .collect();
+            (radii, p.iter().map(|p| p.fixed).collect())
+        })
+        .collect()
+}
+
+/// Writes the static tables, the obstacles' entries, the list starts, the control rows (every
+/// case steps) and every case's initial disc states; returns the bytes written.
+fn upload(ctx: &GpuContext, l: &BatchLayout, scenes: &[&Scene], b: &[wgpu::Buffer; 14]) -> u64 {
+    let q = &ctx.queue;
+    let mut bytes = Vec::new();
+    let mut write = |buf: &wgpu::Buffer, at: u64, raw: &[u8]| {
+        q.write_buffer(buf, at, raw);
+        bytes.push(raw.len() as u64);
+    };
+    write(&b[8], 0, bytemuck::cast_slice(&l.discs));
+    write(&b[11], 0, bytemuck::cast_slice(&l.cases));
+    write(&b[12], 0, bytemuck::cast_slice(&l.disc_case));
+    let control: Vec<[u32; 4]> = l.cases.iter().map(|_| [1, 0, 0, 0]).collect();
+    write(&b[13], 0, bytemuck::cast_slice(&control));
+    let lists: Vec<[u32; 4]> = l.cases.iter().map(|c| [0, 0, c.moving_list, 0]).collect();
+    write(&b[6], 0, bytemuck::cast_slice(&lists));
+    let mut solid = Vec::new();
+    for (s, row) in scenes.iter().zip(&l.cases) {
+        let pseudo = s.particles.len() as u32;
+        let raw: Vec<[u32; 5]> = s
+            .obstacle_cells
+            .iter()
+            .map(|&(cell, eps)| [cell, pseudo, eps.to_bits(), 0, 0])
+            .collect();
+        let at = row.statics_at as u64;
+        write(&b[0], at * ENTRY_BYTES, bytemuck::cast_slice(&raw));
+        write(
+            &b[1],
+            at * 4,
+            bytemuck::cast_slice(&vec![row.disc_base; raw.len()]),
+        );
+        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        let records: Vec<_> = discs.iter().map(disc_record).collect();
+        let at = row.record_base as u64 * DISC_STATE_BYTES;
+        write(&b[7], at, bytemuck::cast_slice(&records));
+        solid.extend_from_slice(&s.geometry.solid_fraction);
+    }
+    if !solid.is_empty() {
+        write(&b[9], 0, bytemuck::cast_slice(&solid));
+    }
+    bytes.iter().sum()
+}
+
+impl BatchCover {
+    /// The rasteriser of `scenes` (coupled, one variant) with their initial disc states.
+    pub fn new(ctx: &GpuContext, scenes: &[&Scene]) -> Self {
+        let v = super::solver::cover_variant(ctx, scenes[0]);
+        let cells = v.nx as u64 * v.ny as u64;
+        let discs = case_discs(scenes);
+        let cases: Vec<CaseDiscs> = discs
+            .iter()
+            .zip(scenes)
+            .map(|((radii, fixed), s)| CaseDiscs {
+                radii,
+                fixed,
+                n_static: s.obstacle_cells.len() as u64,
+            })
+            .collect();
+        let l = BatchLayout::new(&cases, cells);
+        let b = batch_buffers(ctx, &l, cells, v.solids);
+        upload(ctx, &l, scenes, &b);
+        let dev = &ctx.device;
+        let layout = batch_cover_layout(dev);
+        let pipes = batch_cover_pipelines(dev, &v, &layout);
+        let n_discs = l.discs.len() as u32;
+        let bind = |first: u64, count: u64, fixed: u32| {
+            let params = storage(dev, "batch cover params", 16, wgpu::BufferUsages::UNIFORM);
+            let p = [first as u32, count as u32, n_discs, fixed];
+            ctx.queue.write_buffer(&params, 0, bytemuck::cast_slice(&p));
+            let mut bufs: Vec<&wgpu::Buffer> = b[..10].iter().collect();
+            bufs.push(&params);
+            bufs.extend(b[10..].iter());
+            group(dev, "batch cover", &layout, &numbered(&bufs))
+        };
+        let groups = [
+            bind(0, l.rocks, 1),
+            bind(l.rocks, l.statics - l.rocks, 1),
+            bind(l.statics, l.total - l.statics, 0),
+        ];
+        let [entries, _, _, cell_count, cell_slots, ..] = b;
+        Self {
+            nx: v.nx as usize,
+            cells,
+            pipes,
+            groups,
+            entries,
+            cell_count,
+            cell_slots,
+            max_dim: ctx.limits.max_compute_workgroups_per_dimension,
+            layout: l,
+        }
+    }
+
+    /// Records the one-time passes (regions, rocks, obstacles) and the moving discs' pass,
+    /// each one dispatch for all cases, as `GpuImb::record_cover` does for one.
+    pub fn record_first_cover(&self, pass: &mut wgpu::ComputePass<'_>) {
+        let l = &self.layout;
+        let [init, _, cover, args, statics] = &self.pipes;
+        let groups = |n, one| dispatch_size(n, one, self.max_dim);
+        let mut run = |pipe, group: usize, (x, y): (u32, u32)| {
+            pass.set_bind_group(0, &self.groups[group], &[]);
+            pass.set_pipeline(pipe);
+            pass.dispatch_workgroups(x, y, 1);
+        };
+        run(init, 0, groups(l.discs.len() as u64, true));
+        if l.rocks > 0 {
+            run(cover, 0, groups(l.rocks, false));
+        }
+        if l.statics > l.rocks {
+            run(statics, 1, groups(l.statics - l.rocks, false));
+        }
+        run(args, 0, (1, 1));
+        if l.total > l.statics {
+            run(cover, 2, groups(l.total - l.statics, false));
+            run(args, 2, (1, 1));
+        }
+    }
+
+    /// Case `case`'s covered cells, read back in the CPU's form (`GpuImb::coverage_from`).
+    pub fn coverage(&self, ctx: &GpuContext, case: usize) -> Result<Coverage, GpuError> {
+        let read = |buf: &wgpu::Buffer, at: u64, len: u64| {
+            let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("batch cover read"),
+                size: len,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(buf, at, &staging, 0, len);
+            ctx.queue.submit([enc.finish()]);
+            super::solver::map_read(&ctx.device, &staging)
+        };
+        let c = case as u64;
+        let slots = 4 * MAX_SLOTS as u64 * self.cells;
+        let entries = read(&self.entries, 0, self.entries.size())?;
+        let counts = read(&self.cell_count, c * 8 * self.cells, 8 * self.cells)?;
+        let slots = read(&self.cell_slots, c * slots, slots)?;
+        Ok(super::imb::GpuImb::coverage_from(
+            &entries, &counts, &slots, self.nx,
+        ))
     }
 }

@@ -27,7 +27,7 @@ struct DiscStatic {
 }
 
 /// Bytes per entry (cell, disc, ε, rx, ry).
-const ENTRY_BYTES: u64 = 20;
+pub(super) const ENTRY_BYTES: u64 = 20;
 /// Bytes per disc of its state (x_hi, x_lo, y_hi, y_lo, vx, vy, ω).
 pub const DISC_STATE_BYTES: u64 = 4 * DISC_STATE as u64;
 /// Bytes per disc of the force read-back (fx, fy, torque).
@@ -47,15 +47,28 @@ fn split(v: f64) -> [f32; 2] {
     [hi, (v - hi as f64) as f32]
 }
 
+/// A disc's device state (x_hi, x_lo, y_hi, y_lo, vx, vy, ω).
+pub(super) fn disc_record(d: &DiscState) -> [f32; DISC_STATE as usize] {
+    let [xh, xl] = split(d.pos[0]);
+    let [yh, yl] = split(d.pos[1]);
+    let v = [d.vel[0] as f32, d.vel[1] as f32, d.omega as f32];
+    [xh, xl, yh, yl, v[0], v[1], v[2]]
+}
+
 /// A 2-D grid of workgroups within the per-dimension limit: `n` threads in workgroups of 64,
 /// or with `one_per_item`, `n` workgroups.
-fn dispatch_size(n: u64, one_per_item: bool, max_dim: u32) -> (u32, u32) {
+pub(super) fn dispatch_size(n: u64, one_per_item: bool, max_dim: u32) -> (u32, u32) {
     let groups = if one_per_item { n } else { n.div_ceil(64) }.max(1);
     let x = groups.min(max_dim as u64);
     (x as u32, groups.div_ceil(x) as u32)
 }
 
-fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+pub(super) fn storage(
+    dev: &wgpu::Device,
+    label: &str,
+    bytes: u64,
+    extra: wgpu::BufferUsages,
+) -> wgpu::Buffer {
     dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes.max(16),
@@ -64,7 +77,7 @@ fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsage
     })
 }
 
-fn group(
+pub(super) fn group(
     dev: &wgpu::Device,
     label: &str,
     layout: &wgpu::BindGroupLayout,
@@ -84,7 +97,7 @@ fn group(
     })
 }
 
-fn numbered<'a>(bufs: &[&'a wgpu::Buffer]) -> Vec<(u32, &'a wgpu::Buffer)> {
+pub(super) fn numbered<'a>(bufs: &[&'a wgpu::Buffer]) -> Vec<(u32, &'a wgpu::Buffer)> {
     bufs.iter()
         .enumerate()
         .map(|(b, &x)| (b as u32, x))
@@ -567,12 +580,7 @@ impl GpuImb {
     /// ensemble writes those of all its cases with one queue write and copies them into place
     /// ([`Self::disc_state_buffer`]) at the start of its next step's submission.
     pub fn state_records(&mut self, discs: &[DiscState], changed: Changed) -> Vec<(u64, Vec<u8>)> {
-        let record = |d: &DiscState| {
-            let [xh, xl] = split(d.pos[0]);
-            let [yh, yl] = split(d.pos[1]);
-            let v = [d.vel[0] as f32, d.vel[1] as f32, d.omega as f32];
-            [xh, xl, yh, yl, v[0], v[1], v[2]]
-        };
+        let record = disc_record;
         let all = [(0, discs.len())];
         let runs: &[(usize, usize)] = match changed {
             Changed::All => &all,

@@ -530,7 +530,7 @@ fn coupling(
 
 /// The rasteriser variant of a scene on this device: f64 positions and ε where the device has
 /// SHADER_F64, so the covered cells match the CPU's to round-off.
-fn cover_variant(ctx: &GpuContext, scene: &Scene) -> CoverVariant {
+pub(super) fn cover_variant(ctx: &GpuContext, scene: &Scene) -> CoverVariant {
     let geo = &scene.geometry;
     CoverVariant {
         f64: ctx.has_f64,
