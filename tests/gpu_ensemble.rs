@@ -825,7 +825,9 @@ fn coupled_batch_layout() {
 
 /// The batched rasteriser (`gpu::coupled_batch::BatchCover`, not wired yet): one dispatch per
 /// pass for the three coupled cases gives each case the covered cells, slots and ε of its own
-/// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ).
+/// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ); and
+/// after one case's discs move and only that case steps, that case's new coverage and the
+/// others' old ones, bitwise.
 fn batched_rasteriser_equals_single_runs() {
     use rockflow::coupling::{Changed, FluidBackend, ParticleSystem};
     use rockflow::gpu::context::GpuContext;
@@ -841,6 +843,7 @@ fn batched_rasteriser_equals_single_runs() {
         batch.record_first_cover(&mut pass);
     }
     ctx.queue.submit([enc.finish()]);
+    let (mut singles, mut before) = (Vec::new(), Vec::new());
     for (c, s) in scenes.iter().enumerate() {
         let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
         let discs = ParticleSystem::from_scene(s).expect("discs").discs();
@@ -850,5 +853,34 @@ fn batched_rasteriser_equals_single_runs() {
         let covered: usize = one.rows.iter().map(Vec::len).sum();
         assert!(covered > 0, "case {c} covers cells");
         assert_eq!(format!("{all:?}"), format!("{one:?}"), "case {c}: coverage");
+        before.push(format!("{one:?}"));
+        singles.push(single);
+    }
+    // Case 1's moving discs move and only case 1 steps: its unused rasterisation is cleared
+    // and redone; cases 0 and 2 keep theirs.
+    let s = &scenes[1];
+    let mut moved = ParticleSystem::from_scene(s).expect("discs").discs();
+    for (d, p) in moved.iter_mut().zip(&s.particles) {
+        if !p.fixed {
+            d.pos = [d.pos[0] + 0.37, d.pos[1] - 0.21];
+        }
+    }
+    batch.set_discs(&ctx, 1, &moved);
+    batch.set_control(&ctx, &[[0, 0, 0, 0], [1, 0, 1, 0], [0, 0, 1, 0]]);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        batch.record_moving_cover(&mut pass, true);
+    }
+    ctx.queue.submit([enc.finish()]);
+    singles[1].cover(&moved, Changed::All).expect("cover");
+    for (c, single) in singles.iter_mut().enumerate() {
+        let one = single.download_coverage().expect("read").expect("discs");
+        let all = batch.coverage(&ctx, c).expect("read");
+        assert_eq!(
+            format!("{all:?}"),
+            format!("{one:?}"),
+            "case {c}: after the move"
+        );
     }
 }

@@ -64,7 +64,7 @@ use super::imb::{
 use super::shadergen::{self, CoverVariant, MAX_SLOTS};
 use super::GpuError;
 use crate::coupling::ParticleSystem;
-use crate::fluid::imb::Coverage;
+use crate::fluid::imb::{Coverage, DiscState};
 use crate::scene::Scene;
 
 /// One case's row of the per-case table, as the batched kernels will read it.
@@ -250,6 +250,8 @@ pub struct BatchCover {
     entries: wgpu::Buffer,
     cell_count: wgpu::Buffer,
     cell_slots: wgpu::Buffer,
+    disc_state: wgpu::Buffer,
+    control: wgpu::Buffer,
     max_dim: u32,
 }
 
@@ -387,7 +389,7 @@ impl BatchCover {
             bind(l.rocks, l.statics - l.rocks, 1),
             bind(l.statics, l.total - l.statics, 0),
         ];
-        let [entries, _, _, cell_count, cell_slots, ..] = b;
+        let [entries, _, _, cell_count, cell_slots, _, _, disc_state, .., control] = b;
         Self {
             nx: v.nx as usize,
             cells,
@@ -396,6 +398,8 @@ impl BatchCover {
             entries,
             cell_count,
             cell_slots,
+            disc_state,
+            control,
             max_dim: ctx.limits.max_compute_workgroups_per_dimension,
             layout: l,
         }
@@ -424,6 +428,41 @@ impl BatchCover {
             run(cover, 2, groups(l.total - l.statics, false));
             run(args, 2, (1, 1));
         }
+    }
+
+    /// Writes case `case`'s disc states (all its discs).
+    pub fn set_discs(&self, ctx: &GpuContext, case: usize, discs: &[DiscState]) {
+        let records: Vec<_> = discs.iter().map(disc_record).collect();
+        let at = self.layout.cases[case].record_base as u64 * DISC_STATE_BYTES;
+        ctx.queue
+            .write_buffer(&self.disc_state, at, bytemuck::cast_slice(&records));
+    }
+
+    /// Writes the control rows (step, phase, live, 0) of every case.
+    pub fn set_control(&self, ctx: &GpuContext, rows: &[[u32; 4]]) {
+        assert_eq!(rows.len(), self.layout.cases.len(), "a row per case");
+        ctx.queue
+            .write_buffer(&self.control, 0, bytemuck::cast_slice(rows));
+    }
+
+    /// Records the moving discs' pass of the cases that step: first the clearing of those
+    /// whose last rasterisation no step used (`live`, when `clear`), as `GpuImb::record_cover`.
+    pub fn record_moving_cover(&self, pass: &mut wgpu::ComputePass<'_>, clear: bool) {
+        let l = &self.layout;
+        if l.total == l.statics {
+            return;
+        }
+        let [_, clear_pipe, cover, args, _] = &self.pipes;
+        let (x, y) = dispatch_size(l.total - l.statics, false, self.max_dim);
+        pass.set_bind_group(0, &self.groups[2], &[]);
+        if clear {
+            pass.set_pipeline(clear_pipe);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        pass.set_pipeline(cover);
+        pass.dispatch_workgroups(x, y, 1);
+        pass.set_pipeline(args);
+        pass.dispatch_workgroups(1, 1, 1);
     }
 
     /// Case `case`'s covered cells, read back in the CPU's form (`GpuImb::coverage_from`).
