@@ -2,8 +2,8 @@
 //! of a coupled ensemble (`super::coupled_ensemble`) in one set of buffers with a per-case
 //! parameter table, so one dispatch per kernel per step serves all K. Not wired yet: the
 //! ensemble still runs each case's own `GpuSolver`; this module holds the layout the batched
-//! kernels will index ([`BatchLayout`]) and is checked against the single runs' layout
-//! (`super::imb::regions`) by tests/gpu_ensemble.rs.
+//! kernels index ([`BatchLayout`], checked against the single runs' `super::imb::regions` by
+//! tests/gpu_ensemble.rs) and the batched rasteriser ([`BatchCover`]).
 //!
 //! # Buffers (one of each for all K cases)
 //! * Populations, solid fractions, per-case `Params`: as the fluid-only ensemble
@@ -50,11 +50,17 @@
 //!
 //! # Steps
 //! 1. This layout (done, tests/gpu_ensemble.rs `coupled_batch_layout`).
-//! 2. Batched rasteriser (cover.wgsl rewritten through the table; check: each case's
-//!    `download_coverage` equals its single run's, bitwise).
-//! 3. Batched covered-cell collision and force reduction.
+//! 2. Batched rasteriser (done: [`BatchCover`], cover.wgsl rewritten through the table by
+//!    `shadergen::batch_cover_source`; `batched_rasteriser_equals_single_runs` checks each
+//!    case's coverage against its own solver's, bitwise, also after one case moves alone).
+//! 3. Batched covered-cell collision and force reduction (`covered_main` of
+//!    collide_stream.wgsl through `solid_base`/`cb` and the case's list, workgroup z = case;
+//!    reduce_forces.wgsl as it is over global discs, the moving-list reset per stepping case).
 //! 4. Batched collide–stream with discs (`is_covered` through `solid_base`).
 //! 5. The coupled ensemble switched to them (tests (a)–(d) and the transfer counters).
+//!
+//! The batched rasteriser binds 14 storage buffers and a uniform: the context asks for the
+//! adapter's limits (lavapipe and Vulkan GPUs allow far more; WebGPU's default is 8).
 
 use super::context::GpuContext;
 use super::imb::{

@@ -24,7 +24,8 @@
 //! wait, one read-back and one upload per batch step for all K. The dispatches stay one per
 //! case and kernel (the kernels of a case index its own buffers); merging them into one
 //! dispatch per kernel (case = workgroup z, as `collide_stream_batch.wgsl` does for
-//! fluid-only cases) is not done.
+//! fluid-only cases) is not done here yet: `super::coupled_batch` holds its design, layout
+//! and batched rasteriser, not wired in.
 
 use super::context::GpuContext;
 use super::solver::{map_read, GpuSolver};
