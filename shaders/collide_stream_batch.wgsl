@@ -4,17 +4,12 @@
 // halves (ping and pong), each of CASES case blocks of CASE_STRIDE values (layout
 // [half][case][i % 3][y][x]); `case_params` holds one `Params` per case; `solid` one grid per
 // case. The generated gather()/store() index through the private `read_base`/`write_base`/
-// `solid_base` set here, so streaming stays inside the case's own grid and periodicity.
-// Mirrors `main` of collide_stream.wgsl (and so src/fluid/collision.rs) for each case.
+// `solid_base` that `enter_case` sets, so streaming stays inside the case's own grid and
+// periodicity. The batched step is collide_stream.wgsl's own `main` (and `covered_main` for
+// coupled cases), entered per case by shadergen.rs's rewrites: the same arithmetic as
+// src/fluid/collision.rs for each case.
 
-struct CaseControl {
-    // 1: step this case in this dispatch; 0: leave its populations where they are.
-    step: u32,
-    // Which half holds the case's state at the first dispatch of the submission (flip = 0).
-    phase: u32,
-    pad0: u32,
-    pad1: u32,
-}
+// CaseControl (step, phase, live, -) comes from shadergen.rs (CASE_TABLES).
 
 @group(0) @binding(8) var<storage, read> control: array<CaseControl>;
 // x: 0 on even dispatches of a submission, 1 on odd ones (two bind groups).
@@ -22,32 +17,39 @@ struct CaseControl {
 
 var<private> read_base: u32;
 var<private> write_base: u32;
+// The case's first cell in every per-cell array (solid fractions, cell counts and slots).
 var<private> solid_base: u32;
 var<private> params: Params;
+var<private> case_id: u32;
 
-@compute @workgroup_size(WG_X, 1, 1)
-fn batch_main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let x = gid.x;
-    let y = gid.y;
-    let case_id = gid.z;
-    let ctl = control[case_id];
-    if (ctl.step == 0u || x >= NX || y >= NY) {
-        return;
+// Enters case c for this dispatch (its halves, cells and parameters); whether it steps.
+fn enter_case(c: u32) -> bool {
+    case_id = c;
+    let ctl = control[c];
+    if (ctl.step == 0u) {
+        return false;
     }
     let read_half = flip.x ^ ctl.phase;
-    read_base = (read_half * CASES + case_id) * CASE_STRIDE;
-    write_base = ((1u - read_half) * CASES + case_id) * CASE_STRIDE;
-    solid_base = case_id * NX * NY;
-    params = case_params[case_id];
-    let cell = x + NX * y;
-    if (HAS_SOLIDS) {
-        if (solid[solid_base + cell] >= 1.0) {
-            store(cell, array<real, 9>());
-            return;
-        }
-    }
-    let f = gather(i32(x), i32(y), cell);
-    store(cell, collide(f, cell_state(f)));
+    read_base = (read_half * CASES + c) * CASE_STRIDE;
+    write_base = ((1u - read_half) * CASES + c) * CASE_STRIDE;
+    solid_base = c * NX * NY;
+    params = case_params[c];
+    return true;
+}
+
+// ---- Coupled cases (src/gpu/coupled_batch.rs): `main` and `covered_main` of
+// collide_stream.wgsl, rewritten by shadergen.rs (COVERED_BATCH_REWRITES) to enter the case of
+// workgroup z, index the case's cell counts and slots from `solid_base`, its covered-cell lists
+// from its `list_base` and 4 list lengths per case, and its disc records from `record_base`.
+@group(1) @binding(7) var<storage, read> case_cover: array<CaseCover>;
+// The case's first record in `disc_state` (set by `covered_main`).
+var<private> record_base: u32;
+
+// Element i of feq_shifted(drho, rho, ux, uy), the same arithmetic.
+fn feq_at(i: u32, drho: real, rho: real, ux: real, uy: real) -> real {
+    let u2 = ux * ux + uy * uy;
+    let cu = real(CX[i]) * ux + real(CY[i]) * uy;
+    return W[i] * (drho + rho * (3.0 * cu + 4.5 * cu * cu - 1.5 * u2));
 }
 
 // ---- Flux probes of every case in one dispatch (the batched form of `probe_main`) ----
@@ -91,7 +93,7 @@ fn probe_piece(k: u32, n: vec2<real>) -> real {
 @compute @workgroup_size(64, 1, 1)
 fn batch_probe_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let p = wid.x;
-    let case_id = bprobe_case[p];
+    case_id = bprobe_case[p];
     read_base = (control[case_id].phase * CASES + case_id) * CASE_STRIDE;
     solid_base = case_id * NX * NY;
     params = case_params[case_id];

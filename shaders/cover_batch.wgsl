@@ -8,24 +8,8 @@
 // does not step is left alone (the one-time passes, `cover.fixed`, serve every case).
 // Not wired yet: no pipeline uses this kernel.
 
-struct CaseCover {
-    disc_base: u32,
-    record_base: u32,
-    cell_base: u32,
-    list_base: u32,
-    moving_list: u32,
-    rocks_at: u32,
-    statics_at: u32,
-    moving_at: u32,
-}
-
-// As collide_stream_batch.wgsl's rows; `live` (its pad0): rasterised and not used by a step.
-struct CaseControl {
-    step: u32,
-    phase: u32,
-    live: u32,
-    pad1: u32,
-}
+// CaseCover and CaseControl come from shadergen.rs (CASE_TABLES), shared with the batched
+// collide–stream.
 
 @group(0) @binding(12) var<storage, read> case_cover: array<CaseCover>;
 @group(0) @binding(13) var<storage, read> disc_case: array<u32>;

@@ -104,6 +104,10 @@ fn main() -> std::process::ExitCode {
             "batched_rasteriser_equals_single_runs",
             batched_rasteriser_equals_single_runs,
         ),
+        (
+            "batched_coupled_step_equals_single_runs",
+            batched_coupled_step_equals_single_runs,
+        ),
     ])
 }
 
@@ -830,6 +834,85 @@ fn batched_rasteriser_equals_single_runs() {
             format!("{one:?}"),
             "case {c}: after the move"
         );
+    }
+}
+
+/// The batched coupled step (`gpu::coupled_batch_step::BatchStep`, not wired yet): each step
+/// one dispatch per kernel for the three coupled cases (rasterisation, collide–stream, the
+/// covered cells' partially saturated collision, the per-disc force sums) gives each case the
+/// populations and the per-disc forces and torques of its own solver's coupled step, bitwise
+/// (the same generated arithmetic, only indices differ). Four steps; case 1 sits out the
+/// second: its populations and forces stay those of its first step, bitwise, while the others
+/// go on. (The first step alone would prove little: the shifted rest state is zero there.)
+fn batched_coupled_step_equals_single_runs() {
+    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem, StateRef};
+    use rockflow::gpu::context::GpuContext;
+    use rockflow::gpu::coupled_batch_step::BatchStep;
+    use rockflow::gpu::solver::GpuSolver;
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    assert_eq!(cases[0].run.precision, rockflow::case::Precision::F32);
+    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let batch = BatchStep::<f32>::new(&ctx, &refs).expect("batch step");
+    let mut singles: Vec<GpuSolver<f32>> = scenes
+        .iter()
+        .map(|s| {
+            let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
+            let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+            single.cover(&discs, Changed::All).expect("cover");
+            single
+        })
+        .collect();
+    let plan = [
+        [true, true, true],
+        [true, false, true],
+        [true, true, true],
+        [true, true, true],
+    ];
+    let mut half = [0u32; 3];
+    for (n, stepping) in plan.iter().enumerate() {
+        let rows: Vec<[u32; 4]> = (0..3)
+            .map(|c| [u32::from(stepping[c]), half[c], 0, 0])
+            .collect();
+        batch.cover().set_control(&ctx, &rows);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if n == 0 {
+                // Every case's regions, rocks and obstacles, and the moving discs' first pass.
+                batch.cover().record_first_cover(&mut pass);
+            }
+            batch.record_step(&mut pass, 0, n > 0, false);
+        }
+        ctx.queue.submit([enc.finish()]);
+        let lists = batch.cover().list_counts(&ctx).expect("lists");
+        for c in (0..3).filter(|&c| stepping[c]) {
+            assert!(lists[c][0] > 0, "case {c}: its rocks cover cells");
+            assert_eq!(lists[c][1], 0, "step {n} case {c}: its moving list used up");
+            singles[c].step(1, true).expect("single step");
+            half[c] ^= 1;
+        }
+        for (c, single) in singles.iter_mut().enumerate() {
+            let forces = batch.forces(&ctx, c).expect("forces");
+            let alone = single.disc_forces().expect("forces");
+            let pushed = alone.iter().filter(|f| f[0] != 0.0 || f[1] != 0.0).count();
+            assert!(pushed > 0, "step {n} case {c}: the fluid pushes discs");
+            let f = batch.download(&ctx, c, half[c]).expect("state");
+            let StateRef::F32(one) = single.download().expect("state") else {
+                panic!("f32 state")
+            };
+            let differing = f
+                .iter()
+                .zip(one)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            println!(
+                "step {n} case {c}: {pushed} discs pushed, {differing} of {} populations differ",
+                f.len()
+            );
+            assert_eq!((f.len(), differing), (one.len(), 0), "step {n} case {c}");
+            assert_eq!(forces, alone, "step {n} case {c}: per-disc forces");
+        }
     }
 }
 

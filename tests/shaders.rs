@@ -10,8 +10,8 @@
 
 use rockflow::gpu::shadergen::{
     all_cover_variants, all_variants, batch_collide_source, batch_cover_source, batch_guard_source,
-    collide_stream_source, cover_source, guard_source, ShaderVariant, COLLIDE_STREAM_TEMPLATE,
-    COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
+    batch_reduce_source, collide_stream_source, cover_source, guard_source, ShaderVariant,
+    COLLIDE_STREAM_TEMPLATE, COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
 };
 
 fn try_validate(source: &str, caps: naga::valid::Capabilities) -> Result<naga::Module, String> {
@@ -70,16 +70,24 @@ fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) 
     );
 }
 
-/// The batched (ensemble) form of every fluid-only variant, for 3 cases.
+/// The batched (ensemble) form of every variant, fluid-only and coupled, for 3 cases.
 fn batch_variants(variants: &[ShaderVariant]) -> Vec<ShaderVariant> {
     variants
         .iter()
-        .filter(|v| !v.discs)
         .map(|v| ShaderVariant {
             batch: Some(3),
             ..*v
         })
         .collect()
+}
+
+/// `source` without its `//` comments.
+fn code_of(source: &str) -> String {
+    source
+        .lines()
+        .map(|l| l.split("//").next().unwrap_or(""))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 #[test]
@@ -105,9 +113,16 @@ fn every_shader_and_variant_validates() {
                 count += 1;
             }
             "reduce_forces.wgsl" => {
-                // One thread per disc, ⌈discs / 64⌉ groups (src/gpu/imb.rs).
+                // One thread per disc, ⌈discs / 64⌉ groups (src/gpu/imb.rs), and the batched
+                // form over the global discs of K coupled cases (src/gpu/coupled_batch.rs).
                 let m = validate(&name, REDUCE_FORCES_SHADER, false);
                 assert_entry(&name, &m, "main", 64);
+                let batched = batch_reduce_source();
+                assert!(
+                    !code_of(&batched).contains("list_count[1]"),
+                    "{name}: batched"
+                );
+                assert_entry(&name, &validate(&name, &batched, false), "main", 64);
                 count += 1;
             }
             "cover.wgsl" => {
@@ -164,14 +179,25 @@ fn every_shader_and_variant_validates() {
                 }
             }
             "collide_stream_batch.wgsl" => {
-                // The ensemble's kernels (src/gpu/ensemble.rs) exist for fluid-only variants.
+                // The ensembles' kernels (src/gpu/ensemble.rs, src/gpu/coupled_batch.rs), every
+                // variant; no single-run index of the covered cells is left in the code.
                 for v in batch_variants(&variants) {
-                    check_variant(
-                        &name,
-                        &batch_collide_source(&v),
-                        &v,
-                        &["batch_main", "batch_probe_main"],
-                    );
+                    let src = batch_collide_source(&v);
+                    let code = code_of(&src);
+                    for single in [
+                        "list_count[0]",
+                        "list_count[1]",
+                        "list_count[2]",
+                        "cell_count[2u * cell",
+                        "[cell * MAX_SLOTS",
+                        "solid[cell]",
+                        "en.disc * DISC_STATE",
+                        "covered_cells[i]",
+                    ] {
+                        assert!(!code.contains(single), "{name} {v:?}: {single} left");
+                    }
+                    let entries = ["main", "covered_main", "batch_probe_main"];
+                    check_variant(&name, &src, &v, &entries);
                     count += 1;
                 }
             }

@@ -3,7 +3,8 @@
 //! parameter table, so one dispatch per kernel per step serves all K. Not wired yet: the
 //! ensemble still runs each case's own `GpuSolver`; this module holds the layout the batched
 //! kernels index ([`BatchLayout`], checked against the single runs' `super::imb::regions` by
-//! tests/gpu_ensemble.rs) and the batched rasteriser ([`BatchCover`]).
+//! tests/gpu_ensemble.rs) and the batched rasteriser ([`BatchCover`]);
+//! `super::coupled_batch_step` the batched step over them.
 //!
 //! # Buffers (one of each for all K cases)
 //! * Populations, solid fractions, per-case `Params`: as the fluid-only ensemble
@@ -53,14 +54,20 @@
 //! 2. Batched rasteriser (done: [`BatchCover`], cover.wgsl rewritten through the table by
 //!    `shadergen::batch_cover_source`; `batched_rasteriser_equals_single_runs` checks each
 //!    case's coverage against its own solver's, bitwise, also after one case moves alone).
-//! 3. Batched covered-cell collision and force reduction (`covered_main` of
-//!    collide_stream.wgsl through `solid_base`/`cb` and the case's list, workgroup z = case;
-//!    reduce_forces.wgsl as it is over global discs, the moving-list reset per stepping case).
-//! 4. Batched collide–stream with discs (`is_covered` through `solid_base`).
-//! 5. The coupled ensemble switched to them (tests (a)–(d) and the transfer counters).
+//! 3. Batched covered-cell collision and force reduction (done: `covered_main` of
+//!    collide_stream.wgsl entered per case, workgroup z = case, through
+//!    `shadergen::COVERED_BATCH_REWRITES`; reduce_forces.wgsl over the global discs with the
+//!    moving-list reset per stepping case, `batch_reduce_source`).
+//! 4. Batched collide–stream with discs (done: `main` of collide_stream.wgsl entered per case,
+//!    `is_covered` through `solid_base`). Steps 3–4 run as `super::coupled_batch_step::
+//!    BatchStep`; `batched_coupled_step_equals_single_runs` checks each case's populations and
+//!    forces against its own solver's over four steps, bitwise, one case sitting one out.
+//! 5. The coupled ensemble switched to them (tests (a)–(d) and the transfer counters): left.
 //!
-//! The batched rasteriser binds 14 storage buffers and a uniform: the context asks for the
-//! adapter's limits (lavapipe and Vulkan GPUs allow far more; WebGPU's default is 8).
+//! The batched rasteriser binds 14 storage buffers and a uniform, and so does the batched
+//! `covered_main` (populations 3, solid, parameters, control; the coupling's 7 and the case
+//! table): the context asks for the adapter's limits (lavapipe and Vulkan GPUs allow far more;
+//! WebGPU's default is 8).
 
 use super::context::GpuContext;
 use super::imb::{
@@ -167,6 +174,17 @@ impl BatchLayout {
     }
 }
 
+impl BatchLayout {
+    /// The global discs of case `c`.
+    pub fn disc_range(&self, c: usize) -> std::ops::Range<usize> {
+        let end = self
+            .cases
+            .get(c + 1)
+            .map_or(self.discs.len(), |n| n.disc_base as usize);
+        self.cases[c].disc_base as usize..end
+    }
+}
+
 impl CaseCover {
     /// The global entry of a case's local entry `e` (single-run layout `a`).
     pub fn global_entry(&self, a: EntryLayout, e: u32) -> u32 {
@@ -253,12 +271,27 @@ pub struct BatchCover {
     pipes: [wgpu::ComputePipeline; 5],
     /// Bound for the rocks' pass, the obstacles' pass and the moving discs' pass.
     groups: [wgpu::BindGroup; 3],
-    entries: wgpu::Buffer,
-    cell_count: wgpu::Buffer,
-    cell_slots: wgpu::Buffer,
-    disc_state: wgpu::Buffer,
-    control: wgpu::Buffer,
+    /// The shared buffers, indexed by [`buf`]: the batched step binds them too.
+    bufs: [wgpu::Buffer; 14],
     max_dim: u32,
+}
+
+/// Indices of the batched rasteriser's buffers ([`batch_buffers`], binding order less the
+/// per-pass uniform).
+pub(super) mod buf {
+    pub const ENTRIES: usize = 0;
+    pub const ENTRY_FORCE: usize = 2;
+    pub const CELL_COUNT: usize = 3;
+    pub const CELL_SLOTS: usize = 4;
+    pub const COVERED_CELLS: usize = 5;
+    pub const LIST_COUNT: usize = 6;
+    pub const DISC_STATE: usize = 7;
+    pub const DISC_STATIC: usize = 8;
+    pub const SOLID: usize = 9;
+    pub const COVERED_ARGS: usize = 10;
+    pub const CASE_COVER: usize = 11;
+    pub const DISC_CASE: usize = 12;
+    pub const CONTROL: usize = 13;
 }
 
 /// The batched rasteriser's device buffers, in binding order 0–9, 11–14 (10 is per pass).
@@ -280,7 +313,7 @@ fn batch_buffers(
         storage(dev, "batch cell count", k * cells * 8, read),
         storage(dev, "batch cell slots", k * cells * 4 * slots, read),
         storage(dev, "batch covered cells", l.list_len * 4, none),
-        storage(dev, "batch covered lists", k * 16, none),
+        storage(dev, "batch covered lists", k * 16, read),
         storage(dev, "batch disc state", l.records * DISC_STATE_BYTES, none),
         storage(dev, "batch disc static", n_discs * 16, none),
         storage(
@@ -395,17 +428,12 @@ impl BatchCover {
             bind(l.rocks, l.statics - l.rocks, 1),
             bind(l.statics, l.total - l.statics, 0),
         ];
-        let [entries, _, _, cell_count, cell_slots, _, _, disc_state, .., control] = b;
         Self {
             nx: v.nx as usize,
             cells,
             pipes,
             groups,
-            entries,
-            cell_count,
-            cell_slots,
-            disc_state,
-            control,
+            bufs: b,
             max_dim: ctx.limits.max_compute_workgroups_per_dimension,
             layout: l,
         }
@@ -440,15 +468,18 @@ impl BatchCover {
     pub fn set_discs(&self, ctx: &GpuContext, case: usize, discs: &[DiscState]) {
         let records: Vec<_> = discs.iter().map(disc_record).collect();
         let at = self.layout.cases[case].record_base as u64 * DISC_STATE_BYTES;
-        ctx.queue
-            .write_buffer(&self.disc_state, at, bytemuck::cast_slice(&records));
+        ctx.queue.write_buffer(
+            &self.bufs[buf::DISC_STATE],
+            at,
+            bytemuck::cast_slice(&records),
+        );
     }
 
     /// Writes the control rows (step, phase, live, 0) of every case.
     pub fn set_control(&self, ctx: &GpuContext, rows: &[[u32; 4]]) {
         assert_eq!(rows.len(), self.layout.cases.len(), "a row per case");
         ctx.queue
-            .write_buffer(&self.control, 0, bytemuck::cast_slice(rows));
+            .write_buffer(&self.bufs[buf::CONTROL], 0, bytemuck::cast_slice(rows));
     }
 
     /// Records the moving discs' pass of the cases that step: first the clearing of those
@@ -473,25 +504,55 @@ impl BatchCover {
 
     /// Case `case`'s covered cells, read back in the CPU's form (`GpuImb::coverage_from`).
     pub fn coverage(&self, ctx: &GpuContext, case: usize) -> Result<Coverage, GpuError> {
-        let read = |buf: &wgpu::Buffer, at: u64, len: u64| {
-            let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("batch cover read"),
-                size: len,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            enc.copy_buffer_to_buffer(buf, at, &staging, 0, len);
-            ctx.queue.submit([enc.finish()]);
-            super::solver::map_read(&ctx.device, &staging)
-        };
         let c = case as u64;
         let slots = 4 * MAX_SLOTS as u64 * self.cells;
-        let entries = read(&self.entries, 0, self.entries.size())?;
-        let counts = read(&self.cell_count, c * 8 * self.cells, 8 * self.cells)?;
-        let slots = read(&self.cell_slots, c * slots, slots)?;
+        let b = &self.bufs;
+        let entries = read_range(ctx, &b[buf::ENTRIES], 0, b[buf::ENTRIES].size())?;
+        let counts = read_range(ctx, &b[buf::CELL_COUNT], c * 8 * self.cells, 8 * self.cells)?;
+        let slots = read_range(ctx, &b[buf::CELL_SLOTS], c * slots, slots)?;
         Ok(super::imb::GpuImb::coverage_from(
             &entries, &counts, &slots, self.nx,
         ))
     }
+
+    /// Every case's covered-cell list lengths (rocks, moving, moving-list offset, 0).
+    pub fn list_counts(&self, ctx: &GpuContext) -> Result<Vec<[u32; 4]>, GpuError> {
+        let b = &self.bufs[buf::LIST_COUNT];
+        Ok(bytemuck::pod_collect_to_vec(&read_range(
+            ctx,
+            b,
+            0,
+            b.size(),
+        )?))
+    }
+
+    /// The layout of the cases' discs, entries and lists.
+    pub fn layout(&self) -> &BatchLayout {
+        &self.layout
+    }
+
+    /// Shared buffer `i` ([`buf`]).
+    pub(super) fn buffer(&self, i: usize) -> &wgpu::Buffer {
+        &self.bufs[i]
+    }
+}
+
+/// Bytes `at .. at + len` of `buffer` (COPY_SRC), read back with one submission and one wait
+/// (checks and tests, not the step).
+pub(super) fn read_range(
+    ctx: &GpuContext,
+    buffer: &wgpu::Buffer,
+    at: u64,
+    len: u64,
+) -> Result<Vec<u8>, GpuError> {
+    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("batch read"),
+        size: len,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(buffer, at, &staging, 0, len);
+    ctx.queue.submit([enc.finish()]);
+    super::solver::map_read(&ctx.device, &staging)
 }

@@ -236,7 +236,7 @@ fn device<T: Real>(
         d,
         "ensemble collide_stream",
         &shadergen::batch_collide_source(v),
-        "batch_main",
+        "main",
     );
     let guard = pipeline_entry(
         d,
@@ -279,7 +279,7 @@ fn device<T: Real>(
 }
 
 /// Writes each case's initial state into its block of half 0; returns the bytes.
-fn initial_states<T: Real>(
+pub(super) fn initial_states<T: Real>(
     ctx: &GpuContext,
     scenes: &[&Scene],
     pops: &[wgpu::Buffer; BUFFERS],
@@ -310,7 +310,7 @@ fn solid_table(scenes: &[&Scene], solids: bool) -> Vec<f32> {
 }
 
 /// The `Params` of every case (collide_stream.wgsl; [`shadergen::collide_params`]), in order.
-fn param_table<T: Real>(scenes: &[&Scene]) -> Vec<T> {
+pub(super) fn param_table<T: Real>(scenes: &[&Scene]) -> Vec<T> {
     scenes
         .iter()
         .flat_map(|s| shadergen::collide_params::<T>(&s.derived.model))

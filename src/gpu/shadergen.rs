@@ -290,6 +290,30 @@ const COVER_BATCH_REWRITES: [(&str, &str); 11] = [
     ),
 ];
 
+/// The per-case tables of the batched coupled kernels (`super::coupled_batch`): the static
+/// `CaseCover` rows and the per-submission `CaseControl` rows, declared once for the batched
+/// rasteriser, collide–stream (fluid-only and coupled) and force reduction.
+const CASE_TABLES: &str = "struct CaseCover {
+    disc_base: u32,
+    record_base: u32,
+    cell_base: u32,
+    list_base: u32,
+    moving_list: u32,
+    rocks_at: u32,
+    statics_at: u32,
+    moving_at: u32,
+}
+struct CaseControl {
+    // 1: step this case in this submission; 0: leave it untouched.
+    step: u32,
+    // Which half holds the case's state at the first dispatch of the submission (flip = 0).
+    phase: u32,
+    // The moving discs are rasterised and no step used them (cleared before the next pass).
+    live: u32,
+    pad1: u32,
+}
+";
+
 /// The first line of `static_main` and `cover_main` after their range test, where the batched
 /// rasteriser enters the entry's case.
 const COVER_ENTRY: &str = "    let e = cover.first + j;\n";
@@ -311,7 +335,7 @@ pub fn batch_cover_source(v: &CoverVariant) -> String {
     let entered =
         "    let e = cover.first + j;\n    if (!enter_case(e, false)) {\n        return;\n    }\n";
     s = s.replace(COVER_ENTRY, entered);
-    s + COVER_BATCH_TEMPLATE
+    s + CASE_TABLES + COVER_BATCH_TEMPLATE
 }
 
 /// Every rasteriser variant family on a small odd grid, for shader validation.
@@ -456,7 +480,16 @@ fn stream_functions(v: &ShaderVariant) -> String {
     }
     s += "    return f;\n}\n";
     if v.discs {
-        s += "fn is_covered(cell: u32) -> bool {\n    return cell_count[2u * cell] + cell_count[2u * cell + 1u] > 0u;\n}\n";
+        // Batched: the case's cell counts start at its first cell (`solid_base`).
+        let c = match v.batch {
+            None => "cell",
+            Some(_) => "(solid_base + cell)",
+        };
+        let _ = writeln!(
+            s,
+            "fn is_covered(cell: u32) -> bool {{\n    \
+             return cell_count[2u * {c}] + cell_count[2u * {c} + 1u] > 0u;\n}}"
+        );
     } else {
         s += "fn is_covered(cell: u32) -> bool {\n    return false;\n}\n";
     }
@@ -490,7 +523,7 @@ pub fn collide_stream_source(v: &ShaderVariant) -> String {
 
 /// The declarations of collide_stream.wgsl that the batched kernel replaces: the nine
 /// populations' two sets become the three two-half buffers `pop{b}`, the uniform `params`
-/// the per-case table `case_params` (read into the private `params` by `batch_main`).
+/// the per-case table `case_params` (read into the private `params` by `enter_case`).
 const BATCH_REWRITES: [(&str, &str); 2] = [
     (
         "@group(0) @binding(0) var<storage, read> f_in0: array<real>;
@@ -509,29 +542,129 @@ const BATCH_REWRITES: [(&str, &str); 2] = [
     ),
 ];
 
-/// The batched collide–stream kernel (entry `batch_main`) of a variant with `v.batch` set:
-/// collide_stream.wgsl with [`BATCH_REWRITES`] and the per-case solid index, then
-/// collide_stream_batch.wgsl.
+/// What the batched kernels of coupled cases rewrite in collide_stream.wgsl (each present
+/// exactly once): `main` and `covered_main` enter the case of workgroup z (`enter_case` of
+/// collide_stream_batch.wgsl: its halves, first cell, parameters; a case that does not step
+/// returns), a cell's counts and slots are the case's (from `solid_base`), the covered-cell
+/// lists the case's (its `list_base`, 4 lengths per case as the batched rasteriser writes
+/// them), and a slot's disc record the case's (its `record_base`). Same arithmetic.
+///
+/// The first two compute the solid-side equilibrium of `slot_term` element by element
+/// (`feq_at` of collide_stream_batch.wgsl, feq_shifted's expression for one i) instead of
+/// as a returned array: with the array, lavapipe (Mesa llvmpipe) returned W₈·δρ for all nine
+/// directions inside the batched `slot_term` (measured: every element δρ/36 in a fully covered
+/// cell, the same call in `covered_main` right), so the cases after the first were off from
+/// their second step on; element by element, every case is bitwise its single run
+/// (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`).
+const COVERED_BATCH_REWRITES: [(&str, &str); 11] = [
+    (
+        "    let feq_solid = feq_shifted(drho, rho, usx, usy);\n",
+        "",
+    ),
+    (
+        "feq_solid[i] - feq_fluid[o]",
+        "feq_at(i, drho, rho, usx, usy) - feq_fluid[o]",
+    ),
+    (
+        "    let x = gid.x;\n    let y = gid.y;\n    if (x >= NX || y >= NY) {",
+        "    let x = gid.x;\n    let y = gid.y;\n    if (!enter_case(gid.z) || x >= NX || y >= NY) {",
+    ),
+    (
+        "@builtin(num_workgroups) groups: vec3<u32>) {\n    let cell = listed_cell(",
+        "@builtin(num_workgroups) groups: vec3<u32>) {\n    if (!enter_case(gid.z)) {\n        \
+         return;\n    }\n    record_base = case_cover[case_id].record_base;\n    \
+         let cell = listed_cell(",
+    ),
+    ("let rocks = list_count[0];", "let rocks = list_count[4u * case_id];"),
+    (
+        "return covered_cells[i];",
+        "return covered_cells[case_cover[case_id].list_base + i];",
+    ),
+    (
+        "if (i - rocks < list_count[1]) {",
+        "if (i - rocks < list_count[4u * case_id + 1u]) {",
+    ),
+    (
+        "return covered_cells[list_count[2] + i - rocks];",
+        "return covered_cells[case_cover[case_id].list_base + list_count[4u * case_id + 2u] + \
+         i - rocks];",
+    ),
+    (
+        "let n = min(cell_count[2u * cell] + cell_count[2u * cell + 1u], MAX_SLOTS);\n    \
+         let base = cell * MAX_SLOTS;",
+        "let n = min(cell_count[2u * (solid_base + cell)] + \
+         cell_count[2u * (solid_base + cell) + 1u], MAX_SLOTS);\n    \
+         let base = (solid_base + cell) * MAX_SLOTS;",
+    ),
+    (
+        "let c = cell_slots[cell * MAX_SLOTS + s];",
+        "let c = cell_slots[(solid_base + cell) * MAX_SLOTS + s];",
+    ),
+    (
+        "let k = en.disc * DISC_STATE;",
+        "let k = (record_base + en.disc) * DISC_STATE;",
+    ),
+];
+
+/// The last rewrite of a coupled case's covered cell: its moving count used up.
+const COVERED_RESET: (&str, &str) = (
+    "cell_count[2u * cell + 1u] = 0u;",
+    "cell_count[2u * (solid_base + cell) + 1u] = 0u;",
+);
+
+/// `from` → `to` in `s`, which has `from` exactly once.
+fn rewrite_once(s: &str, (from, to): (&str, &str), what: &str) -> String {
+    assert_eq!(s.matches(from).count(), 1, "{what} has {from} once");
+    s.replace(from, to)
+}
+
+/// The batched collide–stream kernels of a variant with `v.batch` set: collide_stream.wgsl
+/// with [`BATCH_REWRITES`], [`COVERED_BATCH_REWRITES`] and the per-case solid index, then
+/// collide_stream_batch.wgsl. Entries: `main` (every case's plain step, covered cells
+/// skipped with discs), `covered_main` (coupled cases: `super::coupled_batch`) and
+/// `batch_probe_main` (fluid-only cases).
 pub fn batch_collide_source(v: &ShaderVariant) -> String {
-    assert!(
-        v.batch.is_some() && !v.discs,
-        "a fluid-only batched variant"
-    );
+    assert!(v.batch.is_some(), "a batched variant");
     let mut template = COLLIDE_STREAM_TEMPLATE.to_string();
-    for (from, to) in BATCH_REWRITES {
-        assert!(
-            template.contains(from),
-            "collide_stream.wgsl declares {from}"
-        );
-        template = template.replace(from, to);
+    for from_to in BATCH_REWRITES.into_iter().chain(COVERED_BATCH_REWRITES) {
+        template = rewrite_once(&template, from_to, "collide_stream.wgsl");
     }
+    template = rewrite_once(&template, COVERED_RESET, "collide_stream.wgsl");
     let template = template.replace("solid[", "solid[solid_base + ");
     format!(
-        "{}{}{}\n{template}\n{COLLIDE_STREAM_BATCH_TEMPLATE}",
+        "{}{}{}\n{template}\n{CASE_TABLES}{COLLIDE_STREAM_BATCH_TEMPLATE}",
         header(v),
         rheology::wgsl(v.rheology),
         stream_functions(v)
     )
+}
+
+/// What the batched force reduction rewrites in reduce_forces.wgsl: a disc of a case that does
+/// not step keeps its forces, and thread c (c < K) empties case c's moving list when it steps.
+const REDUCE_BATCH_REWRITES: [(&str, &str); 2] = [
+    (
+        "    if (k == 0u) {\n        list_count[1] = 0u;\n    }\n",
+        "    if (k < arrayLength(&control) && control[k].step != 0u) {\n        \
+         list_count[4u * k + 1u] = 0u;\n    }\n",
+    ),
+    (
+        "    let st = disc_static[k];\n",
+        "    if (control[disc_case[k]].step == 0u) {\n        return;\n    }\n    \
+         let st = disc_static[k];\n",
+    ),
+];
+
+/// The batched force reduction of K coupled cases (`super::coupled_batch`): reduce_forces.wgsl
+/// over the global discs (their regions' global offsets) with [`REDUCE_BATCH_REWRITES`]; the
+/// per-disc sums are the single runs' (same entries, same order).
+pub fn batch_reduce_source() -> String {
+    let mut s = REDUCE_FORCES_SHADER.to_string();
+    for from_to in REDUCE_BATCH_REWRITES {
+        s = rewrite_once(&s, from_to, "reduce_forces.wgsl");
+    }
+    s + CASE_TABLES
+        + "@group(0) @binding(4) var<storage, read> control: array<CaseControl>;\n\
+           @group(0) @binding(5) var<storage, read> disc_case: array<u32>;\n"
 }
 
 /// The batched stability guard (guard_batch.wgsl) of a variant with `v.batch` set.

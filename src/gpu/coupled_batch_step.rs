@@ -1,0 +1,273 @@
+//! The batched coupled step on the device (issue 9, item 3, steps 3–4; design and layout in
+//! `super::coupled_batch`): the populations of K coupled cases in one set of buffers (the
+//! fluid-only ensemble's layout, `[half][case][i % 3][y][x]`), and each step one dispatch per
+//! kernel for all K:
+//! 1. the moving discs' rasterisation ([`BatchCover`], when they moved or their lists were
+//!    used up);
+//! 2. the plain collide–stream, covered cells skipped (`main` of the batched collide_stream,
+//!    workgroup z = case);
+//! 3. the covered cells' partially saturated collision (`covered_main`, workgroup z = case,
+//!    sized by `args_main` from the largest case's lists);
+//! 4. the per-disc force and torque sums (reduce_forces.wgsl over the global discs), which also
+//!    empty each stepping case's moving list.
+//!
+//! A case whose control row does not step is left untouched by all four. The kernels are the
+//! single run's WGSL with index rewrites (`shadergen::batch_collide_source`,
+//! `batch_reduce_source`), so each case's numbers are its single run's, bitwise
+//! (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`). Not wired into
+//! `super::coupled_ensemble` yet (step 5).
+
+use super::context::GpuContext;
+use super::coupled_batch::{buf, read_range, BatchCover};
+use super::imb::{dispatch_size, group, storage};
+use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
+use super::solver::{buffer_init, entry, from_gpu_layout, pipeline_entry, BUFFERS};
+use super::GpuError;
+use crate::real::Real;
+use crate::scene::Scene;
+use std::marker::PhantomData;
+
+/// Dispatches of one batched coupled step with moving discs (rasterisation, its dispatch
+/// sizing, collide–stream, covered cells, force sums), whatever K: the count that grew by 5
+/// per case when each case recorded its own step.
+pub const DISPATCHES_PER_STEP: u64 = 5;
+
+/// Bytes of one disc's force and torque (3 × f32).
+const FORCE_BYTES: u64 = 12;
+
+/// The batched coupled step's device objects.
+pub struct BatchStep<T: Real> {
+    cover: BatchCover,
+    cases: usize,
+    /// Bytes of one case block in one population buffer.
+    block_bytes: u64,
+    workgroups: (u32, u32),
+    /// nx, ny of every case.
+    grid: (usize, usize),
+    /// Per population group: [half][case][i % 3][y][x].
+    pops: [wgpu::Buffer; BUFFERS],
+    /// Per global disc: fx, fy, torque.
+    disc_force: wgpu::Buffer,
+    main_pipe: wgpu::ComputePipeline,
+    covered_pipe: wgpu::ComputePipeline,
+    reduce_pipe: wgpu::ComputePipeline,
+    /// Group 0 of the plain step and of the covered cells, per flip (parity of the step in its
+    /// submission); their groups 1.
+    main_groups: [wgpu::BindGroup; 2],
+    main_group1: wgpu::BindGroup,
+    covered_groups: [wgpu::BindGroup; 2],
+    covered_group1: wgpu::BindGroup,
+    reduce_group: wgpu::BindGroup,
+    reduce_size: (u32, u32),
+    _real: PhantomData<T>,
+}
+
+/// The populations, per-case parameters and flips of `scenes` (initial states in half 0);
+/// returns them and the bytes uploaded.
+fn lattice_buffers<T: Real>(
+    ctx: &GpuContext,
+    scenes: &[&Scene],
+    block_bytes: u64,
+) -> (
+    [wgpu::Buffer; BUFFERS],
+    wgpu::Buffer,
+    [wgpu::Buffer; 2],
+    u64,
+) {
+    let k = scenes.len() as u64;
+    let d = &ctx.device;
+    let usage =
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+    let pops = std::array::from_fn(|b| {
+        d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(&format!("batch coupled f {b}")),
+            size: 2 * k * block_bytes,
+            usage,
+            mapped_at_creation: false,
+        })
+    });
+    let mut bytes = super::ensemble::initial_states::<T>(ctx, scenes, &pops, block_bytes);
+    let params = super::ensemble::param_table::<T>(scenes);
+    bytes += std::mem::size_of_val(params.as_slice()) as u64;
+    let storage = wgpu::BufferUsages::STORAGE;
+    let params = buffer_init(
+        d,
+        "batch coupled params",
+        bytemuck::cast_slice(&params),
+        storage,
+    );
+    let flips = [0u32, 1].map(|t| {
+        let u = wgpu::BufferUsages::UNIFORM;
+        buffer_init(
+            d,
+            "batch coupled flip",
+            bytemuck::cast_slice(&[t, 0, 0, 0]),
+            u,
+        )
+    });
+    (pops, params, flips, bytes)
+}
+
+impl<T: Real> BatchStep<T> {
+    /// The batched step of `scenes` (coupled, one variant), their initial states and discs.
+    pub fn new(ctx: &GpuContext, scenes: &[&Scene]) -> Result<Self, GpuError> {
+        let k = scenes.len();
+        let v = ShaderVariant {
+            batch: Some(k as u32),
+            ..super::coupled_ensemble::variant_of(scenes[0], T::WGSL == "f64")
+        };
+        let cover = BatchCover::new(ctx, scenes);
+        let cells = v.nx as u64 * v.ny as u64;
+        let block_bytes = POPS_PER_BUFFER as u64 * cells * std::mem::size_of::<T>() as u64;
+        let (pops, params, flips, _) = lattice_buffers::<T>(ctx, scenes, block_bytes);
+        let dev = &ctx.device;
+        let n_discs = cover.layout().discs.len() as u64;
+        let disc_force = storage(
+            dev,
+            "batch disc force",
+            n_discs * FORCE_BYTES,
+            wgpu::BufferUsages::COPY_SRC,
+        );
+        let source = shadergen::batch_collide_source(&v);
+        let main_pipe = pipeline_entry(dev, "batch coupled step", &source, "main");
+        let covered_pipe = pipeline_entry(dev, "batch covered", &source, "covered_main");
+        let reduce_pipe = pipeline_entry(
+            dev,
+            "batch reduce",
+            &shadergen::batch_reduce_source(),
+            "main",
+        );
+        let b = |i| cover.buffer(i);
+        // Group 0 of both step kernels: populations, solid, parameters, control, flip.
+        let group0 = |pipe: &wgpu::ComputePipeline, t: usize| {
+            let mut e: Vec<_> = (0..BUFFERS).map(|i| entry(i as u32, &pops[i])).collect();
+            e.extend([entry(6, b(buf::SOLID)), entry(7, &params)]);
+            e.extend([entry(8, b(buf::CONTROL)), entry(9, &flips[t])]);
+            dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("batch coupled step"),
+                layout: &pipe.get_bind_group_layout(0),
+                entries: &e,
+            })
+        };
+        let main_groups = [0, 1].map(|t| group0(&main_pipe, t));
+        let covered_groups = [0, 1].map(|t| group0(&covered_pipe, t));
+        let main_group1 = group(
+            dev,
+            "batch step coverage",
+            &main_pipe.get_bind_group_layout(1),
+            &[(2, b(buf::CELL_COUNT))],
+        );
+        let covered = [
+            buf::ENTRIES,
+            buf::ENTRY_FORCE,
+            buf::CELL_COUNT,
+            buf::CELL_SLOTS,
+            buf::DISC_STATE,
+            buf::COVERED_CELLS,
+            buf::LIST_COUNT,
+            buf::CASE_COVER,
+        ];
+        let covered: Vec<(u32, &wgpu::Buffer)> = covered
+            .iter()
+            .enumerate()
+            .map(|(binding, &i)| (binding as u32, b(i)))
+            .collect();
+        let covered_group1 = group(
+            dev,
+            "batch covered",
+            &covered_pipe.get_bind_group_layout(1),
+            &covered,
+        );
+        let reduce = [
+            (0, b(buf::ENTRY_FORCE)),
+            (1, b(buf::DISC_STATIC)),
+            (2, &disc_force),
+            (3, b(buf::LIST_COUNT)),
+            (4, b(buf::CONTROL)),
+            (5, b(buf::DISC_CASE)),
+        ];
+        let reduce_group = group(
+            dev,
+            "batch reduce",
+            &reduce_pipe.get_bind_group_layout(0),
+            &reduce,
+        );
+        let max_dim = ctx.limits.max_compute_workgroups_per_dimension;
+        Ok(Self {
+            cases: k,
+            block_bytes,
+            workgroups: (v.nx.div_ceil(WORKGROUP_X), v.ny),
+            grid: (v.nx as usize, v.ny as usize),
+            pops,
+            disc_force,
+            main_pipe,
+            covered_pipe,
+            reduce_pipe,
+            main_groups,
+            main_group1,
+            covered_groups,
+            covered_group1,
+            reduce_group,
+            // Thread c < K also empties case c's moving list.
+            reduce_size: dispatch_size(n_discs.max(k as u64), false, max_dim),
+            cover,
+            _real: PhantomData,
+        })
+    }
+
+    /// The batched rasteriser (its control rows say which cases step).
+    pub fn cover(&self) -> &BatchCover {
+        &self.cover
+    }
+
+    /// Records one coupled step of the cases whose control rows step, as the `flip`-th (mod 2)
+    /// step of its submission: the moving discs' rasterisation when `moving` (cleared first
+    /// when `clear`), then collide–stream, the covered cells and the force sums — each one
+    /// dispatch for all K ([`DISPATCHES_PER_STEP`] with `moving`, not counting the clearing).
+    pub fn record_step(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        flip: usize,
+        moving: bool,
+        clear: bool,
+    ) {
+        if moving {
+            self.cover.record_moving_cover(pass, clear);
+        }
+        let (gx, gy) = self.workgroups;
+        pass.set_pipeline(&self.main_pipe);
+        pass.set_bind_group(0, &self.main_groups[flip % 2], &[]);
+        pass.set_bind_group(1, &self.main_group1, &[]);
+        pass.dispatch_workgroups(gx, gy, self.cases as u32);
+        pass.set_pipeline(&self.covered_pipe);
+        pass.set_bind_group(0, &self.covered_groups[flip % 2], &[]);
+        pass.set_bind_group(1, &self.covered_group1, &[]);
+        pass.dispatch_workgroups_indirect(self.cover.buffer(buf::COVERED_ARGS), 0);
+        pass.set_pipeline(&self.reduce_pipe);
+        pass.set_bind_group(0, &self.reduce_group, &[]);
+        pass.dispatch_workgroups(self.reduce_size.0, self.reduce_size.1, 1);
+    }
+
+    /// Case `case`'s populations in half `half`, in the CPU's layout (checks and tests).
+    pub fn download(&self, ctx: &GpuContext, case: usize, half: u32) -> Result<Vec<T>, GpuError> {
+        let at = (half as u64 * self.cases as u64 + case as u64) * self.block_bytes;
+        let mut bufs: [Vec<T>; BUFFERS] = Default::default();
+        for (b, out) in bufs.iter_mut().enumerate() {
+            let raw = read_range(ctx, &self.pops[b], at, self.block_bytes)?;
+            *out = bytemuck::pod_collect_to_vec(&raw);
+        }
+        Ok(from_gpu_layout(&bufs, self.grid.0, self.grid.1))
+    }
+
+    /// Case `case`'s per-disc force and torque sums of its last step.
+    pub fn forces(&self, ctx: &GpuContext, case: usize) -> Result<Vec<[f64; 3]>, GpuError> {
+        let discs = self.cover.layout().disc_range(case);
+        let at = discs.start as u64 * FORCE_BYTES;
+        let raw = read_range(ctx, &self.disc_force, at, discs.len() as u64 * FORCE_BYTES)?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&raw);
+        Ok(raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect())
+    }
+}
