@@ -99,6 +99,15 @@ fn main() -> std::process::ExitCode {
             "gpu_coupled_sweep_batch_equals_unbatched",
             gpu_coupled_sweep_batch_equals_unbatched,
         ),
+        ("coupled_batch_layout", coupled_batch_layout),
+        (
+            "batched_rasteriser_equals_single_runs",
+            batched_rasteriser_equals_single_runs,
+        ),
+        (
+            "batched_coupled_step_equals_single_runs",
+            batched_coupled_step_equals_single_runs,
+        ),
     ])
 }
 
@@ -682,6 +691,229 @@ fn gpu_coupled_sweep_batch_equals_unbatched() {
     println!("summaries of batched runs: {n1} with --batch 1, {n3} with --batch 3");
     assert_eq!(n1, 0);
     assert!(n3 >= 3, "{n3}");
+}
+
+/// The batched coupled layout (`gpu::coupled_batch`, not wired yet) of the three coupled
+/// cases plus one with immersed obstacles: each case's disc rows are its single run's
+/// (`gpu::imb::regions_of`) with the region offsets shifted, and the regions and obstacle
+/// entries of all cases tile the entries exactly, rocks first, then obstacles, then moving
+/// discs, each pass one contiguous range over all cases.
+fn coupled_batch_layout() {
+    use rockflow::gpu::coupled_batch::{BatchLayout, CaseDiscs};
+    use rockflow::gpu::imb::{region_side, regions_of};
+    let (_, mut scenes) = coupled_batch(&COUPLED_CASES);
+    let with_obstacles = scenes[1].clone();
+    scenes.push(with_obstacles);
+    // The fourth case's obstacle entries (only their count matters to the layout).
+    scenes[3].obstacle_cells = vec![(0, 0.5); 37];
+    let radii: Vec<Vec<f64>> = scenes
+        .iter()
+        .map(|s| s.particles.iter().map(|p| p.radius + 0.25).collect())
+        .collect();
+    let fixed: Vec<Vec<bool>> = scenes
+        .iter()
+        .map(|s| s.particles.iter().map(|p| p.fixed).collect())
+        .collect();
+    let discs: Vec<CaseDiscs> = (0..scenes.len())
+        .map(|c| CaseDiscs {
+            radii: &radii[c],
+            fixed: &fixed[c],
+            n_static: scenes[c].obstacle_cells.len() as u64,
+        })
+        .collect();
+    let cells = 1000;
+    let l = BatchLayout::new(&discs, cells);
+    // Every global entry range: (start, length, pass 0 rocks / 1 obstacles / 2 moving).
+    let mut ranges = Vec::new();
+    let (mut n_discs, mut records, mut list_len) = (0usize, 0u64, 0u64);
+    for (c, d) in discs.iter().enumerate() {
+        let (rows, at) = regions_of(d.radii, d.fixed, d.n_static);
+        let row = l.cases[c];
+        assert_eq!(row.disc_base as usize, n_discs, "case {c} disc base");
+        assert_eq!(row.record_base as u64, records, "case {c} record base");
+        assert_eq!(row.cell_base as u64, c as u64 * cells, "case {c} cell base");
+        assert_eq!(row.list_base as u64, list_len, "case {c} list base");
+        assert_eq!(
+            row.moving_list as u64, at.statics,
+            "case {c}: the single run's F"
+        );
+        for (k, r) in rows.iter().enumerate() {
+            let g = &l.discs[n_discs + k];
+            assert_eq!([g[0], g[1], g[3]], [r[0], r[1], r[3]], "case {c} disc {k}");
+            assert_eq!(r[3], region_side(d.radii[k]), "case {c} disc {k} side");
+            assert_eq!(g[2], row.global_entry(at, r[2]), "case {c} disc {k} offset");
+            assert_eq!(l.disc_case[n_discs + k] as usize, c);
+            ranges.push((
+                g[2] as u64,
+                (r[3] as u64).pow(2),
+                if d.fixed[k] { 0 } else { 2 },
+            ));
+        }
+        if d.n_static > 0 {
+            ranges.push((row.statics_at as u64, d.n_static, 1));
+        }
+        n_discs += rows.len();
+        records += d.radii.len() as u64 + u64::from(d.n_static > 0);
+        list_len += at.total;
+    }
+    assert_eq!(
+        (l.discs.len(), l.records, l.list_len),
+        (n_discs, records, list_len)
+    );
+    ranges.sort();
+    let mut next = 0;
+    for &(start, len, pass) in &ranges {
+        assert_eq!(start, next, "the entry ranges tile [0, total)");
+        let (lo, hi) = [(0, l.rocks), (l.rocks, l.statics), (l.statics, l.total)][pass];
+        assert!(
+            start >= lo && start + len <= hi,
+            "pass {pass} range in its block"
+        );
+        next = start + len;
+    }
+    assert_eq!(next, l.total);
+    assert!(l.rocks > 0 && l.total > l.statics && l.statics - l.rocks == 37);
+}
+
+/// The batched rasteriser (`gpu::coupled_batch::BatchCover`, not wired yet): one dispatch per
+/// pass for the three coupled cases gives each case the covered cells, slots and ε of its own
+/// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ); and
+/// after one case's discs move and only that case steps, that case's new coverage and the
+/// others' old ones, bitwise.
+fn batched_rasteriser_equals_single_runs() {
+    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem};
+    use rockflow::gpu::context::GpuContext;
+    use rockflow::gpu::coupled_batch::BatchCover;
+    use rockflow::gpu::solver::GpuSolver;
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let batch = BatchCover::new(&ctx, &refs);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        batch.record_first_cover(&mut pass);
+    }
+    ctx.queue.submit([enc.finish()]);
+    let (mut singles, mut before) = (Vec::new(), Vec::new());
+    for (c, s) in scenes.iter().enumerate() {
+        let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
+        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        single.cover(&discs, Changed::All).expect("cover");
+        let one = single.download_coverage().expect("read").expect("discs");
+        let all = batch.coverage(&ctx, c).expect("read");
+        let covered: usize = one.rows.iter().map(Vec::len).sum();
+        assert!(covered > 0, "case {c} covers cells");
+        assert_eq!(format!("{all:?}"), format!("{one:?}"), "case {c}: coverage");
+        before.push(format!("{one:?}"));
+        singles.push(single);
+    }
+    // Case 1's moving discs move and only case 1 steps: its unused rasterisation is cleared
+    // and redone; cases 0 and 2 keep theirs.
+    let s = &scenes[1];
+    let mut moved = ParticleSystem::from_scene(s).expect("discs").discs();
+    for (d, p) in moved.iter_mut().zip(&s.particles) {
+        if !p.fixed {
+            d.pos = [d.pos[0] + 0.37, d.pos[1] - 0.21];
+        }
+    }
+    batch.set_discs(&ctx, 1, &moved);
+    batch.set_control(&ctx, &[[0, 0, 0, 0], [1, 0, 1, 0], [0, 0, 1, 0]]);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        batch.record_moving_cover(&mut pass, true);
+    }
+    ctx.queue.submit([enc.finish()]);
+    singles[1].cover(&moved, Changed::All).expect("cover");
+    for (c, single) in singles.iter_mut().enumerate() {
+        let one = single.download_coverage().expect("read").expect("discs");
+        let all = batch.coverage(&ctx, c).expect("read");
+        assert_eq!(
+            format!("{all:?}"),
+            format!("{one:?}"),
+            "case {c}: after the move"
+        );
+    }
+}
+
+/// The batched coupled step (`gpu::coupled_batch_step::BatchStep`, not wired yet): each step
+/// one dispatch per kernel for the three coupled cases (rasterisation, collide–stream, the
+/// covered cells' partially saturated collision, the per-disc force sums) gives each case the
+/// populations and the per-disc forces and torques of its own solver's coupled step, bitwise
+/// (the same generated arithmetic, only indices differ). Four steps; case 1 sits out the
+/// second: its populations and forces stay those of its first step, bitwise, while the others
+/// go on. (The first step alone would prove little: the shifted rest state is zero there.)
+fn batched_coupled_step_equals_single_runs() {
+    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem, StateRef};
+    use rockflow::gpu::context::GpuContext;
+    use rockflow::gpu::coupled_batch_step::BatchStep;
+    use rockflow::gpu::solver::GpuSolver;
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    assert_eq!(cases[0].run.precision, rockflow::case::Precision::F32);
+    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let batch = BatchStep::<f32>::new(&ctx, &refs).expect("batch step");
+    let mut singles: Vec<GpuSolver<f32>> = scenes
+        .iter()
+        .map(|s| {
+            let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
+            let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+            single.cover(&discs, Changed::All).expect("cover");
+            single
+        })
+        .collect();
+    let plan = [
+        [true, true, true],
+        [true, false, true],
+        [true, true, true],
+        [true, true, true],
+    ];
+    let mut half = [0u32; 3];
+    for (n, stepping) in plan.iter().enumerate() {
+        let rows: Vec<[u32; 4]> = (0..3)
+            .map(|c| [u32::from(stepping[c]), half[c], 0, 0])
+            .collect();
+        batch.cover().set_control(&ctx, &rows);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if n == 0 {
+                // Every case's regions, rocks and obstacles, and the moving discs' first pass.
+                batch.cover().record_first_cover(&mut pass);
+            }
+            batch.record_step(&mut pass, 0, n > 0, false);
+        }
+        ctx.queue.submit([enc.finish()]);
+        let lists = batch.cover().list_counts(&ctx).expect("lists");
+        for c in (0..3).filter(|&c| stepping[c]) {
+            assert!(lists[c][0] > 0, "case {c}: its rocks cover cells");
+            assert_eq!(lists[c][1], 0, "step {n} case {c}: its moving list used up");
+            singles[c].step(1, true).expect("single step");
+            half[c] ^= 1;
+        }
+        for (c, single) in singles.iter_mut().enumerate() {
+            let forces = batch.forces(&ctx, c).expect("forces");
+            let alone = single.disc_forces().expect("forces");
+            let pushed = alone.iter().filter(|f| f[0] != 0.0 || f[1] != 0.0).count();
+            assert!(pushed > 0, "step {n} case {c}: the fluid pushes discs");
+            let f = batch.download(&ctx, c, half[c]).expect("state");
+            let StateRef::F32(one) = single.download().expect("state") else {
+                panic!("f32 state")
+            };
+            let differing = f
+                .iter()
+                .zip(one)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            println!(
+                "step {n} case {c}: {pushed} discs pushed, {differing} of {} populations differ",
+                f.len()
+            );
+            assert_eq!((f.len(), differing), (one.len(), 0), "step {n} case {c}");
+            assert_eq!(forces, alone, "step {n} case {c}: per-disc forces");
+        }
+    }
 }
 
 /// The GPU batch solvers of `scenes` (one ensemble per grid and variant).

@@ -27,7 +27,7 @@ struct DiscStatic {
 }
 
 /// Bytes per entry (cell, disc, ε, rx, ry).
-const ENTRY_BYTES: u64 = 20;
+pub(super) const ENTRY_BYTES: u64 = 20;
 /// Bytes per disc of its state (x_hi, x_lo, y_hi, y_lo, vx, vy, ω).
 pub const DISC_STATE_BYTES: u64 = 4 * DISC_STATE as u64;
 /// Bytes per disc of the force read-back (fx, fy, torque).
@@ -47,15 +47,28 @@ fn split(v: f64) -> [f32; 2] {
     [hi, (v - hi as f64) as f32]
 }
 
+/// A disc's device state (x_hi, x_lo, y_hi, y_lo, vx, vy, ω).
+pub(super) fn disc_record(d: &DiscState) -> [f32; DISC_STATE as usize] {
+    let [xh, xl] = split(d.pos[0]);
+    let [yh, yl] = split(d.pos[1]);
+    let v = [d.vel[0] as f32, d.vel[1] as f32, d.omega as f32];
+    [xh, xl, yh, yl, v[0], v[1], v[2]]
+}
+
 /// A 2-D grid of workgroups within the per-dimension limit: `n` threads in workgroups of 64,
 /// or with `one_per_item`, `n` workgroups.
-fn dispatch_size(n: u64, one_per_item: bool, max_dim: u32) -> (u32, u32) {
+pub(super) fn dispatch_size(n: u64, one_per_item: bool, max_dim: u32) -> (u32, u32) {
     let groups = if one_per_item { n } else { n.div_ceil(64) }.max(1);
     let x = groups.min(max_dim as u64);
     (x as u32, groups.div_ceil(x) as u32)
 }
 
-fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+pub(super) fn storage(
+    dev: &wgpu::Device,
+    label: &str,
+    bytes: u64,
+    extra: wgpu::BufferUsages,
+) -> wgpu::Buffer {
     dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes.max(16),
@@ -64,7 +77,7 @@ fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsage
     })
 }
 
-fn group(
+pub(super) fn group(
     dev: &wgpu::Device,
     label: &str,
     layout: &wgpu::BindGroupLayout,
@@ -84,7 +97,7 @@ fn group(
     })
 }
 
-fn numbered<'a>(bufs: &[&'a wgpu::Buffer]) -> Vec<(u32, &'a wgpu::Buffer)> {
+pub(super) fn numbered<'a>(bufs: &[&'a wgpu::Buffer]) -> Vec<(u32, &'a wgpu::Buffer)> {
     bufs.iter()
         .enumerate()
         .map(|(b, &x)| (b as u32, x))
@@ -111,10 +124,10 @@ pub struct ImbSetup<'a> {
 /// Where the entries lie: the rocks' regions [0, rocks), the immersed obstacles' static
 /// entries [rocks, statics), the moving discs' regions [statics, total).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct EntryLayout {
-    rocks: u64,
-    statics: u64,
-    total: u64,
+pub struct EntryLayout {
+    pub rocks: u64,
+    pub statics: u64,
+    pub total: u64,
 }
 
 /// The static disc table: each disc's region, the rocks' first, then `n_static` entries of
@@ -156,6 +169,17 @@ fn regions(radii: &[f64], fixed: &[bool], n_static: u64) -> (Vec<DiscStatic>, En
         total: offset,
     };
     (table, layout)
+}
+
+/// [`regions`] as the raw rows of `disc_static` (radius hi and lo as f32 bits, offset, side),
+/// for the batched layout (`super::coupled_batch`) and its checks.
+pub fn regions_of(radii: &[f64], fixed: &[bool], n_static: u64) -> (Vec<[u32; 4]>, EntryLayout) {
+    let (table, at) = regions(radii, fixed, n_static);
+    let rows = table
+        .iter()
+        .map(|d| [d.r_hi.to_bits(), d.r_lo.to_bits(), d.offset, d.side])
+        .collect();
+    (rows, at)
 }
 
 /// The rasteriser's buffers, pipelines and bind groups (shaders/cover.wgsl).
@@ -556,12 +580,7 @@ impl GpuImb {
     /// ensemble writes those of all its cases with one queue write and copies them into place
     /// ([`Self::disc_state_buffer`]) at the start of its next step's submission.
     pub fn state_records(&mut self, discs: &[DiscState], changed: Changed) -> Vec<(u64, Vec<u8>)> {
-        let record = |d: &DiscState| {
-            let [xh, xl] = split(d.pos[0]);
-            let [yh, yl] = split(d.pos[1]);
-            let v = [d.vel[0] as f32, d.vel[1] as f32, d.omega as f32];
-            [xh, xl, yh, yl, v[0], v[1], v[2]]
-        };
+        let record = disc_record;
         let all = [(0, discs.len())];
         let runs: &[(usize, usize)] = match changed {
             Changed::All => &all,
