@@ -7,7 +7,9 @@
 //! solids take a general per-cell path. The stored state is post-collision, exactly as on the
 //! GPU, so the two can be compared directly.
 
-use super::collision::{cell_rate, collide_with_rate, shear_inputs, CollisionParams};
+use super::collision::{
+    cell_rate, collide_with_rate, shear_inputs, CollisionKind, CollisionParams,
+};
 use super::geometry::Geometry;
 use super::imb::{collide_covered, collide_fully_covered, Coverage, CoveredCell, DiscState};
 use super::rheology::{RheologyKernel, ShearLaw};
@@ -92,7 +94,7 @@ fn stream_collide_row<T: Real, R: ShearLaw<T>>(
         return;
     }
     let _ = wide;
-    stream_collide_row_with(src, out, rates, y, geo, p, law, covered, discs);
+    stream_collide_row_with(src, out, rates, y, geo, p, law, false, covered, discs);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -109,7 +111,7 @@ unsafe fn stream_collide_row_avx2<T: Real, R: ShearLaw<T>>(
     covered: &mut [CoveredCell],
     discs: &[DiscState],
 ) {
-    stream_collide_row_with(src, out, rates, y, geo, p, law, covered, discs);
+    stream_collide_row_with(src, out, rates, y, geo, p, law, true, covered, discs);
 }
 
 /// Whether the wide (AVX2 + FMA) kernel can run here.
@@ -128,12 +130,72 @@ fn wide_simd_available() -> bool {
 const BLOCK: usize = 256;
 
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
-/// (all slices of one length). A shear-dependent span runs in three passes per block, so the
-/// two heavy ones stay vectorisable: gather the yield inputs as columns, solve the block's s_ν
-/// (Bingham: in SIMD lanes, `rheology::lanes`) into `rates`, collide with those rates. The
-/// covered cells reuse both (a Newtonian span leaves `rates` alone: its rate is p.s_nu).
+/// (all slices of one length), each cell's s_ν into `rates[k]` (the covered cells reuse both;
+/// a Newtonian span leaves `rates` alone: its rate is p.s_nu). `wide`: inside the AVX2 + FMA
+/// row, where an f32 Bingham MRT span takes the fused 8-wide kernel (`fused_avx2`, bitwise the
+/// generic passes) and leaves only its last len % 8 cells to them.
 #[inline(always)]
 fn collide_span<T: Real, R: ShearLaw<T>>(
+    input: &[&[T]; Q],
+    out: &mut [&mut [T]; Q],
+    rates: &mut [T],
+    p: &CollisionParams<T>,
+    law: &R,
+    wide: bool,
+) {
+    let done = if wide {
+        fused_span(input, out, rates, p, law)
+    } else {
+        0
+    };
+    let len = input[0].len();
+    if done < len {
+        let input: [&[T]; Q] = std::array::from_fn(|i| &input[i][done..]);
+        let mut out: [&mut [T]; Q] = out.each_mut().map(|o| &mut o[done..]);
+        collide_span_generic(&input, &mut out, &mut rates[done..], p, law);
+    }
+}
+
+/// The fused kernel on an f32 Bingham MRT span; returns how many leading cells it collided
+/// (0: not this law, precision or operator, or not x86-64). Only called inside the AVX2 + FMA
+/// row. Measured in README ("Rheology cost", session 7).
+#[inline(always)]
+fn fused_span<T: Real, R: ShearLaw<T>>(
+    input: &[&[T]; Q],
+    out: &mut [&mut [T]; Q],
+    rates: &mut [T],
+    p: &CollisionParams<T>,
+    law: &R,
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if let (CollisionKind::Mrt, Some(k)) = (p.kind, law.fused_bingham_f32()) {
+        // fused_bingham_f32 is Some only for T = f32, so these casts keep every bit.
+        let input: [&[f32]; Q] = input.map(|s| bytemuck::cast_slice::<T, f32>(s));
+        let mut out: [&mut [f32]; Q] = out.each_mut().map(|o| bytemuck::cast_slice_mut(o));
+        let rates: &mut [f32] = bytemuck::cast_slice_mut(&mut rates[..input[0].len()]);
+        let lit = |x: T| x.to_f64_lossless() as f32;
+        let p32 = CollisionParams {
+            kind: p.kind,
+            s_e: lit(p.s_e),
+            s_eps: lit(p.s_eps),
+            s_q: lit(p.s_q),
+            s_nu: lit(p.s_nu),
+            accel: p.accel.map(lit),
+            rho0: lit(p.rho0),
+        };
+        // SAFETY: `wide` rows run only where avx2 and fma were detected (`wide_simd_available`).
+        return unsafe { super::fused_avx2::bingham_mrt_span(&input, &mut out, rates, &p32, &k) };
+    }
+    let _ = (input, out, rates, p, law);
+    0
+}
+
+/// [`collide_span`] in generic code. A shear-dependent span runs in three passes per block,
+/// so the two heavy ones stay vectorisable: gather the yield inputs as columns, solve the
+/// block's s_ν (Bingham: in SIMD lanes, `rheology::lanes`) into `rates`, collide with those
+/// rates.
+#[inline(always)]
+fn collide_span_generic<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
     out: &mut [&mut [T]; Q],
     rates: &mut [T],
@@ -212,6 +274,7 @@ fn stream_collide_row_with<T: Real, R: ShearLaw<T>>(
     geo: &Geometry,
     p: &CollisionParams<T>,
     law: &R,
+    wide: bool,
     covered: &mut [CoveredCell],
     discs: &[DiscState],
 ) {
@@ -234,7 +297,7 @@ fn stream_collide_row_with<T: Real, R: ShearLaw<T>>(
         let mut it = out.chunks_exact_mut(nx);
         let mut bulk: [&mut [T]; Q] =
             std::array::from_fn(|_| &mut it.next().expect("Q rows")[1..nx - 1]);
-        collide_span(input, &mut bulk, &mut rates[1..nx - 1], p, law);
+        collide_span(input, &mut bulk, &mut rates[1..nx - 1], p, law, wide);
     }
     let edges = [0, nx - 1];
     let edge_cells = if nx > 1 { &edges[..] } else { &edges[..1] };

@@ -7,6 +7,8 @@
 pub mod collision;
 pub mod coverage;
 pub mod cpu;
+#[cfg(target_arch = "x86_64")]
+pub mod fused_avx2;
 pub mod geometry;
 pub mod imb;
 pub mod macroscopic;

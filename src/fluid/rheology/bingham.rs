@@ -153,6 +153,19 @@ impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {
         relaxation_rate(rho, pxx_neq, pxy_neq, self)
     }
 
+    /// Bingham in f32 with the lane solve: the fused kernel computes what the lanes do.
+    #[inline(always)]
+    fn fused_bingham_f32(&self) -> Option<BinghamCoefficients<f32>> {
+        let f32_lanes = self.lanes && std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>();
+        // T is f32 here, so the conversions are exact.
+        f32_lanes.then(|| BinghamCoefficients {
+            a: self.a.to_f64_lossless() as f32,
+            b_times_rho: self.b_times_rho.to_f64_lossless() as f32,
+            m: self.m.to_f64_lossless() as f32,
+            lanes: true,
+        })
+    }
+
     /// The vectorised solve, [`LANES`] cells at a time; a short tail is padded.
     #[inline(always)]
     fn relaxation_rates(&self, rho: &[T], pxx_neq: &[T], pxy_neq: &[T], s_nu: &mut [T]) {

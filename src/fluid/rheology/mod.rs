@@ -134,6 +134,14 @@ pub trait ShearLaw<T: Real>: Copy + Send + Sync {
             s_nu[k] = self.relaxation_rate(rho[k], pxx_neq[k], pxy_neq[k]).0;
         }
     }
+
+    /// This law's coefficients in f32 where its bulk spans may take the fused 8-wide kernel
+    /// (`fluid::fused_avx2`): Bingham with the lane solve, in f32. None (the default): the
+    /// generic passes of `cpu::collide_span`.
+    #[inline(always)]
+    fn fused_bingham_f32(&self) -> Option<bingham::BinghamCoefficients<f32>> {
+        None
+    }
 }
 
 /// A rheology's coefficients in the solver's precision; backends dispatch on it once per step
