@@ -173,16 +173,7 @@ fn fused_span<T: Real, R: ShearLaw<T>>(
         let input: [&[f32]; Q] = input.map(|s| bytemuck::cast_slice::<T, f32>(s));
         let mut out: [&mut [f32]; Q] = out.each_mut().map(|o| bytemuck::cast_slice_mut(o));
         let rates: &mut [f32] = bytemuck::cast_slice_mut(&mut rates[..input[0].len()]);
-        let lit = |x: T| x.to_f64_lossless() as f32;
-        let p32 = CollisionParams {
-            kind: p.kind,
-            s_e: lit(p.s_e),
-            s_eps: lit(p.s_eps),
-            s_q: lit(p.s_q),
-            s_nu: lit(p.s_nu),
-            accel: p.accel.map(lit),
-            rho0: lit(p.rho0),
-        };
+        let p32 = params_f32(p);
         // SAFETY: `wide` rows run only where avx2 and fma were detected (`wide_simd_available`).
         return unsafe { super::fused_avx2::bingham_mrt_span(&input, &mut out, rates, &p32, &k) };
     }
@@ -315,16 +306,67 @@ fn stream_collide_row_with<T: Real, R: ShearLaw<T>>(
     }
     // Cells under discs: the partially saturated collision overwrites the plain one, which
     // every fluid cell of the row now holds, with its rate in `rates`.
-    let links = &geo.link_cells[y];
-    for cell in covered.iter_mut() {
-        let x = cell.x as usize;
-        let mut f = match &input {
-            // Interior cells without solid links: the bulk kernel's streamed values.
-            Some(input) if x >= 1 && x + 1 < nx && links.binary_search(&cell.x).is_err() => {
+    let streamed = CoveredInput {
+        input: input.as_ref(),
+        src,
+        geo,
+        y,
+    };
+    if !(wide && covered_cells_lanes::<T, R>(&streamed, out, rates, p, covered, discs)) {
+        covered_cells::<T, R>(&streamed, out, rates, p, covered, discs);
+    }
+    for &x in &geo.solid_cells[y] {
+        for i in 0..Q {
+            out[i * nx + x as usize] = T::zero();
+        }
+    }
+}
+
+/// Where the covered cells of row y read their streamed populations.
+struct CoveredInput<'a, T> {
+    /// The bulk kernel's shifted source slices of the interior cells (x at index x − 1).
+    input: Option<&'a [&'a [T]; Q]>,
+    src: &'a [T],
+    geo: &'a Geometry,
+    y: usize,
+}
+
+impl<T: Real> CoveredInput<'_, T> {
+    /// The streamed populations of cell x: the bulk kernel's for interior cells without solid
+    /// links, else through walls and solids.
+    #[inline(always)]
+    fn at(&self, x: usize) -> [T; Q] {
+        let nx = self.geo.nx;
+        match self.input {
+            Some(input)
+                if x >= 1
+                    && x + 1 < nx
+                    && self.geo.link_cells[self.y]
+                        .binary_search(&(x as u32))
+                        .is_err() =>
+            {
                 std::array::from_fn(|i| input[i][x - 1])
             }
-            _ => gather_cell(src, geo, x, y),
-        };
+            _ => gather_cell(self.src, self.geo, x, self.y),
+        }
+    }
+}
+
+/// The partially saturated collision of row y's covered cells, one at a time; `out` holds
+/// their plain collision (row layout Q·nx) and `rates` their s_ν.
+#[inline(always)]
+fn covered_cells<T: Real, R: ShearLaw<T>>(
+    streamed: &CoveredInput<T>,
+    out: &mut [T],
+    rates: &[T],
+    p: &CollisionParams<T>,
+    covered: &mut [CoveredCell],
+    discs: &[DiscState],
+) {
+    let (nx, y, geo) = (streamed.geo.nx, streamed.y, streamed.geo);
+    for cell in covered.iter_mut() {
+        let x = cell.x as usize;
+        let mut f = streamed.at(x);
         if cell.fully_covered() {
             // B = 1 whatever τ: neither the plain collision nor the viscosity enters.
             collide_fully_covered(&mut f, p, cell, y, discs, geo);
@@ -337,10 +379,89 @@ fn stream_collide_row_with<T: Real, R: ShearLaw<T>>(
             out[i * nx + x] = f[i];
         }
     }
-    for &x in &geo.solid_cells[y] {
-        for i in 0..Q {
-            out[i * nx + x as usize] = T::zero();
+}
+
+/// [`covered_cells`] 8 cells at a time in AVX2 lanes (`covered_avx2`, bitwise the same), for
+/// f32 inside the AVX2 + FMA row; false (nothing done) in f64 or off x86-64. Measured in
+/// README ("Coupled step", session 7).
+#[inline(always)]
+fn covered_cells_lanes<T: Real, R: ShearLaw<T>>(
+    streamed: &CoveredInput<T>,
+    out: &mut [T],
+    rates: &[T],
+    p: &CollisionParams<T>,
+    covered: &mut [CoveredCell],
+    discs: &[DiscState],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
+        use super::covered_avx2::{collide_covered_lanes, CoveredGroup};
+        use super::fused_avx2::WIDTH;
+        use super::imb::{surface_velocity, NO_PARTICLE};
+        let (nx, y, geo) = (streamed.geo.nx, streamed.y, streamed.geo);
+        // T is f32 here: these conversions keep every bit.
+        let narrow = |v: T| v.to_f64_lossless() as f32;
+        let p32 = params_f32(p);
+        for chunk in covered.chunks_mut(WIDTH) {
+            let mut g = CoveredGroup::default();
+            let mut arms = [[[0.0f64; 2]; 2]; WIDTH];
+            for (l, cell) in chunk.iter().enumerate() {
+                let x = cell.x as usize;
+                let f = streamed.at(x);
+                for i in 0..Q {
+                    g.f[i][l] = narrow(f[i]);
+                    g.fluid[i][l] = narrow(out[i * nx + x]);
+                }
+                g.s_nu[l] = narrow(if R::SHEAR_DEPENDENT { rates[x] } else { p.s_nu });
+                g.full[l] = cell.fully_covered();
+                let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
+                for s in 0..2 {
+                    g.present[s][l] = cell.ids[s] != NO_PARTICLE;
+                    g.eps[s][l] = cell.eps[s];
+                    if cell.ids[s] != NO_PARTICLE {
+                        let d = &discs[cell.ids[s] as usize];
+                        let (arm, us) = surface_velocity::<f32>(d, centre, geo);
+                        arms[l][s] = arm;
+                        (g.us[s][0][l], g.us[s][1][l]) = (us[0], us[1]);
+                    }
+                }
+            }
+            // SAFETY: `wide` rows run only where avx2 and fma were detected.
+            let r = unsafe { collide_covered_lanes(&g, &p32) };
+            for (l, cell) in chunk.iter_mut().enumerate() {
+                let x = cell.x as usize;
+                for i in 0..Q {
+                    out[i * nx + x] = T::lit(r.f[i][l] as f64);
+                }
+                for s in 0..2 {
+                    // SolidSide::add_collision: widen, then the torque in f64.
+                    let (fx, fy) = (r.force[s][0][l] as f64, r.force[s][1][l] as f64);
+                    let [rx, ry] = arms[l][s];
+                    cell.force[s] = if g.present[s][l] {
+                        [fx, fy, rx * fy - ry * fx]
+                    } else {
+                        [0.0; 3]
+                    };
+                }
+            }
         }
+        return true;
+    }
+    let _ = (streamed, out, rates, p, covered, discs);
+    false
+}
+
+/// The collision parameters in f32 (exact where T is f32).
+fn params_f32<T: Real>(p: &CollisionParams<T>) -> CollisionParams<f32> {
+    let lit = |x: T| x.to_f64_lossless() as f32;
+    CollisionParams {
+        kind: p.kind,
+        s_e: lit(p.s_e),
+        s_eps: lit(p.s_eps),
+        s_q: lit(p.s_q),
+        s_nu: lit(p.s_nu),
+        accel: p.accel.map(lit),
+        rho0: lit(p.rho0),
     }
 }
 

@@ -31,15 +31,20 @@ pub const WIDTH: usize = 8;
 
 /// 8 × f32 in one AVX register. The operators are plain IEEE operations, one instruction each.
 #[derive(Clone, Copy)]
-struct F8(__m256);
+pub(super) struct F8(__m256);
 
 /// 4 × f64, for the exp that the f32 lanes evaluate in f64.
 #[derive(Clone, Copy)]
 struct D4(__m256d);
 
+// No closures in these kernels (`array::from_fn`, `map`): a closure does not inherit the
+// caller's target features, so the intrinsics inside it stay out-of-line calls (measured: the
+// covered-cell kernel ran 3× slower than the scalar code so, 40 % of its time in calls to
+// `_mm256_mul_ps`).
+//
 // SAFETY (all the `unsafe` blocks of the operators and helpers below): they are AVX / AVX2
 // intrinsics on register values, no memory access. These functions are only inlined into
-// `bingham_mrt_span`, which has `#[target_feature(enable = "avx2,fma")]` and is only called
+// `bingham_mrt_span` and `covered_avx2::collide_covered_lanes`, which have `#[target_feature(enable = "avx2,fma")]` and is only called
 // after avx2 and fma were detected on this processor.
 macro_rules! binary_op {
     ($ty:ident, $tr:ident, $method:ident, $intr:ident) => {
@@ -73,43 +78,58 @@ impl Neg for F8 {
 
 impl F8 {
     #[inline(always)]
-    fn splat(x: f32) -> F8 {
+    pub(super) fn splat(x: f32) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_set1_ps(x) })
     }
     #[inline(always)]
-    fn sqrt(self) -> F8 {
+    pub(super) fn sqrt(self) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_sqrt_ps(self.0) })
     }
     /// Lane-wise max of two non-NaN vectors (`f32::max`).
     #[inline(always)]
-    fn max(self, o: F8) -> F8 {
+    pub(super) fn max(self, o: F8) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_max_ps(self.0, o.0) })
     }
     /// All-ones lanes where self < o (false for NaN, as `<`).
     #[inline(always)]
-    fn lt(self, o: F8) -> F8 {
+    pub(super) fn lt(self, o: F8) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_cmp_ps::<_CMP_LT_OQ>(self.0, o.0) })
     }
     /// All-ones lanes where self <= o (false for NaN, as `<=`).
     #[inline(always)]
-    fn le(self, o: F8) -> F8 {
+    pub(super) fn le(self, o: F8) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_cmp_ps::<_CMP_LE_OQ>(self.0, o.0) })
     }
     #[inline(always)]
-    fn or(self, o: F8) -> F8 {
+    pub(super) fn or(self, o: F8) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_or_ps(self.0, o.0) })
     }
     /// `if mask { yes } else { no }` per lane (mask lanes all ones or all zeros).
     #[inline(always)]
-    fn select(mask: F8, yes: F8, no: F8) -> F8 {
+    pub(super) fn select(mask: F8, yes: F8, no: F8) -> F8 {
         // SAFETY: see above.
         F8(unsafe { _mm256_blendv_ps(no.0, yes.0, mask.0) })
+    }
+    /// All-ones lanes where self > o (false for NaN, as `>`).
+    #[inline(always)]
+    pub(super) fn gt(self, o: F8) -> F8 {
+        // SAFETY: see above.
+        F8(unsafe { _mm256_cmp_ps::<_CMP_GT_OQ>(self.0, o.0) })
+    }
+    /// A mask from 8 flags.
+    #[inline(always)]
+    pub(super) fn mask(flags: &[bool; WIDTH]) -> F8 {
+        let mut bits = [0.0f32; WIDTH];
+        for l in 0..WIDTH {
+            bits[l] = f32::from_bits(if flags[l] { u32::MAX } else { 0 });
+        }
+        F8::load(&bits)
     }
     /// Whether every lane of a mask is set.
     #[inline(always)]
@@ -119,13 +139,13 @@ impl F8 {
     }
     /// Loads 8 floats.
     #[inline(always)]
-    fn load(s: &[f32; WIDTH]) -> F8 {
+    pub(super) fn load(s: &[f32; WIDTH]) -> F8 {
         // SAFETY: `s` holds 8 readable floats; the load is unaligned.
         F8(unsafe { _mm256_loadu_ps(s.as_ptr()) })
     }
     /// Stores 8 floats.
     #[inline(always)]
-    fn store(self, d: &mut [f32; WIDTH]) {
+    pub(super) fn store(self, d: &mut [f32; WIDTH]) {
         // SAFETY: `d` holds 8 writable floats; the store is unaligned.
         unsafe { _mm256_storeu_ps(d.as_mut_ptr(), self.0) }
     }
@@ -266,12 +286,25 @@ fn add_multiple(acc: F8, c: i32, x: F8) -> F8 {
 }
 
 /// The relaxation rates and forcing of the MRT collision that do not depend on the cell.
-struct MrtConstants {
-    s_e: F8,
-    s_eps: F8,
-    s_q: F8,
-    accel: [F8; 2],
-    rho0: F8,
+pub(super) struct MrtConstants {
+    pub(super) s_e: F8,
+    pub(super) s_eps: F8,
+    pub(super) s_q: F8,
+    pub(super) accel: [F8; 2],
+    pub(super) rho0: F8,
+}
+
+impl MrtConstants {
+    #[inline(always)]
+    pub(super) fn new(p: &CollisionParams<f32>) -> Self {
+        MrtConstants {
+            s_e: F8::splat(p.s_e),
+            s_eps: F8::splat(p.s_eps),
+            s_q: F8::splat(p.s_q),
+            accel: [F8::splat(p.accel[0]), F8::splat(p.accel[1])],
+            rho0: F8::splat(p.rho0),
+        }
+    }
 }
 
 /// `collision::collide_mrt` of 8 cells with their macroscopic values and rate s_ν.
@@ -346,18 +379,18 @@ fn collide_mrt(f: &mut [F8; Q], mac: &Macroscopic, s_nu: F8, p: &MrtConstants) {
 
 /// `collision::macroscopic` of 8 cells, with the yield inputs of `collision::shear_inputs`.
 #[derive(Clone, Copy)]
-struct Macroscopic {
-    drho: F8,
-    rho: F8,
-    inv_rho: F8,
-    ux: F8,
-    uy: F8,
-    fx: F8,
-    fy: F8,
+pub(super) struct Macroscopic {
+    pub(super) drho: F8,
+    pub(super) rho: F8,
+    pub(super) inv_rho: F8,
+    pub(super) ux: F8,
+    pub(super) uy: F8,
+    pub(super) fx: F8,
+    pub(super) fy: F8,
 }
 
 #[inline(always)]
-fn macroscopic(f: &[F8; Q], p: &MrtConstants) -> Macroscopic {
+pub(super) fn macroscopic(f: &[F8; Q], p: &MrtConstants) -> Macroscopic {
     // `Sum` folds from −0.0, and −0.0 + x = x exactly.
     let mut drho = f[0];
     for &fi in &f[1..] {
@@ -414,18 +447,14 @@ pub unsafe fn bingham_mrt_span(
     law: &BinghamCoefficients<f32>,
 ) -> usize {
     let len = rates.len();
-    let consts = MrtConstants {
-        s_e: F8::splat(p.s_e),
-        s_eps: F8::splat(p.s_eps),
-        s_q: F8::splat(p.s_q),
-        accel: [F8::splat(p.accel[0]), F8::splat(p.accel[1])],
-        rho0: F8::splat(p.rho0),
-    };
+    let consts = MrtConstants::new(p);
     let whole = len - len % WIDTH;
     for start in (0..whole).step_by(WIDTH) {
         let cells = start..start + WIDTH;
-        let mut f: [F8; Q] =
-            std::array::from_fn(|i| F8::load(input[i][cells.clone()].try_into().expect("8")));
+        let mut f = [F8::splat(0.0); Q];
+        for i in 0..Q {
+            f[i] = F8::load(input[i][cells.clone()].try_into().expect("8"));
+        }
         let mac = macroscopic(&f, &consts);
         let (pxx_neq, pxy_neq) = shear_moments(&f, &mac);
         let s_nu = yield_rates(mac.inv_rho, pxx_neq, pxy_neq, law);

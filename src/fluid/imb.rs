@@ -426,10 +426,7 @@ impl<T: Real> SolidSide<'_, T> {
         geo: &Geometry,
     ) -> [f64; 3] {
         let f_pre = self.f_pre;
-        // Torque arm: from the disc's centre to the cell's, nearest image.
-        let [rx, ry] = geo.periodicity().separation(d.pos, centre);
-        let usx = T::lit(d.vel[0] - d.omega * ry);
-        let usy = T::lit(d.vel[1] + d.omega * rx);
+        let ([rx, ry], [usx, usy]) = surface_velocity::<T>(d, centre, geo);
         let feq_solid = equilibrium_shifted(self.drho, self.rho, usx, usy);
         let (mut mx, mut my) = (T::zero(), T::zero());
         for i in 0..Q {
@@ -447,6 +444,20 @@ impl<T: Real> SolidSide<'_, T> {
         let fy = (-my + b * self.rho * p.accel[1]).to_f64_lossless();
         [fx, fy, rx * fy - ry * fx]
     }
+}
+
+/// The torque arm (rx, ry) from disc d's centre to a cell centre (nearest image) and the
+/// disc's surface velocity there, u_s = v + ω × r, in the solver's precision.
+#[inline(always)]
+pub fn surface_velocity<T: Real>(
+    d: &DiscState,
+    centre: [f64; 2],
+    geo: &Geometry,
+) -> ([f64; 2], [T; 2]) {
+    let [rx, ry] = geo.periodicity().separation(d.pos, centre);
+    let usx = T::lit(d.vel[0] - d.omega * ry);
+    let usy = T::lit(d.vel[1] + d.omega * rx);
+    ([rx, ry], [usx, usy])
 }
 
 impl CoveredCell {

@@ -6,6 +6,8 @@
 
 pub mod collision;
 pub mod coverage;
+#[cfg(target_arch = "x86_64")]
+pub mod covered_avx2;
 pub mod cpu;
 #[cfg(target_arch = "x86_64")]
 pub mod fused_avx2;
