@@ -132,8 +132,8 @@ const BLOCK: usize = 256;
 /// Collides a span of cells whose streamed populations are `input[i][k]` into `out[i][k]`
 /// (all slices of one length), each cell's s_ν into `rates[k]` (the covered cells reuse both;
 /// a Newtonian span leaves `rates` alone: its rate is p.s_nu). `wide`: inside the AVX2 + FMA
-/// row, where an f32 Bingham MRT span takes the fused 8-wide kernel (`fused_avx2`, bitwise the
-/// generic passes) and leaves only its last len % 8 cells to them.
+/// row, where an f32 Bingham MRT span of 8 cells or more takes the fused 8-wide kernel
+/// (`fused_avx2`, bitwise the generic passes), its last vector overlapping the one before.
 #[inline(always)]
 fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],

@@ -432,9 +432,10 @@ fn shear_moments(f: &[F8; Q], mac: &Macroscopic) -> (F8, F8) {
     (pxx_neq, pxy_neq)
 }
 
-/// Collides the first `len − len % 8` cells of a Bingham MRT span (the rest is the caller's,
-/// on the generic path): streamed populations `input[i][k]`, post-collision into `out[i][k]`,
-/// each cell's s_ν into `rates[k]`. Returns how many cells it did.
+/// Collides a Bingham MRT span of at least 8 cells: streamed populations `input[i][k]`,
+/// post-collision into `out[i][k]` (not the same memory), each cell's s_ν into `rates[k]`.
+/// Returns how many cells it did: all of them, or none for a span shorter than 8 (the
+/// caller's, on the generic path).
 ///
 /// # Safety
 /// The processor must have AVX2 and FMA (`is_x86_feature_detected!`).
@@ -448,8 +449,17 @@ pub unsafe fn bingham_mrt_span(
 ) -> usize {
     let len = rates.len();
     let consts = MrtConstants::new(p);
-    let whole = len - len % WIDTH;
-    for start in (0..whole).step_by(WIDTH) {
+    if len < WIDTH {
+        return 0;
+    }
+    // The last vector ends at `len` and overlaps the one before: its overlapped cells are
+    // computed again from the same inputs into the same outputs (`input` and `out` are
+    // different buffers), so nothing is left to the generic tail, which solves a padded lane
+    // group and collides per cell (on the single channel's 78-cell rows, 6 cells a row).
+    let starts = (0..len - WIDTH)
+        .step_by(WIDTH)
+        .chain(std::iter::once(len - WIDTH));
+    for start in starts {
         let cells = start..start + WIDTH;
         let mut f = [F8::splat(0.0); Q];
         for i in 0..Q {
@@ -464,7 +474,7 @@ pub unsafe fn bingham_mrt_span(
             f[i].store((&mut out[i][cells.clone()]).try_into().expect("8"));
         }
     }
-    whole
+    len
 }
 
 #[cfg(test)]
@@ -501,7 +511,7 @@ mod tests {
                 accel: [3e-6, -1e-6],
                 rho0: 1.0,
             };
-            // 203 cells: 25 vectors and a tail of 3 the kernel leaves alone.
+            // 203 cells: 25 vectors and one overlapping the last 5 of them.
             let len = 203;
             let input: Vec<Vec<f32>> = (0..Q)
                 .map(|i| {
@@ -530,7 +540,7 @@ mod tests {
                 // SAFETY: avx2 and fma were detected above.
                 unsafe { bingham_mrt_span(&input_ref, &mut out_ref, &mut rates, &p, &law) }
             };
-            assert_eq!(done, 200);
+            assert_eq!(done, len);
             // The sample spans the plug (s_ν below half the plastic rate; at zero shear 0.3 % to
             // 25 % of it for these sets) and the yielded fluid (s_ν above 80 % of it), so both
             // branches of the series and several Newton steps ran.
@@ -551,10 +561,29 @@ mod tests {
                 }
                 cells_checked += 1;
             }
-            for k in done..len {
-                assert!(rates[k].is_nan(), "the tail is the caller's");
-            }
         }
-        assert_eq!(cells_checked, 600);
+        assert_eq!(cells_checked, 3 * 203);
+        // A span shorter than a vector is left to the generic path.
+        let law = BinghamCoefficients::<f32>::new(0.1, 8e-5, 1e5);
+        let p = CollisionParams::<f32> {
+            kind: CollisionKind::Mrt,
+            s_e: 1.19,
+            s_eps: 1.4,
+            s_q: 1.2,
+            s_nu: 1.25,
+            accel: [0.0; 2],
+            rho0: 1.0,
+        };
+        let input = [[0.0f32; 7]; Q];
+        let mut out = [[0.0f32; 7]; Q];
+        let mut rates = [0.0f32; 7];
+        let input_ref: [&[f32]; Q] = std::array::from_fn(|i| &input[i][..]);
+        let mut out_ref: [&mut [f32]; Q] = {
+            let mut it = out.iter_mut();
+            std::array::from_fn(|_| &mut it.next().unwrap()[..])
+        };
+        // SAFETY: avx2 and fma were detected above.
+        let done = unsafe { bingham_mrt_span(&input_ref, &mut out_ref, &mut rates, &p, &law) };
+        assert_eq!(done, 0);
     }
 }
