@@ -108,6 +108,10 @@ fn main() -> std::process::ExitCode {
             "batched_coupled_step_equals_single_runs",
             batched_coupled_step_equals_single_runs,
         ),
+        (
+            "batched_coupled_snapshot_and_dispatches",
+            batched_coupled_snapshot_and_dispatches,
+        ),
     ])
 }
 
@@ -914,6 +918,102 @@ fn batched_coupled_step_equals_single_runs() {
             assert_eq!(forces, alone, "step {n} case {c}: per-disc forces");
         }
     }
+}
+
+/// The batched coupled step's dispatch counter (5 per step with moving discs, for K = 1 and
+/// K = 3), and a case's snapshot, restore and upload by block copies: a restored case gets its
+/// snapshot's populations bitwise, the others keep theirs (issue 9, item 3, step 5).
+fn batched_coupled_snapshot_and_dispatches() {
+    use rockflow::gpu::context::GpuContext;
+    use rockflow::gpu::coupled_batch_step::{BatchStep, DISPATCHES_PER_STEP};
+    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
+    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
+    // One step of the cases marked in `stepping`, each its own submission (the first with the
+    // first cover); flips the stepping cases' halves.
+    let step = |batch: &BatchStep<f32>, half: &mut [u32], stepping: &[bool], first: bool| {
+        let rows: Vec<[u32; 4]> = (0..half.len())
+            .map(|c| [u32::from(stepping[c]), half[c], 0, 0])
+            .collect();
+        batch.cover().set_control(&ctx, &rows);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if first {
+                batch.cover().record_first_cover(&mut pass);
+            }
+            batch.record_step(&mut pass, 0, !first, false);
+        }
+        ctx.queue.submit([enc.finish()]);
+        for (h, _) in half.iter_mut().zip(stepping).filter(|(_, &s)| s) {
+            *h ^= 1;
+        }
+    };
+    for k in [1usize, 3] {
+        let refs: Vec<&Scene> = scenes.iter().take(k).collect();
+        let batch = BatchStep::<f32>::new(&ctx, &refs).expect("batch step");
+        let mut half = vec![0u32; k];
+        let all = vec![true; k];
+        step(&batch, &mut half, &all, true);
+        for n in 1..4 {
+            let before = batch.dispatches();
+            step(&batch, &mut half, &all, false);
+            let per_step = batch.dispatches() - before;
+            println!("K = {k}, step {n}: {per_step} dispatches");
+            assert_eq!(per_step, DISPATCHES_PER_STEP, "K = {k}, step {n}");
+        }
+    }
+    let refs: Vec<&Scene> = scenes.iter().collect();
+    let batch = BatchStep::<f32>::new(&ctx, &refs).expect("batch step");
+    let mut half = [0u32; 3];
+    step(&batch, &mut half, &[true; 3], true);
+    for _ in 0..3 {
+        step(&batch, &mut half, &[true; 3], false);
+    }
+    let state = |c: usize, half: &[u32]| batch.download(&ctx, c, half[c]).expect("state");
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    batch.record_snapshot(&mut enc, 1, half[1]);
+    ctx.queue.submit([enc.finish()]);
+    let saved: Vec<Vec<f32>> = (0..3).map(|c| state(c, &half)).collect();
+    // Cases 0 and 1 go on (an odd count: case 1 ends in the other half), case 2 sits out.
+    for _ in 0..3 {
+        step(&batch, &mut half, &[true, true, false], false);
+    }
+    let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_ne!(bits(&state(1, &half)), bits(&saved[1]), "case 1 moved on");
+    assert_eq!(bits(&state(2, &half)), bits(&saved[2]), "case 2 sat out");
+    let case0 = state(0, &half);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    batch.record_restore(&mut enc, 1, half[1]);
+    ctx.queue.submit([enc.finish()]);
+    assert_eq!(
+        bits(&state(1, &half)),
+        bits(&saved[1]),
+        "restore brings case 1 back"
+    );
+    assert_eq!(
+        bits(&state(0, &half)),
+        bits(&case0),
+        "case 0 kept by the restore"
+    );
+    assert_eq!(
+        bits(&state(2, &half)),
+        bits(&saved[2]),
+        "case 2 kept by the restore"
+    );
+    // An upload replaces one case's populations alone.
+    let bytes = batch.upload(&ctx, 0, half[0], &saved[1]);
+    assert_eq!(bytes as usize, 4 * saved[1].len(), "the whole state, f32");
+    assert_eq!(bits(&state(0, &half)), bits(&saved[1]), "case 0 uploaded");
+    assert_eq!(
+        bits(&state(1, &half)),
+        bits(&saved[1]),
+        "case 1 kept by the upload"
+    );
+    assert_eq!(
+        bits(&state(2, &half)),
+        bits(&saved[2]),
+        "case 2 kept by the upload"
+    );
 }
 
 /// The GPU batch solvers of `scenes` (one ensemble per grid and variant).

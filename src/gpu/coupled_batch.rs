@@ -483,11 +483,12 @@ impl BatchCover {
     }
 
     /// Records the moving discs' pass of the cases that step: first the clearing of those
-    /// whose last rasterisation no step used (`live`, when `clear`), as `GpuImb::record_cover`.
-    pub fn record_moving_cover(&self, pass: &mut wgpu::ComputePass<'_>, clear: bool) {
+    /// whose last rasterisation no step used (`live`, when `clear`), as `GpuImb::record_cover`;
+    /// returns the dispatches recorded.
+    pub fn record_moving_cover(&self, pass: &mut wgpu::ComputePass<'_>, clear: bool) -> u64 {
         let l = &self.layout;
         if l.total == l.statics {
-            return;
+            return 0;
         }
         let [_, clear_pipe, cover, args, _] = &self.pipes;
         let (x, y) = dispatch_size(l.total - l.statics, false, self.max_dim);
@@ -500,6 +501,7 @@ impl BatchCover {
         pass.dispatch_workgroups(x, y, 1);
         pass.set_pipeline(args);
         pass.dispatch_workgroups(1, 1, 1);
+        2 + u64::from(clear)
     }
 
     /// Case `case`'s covered cells, read back in the CPU's form (`GpuImb::coverage_from`).

@@ -16,16 +16,23 @@
 //! `batch_reduce_source`), so each case's numbers are its single run's, bitwise
 //! (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`). Not wired into
 //! `super::coupled_ensemble` yet (step 5).
+//!
+//! Step 5's first pieces (tests/gpu_ensemble.rs `batched_coupled_snapshot_and_dispatches`):
+//! the dispatches `record_step` recorded ([`BatchStep::dispatches`]: [`DISPATCHES_PER_STEP`]
+//! per step with moving discs, for K = 1 and K = 3), and a case's snapshot, restore and upload
+//! as block copies of the fluid-only ensemble's layout (its populations only: the disc states
+//! a restore needs are written anew by the coupling's `cover`).
 
 use super::context::GpuContext;
 use super::coupled_batch::{buf, read_range, BatchCover};
 use super::imb::{dispatch_size, group, storage};
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
-use super::solver::{buffer_init, entry, from_gpu_layout, pipeline_entry, BUFFERS};
+use super::solver::{buffer_init, entry, from_gpu_layout, pipeline_entry, to_gpu_layout, BUFFERS};
 use super::GpuError;
 use crate::real::Real;
 use crate::scene::Scene;
 use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Dispatches of one batched coupled step with moving discs (rasterisation, its dispatch
 /// sizing, collide–stream, covered cells, force sums), whatever K: the count that grew by 5
@@ -46,6 +53,10 @@ pub struct BatchStep<T: Real> {
     grid: (usize, usize),
     /// Per population group: [half][case][i % 3][y][x].
     pops: [wgpu::Buffer; BUFFERS],
+    /// Per population group: [case][i % 3][y][x], each case's last snapshot.
+    snapshot: [wgpu::Buffer; BUFFERS],
+    /// Dispatches recorded by `record_step` so far.
+    dispatches: AtomicU64,
     /// Per global disc: fx, fy, torque.
     disc_force: wgpu::Buffer,
     main_pipe: wgpu::ComputePipeline,
@@ -121,6 +132,14 @@ impl<T: Real> BatchStep<T> {
         let block_bytes = POPS_PER_BUFFER as u64 * cells * std::mem::size_of::<T>() as u64;
         let (pops, params, flips, _) = lattice_buffers::<T>(ctx, scenes, block_bytes);
         let dev = &ctx.device;
+        let snapshot = std::array::from_fn(|b| {
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("batch coupled snapshot {b}")),
+                size: k as u64 * block_bytes,
+                usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        });
         let n_discs = cover.layout().discs.len() as u64;
         let disc_force = storage(
             dev,
@@ -199,6 +218,8 @@ impl<T: Real> BatchStep<T> {
             workgroups: (v.nx.div_ceil(WORKGROUP_X), v.ny),
             grid: (v.nx as usize, v.ny as usize),
             pops,
+            snapshot,
+            dispatches: AtomicU64::new(0),
             disc_force,
             main_pipe,
             covered_pipe,
@@ -231,9 +252,11 @@ impl<T: Real> BatchStep<T> {
         moving: bool,
         clear: bool,
     ) {
+        let mut n = 3;
         if moving {
-            self.cover.record_moving_cover(pass, clear);
+            n += self.cover.record_moving_cover(pass, clear);
         }
+        self.dispatches.fetch_add(n, Ordering::Relaxed);
         let (gx, gy) = self.workgroups;
         pass.set_pipeline(&self.main_pipe);
         pass.set_bind_group(0, &self.main_groups[flip % 2], &[]);
@@ -248,9 +271,48 @@ impl<T: Real> BatchStep<T> {
         pass.dispatch_workgroups(self.reduce_size.0, self.reduce_size.1, 1);
     }
 
+    /// Dispatches recorded by [`BatchStep::record_step`] so far (the clearing included).
+    pub fn dispatches(&self) -> u64 {
+        self.dispatches.load(Ordering::Relaxed)
+    }
+
+    /// Byte offset of a case's block in half `half` of a population buffer.
+    fn block(&self, case: usize, half: u32) -> u64 {
+        (half as u64 * self.cases as u64 + case as u64) * self.block_bytes
+    }
+
+    /// Records the copy of case `case`'s populations in half `half` into its snapshot.
+    pub fn record_snapshot(&self, enc: &mut wgpu::CommandEncoder, case: usize, half: u32) {
+        let (live, saved) = (self.block(case, half), self.block(case, 0));
+        for (pops, snap) in self.pops.iter().zip(&self.snapshot) {
+            enc.copy_buffer_to_buffer(pops, live, snap, saved, self.block_bytes);
+        }
+    }
+
+    /// Records the copy of case `case`'s snapshot into its populations' half `half`.
+    pub fn record_restore(&self, enc: &mut wgpu::CommandEncoder, case: usize, half: u32) {
+        let (live, saved) = (self.block(case, half), self.block(case, 0));
+        for (pops, snap) in self.pops.iter().zip(&self.snapshot) {
+            enc.copy_buffer_to_buffer(snap, saved, pops, live, self.block_bytes);
+        }
+    }
+
+    /// Writes case `case`'s populations (CPU layout) into half `half`; returns the bytes.
+    pub fn upload(&self, ctx: &GpuContext, case: usize, half: u32, f: &[T]) -> u64 {
+        let at = self.block(case, half);
+        for (b, src) in to_gpu_layout(f, self.grid.0, self.grid.1)
+            .iter()
+            .enumerate()
+        {
+            ctx.queue
+                .write_buffer(&self.pops[b], at, bytemuck::cast_slice(src));
+        }
+        BUFFERS as u64 * self.block_bytes
+    }
+
     /// Case `case`'s populations in half `half`, in the CPU's layout (checks and tests).
     pub fn download(&self, ctx: &GpuContext, case: usize, half: u32) -> Result<Vec<T>, GpuError> {
-        let at = (half as u64 * self.cases as u64 + case as u64) * self.block_bytes;
+        let at = self.block(case, half);
         let mut bufs: [Vec<T>; BUFFERS] = Default::default();
         for (b, out) in bufs.iter_mut().enumerate() {
             let raw = read_range(ctx, &self.pops[b], at, self.block_bytes)?;
