@@ -922,7 +922,8 @@ fn batched_coupled_step_equals_single_runs() {
 
 /// The batched coupled step's dispatch counter (5 per step with moving discs, for K = 1 and
 /// K = 3), and a case's snapshot, restore and upload by block copies: a restored case gets its
-/// snapshot's populations bitwise, the others keep theirs (issue 9, item 3, step 5).
+/// snapshot's populations bitwise, the others keep theirs; the batched guard flags each case
+/// alone (issue 9, item 3, step 5).
 fn batched_coupled_snapshot_and_dispatches() {
     use rockflow::gpu::context::GpuContext;
     use rockflow::gpu::coupled_batch_step::{BatchStep, DISPATCHES_PER_STEP};
@@ -1013,6 +1014,25 @@ fn batched_coupled_snapshot_and_dispatches() {
         bits(&state(2, &half)),
         bits(&saved[2]),
         "case 2 kept by the upload"
+    );
+    // Every case's guard in one dispatch, each over the half its control row names.
+    let rows: Vec<[u32; 4]> = half.iter().map(|&h| [0, h, 0, 0]).collect();
+    batch.cover().set_control(&ctx, &rows);
+    let guard = |mach: [f64; 3]| {
+        assert_eq!(batch.set_guard_limits(&ctx, &mach), 48, "one row per case");
+        batch.guard_flags(&ctx).expect("guard")
+    };
+    assert_eq!(guard([0.5; 3]), [false; 3], "every case stable");
+    assert_eq!(
+        guard([0.5, 0.5, 1e-9]),
+        [false, false, true],
+        "a tiny limit fails case 2 alone"
+    );
+    batch.upload(&ctx, 1, half[1], &vec![f32::NAN; saved[1].len()]);
+    assert_eq!(
+        guard([0.5; 3]),
+        [false, true, false],
+        "a non-finite state fails case 1 alone"
     );
 }
 

@@ -21,13 +21,17 @@
 //! the dispatches `record_step` recorded ([`BatchStep::dispatches`]: [`DISPATCHES_PER_STEP`]
 //! per step with moving discs, for K = 1 and K = 3), and a case's snapshot, restore and upload
 //! as block copies of the fluid-only ensemble's layout (its populations only: the disc states
-//! a restore needs are written anew by the coupling's `cover`).
+//! a restore needs are written anew by the coupling's `cover`); every case's guard in one
+//! dispatch (`shaders/guard_batch.wgsl` of the batched coupled variant, each case's half from
+//! its control row's phase) with one read-back of K flags ([`BatchStep::guard_flags`]).
 
 use super::context::GpuContext;
 use super::coupled_batch::{buf, read_range, BatchCover};
 use super::imb::{dispatch_size, group, storage};
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
-use super::solver::{buffer_init, entry, from_gpu_layout, pipeline_entry, to_gpu_layout, BUFFERS};
+use super::solver::{
+    buffer_init, entry, from_gpu_layout, map_read, pipeline_entry, to_gpu_layout, BUFFERS,
+};
 use super::GpuError;
 use crate::real::Real;
 use crate::scene::Scene;
@@ -57,6 +61,13 @@ pub struct BatchStep<T: Real> {
     snapshot: [wgpu::Buffer; BUFFERS],
     /// Dispatches recorded by `record_step` so far.
     dispatches: AtomicU64,
+    /// Each case's ρ0 (the stored shift), for the guard limits.
+    rho0: Vec<f64>,
+    /// The batched guard: per case (lim2, ρ0, -, -) and its flag.
+    guard_pipe: wgpu::ComputePipeline,
+    guard_group: wgpu::BindGroup,
+    guard_limits: wgpu::Buffer,
+    guard_result: wgpu::Buffer,
     /// Per global disc: fx, fy, torque.
     disc_force: wgpu::Buffer,
     main_pipe: wgpu::ComputePipeline,
@@ -211,6 +222,28 @@ impl<T: Real> BatchStep<T> {
             &reduce_pipe.get_bind_group_layout(0),
             &reduce,
         );
+        let guard_pipe = pipeline_entry(
+            dev,
+            "batch coupled guard",
+            &shadergen::batch_guard_source(&v),
+            "main",
+        );
+        let none = wgpu::BufferUsages::empty();
+        let guard_limits = storage(dev, "batch guard limits", 16 * k as u64, none);
+        let guard_result = storage(
+            dev,
+            "batch guard result",
+            4 * k as u64,
+            wgpu::BufferUsages::COPY_SRC,
+        );
+        let mut e: Vec<_> = (0..BUFFERS).map(|i| entry(i as u32, &pops[i])).collect();
+        e.extend([entry(3, b(buf::SOLID)), entry(4, &guard_result)]);
+        e.extend([entry(5, &guard_limits), entry(6, b(buf::CONTROL))]);
+        let guard_group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("batch coupled guard"),
+            layout: &guard_pipe.get_bind_group_layout(0),
+            entries: &e,
+        });
         let max_dim = ctx.limits.max_compute_workgroups_per_dimension;
         Ok(Self {
             cases: k,
@@ -220,6 +253,11 @@ impl<T: Real> BatchStep<T> {
             pops,
             snapshot,
             dispatches: AtomicU64::new(0),
+            rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
+            guard_pipe,
+            guard_group,
+            guard_limits,
+            guard_result,
             disc_force,
             main_pipe,
             covered_pipe,
@@ -274,6 +312,45 @@ impl<T: Real> BatchStep<T> {
     /// Dispatches recorded by [`BatchStep::record_step`] so far (the clearing included).
     pub fn dispatches(&self) -> u64 {
         self.dispatches.load(Ordering::Relaxed)
+    }
+
+    /// Writes every case's guard limit (Mach number, `mach[case]`); returns the bytes.
+    pub fn set_guard_limits(&self, ctx: &GpuContext, mach: &[f64]) -> u64 {
+        assert_eq!(mach.len(), self.cases, "a limit per case");
+        let table: Vec<[f32; 4]> = mach
+            .iter()
+            .zip(&self.rho0)
+            .map(|(&m, &rho0)| [(m * m / 3.0) as f32, rho0 as f32, 0.0, 0.0])
+            .collect();
+        ctx.queue
+            .write_buffer(&self.guard_limits, 0, bytemuck::cast_slice(&table));
+        16 * self.cases as u64
+    }
+
+    /// Every case's guard over the half its control row's phase names, one dispatch, one
+    /// submit and one wait: true where some fluid cell of the case failed it.
+    pub fn guard_flags(&self, ctx: &GpuContext) -> Result<Vec<bool>, GpuError> {
+        let dev = &ctx.device;
+        let size = self.guard_result.size();
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch guard read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
+        enc.clear_buffer(&self.guard_result, 0, None);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.guard_pipe);
+            pass.set_bind_group(0, &self.guard_group, &[]);
+            let (gx, gy) = self.workgroups;
+            pass.dispatch_workgroups(gx, gy, self.cases as u32);
+        }
+        enc.copy_buffer_to_buffer(&self.guard_result, 0, &staging, 0, size);
+        ctx.queue.submit([enc.finish()]);
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&map_read(dev, &staging)?);
+        Ok(words[..self.cases].iter().map(|&w| w != 0).collect())
     }
 
     /// Byte offset of a case's block in half `half` of a population buffer.
