@@ -1015,6 +1015,18 @@ fn batched_coupled_snapshot_and_dispatches() {
         bits(&saved[2]),
         "case 2 kept by the upload"
     );
+    // Every case's forces in one contiguous copy, case c's at 12 · disc_base.
+    let all = batch.all_forces(&ctx).expect("forces");
+    for c in 0..3 {
+        let (at, len) = batch.force_range(c);
+        let (at, len) = (at as usize / 12, len as usize / 12);
+        assert!(len > 0, "case {c} has discs");
+        assert_eq!(
+            all[at..at + len],
+            batch.forces(&ctx, c).expect("forces"),
+            "case {c}"
+        );
+    }
     // Every case's guard in one dispatch, each over the half its control row names.
     let rows: Vec<[u32; 4]> = half.iter().map(|&h| [0, h, 0, 0]).collect();
     batch.cover().set_control(&ctx, &rows);

@@ -398,6 +398,50 @@ impl<T: Real> BatchStep<T> {
         Ok(from_gpu_layout(&bufs, self.grid.0, self.grid.1))
     }
 
+    /// Byte offset and length of case `case`'s per-disc forces in a copy of all of them
+    /// ([`BatchStep::record_forces`]): 12 · `disc_base`, 12 · its discs.
+    pub fn force_range(&self, case: usize) -> (u64, u64) {
+        let discs = self.cover.layout().disc_range(case);
+        (
+            discs.start as u64 * FORCE_BYTES,
+            discs.len() as u64 * FORCE_BYTES,
+        )
+    }
+
+    /// Records one copy of every case's per-disc forces into `staging` at `at`; returns the
+    /// bytes.
+    pub fn record_forces(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        staging: &wgpu::Buffer,
+        at: u64,
+    ) -> u64 {
+        let size = self.cover.layout().discs.len() as u64 * FORCE_BYTES;
+        enc.copy_buffer_to_buffer(&self.disc_force, 0, staging, at, size);
+        size
+    }
+
+    /// Every case's per-disc forces by one copy, one submit and one wait (global disc order).
+    pub fn all_forces(&self, ctx: &GpuContext) -> Result<Vec<[f64; 3]>, GpuError> {
+        let dev = &ctx.device;
+        let size = (self.cover.layout().discs.len() as u64 * FORCE_BYTES).max(16);
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch forces read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
+        let bytes = self.record_forces(&mut enc, &staging, 0) as usize;
+        ctx.queue.submit([enc.finish()]);
+        let raw = map_read(dev, &staging)?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&raw[..bytes]);
+        Ok(raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect())
+    }
+
     /// Case `case`'s per-disc force and torque sums of its last step.
     pub fn forces(&self, ctx: &GpuContext, case: usize) -> Result<Vec<[f64; 3]>, GpuError> {
         let discs = self.cover.layout().disc_range(case);
