@@ -16,16 +16,27 @@
 //! `batch_reduce_source`), so each case's numbers are its single run's, bitwise
 //! (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`). Not wired into
 //! `super::coupled_ensemble` yet (step 5).
+//!
+//! Step 5's first pieces (tests/gpu_ensemble.rs `batched_coupled_snapshot_and_dispatches`):
+//! the dispatches `record_step` recorded ([`BatchStep::dispatches`]: [`DISPATCHES_PER_STEP`]
+//! per step with moving discs, for K = 1 and K = 3), and a case's snapshot, restore and upload
+//! as block copies of the fluid-only ensemble's layout (its populations only: the disc states
+//! a restore needs are written anew by the coupling's `cover`); every case's guard in one
+//! dispatch (`shaders/guard_batch.wgsl` of the batched coupled variant, each case's half from
+//! its control row's phase) with one read-back of K flags ([`BatchStep::guard_flags`]).
 
 use super::context::GpuContext;
 use super::coupled_batch::{buf, read_range, BatchCover};
 use super::imb::{dispatch_size, group, storage};
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
-use super::solver::{buffer_init, entry, from_gpu_layout, pipeline_entry, BUFFERS};
+use super::solver::{
+    buffer_init, entry, from_gpu_layout, map_read, pipeline_entry, to_gpu_layout, BUFFERS,
+};
 use super::GpuError;
 use crate::real::Real;
 use crate::scene::Scene;
 use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Dispatches of one batched coupled step with moving discs (rasterisation, its dispatch
 /// sizing, collide–stream, covered cells, force sums), whatever K: the count that grew by 5
@@ -46,6 +57,17 @@ pub struct BatchStep<T: Real> {
     grid: (usize, usize),
     /// Per population group: [half][case][i % 3][y][x].
     pops: [wgpu::Buffer; BUFFERS],
+    /// Per population group: [case][i % 3][y][x], each case's last snapshot.
+    snapshot: [wgpu::Buffer; BUFFERS],
+    /// Dispatches recorded by `record_step` so far.
+    dispatches: AtomicU64,
+    /// Each case's ρ0 (the stored shift), for the guard limits.
+    rho0: Vec<f64>,
+    /// The batched guard: per case (lim2, ρ0, -, -) and its flag.
+    guard_pipe: wgpu::ComputePipeline,
+    guard_group: wgpu::BindGroup,
+    guard_limits: wgpu::Buffer,
+    guard_result: wgpu::Buffer,
     /// Per global disc: fx, fy, torque.
     disc_force: wgpu::Buffer,
     main_pipe: wgpu::ComputePipeline,
@@ -121,6 +143,14 @@ impl<T: Real> BatchStep<T> {
         let block_bytes = POPS_PER_BUFFER as u64 * cells * std::mem::size_of::<T>() as u64;
         let (pops, params, flips, _) = lattice_buffers::<T>(ctx, scenes, block_bytes);
         let dev = &ctx.device;
+        let snapshot = std::array::from_fn(|b| {
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("batch coupled snapshot {b}")),
+                size: k as u64 * block_bytes,
+                usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        });
         let n_discs = cover.layout().discs.len() as u64;
         let disc_force = storage(
             dev,
@@ -192,6 +222,28 @@ impl<T: Real> BatchStep<T> {
             &reduce_pipe.get_bind_group_layout(0),
             &reduce,
         );
+        let guard_pipe = pipeline_entry(
+            dev,
+            "batch coupled guard",
+            &shadergen::batch_guard_source(&v),
+            "main",
+        );
+        let none = wgpu::BufferUsages::empty();
+        let guard_limits = storage(dev, "batch guard limits", 16 * k as u64, none);
+        let guard_result = storage(
+            dev,
+            "batch guard result",
+            4 * k as u64,
+            wgpu::BufferUsages::COPY_SRC,
+        );
+        let mut e: Vec<_> = (0..BUFFERS).map(|i| entry(i as u32, &pops[i])).collect();
+        e.extend([entry(3, b(buf::SOLID)), entry(4, &guard_result)]);
+        e.extend([entry(5, &guard_limits), entry(6, b(buf::CONTROL))]);
+        let guard_group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("batch coupled guard"),
+            layout: &guard_pipe.get_bind_group_layout(0),
+            entries: &e,
+        });
         let max_dim = ctx.limits.max_compute_workgroups_per_dimension;
         Ok(Self {
             cases: k,
@@ -199,6 +251,13 @@ impl<T: Real> BatchStep<T> {
             workgroups: (v.nx.div_ceil(WORKGROUP_X), v.ny),
             grid: (v.nx as usize, v.ny as usize),
             pops,
+            snapshot,
+            dispatches: AtomicU64::new(0),
+            rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
+            guard_pipe,
+            guard_group,
+            guard_limits,
+            guard_result,
             disc_force,
             main_pipe,
             covered_pipe,
@@ -231,9 +290,11 @@ impl<T: Real> BatchStep<T> {
         moving: bool,
         clear: bool,
     ) {
+        let mut n = 3;
         if moving {
-            self.cover.record_moving_cover(pass, clear);
+            n += self.cover.record_moving_cover(pass, clear);
         }
+        self.dispatches.fetch_add(n, Ordering::Relaxed);
         let (gx, gy) = self.workgroups;
         pass.set_pipeline(&self.main_pipe);
         pass.set_bind_group(0, &self.main_groups[flip % 2], &[]);
@@ -248,15 +309,137 @@ impl<T: Real> BatchStep<T> {
         pass.dispatch_workgroups(self.reduce_size.0, self.reduce_size.1, 1);
     }
 
+    /// Dispatches recorded by [`BatchStep::record_step`] so far (the clearing included).
+    pub fn dispatches(&self) -> u64 {
+        self.dispatches.load(Ordering::Relaxed)
+    }
+
+    /// Writes every case's guard limit (Mach number, `mach[case]`); returns the bytes.
+    pub fn set_guard_limits(&self, ctx: &GpuContext, mach: &[f64]) -> u64 {
+        assert_eq!(mach.len(), self.cases, "a limit per case");
+        let table: Vec<[f32; 4]> = mach
+            .iter()
+            .zip(&self.rho0)
+            .map(|(&m, &rho0)| [(m * m / 3.0) as f32, rho0 as f32, 0.0, 0.0])
+            .collect();
+        ctx.queue
+            .write_buffer(&self.guard_limits, 0, bytemuck::cast_slice(&table));
+        16 * self.cases as u64
+    }
+
+    /// Every case's guard over the half its control row's phase names, one dispatch, one
+    /// submit and one wait: true where some fluid cell of the case failed it.
+    pub fn guard_flags(&self, ctx: &GpuContext) -> Result<Vec<bool>, GpuError> {
+        let dev = &ctx.device;
+        let size = self.guard_result.size();
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch guard read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
+        enc.clear_buffer(&self.guard_result, 0, None);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.guard_pipe);
+            pass.set_bind_group(0, &self.guard_group, &[]);
+            let (gx, gy) = self.workgroups;
+            pass.dispatch_workgroups(gx, gy, self.cases as u32);
+        }
+        enc.copy_buffer_to_buffer(&self.guard_result, 0, &staging, 0, size);
+        ctx.queue.submit([enc.finish()]);
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&map_read(dev, &staging)?);
+        Ok(words[..self.cases].iter().map(|&w| w != 0).collect())
+    }
+
+    /// Byte offset of a case's block in half `half` of a population buffer.
+    fn block(&self, case: usize, half: u32) -> u64 {
+        (half as u64 * self.cases as u64 + case as u64) * self.block_bytes
+    }
+
+    /// Records the copy of case `case`'s populations in half `half` into its snapshot.
+    pub fn record_snapshot(&self, enc: &mut wgpu::CommandEncoder, case: usize, half: u32) {
+        let (live, saved) = (self.block(case, half), self.block(case, 0));
+        for (pops, snap) in self.pops.iter().zip(&self.snapshot) {
+            enc.copy_buffer_to_buffer(pops, live, snap, saved, self.block_bytes);
+        }
+    }
+
+    /// Records the copy of case `case`'s snapshot into its populations' half `half`.
+    pub fn record_restore(&self, enc: &mut wgpu::CommandEncoder, case: usize, half: u32) {
+        let (live, saved) = (self.block(case, half), self.block(case, 0));
+        for (pops, snap) in self.pops.iter().zip(&self.snapshot) {
+            enc.copy_buffer_to_buffer(snap, saved, pops, live, self.block_bytes);
+        }
+    }
+
+    /// Writes case `case`'s populations (CPU layout) into half `half`; returns the bytes.
+    pub fn upload(&self, ctx: &GpuContext, case: usize, half: u32, f: &[T]) -> u64 {
+        let at = self.block(case, half);
+        for (b, src) in to_gpu_layout(f, self.grid.0, self.grid.1)
+            .iter()
+            .enumerate()
+        {
+            ctx.queue
+                .write_buffer(&self.pops[b], at, bytemuck::cast_slice(src));
+        }
+        BUFFERS as u64 * self.block_bytes
+    }
+
     /// Case `case`'s populations in half `half`, in the CPU's layout (checks and tests).
     pub fn download(&self, ctx: &GpuContext, case: usize, half: u32) -> Result<Vec<T>, GpuError> {
-        let at = (half as u64 * self.cases as u64 + case as u64) * self.block_bytes;
+        let at = self.block(case, half);
         let mut bufs: [Vec<T>; BUFFERS] = Default::default();
         for (b, out) in bufs.iter_mut().enumerate() {
             let raw = read_range(ctx, &self.pops[b], at, self.block_bytes)?;
             *out = bytemuck::pod_collect_to_vec(&raw);
         }
         Ok(from_gpu_layout(&bufs, self.grid.0, self.grid.1))
+    }
+
+    /// Byte offset and length of case `case`'s per-disc forces in a copy of all of them
+    /// ([`BatchStep::record_forces`]): 12 · `disc_base`, 12 · its discs.
+    pub fn force_range(&self, case: usize) -> (u64, u64) {
+        let discs = self.cover.layout().disc_range(case);
+        (
+            discs.start as u64 * FORCE_BYTES,
+            discs.len() as u64 * FORCE_BYTES,
+        )
+    }
+
+    /// Records one copy of every case's per-disc forces into `staging` at `at`; returns the
+    /// bytes.
+    pub fn record_forces(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        staging: &wgpu::Buffer,
+        at: u64,
+    ) -> u64 {
+        let size = self.cover.layout().discs.len() as u64 * FORCE_BYTES;
+        enc.copy_buffer_to_buffer(&self.disc_force, 0, staging, at, size);
+        size
+    }
+
+    /// Every case's per-disc forces by one copy, one submit and one wait (global disc order).
+    pub fn all_forces(&self, ctx: &GpuContext) -> Result<Vec<[f64; 3]>, GpuError> {
+        let dev = &ctx.device;
+        let size = (self.cover.layout().discs.len() as u64 * FORCE_BYTES).max(16);
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch forces read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
+        let bytes = self.record_forces(&mut enc, &staging, 0) as usize;
+        ctx.queue.submit([enc.finish()]);
+        let raw = map_read(dev, &staging)?;
+        let raw: Vec<f32> = bytemuck::pod_collect_to_vec(&raw[..bytes]);
+        Ok(raw
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect())
     }
 
     /// Case `case`'s per-disc force and torque sums of its last step.
