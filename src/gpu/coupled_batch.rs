@@ -233,33 +233,12 @@ fn batch_cover_pipelines(
     v: &CoverVariant,
     layout: &wgpu::BindGroupLayout,
 ) -> [wgpu::ComputePipeline; 5] {
-    let source = shadergen::batch_cover_source(v);
-    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("batch cover"),
-        source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
-    });
-    let shared = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("batch cover"),
-        bind_group_layouts: &[Some(layout)],
-        immediate_size: 0,
-    });
-    [
-        "init_main",
-        "clear_main",
-        "cover_main",
-        "args_main",
-        "static_main",
-    ]
-    .map(|entry| {
-        dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(entry),
-            layout: Some(&shared),
-            module: &module,
-            entry_point: Some(entry),
-            compilation_options: Default::default(),
-            cache: None,
-        })
-    })
+    crate::gpu::imb::rasteriser_pipelines(
+        dev,
+        "batch cover",
+        &shadergen::batch_cover_source(v),
+        layout,
+    )
 }
 
 /// The batched rasteriser on a device (step 2, not wired into the ensemble): every case's

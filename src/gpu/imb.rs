@@ -266,13 +266,23 @@ fn cover_pipelines(
     v: &CoverVariant,
     layout: &wgpu::BindGroupLayout,
 ) -> [wgpu::ComputePipeline; 5] {
-    let source = shadergen::cover_source(v);
+    rasteriser_pipelines(dev, "cover", &shadergen::cover_source(v), layout)
+}
+
+/// The rasteriser's five passes (init, clear, cover, args, static) compiled from `source`
+/// (the single run's `cover.wgsl` or its batched rewrite) over one bind group `layout`.
+pub(crate) fn rasteriser_pipelines(
+    dev: &wgpu::Device,
+    label: &str,
+    source: &str,
+    layout: &wgpu::BindGroupLayout,
+) -> [wgpu::ComputePipeline; 5] {
     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("cover"),
-        source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
     });
     let shared = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("cover"),
+        label: Some(label),
         bind_group_layouts: &[Some(layout)],
         immediate_size: 0,
     });
