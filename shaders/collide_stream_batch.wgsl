@@ -52,7 +52,17 @@ fn feq_at(i: u32, drho: real, rho: real, ux: real, uy: real) -> real {
     return W[i] * (drho + rho * (3.0 * cu + 4.5 * cu * cu - 1.5 * u2));
 }
 
-// ---- Flux probes of every case in one dispatch (the batched form of `probe_main`) ----
+// Enters case c for a flux probe of coupled cases (`probe_main`, entered by shadergen.rs's
+// PROBE_BATCH_REWRITE): the half that holds its state now (flip as the last step's), its
+// cells and parameters.
+fn enter_probe_case(c: u32) {
+    case_id = c;
+    read_base = ((flip.x ^ control[c].phase) * CASES + c) * CASE_STRIDE;
+    solid_base = c * NX * NY;
+    params = case_params[c];
+}
+
+// ---- Flux probes of every fluid-only case in one dispatch (`probe_main` for one) ----
 // Q = Σ w·u·n over each probe's cells (fluid-only cases: ε = 0), u with the Guo half-force
 // shift of the probe's case. Workgroup p reduces probe p of the concatenated list: case
 // bprobe_case[p], pieces bprobe_offsets[p] .. bprobe_offsets[p + 1], summed in the order of

@@ -6,7 +6,7 @@
 // case through `disc_case` and indexes the per-cell arrays from the case's `cell_base`, its
 // covered-cell lists from `list_base`, and 4 list lengths per case. A case whose control row
 // does not step is left alone (the one-time passes, `cover.fixed`, serve every case).
-// Not wired yet: no pipeline uses this kernel.
+// The coupled ensemble's rasteriser (src/gpu/coupled_ensemble.rs).
 
 // CaseCover and CaseControl come from shadergen.rs (CASE_TABLES), shared with the batched
 // collide–stream.

@@ -604,7 +604,12 @@ fn coupled_ensemble_transfer_counters() {
         .iter()
         .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
         .sum();
-    // The set-up is the three single runs' set-up: states, tables, the first disc states.
+    // The set-up is the three single runs' set-up (initial states, parameters, disc tables,
+    // obstacle entries, the first disc states), less the 4-byte solid placeholder each single
+    // run uploads without solids, plus the batch's own tables: 4 B per disc (its case) and
+    // the three rasterisation passes' parameters once (48 B) — the list starts (16 B) and
+    // the three pass uniforms (48 B) of each single run become 16 B of list starts, 16 B of
+    // control row and 32 B of case table per case.
     let single: u64 = scenes
         .iter()
         .map(|s| {
@@ -612,7 +617,11 @@ fn coupled_ensemble_transfer_counters() {
             solver.transfer().setup.upload_bytes
         })
         .sum();
-    assert_eq!(batch[0].transfer().setup.upload_bytes, single);
+    assert!(scenes.iter().all(|s| s.geometry.solid_fraction.is_empty()));
+    assert_eq!(
+        batch[0].transfer().setup.upload_bytes,
+        single + 4 * discs + 48 - 4 * 3
+    );
     let n = 120u64;
     for s in &mut batch {
         s.advance(n).unwrap();
@@ -626,12 +635,14 @@ fn coupled_ensemble_transfer_counters() {
         assert_eq!(t.batch_cases, Some(3));
         assert_eq!(t.steps, n);
         let r = t.run;
-        // Per batch step: 12 B of force and torque per disc back, 28 B per moving disc up (one
-        // queue write), one submission and one wait; then the three guards go in one
-        // submission (with the last step's disc copies) and one wait reading 16 B per case
-        // (each case's limit, 16 B, written once).
-        assert_eq!(r.readback_bytes, n * 12 * discs + 3 * 16, "{t:?}");
-        assert_eq!(r.upload_bytes, n * 28 * moving + 3 * 16, "{t:?}");
+        // Per batch step: 12 B of force and torque per disc back (one copy of all cases'),
+        // 28 B per moving disc up (one queue write), one submission and one wait; the control
+        // rows as set up serve all 120 steps (the same cases step, so their phases against the
+        // step parity stay) and are written once (16 B per case) for the guard; the three
+        // guards go in one dispatch and one wait reading 4 B per case, each case's limit (16 B)
+        // written once.
+        assert_eq!(r.readback_bytes, n * 12 * discs + 3 * 4, "{t:?}");
+        assert_eq!(r.upload_bytes, n * 28 * moving + 3 * 16 + 3 * 16, "{t:?}");
         assert_eq!(r.submits, n + 1, "{t:?}");
         assert_eq!(r.syncs, n + 1, "{t:?}");
         assert_eq!(r.state_bytes, 0, "no covered-cell or state traffic: {t:?}");
@@ -641,6 +652,33 @@ fn coupled_ensemble_transfer_counters() {
         assert!(per(r.readback_bytes) <= (16 * discs + 64 * 3) as f64);
         assert!(per(r.upload_bytes) <= (32 * moving + 64) as f64);
         assert!(per(r.submits) <= 2.0);
+    }
+    // One dispatch per kernel per batch step, whatever K: the first step uses the set-up's
+    // rasterisation (collide–stream, covered cells, force sums), every later one rasterises
+    // the moving discs again (two more dispatches: the cover and its sizing).
+    use rockflow::coupling::CoupledSolver;
+    use rockflow::gpu::coupled_batch_step::DISPATCHES_PER_STEP;
+    use rockflow::gpu::coupled_ensemble::{coupled_ensemble, CoupledCase};
+    for k in [1usize, 3] {
+        let ctx = rockflow::gpu::context::GpuContext::new(true, prec).expect("adapter");
+        let cases = coupled_ensemble::<f32>(ctx, &refs[..k]).expect("ensemble");
+        let mut solvers: Vec<CoupledSolver<CoupledCase<f32>>> = cases
+            .into_iter()
+            .zip(&scenes)
+            .map(|(c, s)| CoupledSolver::new(s, c).expect("coupled"))
+            .collect();
+        let mut run = |steps: u64| {
+            for s in solvers.iter_mut() {
+                s.advance(steps).unwrap();
+            }
+            assert!(solvers[0].check(0.5).unwrap().is_none());
+            solvers[0].fluid().dispatches()
+        };
+        let first = run(1);
+        let later = run(4) - first;
+        println!("K = {k}: first step {first} dispatches, 4 more steps {later}");
+        assert_eq!(first, 3, "K = {k}");
+        assert_eq!(later, 4 * DISPATCHES_PER_STEP, "K = {k}");
     }
 }
 
@@ -697,7 +735,7 @@ fn gpu_coupled_sweep_batch_equals_unbatched() {
     assert!(n3 >= 3, "{n3}");
 }
 
-/// The batched coupled layout (`gpu::coupled_batch`, not wired yet) of the three coupled
+/// The batched coupled layout (`gpu::coupled_batch`) of the three coupled
 /// cases plus one with immersed obstacles: each case's disc rows are its single run's
 /// (`gpu::imb::regions_of`) with the region offsets shifted, and the regions and obstacle
 /// entries of all cases tile the entries exactly, rocks first, then obstacles, then moving
@@ -779,7 +817,7 @@ fn coupled_batch_layout() {
     assert!(l.rocks > 0 && l.total > l.statics && l.statics - l.rocks == 37);
 }
 
-/// The batched rasteriser (`gpu::coupled_batch::BatchCover`, not wired yet): one dispatch per
+/// The batched rasteriser (`gpu::coupled_batch::BatchCover`): one dispatch per
 /// pass for the three coupled cases gives each case the covered cells, slots and ε of its own
 /// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ); and
 /// after one case's discs move and only that case steps, that case's new coverage and the
@@ -841,7 +879,7 @@ fn batched_rasteriser_equals_single_runs() {
     }
 }
 
-/// The batched coupled step (`gpu::coupled_batch_step::BatchStep`, not wired yet): each step
+/// The batched coupled step (`gpu::coupled_batch_step::BatchStep`, the coupled ensemble's): each step
 /// one dispatch per kernel for the three coupled cases (rasterisation, collide–stream, the
 /// covered cells' partially saturated collision, the per-disc force sums) gives each case the
 /// populations and the per-disc forces and torques of its own solver's coupled step, bitwise

@@ -5,7 +5,7 @@ use super::GpuError;
 use crate::case::Precision;
 
 /// An open device with what the solver needs to know about it. A clone shares the device and
-/// its queue (the solvers of a coupled ensemble, `gpu::coupled_ensemble`).
+/// its queue.
 #[derive(Clone)]
 pub struct GpuContext {
     pub device: wgpu::Device,

@@ -1,7 +1,7 @@
 //! Design and host-side layout of the batched coupled kernels (issue 9, item 3): the K cases
 //! of a coupled ensemble (`super::coupled_ensemble`) in one set of buffers with a per-case
-//! parameter table, so one dispatch per kernel per step serves all K. Not wired yet: the
-//! ensemble still runs each case's own `GpuSolver`; this module holds the layout the batched
+//! parameter table, so one dispatch per kernel per step serves all K. This module holds the
+//! layout the batched
 //! kernels index ([`BatchLayout`], checked against the single runs' `super::imb::regions` by
 //! tests/gpu_ensemble.rs) and the batched rasteriser ([`BatchCover`]);
 //! `super::coupled_batch_step` the batched step over them.
@@ -62,7 +62,10 @@
 //!    `is_covered` through `solid_base`). Steps 3–4 run as `super::coupled_batch_step::
 //!    BatchStep`; `batched_coupled_step_equals_single_runs` checks each case's populations and
 //!    forces against its own solver's over four steps, bitwise, one case sitting one out.
-//! 5. The coupled ensemble switched to them (tests (a)–(d) and the transfer counters): left.
+//! 5. The coupled ensemble switched to them (done: `super::coupled_ensemble` holds one
+//!    `BatchStep`; its tests in tests/gpu_ensemble.rs — batched equals single runs bitwise,
+//!    an unstable case stops alone, the sweep with `--batch 3` writes the `--batch 1` files
+//!    byte for byte, the transfer counters and 5 dispatches per batch step for K = 1 and 3).
 //!
 //! The batched rasteriser binds 14 storage buffers and a uniform, and so does the batched
 //! `covered_main` (populations 3, solid, parameters, control; the coupling's 7 and the case
@@ -71,12 +74,12 @@
 
 use super::context::GpuContext;
 use super::imb::{
-    disc_record, dispatch_size, group, numbered, regions_of, storage, EntryLayout,
-    DISC_STATE_BYTES, ENTRY_BYTES,
+    changed_records, disc_record, dispatch_size, group, moving_runs, numbered, regions_of, storage,
+    EntryLayout, DISC_STATE_BYTES, ENTRY_BYTES,
 };
 use super::shadergen::{self, CoverVariant, MAX_SLOTS};
 use super::GpuError;
-use crate::coupling::ParticleSystem;
+use crate::coupling::{Changed, ParticleSystem};
 use crate::fluid::imb::{Coverage, DiscState};
 use crate::scene::Scene;
 
@@ -241,7 +244,7 @@ fn batch_cover_pipelines(
     )
 }
 
-/// The batched rasteriser on a device (step 2, not wired into the ensemble): every case's
+/// The batched rasteriser on a device (step 2; the coupled ensemble's): every case's
 /// discs of `scenes` in one set of buffers, each pass one dispatch for all K.
 pub struct BatchCover {
     layout: BatchLayout,
@@ -253,6 +256,10 @@ pub struct BatchCover {
     /// The shared buffers, indexed by [`buf`]: the batched step binds them too.
     bufs: [wgpu::Buffer; 14],
     max_dim: u32,
+    /// Each case's runs of moving discs (`imb::moving_runs`).
+    moving: Vec<Vec<(usize, usize)>>,
+    /// Bytes written at set-up.
+    setup_bytes: u64,
 }
 
 /// Indices of the batched rasteriser's buffers ([`batch_buffers`], binding order less the
@@ -388,7 +395,8 @@ impl BatchCover {
             .collect();
         let l = BatchLayout::new(&cases, cells);
         let b = batch_buffers(ctx, &l, cells, v.solids);
-        upload(ctx, &l, scenes, &b);
+        let setup_bytes = upload(ctx, &l, scenes, &b) + 3 * 16;
+        let moving = discs.iter().map(|(_, f)| moving_runs(f)).collect();
         let dev = &ctx.device;
         let layout = batch_cover_layout(dev);
         let pipes = batch_cover_pipelines(dev, &v, &layout);
@@ -415,6 +423,8 @@ impl BatchCover {
             bufs: b,
             max_dim: ctx.limits.max_compute_workgroups_per_dimension,
             layout: l,
+            moving,
+            setup_bytes,
         }
     }
 
@@ -441,6 +451,38 @@ impl BatchCover {
             run(cover, 2, groups(l.total - l.statics, false));
             run(args, 2, (1, 1));
         }
+    }
+
+    /// Bytes written at set-up (tables, obstacle entries, list starts, control rows, initial
+    /// disc states, the three passes' parameters).
+    pub fn setup_bytes(&self) -> u64 {
+        self.setup_bytes
+    }
+
+    /// Whether case `case` has moving discs.
+    pub fn has_moving(&self, case: usize) -> bool {
+        !self.moving[case].is_empty()
+    }
+
+    /// The device records of case `case`'s discs that `changed` names, as (byte offset in the
+    /// shared disc-state buffer, bytes): what its single run's `GpuImb::state_records` gives,
+    /// shifted to the case's `record_base`.
+    pub fn state_records(
+        &self,
+        case: usize,
+        discs: &[DiscState],
+        changed: Changed,
+    ) -> Vec<(u64, Vec<u8>)> {
+        let base = self.layout.cases[case].record_base as u64 * DISC_STATE_BYTES;
+        changed_records(discs, &self.moving[case], changed)
+            .into_iter()
+            .map(|(at, raw)| (base + at, raw))
+            .collect()
+    }
+
+    /// The shared disc-state buffer (every case's records).
+    pub fn disc_state_buffer(&self) -> &wgpu::Buffer {
+        &self.bufs[buf::DISC_STATE]
     }
 
     /// Writes case `case`'s disc states (all its discs).

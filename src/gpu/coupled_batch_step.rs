@@ -14,10 +14,11 @@
 //! A case whose control row does not step is left untouched by all four. The kernels are the
 //! single run's WGSL with index rewrites (`shadergen::batch_collide_source`,
 //! `batch_reduce_source`), so each case's numbers are its single run's, bitwise
-//! (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`). Not wired into
-//! `super::coupled_ensemble` yet (step 5).
+//! (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`). `super::coupled_ensemble`
+//! steps its cases with it (step 5).
 //!
-//! Step 5's first pieces (tests/gpu_ensemble.rs `batched_coupled_snapshot_and_dispatches`):
+//! Step 5's pieces (tests/gpu_ensemble.rs `batched_coupled_snapshot_and_dispatches`), which
+//! `super::coupled_ensemble` uses:
 //! the dispatches `record_step` recorded ([`BatchStep::dispatches`]: [`DISPATCHES_PER_STEP`]
 //! per step with moving discs, for K = 1 and K = 3), and a case's snapshot, restore and upload
 //! as block copies of the fluid-only ensemble's layout (its populations only: the disc states
@@ -56,7 +57,15 @@ pub struct BatchStep<T: Real> {
     /// nx, ny of every case.
     grid: (usize, usize),
     /// Per population group: [half][case][i % 3][y][x].
-    pops: [wgpu::Buffer; BUFFERS],
+    pub(super) pops: [wgpu::Buffer; BUFFERS],
+    /// Per case: its `Params` row.
+    pub(super) params: wgpu::Buffer,
+    /// The flip uniform (0, 1) of a dispatch's parity.
+    pub(super) flips: [wgpu::Buffer; 2],
+    /// The batched collide–stream source (its `probe_main` serves the batched probes).
+    pub(super) source: String,
+    /// Bytes written at set-up (initial states, parameters, the rasteriser's tables).
+    setup_bytes: u64,
     /// Per population group: [case][i % 3][y][x], each case's last snapshot.
     snapshot: [wgpu::Buffer; BUFFERS],
     /// Dispatches recorded by `record_step` so far.
@@ -141,7 +150,18 @@ impl<T: Real> BatchStep<T> {
         let cover = BatchCover::new(ctx, scenes);
         let cells = v.nx as u64 * v.ny as u64;
         let block_bytes = POPS_PER_BUFFER as u64 * cells * std::mem::size_of::<T>() as u64;
-        let (pops, params, flips, _) = lattice_buffers::<T>(ctx, scenes, block_bytes);
+        let limit = ctx
+            .limits
+            .max_storage_buffer_binding_size
+            .min(ctx.limits.max_buffer_size);
+        if 2 * k as u64 * block_bytes > limit {
+            return Err(GpuError::GridTooLarge {
+                adapter: ctx.describe(),
+                needed: 2 * k as u64 * block_bytes,
+                limit,
+            });
+        }
+        let (pops, params, flips, lattice_bytes) = lattice_buffers::<T>(ctx, scenes, block_bytes);
         let dev = &ctx.device;
         let snapshot = std::array::from_fn(|b| {
             dev.create_buffer(&wgpu::BufferDescriptor {
@@ -251,6 +271,10 @@ impl<T: Real> BatchStep<T> {
             workgroups: (v.nx.div_ceil(WORKGROUP_X), v.ny),
             grid: (v.nx as usize, v.ny as usize),
             pops,
+            params,
+            flips,
+            source,
+            setup_bytes: lattice_bytes + cover.setup_bytes(),
             snapshot,
             dispatches: AtomicU64::new(0),
             rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
@@ -272,6 +296,16 @@ impl<T: Real> BatchStep<T> {
             cover,
             _real: PhantomData,
         })
+    }
+
+    /// Bytes written at set-up.
+    pub fn setup_bytes(&self) -> u64 {
+        self.setup_bytes
+    }
+
+    /// Bytes of one case's state (all its populations).
+    pub fn state_bytes(&self) -> u64 {
+        BUFFERS as u64 * self.block_bytes
     }
 
     /// The batched rasteriser (its control rows say which cases step).
@@ -387,14 +421,26 @@ impl<T: Real> BatchStep<T> {
         BUFFERS as u64 * self.block_bytes
     }
 
-    /// Case `case`'s populations in half `half`, in the CPU's layout (checks and tests).
+    /// Case `case`'s populations in half `half`, in the CPU's layout: one submit, one wait.
     pub fn download(&self, ctx: &GpuContext, case: usize, half: u32) -> Result<Vec<T>, GpuError> {
+        let dev = &ctx.device;
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch case read-back"),
+            size: self.state_bytes(),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&Default::default());
         let at = self.block(case, half);
-        let mut bufs: [Vec<T>; BUFFERS] = Default::default();
-        for (b, out) in bufs.iter_mut().enumerate() {
-            let raw = read_range(ctx, &self.pops[b], at, self.block_bytes)?;
-            *out = bytemuck::pod_collect_to_vec(&raw);
+        for (b, src) in self.pops.iter().enumerate() {
+            let to = b as u64 * self.block_bytes;
+            enc.copy_buffer_to_buffer(src, at, &staging, to, self.block_bytes);
         }
+        ctx.queue.submit([enc.finish()]);
+        let bytes = map_read(dev, &staging)?;
+        let per = self.block_bytes as usize;
+        let bufs: [Vec<T>; BUFFERS] =
+            std::array::from_fn(|b| bytemuck::pod_collect_to_vec(&bytes[b * per..(b + 1) * per]));
         Ok(from_gpu_layout(&bufs, self.grid.0, self.grid.1))
     }
 
@@ -406,6 +452,11 @@ impl<T: Real> BatchStep<T> {
             discs.start as u64 * FORCE_BYTES,
             discs.len() as u64 * FORCE_BYTES,
         )
+    }
+
+    /// Bytes of every case's per-disc forces (12 per disc).
+    pub fn forces_bytes(&self) -> u64 {
+        self.cover.layout().discs.len() as u64 * FORCE_BYTES
     }
 
     /// Records one copy of every case's per-disc forces into `staging` at `at`; returns the

@@ -1,41 +1,41 @@
 //! Coupled cases in a GPU ensemble (issue 9, item 3): K cases with discs (fixed rocks of the
-//! immersed boundary and moving discs) of one grid and compiled variant, stepped in lock-step on
-//! one device. Per batch step: one submission records every active case's coupled step
-//! (rasterisation of the moving discs, collide–stream, the covered cells' collision, the
-//! per-disc force reduction: [`GpuSolver::record_coupled_step`]) and the copy of all K cases'
-//! per-disc forces into one staging buffer; one wait reads them all back; the K DEMs run on
-//! the CPU, one rayon task per case ([`crate::coupling::CaseDem::after_fluid_step`], the
-//! coupled step's DEM part as `CoupledSolver` runs it alone); one queue write uploads all K
-//! cases' moving-disc states, copied into each case's disc-state buffer at the start of the
-//! next step's submission. The K cases' guards go in one submission with one wait, and so do
-//! their flux probes (cached until a state changes); their snapshots are recorded into the
-//! next submission.
+//! immersed boundary and moving discs) of one grid and compiled variant, in one set of
+//! buffers ([`BatchStep`], layout in `super::coupled_batch`) and stepped in lock-step. Per
+//! batch step one submission holds one dispatch per kernel for all K (the moving discs'
+//! rasterisation, collide–stream, the covered cells' collision, the per-disc force sums:
+//! [`super::coupled_batch_step::DISPATCHES_PER_STEP`]) and one copy of all K cases' per-disc
+//! forces; one wait reads them back; the K DEMs run on the CPU, one rayon task per case
+//! ([`crate::coupling::CaseDem::after_fluid_step`], the coupled step's DEM part as
+//! `CoupledSolver` runs it alone); one queue write uploads all K cases' moving-disc states,
+//! copied into place at the start of the next submission. Every case's guard is one dispatch
+//! with one wait reading K flags, and every case's flux probes one dispatch with one wait
+//! ([`BatchProbes`]); snapshots are block copies recorded into the next submission.
 //!
 //! Each case is a [`CoupledCase`], a [`FluidBackend`] that takes its case's DEM
 //! ([`FluidBackend::attach_dem`]), so the run loop, meters, outputs, guard and checkpoints of
 //! every case are those of a single run. Stepping is deferred as in the fluid-only ensemble
 //! (`super::ensemble`): `step` books coupled steps, and the first call needing a state (guard,
 //! sample, snapshot, download, the DEM's discs) runs the booked steps of every case, step by
-//! step, the cases with nothing booked left out.
+//! step while any has moving discs, the cases with nothing booked left out (their control
+//! rows do not step). The kernels are the single run's WGSL with index rewrites, and each
+//! case's moving discs are rasterised exactly when its single run's are (`stale`, `live` as
+//! `GpuImb`), so each case's numbers are its single run's (tests/gpu_ensemble.rs).
 //!
-//! Each case keeps the buffers, pipelines and bind groups of its own [`GpuSolver`], and its
-//! commands in a batch step are those of its single run's step, so its numbers are the single
-//! run's exactly (tests/gpu_ensemble.rs). What is batched is the host side: one submit, one
-//! wait, one read-back and one upload per batch step for all K. The dispatches stay one per
-//! case and kernel (the kernels of a case index its own buffers); merging them into one
-//! dispatch per kernel (case = workgroup z, as `collide_stream_batch.wgsl` does for
-//! fluid-only cases) is not done here yet: `super::coupled_batch` holds its design, layout
-//! and batched rasteriser, not wired in.
+//! Control rows are `[step, phase, live, 0]` with `phase` = the case's half XOR the
+//! ensemble's step parity, so while the same cases go on stepping the rows stay as written
+//! (no upload per step); the guard kernel reads `phase` alone and gets rows with the parity 0.
 
 use super::context::GpuContext;
-use super::solver::{map_read, GpuSolver};
+use super::coupled_batch_probes::BatchProbes;
+use super::coupled_batch_step::BatchStep;
+use super::solver::map_read;
 use super::GpuError;
 use crate::coupling::probes::FluxProbe;
-use crate::coupling::{
-    Changed, FluidBackend, ParticleSystem, SharedDem, State, StateRef, Transfer,
-};
+use crate::coupling::{Changed, FluidBackend, SharedDem, State, StateRef, Transfer};
+use crate::fluid::geometry::Geometry;
 use crate::fluid::imb::DiscState;
-use crate::fluid::macroscopic::BadCell;
+use crate::fluid::macroscopic::{self, BadCell};
+use crate::lattice::Q;
 use crate::real::Real;
 use crate::scene::Scene;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -58,47 +58,63 @@ pub fn variant_of(scene: &Scene, f64: bool) -> super::shadergen::ShaderVariant {
     }
 }
 
+/// A control row: step, phase, live, 0.
+type Row = [u32; 4];
+
 /// The shared state of a coupled ensemble; each [`CoupledCase`] holds it behind one mutex.
 struct Ensemble<T: Real> {
     ctx: GpuContext,
-    /// Each case's lattice and coupling on the device.
-    solvers: Vec<GpuSolver<T>>,
+    batch: BatchStep<T>,
     /// Each case's DEM, once its coupled solver has attached it.
     dems: Vec<Option<SharedDem>>,
-    /// Whether each case has moving discs (else no DEM runs and only the last step's forces of
-    /// a submission are read).
+    /// Whether each case has moving discs (else no DEM step moves anything and steps go in
+    /// submissions of up to STEPS_PER_SUBMIT).
     moving: Vec<bool>,
     /// Coupled steps each case asked for, and steps run.
     requested: Vec<u64>,
     stepped: Vec<u64>,
-    /// Each case's per-disc forces in `staging`: byte offset and length.
-    force_at: Vec<(u64, u64)>,
+    /// Which half holds each case's state, and the parity of the batch steps run so far.
+    half: Vec<u32>,
+    parity: u32,
+    /// Per case, as `GpuImb`: its moving discs' states changed since their last
+    /// rasterisation (`stale`), and that rasterisation is in the lists unused by a step
+    /// (`live`: cleared before the next).
+    stale: Vec<bool>,
+    live: Vec<bool>,
+    /// The control rows as last written (None: not yet).
+    control: Option<Vec<Row>>,
+    /// All cases' per-disc forces of the last batch step, mapped for reading.
     staging: wgpu::Buffer,
     /// All cases' moving-disc states of the last DEM step, one queue write.
     upload: wgpu::Buffer,
-    /// Copies of `upload` into the cases' disc-state buffers not yet recorded: (case, from,
-    /// to, bytes). Recorded at the start of the next submission (a batch step, the probes,
-    /// the guards, a restore); dropped for a case whose discs are written anew (`cover`).
+    /// Copies of `upload` into the disc-state buffer not yet recorded: (case, from, to,
+    /// bytes). Recorded at the start of the next submission; dropped for a case whose discs
+    /// are written anew (`cover`).
     pending: Vec<(usize, u64, u64, u64)>,
     /// Cases whose snapshot was asked for and not yet copied: recorded at the start of the
     /// next submission, before anything changes a state.
     pending_snapshots: Vec<usize>,
-    /// The disc states each case's coupling got at set-up (its coupled solver's first `cover`
-    /// is then already done).
+    /// The disc states each case got at set-up (its coupled solver's first `cover` is then
+    /// already done).
     initial: Vec<Option<Vec<DiscState>>>,
-    /// The batch steps' own traffic (each solver counts the rest: set-up, guards, snapshots,
-    /// probes, downloads).
+    /// Each case's grid and ρ0 (the guard's cell search).
+    geometry: Vec<Geometry>,
+    rho0: Vec<f64>,
+    /// The whole ensemble's traffic, set-up included.
     transfer: Transfer,
     /// A failed batch step fails every later call of every case.
     error: Option<String>,
     /// Counts the changes of any case's state (lattice or discs); the caches hold at one.
     epoch: u64,
-    /// Each case's guard limit as last used (NaN: none yet), and the flags of every case's
+    /// Each case's guard limit as last written (NaN: none yet), and the flags of every case's
     /// guard at an epoch.
     limits: Vec<f64>,
     guard_cache: Option<(u64, Vec<bool>)>,
-    /// The fluxes of every case's probes at an epoch (None: a case without probes).
-    probe_cache: Option<(u64, Vec<Option<Vec<f64>>>)>,
+    /// Each case's flux probes, their device tables (None: built at the next sample), and
+    /// the fluxes of all probes at an epoch.
+    probes: Vec<Vec<FluxProbe>>,
+    probe_tables: Option<BatchProbes>,
+    probe_cache: Option<(u64, Vec<f64>)>,
 }
 
 /// One case of a coupled ensemble: a fluid backend for its own run.
@@ -107,11 +123,12 @@ pub struct CoupledCase<T: Real> {
     case: usize,
     cases: usize,
     /// The last download.
-    host_state: State,
+    host_state: Vec<T>,
 }
 
 /// Builds the coupled ensemble of `scenes` (with discs, all of one [`variant_of`]) on `ctx`:
-/// one backend per scene, in order. Each case's coupling gets its scene's initial disc states.
+/// one backend per scene, in order. The cases' initial disc states are uploaded and every
+/// case's discs rasterised (rocks, obstacles and moving discs) in one set-up submission.
 pub fn coupled_ensemble<T: Real>(
     ctx: GpuContext,
     scenes: &[&Scene],
@@ -125,18 +142,14 @@ pub fn coupled_ensemble<T: Real>(
         "a coupled ensemble's scenes have discs and share one variant"
     );
     let k = scenes.len();
-    let (mut solvers, initial) = case_solvers::<T>(&ctx, scenes)?;
-    let (mut force_at, mut at) = (Vec::with_capacity(k), 0u64);
-    for s in &mut solvers {
-        let bytes = s.imb_mut().expect("coupled").force_bytes();
-        force_at.push((at, bytes));
-        at += bytes;
+    let batch = BatchStep::<T>::new(&ctx, scenes)?;
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        // The control rows as set up: every case steps (so every case is rasterised).
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        batch.cover().record_first_cover(&mut pass);
     }
-    let moving_bytes: u64 = scenes
-        .iter()
-        .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
-        .sum::<u64>()
-        * super::imb::DISC_STATE_BYTES;
+    ctx.queue.submit([enc.finish()]);
     let buffer = |label: &str, size: u64, usage| {
         ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -146,33 +159,57 @@ pub fn coupled_ensemble<T: Real>(
         })
     };
     use wgpu::BufferUsages as U;
-    let staging = buffer("ensemble forces", at, U::MAP_READ | U::COPY_DST);
+    let force_bytes = batch.forces_bytes();
+    let staging = buffer("ensemble forces", force_bytes, U::MAP_READ | U::COPY_DST);
+    let moving_bytes: u64 = scenes
+        .iter()
+        .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
+        .sum::<u64>()
+        * super::imb::DISC_STATE_BYTES;
     let upload = buffer(
         "ensemble disc states",
         moving_bytes,
         U::COPY_SRC | U::COPY_DST,
     );
+    let moving: Vec<bool> = (0..k).map(|c| batch.cover().has_moving(c)).collect();
+    let initial = scenes
+        .iter()
+        .map(|s| {
+            let p = crate::coupling::ParticleSystem::from_scene(s).expect("discs");
+            Some(p.discs())
+        })
+        .collect();
     let ens = Ensemble::<T> {
+        transfer: Transfer {
+            upload_bytes: batch.setup_bytes(),
+            submits: 1,
+            ..Default::default()
+        },
         ctx,
-        solvers,
+        batch,
         dems: vec![None; k],
-        moving: scenes
-            .iter()
-            .map(|s| s.particles.iter().any(|p| !p.fixed))
-            .collect(),
+        live: moving.clone(),
+        moving,
         requested: vec![0; k],
         stepped: vec![0; k],
-        force_at,
+        half: vec![0; k],
+        parity: 0,
+        stale: vec![false; k],
+        // As `BatchCover` set them up.
+        control: Some(vec![[1, 0, 0, 0]; k]),
         staging,
         upload,
         pending: Vec::new(),
         pending_snapshots: Vec::new(),
         initial,
-        transfer: Transfer::default(),
+        geometry: scenes.iter().map(|s| s.geometry.clone()).collect(),
+        rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
         error: None,
         epoch: 0,
         limits: vec![f64::NAN; k],
         guard_cache: None,
+        probes: vec![Vec::new(); k],
+        probe_tables: None,
         probe_cache: None,
     };
     let shared = Arc::new(Mutex::new(ens));
@@ -181,33 +218,14 @@ pub fn coupled_ensemble<T: Real>(
             shared: shared.clone(),
             case,
             cases: k,
-            host_state: State::F32(Vec::new()),
+            host_state: Vec::new(),
         })
         .collect())
-}
-
-/// The cases' solvers and the disc states their couplings got at set-up.
-type CaseSolvers<T> = (Vec<GpuSolver<T>>, Vec<Option<Vec<DiscState>>>);
-
-/// Each scene's own solver on the shared device, its coupling given the scene's initial disc
-/// states (what its coupled solver's first `cover` would upload), and those states.
-fn case_solvers<T: Real>(ctx: &GpuContext, scenes: &[&Scene]) -> Result<CaseSolvers<T>, GpuError> {
-    let (mut solvers, mut initial) = (Vec::new(), Vec::new());
-    for s in scenes {
-        let mut solver = GpuSolver::<T>::new(ctx.clone(), s)?;
-        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
-        // A GPU solver's cover only writes the queue: it does not fail.
-        solver.cover(&discs, Changed::All).expect("a GPU cover");
-        solvers.push(solver);
-        initial.push(Some(discs));
-    }
-    Ok((solvers, initial))
 }
 
 /// What one batch step's DEMs hand back per case: the discs to re-cover (when they moved)
 /// and the DEM's time.
 type DemResult = (usize, Option<Vec<DiscState>>, Duration);
-
 impl<T: Real> Ensemble<T> {
     /// Runs the booked steps of every case (step by step while any case has moving discs);
     /// a failure is kept and fails every later call.
@@ -224,7 +242,7 @@ impl<T: Real> Ensemble<T> {
 
     fn run_booked(&mut self) -> anyhow::Result<()> {
         loop {
-            let active: Vec<usize> = (0..self.solvers.len())
+            let active: Vec<usize> = (0..self.requested.len())
                 .filter(|&j| self.requested[j] > self.stepped[j])
                 .collect();
             let Some(least) = active
@@ -245,34 +263,69 @@ impl<T: Real> Ensemble<T> {
         Ok(())
     }
 
+    /// The control rows: `step[c]` steps case c, `live[c]` clears its last rasterisation
+    /// first; phases against the ensemble's parity (or 0 for the guard, `flipped` false).
+    fn rows(&self, step: &[bool], live: &[bool], flipped: bool) -> Vec<Row> {
+        let p = if flipped { self.parity } else { 0 };
+        (0..self.half.len())
+            .map(|c| [u32::from(step[c]), self.half[c] ^ p, u32::from(live[c]), 0])
+            .collect()
+    }
+
+    /// Writes the control rows where they differ from the last written.
+    fn write_control(&mut self, want: Vec<Row>) {
+        if self.control.as_ref() == Some(&want) {
+            return;
+        }
+        self.batch.cover().set_control(&self.ctx, &want);
+        self.transfer.upload_bytes += 16 * want.len() as u64;
+        self.control = Some(want);
+    }
+
+    /// Writes the rows that rasterise the moving discs of the cases in `step` that need it
+    /// (all of them when any does: those still in the lists are cleared first, `clear`);
+    /// returns whether a rasterisation is needed and whether it clears.
+    fn cover_rows(&mut self, step: &[bool]) -> (bool, bool) {
+        let k = step.len();
+        let needs = (0..k).any(|c| step[c] && self.moving[c] && self.stale[c]);
+        let live: Vec<bool> = (0..k).map(|c| needs && step[c] && self.live[c]).collect();
+        let rows = self.rows(step, &live, true);
+        self.write_control(rows);
+        (needs, live.contains(&true))
+    }
+
     /// `n` coupled steps of the `active` cases: one submission, one read-back of all their
     /// forces, their DEMs, one upload of their moved discs.
     fn batch_step(&mut self, active: &[usize], n: u64) -> anyhow::Result<()> {
         let t0 = Instant::now();
+        let k = self.half.len();
+        let step: Vec<bool> = (0..k).map(|c| active.contains(&c)).collect();
+        let (cover, clear) = self.cover_rows(&step);
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         self.record_pending(&mut enc);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            for &j in active {
-                for _ in 0..n {
-                    self.solvers[j].record_coupled_step(&mut pass);
-                }
+            for t in 0..n {
+                let flip = (self.parity as u64 + t) as usize;
+                self.batch
+                    .record_step(&mut pass, flip, cover && t == 0, clear);
             }
         }
-        for &j in active {
-            let (at, bytes) = self.force_at[j];
-            let imb = self.solvers[j].imb_mut().expect("coupled");
-            enc.copy_buffer_to_buffer(imb.disc_force_buffer(), 0, &self.staging, at, bytes);
-        }
+        let bytes = self.batch.record_forces(&mut enc, &self.staging, 0);
         self.ctx.queue.submit([enc.finish()]);
         let raw = map_read(&self.ctx.device, &self.staging)?;
         let t = &mut self.transfer;
         t.submits += 1;
         t.syncs += 1;
-        t.readback_bytes += self.staging.size();
+        t.readback_bytes += bytes;
         for &j in active {
             self.stepped[j] += n;
+            self.half[j] ^= (n & 1) as u32;
+            // The step used the moving discs' lists up: the next one rasterises again.
+            self.stale[j] = self.moving[j];
+            self.live[j] = false;
         }
+        self.parity ^= (n & 1) as u32;
         self.epoch += 1;
         let t1 = Instant::now();
         let moved = self.run_dems(active, &raw)?;
@@ -302,7 +355,7 @@ impl<T: Real> Ensemble<T> {
         Ok(jobs
             .into_par_iter()
             .map(|(j, dem)| {
-                let (at, bytes) = self.force_at[j];
+                let (at, bytes) = self.batch.force_range(j);
                 let floats: Vec<f32> =
                     bytemuck::pod_collect_to_vec(&raw[at as usize..(at + bytes) as usize]);
                 let forces: Vec<[f64; 3]> = floats
@@ -322,8 +375,7 @@ impl<T: Real> Ensemble<T> {
         let mut all = Vec::new();
         for (j, discs, _) in moved {
             let Some(discs) = discs else { continue };
-            let imb = self.solvers[*j].imb_mut().expect("coupled");
-            for (to, raw) in imb.state_records(discs, Changed::Moving) {
+            for (to, raw) in self.batch.cover().state_records(*j, discs, Changed::Moving) {
                 let bytes = raw.len() as u64;
                 self.pending.push((*j, all.len() as u64, to, bytes));
                 all.extend_from_slice(&raw);
@@ -338,17 +390,17 @@ impl<T: Real> Ensemble<T> {
     /// Records the pending snapshots and the pending copies of the uploaded disc states.
     fn record_pending(&mut self, enc: &mut wgpu::CommandEncoder) {
         for j in std::mem::take(&mut self.pending_snapshots) {
-            self.solvers[j].record_copy_set(enc, false);
+            self.batch.record_snapshot(enc, j, self.half[j]);
         }
-        for (j, from, to, bytes) in std::mem::take(&mut self.pending) {
-            let imb = self.solvers[j].imb_mut().expect("coupled");
-            enc.copy_buffer_to_buffer(&self.upload, from, imb.disc_state_buffer(), to, bytes);
+        let states = self.batch.cover().disc_state_buffer();
+        for (_, from, to, bytes) in std::mem::take(&mut self.pending) {
+            enc.copy_buffer_to_buffer(&self.upload, from, states, to, bytes);
         }
     }
 
-    /// The guard flag of `case` with limit `mach_limit`: from the last guard submission when
-    /// no state changed since and the case's limit is the same, else from a new one over all
-    /// cases (each case's guard kernel, one submit, one wait reading back K flags).
+    /// The guard flag of `case` with limit `mach_limit`: from the last guard dispatch when no
+    /// state changed since and the case's limit is the same, else from a new one over all
+    /// cases (one dispatch, one submit, one wait reading back K flags).
     fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<bool> {
         self.flush()?;
         if let Some((epoch, flags)) = &self.guard_cache {
@@ -356,82 +408,93 @@ impl<T: Real> Ensemble<T> {
                 return Ok(flags[case]);
             }
         }
+        let before = self.limits.clone();
         self.limits[case] = mach_limit;
         for l in self.limits.iter_mut().filter(|l| l.is_nan()) {
             *l = mach_limit;
         }
-        let k = self.solvers.len() as u64;
-        let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("ensemble guard read-back"),
-            size: 16 * k,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        self.record_pending(&mut enc);
-        for (j, s) in self.solvers.iter_mut().enumerate() {
-            let flag = s.record_guard(&mut enc, self.limits[j]);
-            enc.copy_buffer_to_buffer(flag, 0, &staging, 16 * j as u64, 16);
+        if before
+            .iter()
+            .zip(&self.limits)
+            .any(|(a, b)| a.to_bits() != b.to_bits())
+        {
+            self.transfer.upload_bytes += self.batch.set_guard_limits(&self.ctx, &self.limits);
         }
-        self.ctx.queue.submit([enc.finish()]);
-        let raw = map_read(&self.ctx.device, &staging)?;
+        let k = self.half.len();
+        let rows = self.rows(&vec![false; k], &vec![false; k], false);
+        self.write_control(rows);
+        let flags = self.batch.guard_flags(&self.ctx)?;
         let t = &mut self.transfer;
         t.submits += 1;
         t.syncs += 1;
-        t.readback_bytes += 16 * k;
-        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&raw);
-        let flags: Vec<bool> = (0..k as usize).map(|j| words[4 * j] != 0).collect();
+        t.readback_bytes += 4 * k as u64;
         let bad = flags[case];
         self.guard_cache = Some((self.epoch, flags));
         Ok(bad)
     }
 
-    /// The fluxes of `case`'s probes: from the last probe submission when no state changed
-    /// since, else from a new one over every case's probes (one submit, one wait).
+    /// The fluxes of `case`'s probes: from the last probe dispatch when no state changed
+    /// since, else from a new one over every case's probes, the moving discs that moved
+    /// rasterised first (one submit, one wait).
     fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
         self.flush()?;
-        if let Some((epoch, values)) = &self.probe_cache {
-            if *epoch == self.epoch {
-                return Ok(values[case].clone().unwrap_or_default());
+        let fresh = matches!(&self.probe_cache, Some((e, _)) if *e == self.epoch);
+        if !fresh || self.probe_tables.is_none() {
+            if self.probe_tables.is_none() {
+                let nx = self.geometry[0].nx;
+                let dev = self.ctx.device.clone();
+                let (t, bytes) = BatchProbes::new::<T>(&dev, &self.batch, &self.probes, nx);
+                self.transfer.upload_bytes += bytes;
+                self.probe_tables = Some(t);
             }
+            let values = self.run_probes()?;
+            self.probe_cache = Some((self.epoch, values));
         }
+        let range = self.probe_tables.as_ref().expect("built").range(case);
+        Ok(self.probe_cache.as_ref().expect("evaluated").1[range].to_vec())
+    }
+
+    /// One submission: the pending disc copies, the rasterisation of the cases whose moving
+    /// discs moved since their last one, every case's probes; one wait reads the fluxes.
+    fn run_probes(&mut self) -> anyhow::Result<Vec<f64>> {
+        let k = self.half.len();
+        let stale: Vec<bool> = (0..k).map(|c| self.moving[c] && self.stale[c]).collect();
+        let (cover, clear) = self.cover_rows(&stale);
         let dev = self.ctx.device.clone();
+        let (out, size) = {
+            let (out, size) = self.probe_tables.as_ref().expect("built").out();
+            (out.clone(), size)
+        };
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("ensemble probe read-back"),
+            size: size.max(16),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         let mut enc = dev.create_command_encoder(&Default::default());
         self.record_pending(&mut enc);
-        // Each case's fluxes into its own staging buffer: mapped together, one wait.
-        let mut staged = Vec::with_capacity(self.solvers.len());
-        for s in &mut self.solvers {
-            staged.push(s.record_probes(&mut enc).map(|(out, bytes)| {
-                let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("ensemble probe read-back"),
-                    size: bytes,
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                });
-                enc.copy_buffer_to_buffer(out, 0, &staging, 0, bytes);
-                staging
-            }));
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            if cover {
+                self.batch.cover().record_moving_cover(&mut pass, clear);
+            }
+            let probes = self.probe_tables.as_ref().expect("built");
+            probes.record(&mut pass, self.parity as usize);
+        }
+        if size > 0 {
+            enc.copy_buffer_to_buffer(&out, 0, &staging, 0, size);
         }
         self.ctx.queue.submit([enc.finish()]);
-        let buffers: Vec<&wgpu::Buffer> = staged.iter().flatten().collect();
-        let raw = map_read_all(&dev, &buffers)?;
-        let mut raw = raw.into_iter();
-        let values: Vec<Option<Vec<f64>>> = staged
-            .iter()
-            .map(|b| {
-                b.as_ref().map(|_| {
-                    let v: Vec<T> = bytemuck::pod_collect_to_vec(&raw.next().expect("mapped"));
-                    v.into_iter().map(|x| x.to_f64_lossless()).collect()
-                })
-            })
-            .collect();
+        let raw = map_read(&dev, &staging)?;
+        for c in (0..k).filter(|&c| stale[c]) {
+            (self.stale[c], self.live[c]) = (false, true);
+        }
         let t = &mut self.transfer;
         t.submits += 1;
         t.syncs += 1;
-        t.readback_bytes += buffers.iter().map(|b| b.size()).sum::<u64>();
-        let mine = values[case].clone().unwrap_or_default();
-        self.probe_cache = Some((self.epoch, values));
-        Ok(mine)
+        t.readback_bytes += size;
+        let v: Vec<T> = bytemuck::pod_collect_to_vec(&raw[..size as usize]);
+        Ok(v.into_iter().map(|x| x.to_f64_lossless()).collect())
     }
 
     /// Submits the pending copies and snapshots (with `restore`, then `case`'s return to its
@@ -443,36 +506,42 @@ impl<T: Real> Ensemble<T> {
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         self.record_pending(&mut enc);
         if let Some(j) = restore {
-            self.solvers[j].record_copy_set(&mut enc, true);
+            self.batch.record_restore(&mut enc, j, self.half[j]);
             self.epoch += 1;
         }
         self.ctx.queue.submit([enc.finish()]);
         self.transfer.submits += 1;
     }
-}
 
-/// Maps several MAP_READ buffers with one wait for the device, and copies their contents out.
-fn map_read_all(dev: &wgpu::Device, bufs: &[&wgpu::Buffer]) -> Result<Vec<Vec<u8>>, GpuError> {
-    let err = |e: &dyn std::fmt::Display| GpuError::Readback(e.to_string());
-    let waits: Vec<_> = bufs
-        .iter()
-        .map(|b| {
-            let (tx, rx) = std::sync::mpsc::channel();
-            b.map_async(wgpu::MapMode::Read, .., move |r| {
-                let _ = tx.send(r);
-            });
-            rx
-        })
-        .collect();
-    dev.poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| err(&e))?;
-    let mut out = Vec::with_capacity(bufs.len());
-    for (b, rx) in bufs.iter().zip(waits) {
-        rx.recv().map_err(|e| err(&e))?.map_err(|e| err(&e))?;
-        out.push(b.get_mapped_range(..).map_err(|e| err(&e))?.to_vec());
-        b.unmap();
+    /// Case `case`'s state (CPU layout); booked as a whole-state download.
+    fn download(&mut self, case: usize) -> anyhow::Result<Vec<T>> {
+        self.flush()?;
+        let f = self.batch.download(&self.ctx, case, self.half[case])?;
+        self.transfer.state_bytes += self.batch.state_bytes();
+        Ok(f)
     }
-    Ok(out)
+
+    /// Moves case `case`'s covered cells to `discs` (its disc records written now; its moving
+    /// discs rasterised before its next step or probe).
+    fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        self.flush()?;
+        if changed == Changed::All && self.initial[case].as_deref() == Some(discs) {
+            // Written and rasterised at set-up.
+            self.initial[case] = None;
+            return Ok(());
+        }
+        self.initial[case] = None;
+        self.epoch += 1;
+        // The discs written now supersede the case's pending copies (every moving disc).
+        self.pending.retain(|p| p.0 != case);
+        let states = self.batch.cover().disc_state_buffer().clone();
+        for (at, raw) in self.batch.cover().state_records(case, discs, changed) {
+            self.ctx.queue.write_buffer(&states, at, &raw);
+            self.transfer.upload_bytes += raw.len() as u64;
+        }
+        self.stale[case] = self.moving[case];
+        Ok(())
+    }
 }
 
 impl<T: Real> CoupledCase<T> {
@@ -482,11 +551,11 @@ impl<T: Real> CoupledCase<T> {
             .expect("a coupled ensemble case panicked")
     }
 
-    /// The case's own solver, after every booked step has run.
-    fn with<R>(&self, f: impl FnOnce(&mut GpuSolver<T>) -> anyhow::Result<R>) -> anyhow::Result<R> {
-        let mut ens = self.ens();
-        ens.flush()?;
-        f(&mut ens.solvers[self.case])
+    /// Dispatches the ensemble's batch steps recorded so far (every case's together): grows
+    /// by [`super::coupled_batch_step::DISPATCHES_PER_STEP`] per batch step with moving discs,
+    /// whatever K.
+    pub fn dispatches(&self) -> u64 {
+        self.ens().batch.dispatches()
     }
 }
 
@@ -506,19 +575,7 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         anyhow::bail!("a coupled ensemble case hands its forces to its DEM itself")
     }
     fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
-        let case = self.case;
-        let mut ens = self.ens();
-        ens.flush()?;
-        if changed == Changed::All && ens.initial[case].as_deref() == Some(discs) {
-            // Uploaded at set-up.
-            ens.initial[case] = None;
-            return Ok(());
-        }
-        ens.initial[case] = None;
-        ens.epoch += 1;
-        // The discs written now supersede the case's pending copies (every moving disc).
-        ens.pending.retain(|p| p.0 != case);
-        ens.solvers[case].cover(discs, changed)
+        self.ens().cover(self.case, discs, changed)
     }
     /// Booked, and copied at the start of the ensemble's next submission.
     fn snapshot(&mut self) -> anyhow::Result<()> {
@@ -529,6 +586,7 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
         }
         Ok(())
     }
+    /// The populations only: the coupled solver writes the discs anew (`cover`).
     fn restore(&mut self) -> anyhow::Result<()> {
         let mut ens = self.ens();
         ens.flush()?;
@@ -537,43 +595,55 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
     }
     fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
         // Kept in the case: the state outlives the lock.
-        self.host_state = self.with(|s| Ok(s.download()?.to_owned()))?;
-        Ok(match &self.host_state {
-            State::F32(v) => StateRef::F32(v),
-            State::F64(v) => StateRef::F64(v),
-        })
+        let f = self.ens().download(self.case)?;
+        self.host_state = f;
+        Ok(StateRef::of(&self.host_state))
     }
     fn upload(&mut self, state: &State) -> anyhow::Result<()> {
         let mut ens = self.ens();
         ens.flush()?;
+        let (nx, ny) = (ens.geometry[self.case].nx, ens.geometry[self.case].ny);
+        let f = state.expect::<T>(Q * nx * ny)?;
         // A queue write lands before the next submission's copies: those go first.
         ens.commit_pending(None);
         ens.epoch += 1;
-        ens.solvers[self.case].upload(state)
+        let half = ens.half[self.case];
+        ens.transfer.upload_bytes += ens.batch.upload(&ens.ctx, self.case, half, f);
+        Ok(())
     }
-    /// Every case's guard in one submission; the failing cell is then searched on the case's
-    /// own (its solver's guard and download).
+    /// Every case's guard in one dispatch; the failing cell is then searched in the case's
+    /// downloaded state, as a single run does.
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
         if !self.ens().guard(self.case, mach_limit)? {
             return Ok(None);
         }
-        self.with(|s| s.guard(mach_limit))
+        let (geo, rho0) = {
+            let ens = self.ens();
+            (ens.geometry[self.case].clone(), ens.rho0[self.case])
+        };
+        let f = self.ens().download(self.case)?;
+        self.host_state = f;
+        Ok(macroscopic::find_instability(
+            &self.host_state,
+            &geo,
+            rho0,
+            mach_limit,
+        ))
     }
     fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
-        self.ens().probe_cache = None;
-        self.with(|s| s.set_probes(probes))
+        let mut ens = self.ens();
+        ens.probes[self.case] = probes.to_vec();
+        // Built again, for every case, at the next sample.
+        (ens.probe_tables, ens.probe_cache) = (None, None);
+        Ok(())
     }
-    /// Every case's probes in one submission; one wait reads back all their fluxes.
+    /// Every case's probes in one dispatch; one wait reads back all their fluxes.
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
         self.ens().probe_fluxes(self.case)
     }
     /// The whole ensemble's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {
-        let ens = self.ens();
-        ens.solvers
-            .iter()
-            .map(|s| s.transfer())
-            .fold(ens.transfer, |a, b| a + b)
+        self.ens().transfer
     }
     fn batch_cases(&self) -> Option<usize> {
         Some(self.cases)

@@ -453,8 +453,30 @@ impl Cover {
     }
 }
 
+/// The device records of `discs` that `changed` names (every disc, or the `moving` runs), as
+/// (byte offset from the first disc's record, bytes): one run each.
+pub(super) fn changed_records(
+    discs: &[DiscState],
+    moving: &[(usize, usize)],
+    changed: Changed,
+) -> Vec<(u64, Vec<u8>)> {
+    let all = [(0, discs.len())];
+    let runs: &[(usize, usize)] = match changed {
+        Changed::All => &all,
+        Changed::Moving => moving,
+    };
+    runs.iter()
+        .map(|&(a, b)| {
+            let data: Vec<[f32; DISC_STATE as usize]> =
+                discs[a..b].iter().map(disc_record).collect();
+            let raw: &[u8] = bytemuck::cast_slice(&data);
+            (a as u64 * DISC_STATE_BYTES, raw.to_vec())
+        })
+        .collect()
+}
+
 /// [start, end) runs of the discs that are not fixed.
-fn moving_runs(fixed: &[bool]) -> Vec<(usize, usize)> {
+pub(super) fn moving_runs(fixed: &[bool]) -> Vec<(usize, usize)> {
     let mut runs: Vec<(usize, usize)> = Vec::new();
     for (k, _) in fixed.iter().enumerate().filter(|(_, &f)| !f) {
         match runs.last_mut() {
@@ -586,37 +608,10 @@ impl GpuImb {
     }
 
     /// The device records of the discs that changed, as (byte offset in the disc-state buffer,
-    /// bytes), and marks the moving discs for rasterisation. `upload` writes them; a coupled
-    /// ensemble writes those of all its cases with one queue write and copies them into place
-    /// ([`Self::disc_state_buffer`]) at the start of its next step's submission.
-    pub fn state_records(&mut self, discs: &[DiscState], changed: Changed) -> Vec<(u64, Vec<u8>)> {
-        let record = disc_record;
-        let all = [(0, discs.len())];
-        let runs: &[(usize, usize)] = match changed {
-            Changed::All => &all,
-            Changed::Moving => &self.moving_runs,
-        };
-        let out = runs
-            .iter()
-            .map(|&(a, b)| {
-                let data: Vec<[f32; DISC_STATE as usize]> =
-                    discs[a..b].iter().map(record).collect();
-                let raw: &[u8] = bytemuck::cast_slice(&data);
-                (a as u64 * DISC_STATE_BYTES, raw.to_vec())
-            })
-            .collect();
+    /// bytes), and marks the moving discs for rasterisation (`upload` writes them).
+    fn state_records(&mut self, discs: &[DiscState], changed: Changed) -> Vec<(u64, Vec<u8>)> {
         self.stale = true;
-        out
-    }
-
-    /// The discs' device states (7 f32 per disc, `DISC_STATE_BYTES`).
-    pub fn disc_state_buffer(&self) -> &wgpu::Buffer {
-        &self.disc_state
-    }
-
-    /// The per-disc forces the reduction writes (`force_bytes()` of them).
-    pub fn disc_force_buffer(&self) -> &wgpu::Buffer {
-        &self.disc_force
+        changed_records(discs, &self.moving_runs, changed)
     }
 
     /// Whether any disc moves (only then are states uploaded after a DEM step).

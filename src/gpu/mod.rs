@@ -3,6 +3,7 @@
 
 pub mod context;
 pub mod coupled_batch;
+pub mod coupled_batch_probes;
 pub mod coupled_batch_step;
 pub mod coupled_ensemble;
 pub mod ensemble;

@@ -318,7 +318,7 @@ struct CaseControl {
 /// rasteriser enters the entry's case.
 const COVER_ENTRY: &str = "    let e = cover.first + j;\n";
 
-/// The batched rasteriser of K coupled cases (`super::coupled_batch`; not wired yet): the
+/// The batched rasteriser of K coupled cases (`super::coupled_batch`): the
 /// single run's [`cover_source`] with [`COVER_BATCH_REWRITES`] and the case entered in each
 /// pass, then cover_batch.wgsl. Same arithmetic, only indices change.
 pub fn batch_cover_source(v: &CoverVariant) -> String {
@@ -606,6 +606,18 @@ const COVERED_BATCH_REWRITES: [(&str, &str); 11] = [
     ),
 ];
 
+/// The batched flux probes of coupled cases: `probe_main` of collide_stream.wgsl entered per
+/// probe (`enter_probe_case` of collide_stream_batch.wgsl), whose case the host writes after
+/// the probes' offsets (`probe_offsets[probes + 1 + p]`), so the kernel binds what the single
+/// run's binds; the probe's cells, weights and normals are its case's, and the covered
+/// fraction reads the case's counts and slots through `solid_base` (the rewrites above). Same
+/// arithmetic and summation order as a single run's probe.
+const PROBE_BATCH_REWRITE: (&str, &str) = (
+    "    if (p < probe_params.probes) {\n",
+    "    if (p < probe_params.probes) {\n        \
+     enter_probe_case(probe_offsets[probe_params.probes + 1u + p]);\n",
+);
+
 /// The last rewrite of a coupled case's covered cell: its moving count used up.
 const COVERED_RESET: (&str, &str) = (
     "cell_count[2u * cell + 1u] = 0u;",
@@ -630,6 +642,7 @@ pub fn batch_collide_source(v: &ShaderVariant) -> String {
         template = rewrite_once(&template, from_to, "collide_stream.wgsl");
     }
     template = rewrite_once(&template, COVERED_RESET, "collide_stream.wgsl");
+    template = rewrite_once(&template, PROBE_BATCH_REWRITE, "collide_stream.wgsl");
     let template = template.replace("solid[", "solid[solid_base + ");
     format!(
         "{}{}{}\n{template}\n{CASE_TABLES}{COLLIDE_STREAM_BATCH_TEMPLATE}",

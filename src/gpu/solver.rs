@@ -289,9 +289,8 @@ impl<T: Real> GpuSolver<T> {
 
     /// Records one step with the covered cells into `pass`: the rasterisation of the moving
     /// discs (when they moved), collide–stream, the covered cells' collision and the per-disc
-    /// force reduction. The one recording of a coupled step: a single run's submissions and a
-    /// coupled ensemble's (`gpu::coupled_ensemble`, all its cases in one pass) use it.
-    pub(crate) fn record_coupled_step(&mut self, pass: &mut wgpu::ComputePass<'_>) {
+    /// force reduction.
+    fn record_coupled_step(&mut self, pass: &mut wgpu::ComputePass<'_>) {
         let imb = self.imb.as_mut().expect("coupled");
         imb.record_cover(pass);
         pass.set_pipeline(&self.collide);
@@ -300,11 +299,6 @@ impl<T: Real> GpuSolver<T> {
         pass.dispatch_workgroups(self.workgroups.0, self.workgroups.1, 1);
         imb.record_step(pass, self.current);
         self.current = 1 - self.current;
-    }
-
-    /// The coupling's device side (None without discs or immersed obstacles).
-    pub(crate) fn imb_mut(&mut self) -> Option<&mut GpuImb> {
-        self.imb.as_mut()
     }
 
     /// The covered cells of the discs' current states as the device rasterised them, in the
@@ -386,9 +380,8 @@ impl<T: Real> GpuSolver<T> {
     }
 
     /// Records the copy of the current state to the snapshot (`from_snapshot`: back) into
-    /// `enc`. A single run submits it alone; a coupled ensemble records its cases' snapshots
-    /// into its next submission (`gpu::coupled_ensemble`).
-    pub(crate) fn record_copy_set(&self, enc: &mut wgpu::CommandEncoder, from_snapshot: bool) {
+    /// `enc`.
+    fn record_copy_set(&self, enc: &mut wgpu::CommandEncoder, from_snapshot: bool) {
         let (from, to) = if from_snapshot {
             (&self.snapshot, &self.sets[self.current])
         } else {
@@ -412,13 +405,8 @@ impl<T: Real> GpuSolver<T> {
 
     /// Records the guard kernel over the current state into `enc` (writing the limit first when
     /// it changed); returns the 16-byte buffer whose first word is nonzero when some cell
-    /// failed. A single run submits it alone; a coupled ensemble records every case's into
-    /// one submission (`gpu::coupled_ensemble`).
-    pub(crate) fn record_guard(
-        &mut self,
-        enc: &mut wgpu::CommandEncoder,
-        mach_limit: f64,
-    ) -> &wgpu::Buffer {
+    /// failed.
+    fn record_guard(&mut self, enc: &mut wgpu::CommandEncoder, mach_limit: f64) -> &wgpu::Buffer {
         if self.guard_written != Some(mach_limit) {
             let lim2 = (mach_limit * mach_limit / 3.0) as f32;
             let rho0 = self.model.density as f32;
@@ -441,12 +429,8 @@ impl<T: Real> GpuSolver<T> {
 
     /// Records the flux probes' reduction over the current state into `enc`, the covered
     /// cells of the discs' current states first; returns the buffer of their fluxes (one value
-    /// of T per probe) and its bytes, None without probes. A single run submits it alone; a
-    /// coupled ensemble records every case's into one submission.
-    pub(crate) fn record_probes(
-        &mut self,
-        enc: &mut wgpu::CommandEncoder,
-    ) -> Option<(&wgpu::Buffer, u64)> {
+    /// of T per probe) and its bytes, None without probes.
+    fn record_probes(&mut self, enc: &mut wgpu::CommandEncoder) -> Option<(&wgpu::Buffer, u64)> {
         let probes = self.probes.as_ref()?;
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
