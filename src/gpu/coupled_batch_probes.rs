@@ -58,10 +58,17 @@ fn tables<T: Real>(probes: &[Vec<FluxProbe>], nx: usize) -> Tables<T> {
 }
 
 impl BatchProbes {
-    /// The probes of every case (`probes[c]`, grids `nx` wide) over `step`'s buffers; returns
-    /// them and the bytes uploaded.
+    /// The batched probe kernel of `step` (compiled once per ensemble: the tables change with
+    /// every case's `set_probes`, the kernel does not).
+    pub fn pipeline<T: Real>(dev: &wgpu::Device, step: &BatchStep<T>) -> wgpu::ComputePipeline {
+        pipeline_entry(dev, "batch coupled probes", &step.source, "probe_main")
+    }
+
+    /// The probes of every case (`probes[c]`, grids `nx` wide) over `step`'s buffers, for the
+    /// kernel `pipe` ([`BatchProbes::pipeline`]); returns them and the bytes uploaded.
     pub fn new<T: Real>(
         dev: &wgpu::Device,
+        pipe: &wgpu::ComputePipeline,
         step: &BatchStep<T>,
         probes: &[Vec<FluxProbe>],
         nx: usize,
@@ -91,7 +98,7 @@ impl BatchProbes {
             usage: storage | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let pipe = pipeline_entry(dev, "batch coupled probes", &step.source, "probe_main");
+        let pipe = pipe.clone();
         let cover = |i| step.cover().buffer(i);
         let groups0 = [0, 1].map(|t| {
             let mut e: Vec<_> = (0..BUFFERS)

@@ -115,6 +115,8 @@ struct Ensemble<T: Real> {
     probes: Vec<Vec<FluxProbe>>,
     probe_tables: Option<BatchProbes>,
     probe_cache: Option<(u64, Vec<f64>)>,
+    /// The batched probe kernel, compiled at the first sample.
+    probe_pipe: Option<wgpu::ComputePipeline>,
 }
 
 /// One case of a coupled ensemble: a fluid backend for its own run.
@@ -211,6 +213,7 @@ pub fn coupled_ensemble<T: Real>(
         probes: vec![Vec::new(); k],
         probe_tables: None,
         probe_cache: None,
+        probe_pipe: None,
     };
     let shared = Arc::new(Mutex::new(ens));
     Ok((0..k)
@@ -443,7 +446,10 @@ impl<T: Real> Ensemble<T> {
             if self.probe_tables.is_none() {
                 let nx = self.geometry[0].nx;
                 let dev = self.ctx.device.clone();
-                let (t, bytes) = BatchProbes::new::<T>(&dev, &self.batch, &self.probes, nx);
+                let pipe = self
+                    .probe_pipe
+                    .get_or_insert_with(|| BatchProbes::pipeline(&dev, &self.batch));
+                let (t, bytes) = BatchProbes::new::<T>(&dev, pipe, &self.batch, &self.probes, nx);
                 self.transfer.upload_bytes += bytes;
                 self.probe_tables = Some(t);
             }

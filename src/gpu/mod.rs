@@ -11,6 +11,7 @@ pub mod imb;
 pub mod probes;
 pub mod shadergen;
 pub mod solver;
+pub mod unroll;
 
 /// GPU set-up failures; `GridTooLarge`, `NoF64`, `TooManyParticles` and `OutOfDeviceMemory`
 /// are input problems (exit code 2).

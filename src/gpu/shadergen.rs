@@ -7,6 +7,7 @@
 //! Newtonian fluid, no wrap logic across walls. The rheology's WGSL (kept beside its Rust in
 //! `src/fluid/rheology/`) goes in only for the scene's own law.
 
+use super::unroll::unroll_direction_loops;
 use crate::fluid::rheology::{self, RheologyKind};
 use crate::fluid::{BoundaryKind, CollisionKind, FluidModel, Geometry};
 use crate::lattice::{C, M, M_ROW_NORM2, OPPOSITE, Q, W};
@@ -511,13 +512,16 @@ fn load_state_function(v: &ShaderVariant) -> String {
     s
 }
 
-/// The collide–stream kernel of a variant.
+/// The collide–stream kernel of a variant (its direction loops unrolled, `super::unroll`).
 pub fn collide_stream_source(v: &ShaderVariant) -> String {
-    format!(
-        "{}{}{}\n{COLLIDE_STREAM_TEMPLATE}",
-        header(v),
-        rheology::wgsl(v.rheology),
-        stream_functions(v)
+    unroll_direction_loops(
+        &format!(
+            "{}{}{}\n{COLLIDE_STREAM_TEMPLATE}",
+            header(v),
+            rheology::wgsl(v.rheology),
+            stream_functions(v)
+        ),
+        Q,
     )
 }
 
@@ -644,11 +648,14 @@ pub fn batch_collide_source(v: &ShaderVariant) -> String {
     template = rewrite_once(&template, COVERED_RESET, "collide_stream.wgsl");
     template = rewrite_once(&template, PROBE_BATCH_REWRITE, "collide_stream.wgsl");
     let template = template.replace("solid[", "solid[solid_base + ");
-    format!(
-        "{}{}{}\n{template}\n{CASE_TABLES}{COLLIDE_STREAM_BATCH_TEMPLATE}",
-        header(v),
-        rheology::wgsl(v.rheology),
-        stream_functions(v)
+    unroll_direction_loops(
+        &format!(
+            "{}{}{}\n{template}\n{CASE_TABLES}{COLLIDE_STREAM_BATCH_TEMPLATE}",
+            header(v),
+            rheology::wgsl(v.rheology),
+            stream_functions(v)
+        ),
+        Q,
     )
 }
 
@@ -683,16 +690,22 @@ pub fn batch_reduce_source() -> String {
 /// The batched stability guard (guard_batch.wgsl) of a variant with `v.batch` set.
 pub fn batch_guard_source(v: &ShaderVariant) -> String {
     assert!(v.batch.is_some(), "a batched variant");
-    format!(
-        "{}{}\n{GUARD_BATCH_TEMPLATE}",
-        header(v),
-        load_state_function(v)
+    unroll_direction_loops(
+        &format!(
+            "{}{}\n{GUARD_BATCH_TEMPLATE}",
+            header(v),
+            load_state_function(v)
+        ),
+        Q,
     )
 }
 
 /// The stability-guard kernel of a variant.
 pub fn guard_source(v: &ShaderVariant) -> String {
-    format!("{}{}\n{GUARD_TEMPLATE}", header(v), load_state_function(v))
+    unroll_direction_loops(
+        &format!("{}{}\n{GUARD_TEMPLATE}", header(v), load_state_function(v)),
+        Q,
+    )
 }
 
 /// Every variant family, on a small odd grid, for shader validation.
