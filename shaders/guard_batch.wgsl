@@ -4,12 +4,7 @@
 // The case's state is in half control[case].phase of `pop{b}` (layout of
 // collide_stream_batch.wgsl); the generated load_state() reads through `read_base`.
 
-struct CaseControl {
-    step: u32,
-    phase: u32,
-    pad0: u32,
-    pad1: u32,
-}
+// CaseControl (step, phase, live, -) comes from shadergen.rs (CASE_TABLES).
 
 @group(0) @binding(0) var<storage, read> pop0: array<real>;
 @group(0) @binding(1) var<storage, read> pop1: array<real>;

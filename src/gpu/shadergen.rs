@@ -293,7 +293,7 @@ const COVER_BATCH_REWRITES: [(&str, &str); 11] = [
 
 /// The per-case tables of the batched coupled kernels (`super::coupled_batch`): the static
 /// `CaseCover` rows and the per-submission `CaseControl` rows, declared once for the batched
-/// rasteriser, collide–stream (fluid-only and coupled) and force reduction.
+/// rasteriser, collide–stream (fluid-only and coupled), guard and force reduction.
 const CASE_TABLES: &str = "struct CaseCover {
     disc_base: u32,
     record_base: u32,
@@ -692,7 +692,7 @@ pub fn batch_guard_source(v: &ShaderVariant) -> String {
     assert!(v.batch.is_some(), "a batched variant");
     unroll_direction_loops(
         &format!(
-            "{}{}\n{GUARD_BATCH_TEMPLATE}",
+            "{}{}\n{CASE_TABLES}{GUARD_BATCH_TEMPLATE}",
             header(v),
             load_state_function(v)
         ),
