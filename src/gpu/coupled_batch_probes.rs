@@ -8,6 +8,7 @@
 
 use super::coupled_batch::buf;
 use super::coupled_batch_step::BatchStep;
+use super::probes::ProbeLists;
 use super::solver::{buffer_init, entry, pipeline_entry, BUFFERS};
 use crate::coupling::FluxProbe;
 use crate::real::Real;
@@ -34,29 +35,6 @@ fn table(dev: &wgpu::Device, label: &str, raw: &[u8], usage: wgpu::BufferUsages)
     buffer_init(dev, label, &raw, usage)
 }
 
-/// The probes' tables in `probe_main`'s form: cells, weights, offsets (then each probe's
-/// case), normals; and each case's range.
-type Tables<T> = (Vec<u32>, Vec<T>, Vec<u32>, Vec<T>, Vec<Range<usize>>);
-
-fn tables<T: Real>(probes: &[Vec<FluxProbe>], nx: usize) -> Tables<T> {
-    let (mut cells, mut weights, mut offsets) = (Vec::new(), Vec::new(), vec![0u32]);
-    let (mut normals, mut case_of, mut ranges) = (Vec::new(), Vec::new(), Vec::new());
-    for (case, list) in probes.iter().enumerate() {
-        ranges.push(case_of.len()..case_of.len() + list.len());
-        for p in list {
-            for (c, w) in p.pieces(nx) {
-                cells.push(c as u32);
-                weights.push(T::lit(w));
-            }
-            offsets.push(cells.len() as u32);
-            normals.extend(p.normal().map(T::lit));
-            case_of.push(case as u32);
-        }
-    }
-    offsets.extend(case_of);
-    (cells, weights, offsets, normals, ranges)
-}
-
 impl BatchProbes {
     /// The batched probe kernel of `step` (compiled once per ensemble: the tables change with
     /// every case's `set_probes`, the kernel does not).
@@ -73,7 +51,16 @@ impl BatchProbes {
         probes: &[Vec<FluxProbe>],
         nx: usize,
     ) -> (Self, u64) {
-        let (cells, weights, offsets, normals, ranges) = tables::<T>(probes, nx);
+        let ProbeLists {
+            cells,
+            weights,
+            mut offsets,
+            normals,
+            case_of,
+            ranges,
+        } = ProbeLists::<T>::new(probes.iter().map(|l| l.as_slice()), nx);
+        // Each probe's case after the offsets (read by `enter_probe_case`).
+        offsets.extend(case_of);
         let count = ranges.last().map_or(0, |r| r.end) as u32;
         let storage = wgpu::BufferUsages::STORAGE;
         let raw: [&[u8]; 4] = [

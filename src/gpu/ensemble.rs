@@ -18,6 +18,7 @@
 //! same generated arithmetic, only indexed through the case's block.
 
 use super::context::GpuContext;
+use super::probes::ProbeLists;
 use super::shadergen::{self, ShaderVariant, POPS_PER_BUFFER, WORKGROUP_X};
 use super::solver::{
     buffer_init, entry, from_gpu_layout, map_read, pipeline_entry, to_gpu_layout, BUFFERS,
@@ -336,20 +337,14 @@ fn probe_tables<T: Real>(
     probes: &[Vec<FluxProbe>],
     nx: usize,
 ) -> (ProbeTables, u64) {
-    let (mut cells, mut weights, mut offsets) = (Vec::<u32>::new(), Vec::<T>::new(), vec![0u32]);
-    let (mut normals, mut case_of, mut ranges) = (Vec::<T>::new(), Vec::<u32>::new(), Vec::new());
-    for (case, list) in probes.iter().enumerate() {
-        ranges.push(case_of.len()..case_of.len() + list.len());
-        for p in list {
-            for (c, w) in p.pieces(nx) {
-                cells.push(c as u32);
-                weights.push(T::lit(w));
-            }
-            offsets.push(cells.len() as u32);
-            normals.extend(p.normal().map(T::lit));
-            case_of.push(case as u32);
-        }
-    }
+    let ProbeLists {
+        cells,
+        weights,
+        offsets,
+        normals,
+        case_of,
+        ranges,
+    } = ProbeLists::<T>::new(probes.iter().map(|l| l.as_slice()), nx);
     let storage = wgpu::BufferUsages::STORAGE;
     let bytes = |v: &[u8]| {
         if v.is_empty() {

@@ -60,6 +60,44 @@ pub struct ProbeInputs<'a> {
     pub imb: Option<&'a GpuImb>,
 }
 
+/// The device tables of flux probes given per case (one list per case, grids `nx` wide), in
+/// `probe_main`'s form: every probe's pieces (cells, weights), its offsets into them, its
+/// normal and its case, and each case's range of probes. A single run has one case.
+pub struct ProbeLists<T> {
+    pub cells: Vec<u32>,
+    pub weights: Vec<T>,
+    pub offsets: Vec<u32>,
+    pub normals: Vec<T>,
+    pub case_of: Vec<u32>,
+    pub ranges: Vec<std::ops::Range<usize>>,
+}
+
+impl<T: Real> ProbeLists<T> {
+    pub fn new<'a>(lists: impl IntoIterator<Item = &'a [FluxProbe]>, nx: usize) -> Self {
+        let mut t = Self {
+            cells: Vec::new(),
+            weights: Vec::new(),
+            offsets: vec![0],
+            normals: Vec::new(),
+            case_of: Vec::new(),
+            ranges: Vec::new(),
+        };
+        for (case, list) in lists.into_iter().enumerate() {
+            t.ranges.push(t.case_of.len()..t.case_of.len() + list.len());
+            for p in list {
+                for (c, w) in p.pieces(nx) {
+                    t.cells.push(c as u32);
+                    t.weights.push(T::lit(w));
+                }
+                t.offsets.push(t.cells.len() as u32);
+                t.normals.extend(p.normal().map(T::lit));
+                t.case_of.push(case as u32);
+            }
+        }
+        t
+    }
+}
+
 impl GpuProbes {
     /// Uploads the probes' cells, weights and normals; returns the probes and the bytes
     /// uploaded.
@@ -70,18 +108,13 @@ impl GpuProbes {
         probes: &[FluxProbe],
         nx: usize,
     ) -> Result<(Self, u64), GpuError> {
-        let mut cells: Vec<u32> = Vec::new();
-        let mut weights: Vec<T> = Vec::new();
-        let mut offsets: Vec<u32> = vec![0];
-        let mut normals: Vec<T> = Vec::new();
-        for p in probes {
-            for (c, w) in p.pieces(nx) {
-                cells.push(c as u32);
-                weights.push(T::lit(w));
-            }
-            offsets.push(cells.len() as u32);
-            normals.extend(p.normal().map(T::lit));
-        }
+        let ProbeLists {
+            cells,
+            weights,
+            offsets,
+            normals,
+            ..
+        } = ProbeLists::<T>::new([probes], nx);
         let storage = wgpu::BufferUsages::STORAGE;
         let count = probes.len() as u32;
         let has_discs = u32::from(inputs.imb.is_some());
