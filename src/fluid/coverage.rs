@@ -3,23 +3,64 @@
 //! A full rebuild (`imb::rasterize`) evaluates every disc's solid fractions each step. Fixed
 //! rocks never move, and in a rockfill they are most of the covered cells (the shipped single
 //! channel: two rocks, about half of its 8 000 cells). So the fixed discs' cells are rasterised
-//! once and cached per row, already ordered by (x, disc); each step only the moving discs are
-//! rasterised, and only the rows a moving disc covers now or covered at the last update are
-//! rebuilt, by merging the two ordered lists. A row no moving disc touches keeps its cells
-//! (their per-step forces are overwritten by the next collision).
+//! once and cached per row, already ordered by (x, disc). A moving disc is rasterised again
+//! only when it has moved from where it was last rasterised by its margin or more: the
+//! distance within which no sub-cell point of the sampled ε crosses its rim
+//! (`imb::solid_fraction_margin`), so every ε it gives stays bitwise the same. Only the rows
+//! such a disc covered before or covers now are rebuilt, by dropping its old entries, adding
+//! its new ones and merging the row's moving entries with the cached rocks'. A step in which no
+//! disc moved by its margin leaves the covered cells as they are (their per-step forces are
+//! overwritten by the next collision). With the linear ε any move changes the cut cells, so
+//! every disc that moved is rasterised again.
 //!
 //! The result is exactly the full rebuild's: the same cells, the same slot order (ascending
 //! disc index, then the two largest ε when three overlap), bitwise the same ε (the same
-//! `solid_fraction` call per disc and cell). `tests::incremental_equals_full_rebuild` checks it
-//! every step of 1 000 steps of a moving packing.
+//! sub-cell counts per disc and cell). `tests::incremental_equals_full_rebuild` checks it
+//! every step of 1 000 steps of packings moving fast and slowly.
 
 use super::geometry::Geometry;
 use super::imb::{
-    bucket_discs, merge_row_into, sort_by_cell, CellEntry, Coverage, CoveredCell, DiscState,
-    PARALLEL_DISCS,
+    bucket_discs, disc_cells_with_margin, merge_row_into, reach_span, sort_by_cell, wrap_index,
+    CellEntry, Coverage, CoveredCell, DiscState, DISCS_PER_TASK, PARALLEL_DISCS,
 };
 use crate::case::SolidFractionMethod;
 use rayon::prelude::*;
+
+/// Slack of the margin test, in cells: far above the round-off of a sub-cell point's distance
+/// to a disc centre (about 1e-12 cells on grids of 10⁴ cells), far below the margins that let
+/// a disc be skipped (the nearest point of a disc of R = 2 lies typically 2.5e-3 cells from its
+/// rim).
+pub(crate) const MOVE_SLACK: f64 = 1e-6;
+
+/// Where a moving disc was last rasterised, and how far it may move from there with every
+/// cell's ε unchanged.
+#[derive(Clone, Copy, Debug)]
+struct Placement {
+    pos: [f64; 2],
+    radius: f64,
+    margin: f64,
+}
+
+impl Placement {
+    /// Whether disc state `d` gives every cell the ε it gave at this placement.
+    fn still_holds(&self, d: &DiscState) -> bool {
+        if d.radius.to_bits() != self.radius.to_bits() {
+            return false;
+        }
+        if d.pos[0].to_bits() == self.pos[0].to_bits()
+            && d.pos[1].to_bits() == self.pos[1].to_bits()
+        {
+            return true;
+        }
+        let allowed = self.margin - MOVE_SLACK;
+        let (ex, ey) = (d.pos[0] - self.pos[0], d.pos[1] - self.pos[1]);
+        // NaN fails: rasterised again. A wrap across a periodic seam is a long move.
+        allowed > 0.0 && ex * ex + ey * ey < allowed * allowed
+    }
+}
+
+/// One task's rasterised discs: their (row, entry) pairs and margins, in disc order.
+type TaskCells = (Vec<(usize, CellEntry)>, Vec<f64>);
 
 /// Covered cells with the fixed discs' share cached.
 #[derive(Clone, Debug)]
@@ -35,14 +76,24 @@ pub struct IncrementalCoverage {
     /// Static covered cells of each row (the immersed obstacles), named by the pseudo-disc
     /// index `fixed.len()`, after every disc.
     static_rows: Vec<Vec<CellEntry>>,
-    /// The moving discs' entries of each row at the last update (scratch, reused).
+    /// The moving discs' entries of each row, at their placements.
     moving_rows: Vec<Vec<CellEntry>>,
-    /// Rows a moving disc covered at the last update.
-    touched: Vec<bool>,
+    /// Each moving disc's placement (`moving[m]`'s at m); None before the first rasterisation.
+    placed: Vec<Option<Placement>>,
+    /// Moving discs (positions m in `moving`, ascending) rasterised again by this update.
+    changed: Vec<usize>,
+    /// By disc index: in `changed` (scratch, all false between updates).
+    is_changed: Vec<bool>,
+    /// Rows to rebuild (scratch, all false between updates).
+    dirty: Vec<bool>,
     /// Cells of each row overlapped by three or more discs.
     row_overfull: Vec<usize>,
     /// Merge scratch.
     merged: Vec<Vec<CellEntry>>,
+    /// Per task of the parallel rasterisation: its discs' (row, entry) and margins (reused).
+    task_out: Vec<TaskCells>,
+    /// Moving discs rasterised so far by `update` and `rebuild`.
+    rasterised: u64,
 }
 
 impl IncrementalCoverage {
@@ -57,9 +108,14 @@ impl IncrementalCoverage {
             fixed_rows: Vec::new(),
             static_rows: Vec::new(),
             moving_rows: Vec::new(),
-            touched: Vec::new(),
+            placed: Vec::new(),
+            changed: Vec::new(),
+            is_changed: vec![false; fixed.len()],
+            dirty: Vec::new(),
             row_overfull: Vec::new(),
             merged: Vec::new(),
+            task_out: Vec::new(),
+            rasterised: 0,
         }
     }
 
@@ -74,6 +130,11 @@ impl IncrementalCoverage {
             self.static_rows[k / nx].push(((k % nx) as u32, id, eps));
         }
         self
+    }
+
+    /// Moving discs rasterised so far (a disc whose cells could not change is not).
+    pub fn rasterised_discs(&self) -> u64 {
+        self.rasterised
     }
 
     /// Rasterises every disc (at the start, after a restore): caches the fixed discs' cells
@@ -97,45 +158,138 @@ impl IncrementalCoverage {
             sort_by_cell(row);
         }
         self.moving_rows = vec![Vec::new(); ny];
-        self.touched = vec![true; ny];
+        self.placed = vec![None; self.moving.len()];
+        self.dirty = vec![true; ny];
         self.row_overfull = vec![0; ny];
         self.merged = vec![Vec::new(); ny];
         cov.rows.resize_with(ny, Vec::new);
         self.update(discs, geo, cov);
     }
 
-    /// Re-rasterises the moving discs (after a DEM step); the fixed discs have not moved.
+    /// Brings the moving discs' cells to their new states (after a DEM step); the fixed discs
+    /// have not moved.
     pub fn update(&mut self, discs: &[DiscState], geo: &Geometry, cov: &mut Coverage) {
         debug_assert_eq!(self.fixed_rows.len(), geo.ny, "rebuild before update");
-        let was = std::mem::take(&mut self.touched);
-        for (row, &t) in self.moving_rows.iter_mut().zip(&was) {
-            if t {
-                row.clear();
+        self.find_changed(discs);
+        if self.changed.is_empty() && !self.dirty.contains(&true) {
+            return; // Every ε as it was.
+        }
+        self.drop_changed_entries(geo);
+        self.rasterise_changed(discs, geo);
+        self.merge_dirty_rows(cov);
+        for &m in &self.changed {
+            self.is_changed[self.moving[m]] = false;
+        }
+        self.dirty.fill(false);
+    }
+
+    /// Lists the moving discs whose cells may have changed since their placement.
+    fn find_changed(&mut self, discs: &[DiscState]) {
+        self.changed.clear();
+        for (m, (&k, placed)) in self.moving.iter().zip(&self.placed).enumerate() {
+            if !placed.is_some_and(|p| p.still_holds(&discs[k])) {
+                self.changed.push(m);
+                self.is_changed[k] = true;
             }
         }
-        bucket_discs(
-            &self.moving,
-            discs,
-            geo,
-            self.method,
-            self.samples,
-            &mut self.moving_rows,
-        );
-        self.touched = self.moving_rows.iter().map(|r| !r.is_empty()).collect();
-        let (fixed_rows, was) = (&self.fixed_rows, &was);
+    }
+
+    /// Marks the rows the changed discs covered at their placements and drops their entries
+    /// there.
+    fn drop_changed_entries(&mut self, geo: &Geometry) {
+        for &m in &self.changed {
+            let Some(p) = self.placed[m] else { continue };
+            let was = DiscState {
+                pos: p.pos,
+                radius: p.radius,
+                ..Default::default()
+            };
+            let [_, (y0, y1)] = reach_span(&was);
+            for yi in y0..=y1 {
+                if let Some(y) = wrap_index(yi, geo.ny as i64, geo.boundary_y) {
+                    self.dirty[y] = true;
+                }
+            }
+        }
+        let is_changed = &self.is_changed;
+        for (row, _) in self
+            .moving_rows
+            .iter_mut()
+            .zip(&self.dirty)
+            .filter(|(_, &d)| d)
+        {
+            row.retain(|e| !is_changed[e.1 as usize]);
+        }
+    }
+
+    /// Rasterises the changed discs at their new states: their entries into the rows (marked
+    /// dirty) and their new placements.
+    fn rasterise_changed(&mut self, discs: &[DiscState], geo: &Geometry) {
+        let (method, samples, moving) = (self.method, self.samples, &self.moving);
+        let place = |k: usize, margin: f64| {
+            Some(Placement {
+                pos: discs[k].pos,
+                radius: discs[k].radius,
+                margin,
+            })
+        };
+        self.rasterised += self.changed.len() as u64;
+        if self.changed.len() < PARALLEL_DISCS {
+            // Few discs: threads would cost more than they save.
+            for &m in &self.changed {
+                let k = moving[m];
+                let (rows, dirty) = (&mut self.moving_rows, &mut self.dirty);
+                let margin = disc_cells_with_margin(k, &discs[k], geo, method, samples, |y, e| {
+                    rows[y].push(e);
+                    dirty[y] = true;
+                });
+                self.placed[m] = place(k, margin);
+            }
+            return;
+        }
+        let tasks = self.changed.len().div_ceil(DISCS_PER_TASK);
+        self.task_out.resize_with(tasks, Default::default);
+        self.changed
+            .par_chunks(DISCS_PER_TASK)
+            .zip(self.task_out.par_iter_mut())
+            .for_each(|(ms, (cells, margins))| {
+                cells.clear();
+                margins.clear();
+                for &m in ms {
+                    let k = moving[m];
+                    let sink = |y, e| cells.push((y, e));
+                    margins.push(disc_cells_with_margin(
+                        k, &discs[k], geo, method, samples, sink,
+                    ));
+                }
+            });
+        for (ms, (cells, margins)) in self.changed.chunks(DISCS_PER_TASK).zip(&self.task_out) {
+            for &(y, e) in cells {
+                self.moving_rows[y].push(e);
+                self.dirty[y] = true;
+            }
+            for (&m, &margin) in ms.iter().zip(margins) {
+                self.placed[m] = place(moving[m], margin);
+            }
+        }
+    }
+
+    /// Rebuilds the covered cells of the dirty rows from their moving and cached entries.
+    fn merge_dirty_rows(&mut self, cov: &mut Coverage) {
+        let (fixed_rows, dirty) = (&self.fixed_rows, &self.dirty);
         let rebuild_row = |y: usize,
                            moving: &mut Vec<CellEntry>,
                            merged: &mut Vec<CellEntry>,
                            row: &mut Vec<CoveredCell>,
                            overfull: &mut usize| {
-            if !was[y] && moving.is_empty() {
-                return; // Fixed discs only, before and now: unchanged.
+            if !dirty[y] {
+                return;
             }
             sort_by_cell(moving);
             merge_ordered(&fixed_rows[y], moving, merged);
             *overfull = merge_row_into(merged, row);
         };
-        if self.moving.len() >= PARALLEL_DISCS {
+        if self.changed.len() >= PARALLEL_DISCS {
             self.moving_rows
                 .par_iter_mut()
                 .zip(self.merged.par_iter_mut())
@@ -190,11 +344,18 @@ mod tests {
 
     /// Every step of 1 000 steps of a moving packing (discs drifting up to 0.1 cell per
     /// step, crossing the periodic seam, touching and overlapping in threes, next to fixed
-    /// rocks, walls and a solid block), in both ε methods: the incremental coverage equals the
-    /// full rebuild exactly — cells, slots, ε bit for bit and the overfull count.
+    /// rocks, walls and a solid block; and the same packing creeping by up to 1e-4 cell per
+    /// step with every fifth disc at rest, so that most discs stay within their margins), in
+    /// both ε methods: the incremental coverage equals the full rebuild exactly — cells,
+    /// slots, ε bit for bit and the overfull count.
     #[test]
     fn incremental_equals_full_rebuild() {
-        for method in [SolidFractionMethod::Sampled, SolidFractionMethod::Linear] {
+        for (method, drift) in [
+            (SolidFractionMethod::Sampled, 0.2),
+            (SolidFractionMethod::Linear, 0.2),
+            (SolidFractionMethod::Sampled, 2e-4),
+            (SolidFractionMethod::Linear, 2e-4),
+        ] {
             let (nx, ny) = (48, 40);
             let mut solid = vec![0.0f32; nx * ny];
             for y in 16..22 {
@@ -247,13 +408,13 @@ mod tests {
                 }
                 assert_eq!(cov.overfull_cells, full.overfull_cells, "step {step}");
                 overfull_seen += full.overfull_cells;
-                for (d, &rock) in discs.iter_mut().zip(&fixed) {
-                    if rock {
+                for (k, (d, &rock)) in discs.iter_mut().zip(&fixed).enumerate() {
+                    if rock || (drift < 0.1 && k % 5 == 0) {
                         continue;
                     }
-                    d.pos[0] = (d.pos[0] + 0.2 * (lcg(&mut seed) - 0.5)).rem_euclid(nx as f64);
+                    d.pos[0] = (d.pos[0] + drift * (lcg(&mut seed) - 0.5)).rem_euclid(nx as f64);
                     d.pos[1] =
-                        (d.pos[1] + 0.2 * (lcg(&mut seed) - 0.5)).clamp(1.0, ny as f64 - 1.0);
+                        (d.pos[1] + drift * (lcg(&mut seed) - 0.5)).clamp(1.0, ny as f64 - 1.0);
                 }
                 if step == 500 {
                     // A restore: every disc may have changed.
@@ -264,6 +425,20 @@ mod tests {
             }
             // The packing did exercise the three-disc rule.
             assert!(overfull_seen > 0, "{method:?}: no cell under three discs");
+            // The creeping packing skipped discs: the 7 at rest of its 30 (both methods) and
+            // those within their margins (sampled).
+            let every = 30 * 1001; // the first rebuild, 999 updates and a restore
+            let done = inc.rasterised_discs() as usize;
+            eprintln!("{method:?} {drift}: {done} of {every} disc steps");
+            let bound = match (drift < 0.1, method) {
+                (false, _) => every,
+                (true, SolidFractionMethod::Linear) => 23 * 1001 + 2 * 7,
+                (true, SolidFractionMethod::Sampled) => every / 10,
+            };
+            assert!(
+                done <= bound,
+                "{method:?} {drift}: {done} of {every} disc steps"
+            );
         }
     }
 }

@@ -133,6 +133,71 @@ fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
     inside as f32 / (N * N) as f32
 }
 
+/// `solid_fraction` and a margin of the cell: a distance the disc may move with the cell's ε
+/// unchanged. Sampled: ε counts the sub-cell points within R of the centre, so it stays while
+/// no point crosses the rim; the margin is a lower bound of the nearest point's distance to
+/// the rim, | |s − X| − R |. A move shorter than the margin less a slack far above the
+/// round-off of the squared distances (`coverage::MOVE_SLACK`) keeps every point's side in
+/// floating point too, so ε stays bitwise. Linear: 0 (ε changes with any move of a cut cell).
+#[inline(always)]
+pub(crate) fn solid_fraction_margin(
+    dx: f64,
+    dy: f64,
+    radius: f64,
+    method: SolidFractionMethod,
+    samples: usize,
+) -> (f32, f64) {
+    if method == SolidFractionMethod::Linear {
+        return (solid_fraction(dx, dy, radius, method, samples), 0.0);
+    }
+    // The shortcuts and the count of `solid_fraction`, with the same arithmetic.
+    let d2 = dx * dx + dy * dy;
+    let reach = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2;
+    let spread = reach + SHORTCUT_SLACK;
+    let inner = radius - spread;
+    if inner > 0.0 && d2 < inner * inner {
+        // Every point lies within `reach` of the centre, inside the rim.
+        return (1.0, radius - reach - d2.sqrt());
+    }
+    let outer = radius + spread;
+    if d2 > outer * outer {
+        return (0.0, d2.sqrt() - reach - radius);
+    }
+    let r2 = radius * radius;
+    let (eps, closest) = match samples {
+        4 => sampled_fraction_closest::<4>(dx, dy, r2),
+        8 => sampled_fraction_closest::<8>(dx, dy, r2),
+        // Other counts: no margin (the disc is rasterised again whenever it moves).
+        _ => (sampled_fraction_general(dx, dy, r2, samples), 0.0),
+    };
+    // | |s|² − R² | = | |s| − R | (|s| + R), and |s| ≤ |d| + reach ≤ R + 2·spread here.
+    (eps, closest / (2.0 * (radius + spread)))
+}
+
+/// `sampled_fraction` and the smallest | |s|² − R² | over its points s.
+#[inline(always)]
+fn sampled_fraction_closest<const N: usize>(dx: f64, dy: f64, r2: f64) -> (f32, f64) {
+    let n = N as f64;
+    let sx2: [f64; N] = std::array::from_fn(|a| {
+        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+        sx * sx
+    });
+    let sy2: [f64; N] = std::array::from_fn(|b| {
+        let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+        sy * sy
+    });
+    let mut inside = 0usize;
+    let mut closest = f64::INFINITY;
+    for x2 in sx2 {
+        for y2 in sy2 {
+            let s2 = x2 + y2;
+            inside += usize::from(s2 <= r2);
+            closest = closest.min((s2 - r2).abs());
+        }
+    }
+    (inside as f32 / (N * N) as f32, closest)
+}
+
 /// Rasterises discs into covered cells (cells of fixed solids excluded): the full rebuild,
 /// and the reference `super::coverage::IncrementalCoverage` must equal exactly.
 pub fn rasterize(
@@ -180,7 +245,7 @@ pub(crate) type CellEntry = (u32, u32, f32);
 pub(crate) const PARALLEL_DISCS: usize = 256;
 
 /// Discs per task of the parallel rasterisation.
-const DISCS_PER_TASK: usize = 32;
+pub(crate) const DISCS_PER_TASK: usize = 32;
 
 /// Appends the cells of discs `which` (ascending indices) to the row buckets, each bucket in
 /// the order of `which`.
@@ -228,16 +293,47 @@ fn disc_cells(
     samples: usize,
     mut sink: impl FnMut(usize, CellEntry),
 ) {
+    for_each_reach_cell(d, geo, |y, x, dx, dy| {
+        let eps = solid_fraction(dx, dy, d.radius, method, samples);
+        if eps > 0.0 {
+            sink(y, (x, k as u32, eps));
+        }
+    });
+}
+
+/// The most a disc's margin is taken as: every cell outside its reach (R + 1 around its
+/// centre, `for_each_reach_cell`) lies at least one cell beyond its rim, so a move shorter
+/// than this brings no new cell within reach of it.
+pub(crate) const MAX_MARGIN: f64 = 0.5;
+
+/// `disc_cells`, also returning the disc's margin: a distance it may move from `d.pos` with
+/// every cell's ε unchanged bit for bit (0 when any ε changes with any move, as with
+/// `Linear`; at most [`MAX_MARGIN`]). The same ε as `disc_cells`, bit for bit.
+pub(crate) fn disc_cells_with_margin(
+    k: usize,
+    d: &DiscState,
+    geo: &Geometry,
+    method: SolidFractionMethod,
+    samples: usize,
+    mut sink: impl FnMut(usize, CellEntry),
+) -> f64 {
+    let mut margin = MAX_MARGIN;
+    for_each_reach_cell(d, geo, |y, x, dx, dy| {
+        let (eps, m) = solid_fraction_margin(dx, dy, d.radius, method, samples);
+        margin = margin.min(m);
+        if eps > 0.0 {
+            sink(y, (x, k as u32, eps));
+        }
+    });
+    margin
+}
+
+/// Visits every cell within R + 1 of disc d's centre (solid cells excluded) as
+/// (row, x, dx, dy), (dx, dy) the cell centre's offset from the disc's centre.
+#[inline(always)]
+fn for_each_reach_cell(d: &DiscState, geo: &Geometry, mut visit: impl FnMut(usize, u32, f64, f64)) {
     let (nx, ny) = (geo.nx as i64, geo.ny as i64);
-    let reach = d.radius + 1.0;
-    let (x0, x1) = (
-        (d.pos[0] - reach).floor() as i64,
-        (d.pos[0] + reach).ceil() as i64,
-    );
-    let (y0, y1) = (
-        (d.pos[1] - reach).floor() as i64,
-        (d.pos[1] + reach).ceil() as i64,
-    );
+    let [(x0, x1), (y0, y1)] = reach_span(d);
     for yi in y0..=y1 {
         let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
             continue;
@@ -253,12 +349,16 @@ fn disc_cells(
                 continue;
             }
             let dx = xi as f64 + 0.5 - d.pos[0];
-            let eps = solid_fraction(dx, dy, d.radius, method, samples);
-            if eps > 0.0 {
-                sink(y, (x as u32, k as u32, eps));
-            }
+            visit(y, x as u32, dx, dy);
         }
     }
+}
+
+/// The unwrapped cell index spans [(x0, x1), (y0, y1)] within R + 1 of a disc's centre.
+pub(crate) fn reach_span(d: &DiscState) -> [(i64, i64); 2] {
+    let reach = d.radius + 1.0;
+    let span = |c: f64| ((c - reach).floor() as i64, (c + reach).ceil() as i64);
+    [span(d.pos[0]), span(d.pos[1])]
 }
 
 /// Orders a row bucket by (x, disc). A disc covers a cell at most once, so the key is unique
@@ -310,7 +410,7 @@ pub(crate) fn merge_row_into(entries: &mut [CellEntry], row: &mut Vec<CoveredCel
     overfull
 }
 
-fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
+pub(crate) fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
     if (0..n).contains(&v) {
         Some(v as usize)
     } else if kind == BoundaryKind::Periodic {
@@ -558,6 +658,44 @@ mod tests {
                 assert_eq!(fast.to_bits(), count.to_bits(), "n {n} r {r} ({dx}, {dy})");
             }
         }
+    }
+
+    /// The margin version returns `solid_fraction`'s ε bit for bit, and a disc moved by less
+    /// than the margin (less the slack of the incremental coverage) in any direction gives the
+    /// cell the same ε: cells of a sweep of offsets and radii, N = 4 and 8, moved by 0.999 of
+    /// the allowed distance in 8 directions.
+    #[test]
+    fn a_move_within_the_margin_keeps_the_sampled_fraction() {
+        use crate::fluid::coverage::MOVE_SLACK;
+        let mut roomy = 0;
+        for n in [4, 8] {
+            for k in 0..4000 {
+                let (dx, dy) = (-4.5 + 0.00237 * k as f64, 3.1 - 0.00141 * k as f64);
+                let r = 2.0 + 0.29 * (k % 9) as f64;
+                let method = SolidFractionMethod::Sampled;
+                let (eps, margin) = solid_fraction_margin(dx, dy, r, method, n);
+                assert_eq!(
+                    eps.to_bits(),
+                    solid_fraction(dx, dy, r, method, n).to_bits()
+                );
+                let allowed = 0.999 * (margin - MOVE_SLACK);
+                if allowed <= 0.0 {
+                    continue;
+                }
+                roomy += usize::from(allowed > 1e-3);
+                for a in 0..8 {
+                    let t = a as f64 * std::f64::consts::FRAC_PI_4 + 0.1;
+                    let (mx, my) = (dx + allowed * t.cos(), dy + allowed * t.sin());
+                    let moved = solid_fraction(mx, my, r, method, n);
+                    assert_eq!(
+                        moved.to_bits(),
+                        eps.to_bits(),
+                        "n {n} r {r} ({dx}, {dy}) {a}"
+                    );
+                }
+            }
+        }
+        assert!(roomy > 1000, "margins above 1e-3 cell: {roomy}");
     }
 
     /// The sampled fraction integrates to the disc area; the linear one is close to it.
