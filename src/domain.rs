@@ -57,7 +57,8 @@ impl Axis {
     /// `x` brought into [0, L) on a periodic axis (unchanged on a walled one).
     #[inline]
     pub fn wrap(&self, x: f64) -> f64 {
-        if !self.periodic {
+        if !self.periodic || (0.0..self.length).contains(&x) {
+            // Inside the period rem_euclid would return x itself (the remainder is exact).
             return x;
         }
         let w = x.rem_euclid(self.length);

@@ -57,12 +57,14 @@ pub mod contact;
 pub mod guard;
 pub mod integrate;
 pub mod neighbours;
+pub mod pair_list;
 pub mod wall_sdf;
 
 use crate::domain::{Axis, Periodicity};
 pub use contact::Partner;
 use contact::{Contact, ContactKey, WallSide};
 use neighbours::CellList;
+use pair_list::PairList;
 
 /// DEM settings (lattice units). Damping values are ratios of critical damping ζ ∈ [0, 1).
 #[derive(Clone, Debug, PartialEq)]
@@ -246,8 +248,12 @@ pub struct Dem {
     history: Vec<Vec<(Partner, [f64; 2])>>,
     /// Scratch for the history being built by the current step.
     next_history: Vec<Vec<(Partner, [f64; 2])>>,
+    /// The cell list's layout, which orders the contacts (rebuilt with the pair list).
     grid: CellList,
-    pairs: Vec<(usize, usize)>,
+    /// The pairs that may touch, kept across steps.
+    pair_list: PairList,
+    /// Scratch: this step's touching pairs with their order and kinematics.
+    touching: Vec<([usize; 6], usize, usize, contact::Kinematics)>,
     contacts: Vec<Contact>,
     /// Fixed geometry the moving discs touch through its distance field (none: only discs
     /// and the box walls).
@@ -340,7 +346,8 @@ impl Dem {
             history: Vec::new(),
             next_history: Vec::new(),
             grid: CellList::default(),
-            pairs: Vec::new(),
+            pair_list: PairList::default(),
+            touching: Vec::new(),
             contacts: Vec::new(),
             field: None,
         }
@@ -365,13 +372,13 @@ impl Dem {
     /// One DEM step of length dt: contact forces (+ hydro + buoyancy-reduced gravity
     /// (ρ_p − ρ_f)·V·g) then integration.
     pub fn step(&mut self, dt: f64) {
-        let n = self.particles.len();
-        self.grid.rebuild(&self.particles, &self.domain);
-        self.pairs.clear();
-        let pairs = &mut self.pairs;
-        self.grid
-            .for_each_pair(&self.particles, |i, j| pairs.push((i, j)));
+        self.find_touching_pairs();
+        self.step_with_touching(dt);
+    }
 
+    /// The step once `touching` lists the disc pairs in contact, in order.
+    fn step_with_touching(&mut self, dt: f64) {
+        let n = self.particles.len();
         for p in &mut self.particles {
             p.contact_force = [0.0; 2];
             p.contact_torque = 0.0;
@@ -384,22 +391,19 @@ impl Dem {
         }
         self.contacts.clear();
 
-        for k in 0..self.pairs.len() {
-            let (i, j) = self.pairs[k];
-            let (a, b) = (&self.particles[i], &self.particles[j]);
-            let sep = self.domain.separation(a.pos, b.pos);
-            if let Some(kin) = contact::disc_disc(a, b, sep) {
-                self.resolve(
-                    ContactKey {
-                        i,
-                        partner: Partner::Disc(j),
-                    },
-                    &kin,
-                    dt,
-                );
-            }
+        for k in 0..self.touching.len() {
+            let (_, i, j, kin) = self.touching[k];
+            let key = ContactKey {
+                i,
+                partner: Partner::Disc(j),
+            };
+            self.resolve(key, &kin, dt);
         }
+        let walled = self.domain.wall_x || self.domain.wall_y;
         for i in 0..n {
+            if !walled {
+                break; // Periodic both ways: no walls to touch.
+            }
             if self.particles[i].fixed {
                 continue;
             }
@@ -431,6 +435,31 @@ impl Dem {
         std::mem::swap(&mut self.history, &mut self.next_history);
 
         integrate::step(&mut self.particles, &self.params, &self.domain, dt);
+    }
+
+    /// The disc pairs in contact now, in the order a cell list rebuilt at these positions
+    /// yields them (so the contact forces sum in that order), with their kinematics.
+    fn find_touching_pairs(&mut self) {
+        if self.pair_list.refresh(&self.particles, &self.domain) {
+            // The order's layout depends on the radii, the flags and the box only.
+            self.grid.rebuild(&self.particles, &self.domain);
+        }
+        self.touching.clear();
+        for &(i, j) in self.pair_list.pairs() {
+            let (a, b) = (&self.particles[i], &self.particles[j]);
+            let sep = self.domain.separation(a.pos, b.pos);
+            if let Some(kin) = contact::disc_disc(a, b, sep) {
+                if let Some(order) = self.grid.pair_order(&self.particles, i, j) {
+                    self.touching.push((order, i, j, kin));
+                }
+            }
+        }
+        self.touching.sort_unstable_by_key(|t| t.0);
+    }
+
+    /// How many times the candidate pairs were listed again (a disc moved by half the skin).
+    pub fn pair_list_builds(&self) -> u64 {
+        self.pair_list.builds()
     }
 
     /// Resolves one contact, applies its force and torque, and records it.

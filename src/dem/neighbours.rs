@@ -18,17 +18,42 @@ pub struct CellList {
     periodic: [bool; 2],
     /// R_ref: discs up to this radius are binned.
     r_ref: f64,
+    /// Distance beyond contact the bins cover (0 but for a pair list's grid).
+    skin: f64,
     /// Bin b holds `items[start[b]..start[b + 1]]`; bins are numbered x-fastest.
     start: Vec<usize>,
     items: Vec<usize>,
     /// Discs larger than R_ref (fixed rocks).
     large: Vec<usize>,
     bin_of: Vec<usize>,
+    /// Counting-sort scratch (reused).
+    fill: Vec<usize>,
+    /// `stencil(b, axis)` of every bin b along each axis, for the bins and periodicity
+    /// `stencil_periodic` they were computed for.
+    stencils: [Vec<([usize; 3], usize)>; 2],
+    stencil_periodic: [bool; 2],
 }
 
 impl CellList {
     /// Sorts `particles` into bins for `domain`.
     pub fn rebuild(&mut self, particles: &[Particle], domain: &DemDomain) {
+        self.rebuild_with_skin(particles, domain, 0.0);
+    }
+
+    /// R_ref, the largest radius of a moving disc (of any disc when none moves), as of the
+    /// last rebuild.
+    pub fn r_ref(&self) -> f64 {
+        self.r_ref
+    }
+
+    /// `rebuild` with bins wide enough for pairs up to `skin_per_radius`·R_ref beyond contact
+    /// (`for_each_pair` then yields every pair within R_i + R_j + skin); 0 gives `rebuild`.
+    pub fn rebuild_with_skin(
+        &mut self,
+        particles: &[Particle],
+        domain: &DemDomain,
+        skin_per_radius: f64,
+    ) {
         let moving_max = particles
             .iter()
             .filter(|p| !p.fixed)
@@ -36,7 +61,8 @@ impl CellList {
             .fold(None, |m: Option<f64>, r| Some(m.map_or(r, |m| m.max(r))));
         self.r_ref =
             moving_max.unwrap_or_else(|| particles.iter().map(|p| p.radius).fold(0.0, f64::max));
-        let want = 2.0 * self.r_ref;
+        self.skin = skin_per_radius * self.r_ref;
+        let want = 2.0 * self.r_ref + self.skin;
         let len = [domain.lx, domain.ly];
         let mut n = [1usize; 2];
         for axis in 0..2 {
@@ -59,6 +85,14 @@ impl CellList {
         }
         self.n = n;
         self.size = [len[0] / n[0] as f64, len[1] / n[1] as f64];
+        for axis in 0..2 {
+            if self.stencils[axis].len() != n[axis]
+                || self.stencil_periodic[axis] != self.periodic[axis]
+            {
+                self.stencil_periodic[axis] = self.periodic[axis];
+                self.stencils[axis] = (0..n[axis]).map(|b| self.stencil(b, axis)).collect();
+            }
+        }
 
         let bins = n[0] * n[1];
         self.start.clear();
@@ -78,13 +112,13 @@ impl CellList {
         for b in 0..bins {
             self.start[b + 1] += self.start[b];
         }
-        let mut fill = self.start.clone();
+        self.fill.clone_from(&self.start);
         self.items.clear();
         self.items.resize(self.start[bins], 0);
         for (i, &b) in self.bin_of.iter().enumerate() {
             if b != usize::MAX {
-                self.items[fill[b]] = i;
-                fill[b] += 1;
+                self.items[self.fill[b]] = i;
+                self.fill[b] += 1;
             }
         }
     }
@@ -94,7 +128,13 @@ impl CellList {
     fn axis_bin(&self, x: f64, axis: usize) -> usize {
         let n = self.n[axis];
         let x = if self.periodic[axis] {
-            x.rem_euclid(self.size[axis] * n as f64)
+            let period = self.size[axis] * n as f64;
+            // Inside the period rem_euclid returns x itself; its libm remainder is skipped.
+            if (0.0..period).contains(&x) {
+                x
+            } else {
+                x.rem_euclid(period)
+            }
         } else {
             x
         };
@@ -162,10 +202,20 @@ impl CellList {
     pub fn for_each_pair(&self, particles: &[Particle], mut f: impl FnMut(usize, usize)) {
         let [nx, ny] = self.n;
         for by in 0..ny {
-            let (sy, ky) = self.stencil(by, 1);
+            // Only discs in `here` yield pairs, so empty rows of bins and empty bins are
+            // passed over (the same pairs in the same order): with 1 000 discs of R = 2 at
+            // 512² three bins in four are empty, and visiting their stencils took 0.107 ms of
+            // the DEM substep's 0.113 (`rockflow bench --coupled`).
+            if self.start[nx * by] == self.start[nx * (by + 1)] {
+                continue;
+            }
+            let (sy, ky) = self.stencils[1][by];
             for bx in 0..nx {
-                let (sx, kx) = self.stencil(bx, 0);
                 let here = self.bin(bx + nx * by);
+                if here.is_empty() {
+                    continue;
+                }
+                let (sx, kx) = self.stencils[0][bx];
                 for &cy in &sy[..ky] {
                     for &cx in &sx[..kx] {
                         let there = self.bin(cx + nx * cy);
@@ -183,7 +233,7 @@ impl CellList {
         for &l in &self.large {
             let p = &particles[l];
             debug_assert!(p.fixed, "only fixed discs are larger than R_ref");
-            let reach = p.radius + self.r_ref;
+            let reach = p.radius + self.r_ref + self.skin;
             let xs = self.axis_range(p.pos[0] - reach, p.pos[0] + reach, 0);
             let ys = self.axis_range(p.pos[1] - reach, p.pos[1] + reach, 1);
             for &cy in &ys {
@@ -195,6 +245,48 @@ impl CellList {
                     }
                 }
             }
+        }
+    }
+}
+
+impl CellList {
+    /// Where `for_each_pair` yields pair (i, j), i < j, with the discs where they are now, as
+    /// a key: the pairs it yields come in ascending key order (its loops: the bin of i, the
+    /// neighbour bin of j in stencil order, i, j; then the large discs, their bin ranges and
+    /// j). None when it does not yield the pair (both fixed, or j not in a bin i looks
+    /// through). `particles` must have the radii and flags given to the last rebuild.
+    pub fn pair_order(&self, particles: &[Particle], i: usize, j: usize) -> Option<[usize; 6]> {
+        let (a, b) = (&particles[i], &particles[j]);
+        if a.fixed && b.fixed {
+            return None;
+        }
+        let bins = |p: &Particle| [self.axis_bin(p.pos[0], 0), self.axis_bin(p.pos[1], 1)];
+        let rank = |list: &[usize], bin: usize| list.iter().position(|&c| c == bin);
+        match (a.radius > self.r_ref, b.radius > self.r_ref) {
+            (false, false) => {
+                let ([bx, by], [cx, cy]) = (bins(a), bins(b));
+                let (sy, ky) = &self.stencils[1][by];
+                let (sx, kx) = &self.stencils[0][bx];
+                let (ry, rx) = (rank(&sy[..*ky], cy)?, rank(&sx[..*kx], cx)?);
+                Some([0, bx + self.n[0] * by, ry, rx, i, j])
+            }
+            (true, false) | (false, true) => {
+                let (l, m) = if a.radius > self.r_ref {
+                    (i, j)
+                } else {
+                    (j, i)
+                };
+                let (rock, disc) = (&particles[l], &particles[m]);
+                if disc.fixed {
+                    return None;
+                }
+                let reach = rock.radius + self.r_ref + self.skin;
+                let ys = self.axis_range(rock.pos[1] - reach, rock.pos[1] + reach, 1);
+                let xs = self.axis_range(rock.pos[0] - reach, rock.pos[0] + reach, 0);
+                let [cx, cy] = bins(disc);
+                Some([1, l, rank(&ys, cy)?, rank(&xs, cx)?, m, 0])
+            }
+            (true, true) => None,
         }
     }
 }
