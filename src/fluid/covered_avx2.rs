@@ -137,6 +137,7 @@ pub unsafe fn collide_covered_lanes(g: &CoveredGroup, p: &CollisionParams<f32>) 
 mod tests {
     use super::*;
     use crate::domain::BoundaryKind;
+    use crate::fluid::avx2_tests::{avx2_fma_available, xorshift};
     use crate::fluid::collision::{collide_with_rate, CollisionKind};
     use crate::fluid::geometry::Geometry;
     use crate::fluid::imb::{
@@ -149,17 +150,10 @@ mod tests {
     /// covered cells, moving and rotating discs.
     #[test]
     fn lanes_are_bitwise_the_scalar_collision() {
-        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
-            eprintln!("no AVX2 + FMA here: nothing to compare");
+        if !avx2_fma_available() {
             return;
         }
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = xorshift(0x2545_f491_4f6c_dd1du64);
         let geo = Geometry::new(
             40,
             30,

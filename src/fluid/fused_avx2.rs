@@ -480,6 +480,7 @@ pub unsafe fn bingham_mrt_span(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fluid::avx2_tests::{avx2_fma_available, xorshift};
     use crate::fluid::collision::{collide_with_rate, shear_inputs, CollisionKind};
     use crate::fluid::rheology::ShearLaw;
 
@@ -488,17 +489,10 @@ mod tests {
     /// beyond the yield stress, for the shipped cases' Bingham parameters.
     #[test]
     fn fused_kernel_is_bitwise_the_generic_path() {
-        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
-            eprintln!("no AVX2 + FMA here: nothing to compare");
+        if !avx2_fma_available() {
             return;
         }
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = xorshift(0x9e37_79b9_7f4a_7c15u64);
         let mut cells_checked = 0;
         for (nu_p, tau0, m) in [(0.1, 8e-5, 1e5), (0.4, 2e-6, 1e8), (0.1, 8e-6, 1e5)] {
             let law = BinghamCoefficients::<f32>::new(nu_p, tau0, m);

@@ -4,6 +4,8 @@
 //! per-cell equations of the paper, `geometry` the domain's walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
 //! distribution state (used for outputs of both backends and for the stability guard).
 
+#[cfg(all(test, target_arch = "x86_64"))]
+mod avx2_tests;
 pub mod collision;
 pub mod coverage;
 #[cfg(target_arch = "x86_64")]
