@@ -6,7 +6,7 @@
 //! once and cached per row, already ordered by (x, disc). A moving disc is rasterised again
 //! only when it has moved from where it was last rasterised by its margin or more: the
 //! distance within which no sub-cell point of the sampled ε crosses its rim
-//! (`imb::solid_fraction_margin`), so every ε it gives stays bitwise the same. Only the rows
+//! (`imb::MarginBound`), so every ε it gives stays bitwise the same. Only the rows
 //! such a disc covered before or covers now are rebuilt, by dropping its old entries, adding
 //! its new ones and merging the row's moving entries with the cached rocks'. A step in which no
 //! disc moved by its margin leaves the covered cells as they are (their per-step forces are
@@ -20,7 +20,7 @@
 
 use super::geometry::Geometry;
 use super::imb::{
-    bucket_discs, disc_cells_with_margin, merge_row_into, reach_span, sort_by_cell, wrap_index,
+    bucket_discs, disc_cells_placed, merge_row_into, reach_span, sort_by_cell, wrap_index,
     CellEntry, Coverage, CoveredCell, DiscState, DISCS_PER_TASK, PARALLEL_DISCS,
 };
 use crate::case::SolidFractionMethod;
@@ -38,10 +38,36 @@ pub(crate) const MOVE_SLACK: f64 = 1e-6;
 struct Placement {
     pos: [f64; 2],
     radius: f64,
+    /// 0 when the disc was rasterised without its margin.
     margin: f64,
+    /// The margin last computed for this disc (0 before any).
+    last_margin: f64,
+    /// Updates this placement has held.
+    held: u32,
+    /// Rasterisations in a row without the margin.
+    without: u32,
 }
 
+/// A disc rasterised this many times in a row without its margin gets it again (its last
+/// margin may have been an unlucky small one).
+const RETRY_MARGIN_AFTER: u32 = 8;
+
 impl Placement {
+    /// Whether the margin is worth computing when the disc at `d` is rasterised again: its
+    /// move per update since this placement is below half the margin last computed for it.
+    /// A faster disc would seldom stay within its next margin (margins of discs of R = 2–4
+    /// are typically 1e-3 to 3e-3 cell; the shipped single channel's discs move 3.6e-3 cell
+    /// per step on average, the coupled bench's 5e-5). Measured on the single channel's disc
+    /// states of 1 500 steps replayed in one process, against the previous incremental
+    /// coverage (every moving disc rasterised each step): computing every margin cost 1.15×
+    /// its time, computing them only below half the last 1.10×, as computing none did (the
+    /// rest is the dropping of old entries and the dirty rows).
+    fn margin_worth_computing(&self, d: &DiscState) -> bool {
+        let (ex, ey) = (d.pos[0] - self.pos[0], d.pos[1] - self.pos[1]);
+        let per_update = (ex * ex + ey * ey).sqrt() / (self.held + 1) as f64;
+        per_update < 0.5 * self.last_margin || self.without >= RETRY_MARGIN_AFTER
+    }
+
     /// Whether disc state `d` gives every cell the ε it gave at this placement.
     fn still_holds(&self, d: &DiscState) -> bool {
         if d.radius.to_bits() != self.radius.to_bits() {
@@ -80,8 +106,9 @@ pub struct IncrementalCoverage {
     moving_rows: Vec<Vec<CellEntry>>,
     /// Each moving disc's placement (`moving[m]`'s at m); None before the first rasterisation.
     placed: Vec<Option<Placement>>,
-    /// Moving discs (positions m in `moving`, ascending) rasterised again by this update.
-    changed: Vec<usize>,
+    /// Moving discs (positions m in `moving`, ascending) rasterised again by this update,
+    /// and whether with their margins.
+    changed: Vec<(usize, bool)>,
     /// By disc index: in `changed` (scratch, all false between updates).
     is_changed: Vec<bool>,
     /// Rows to rebuild (scratch, all false between updates).
@@ -177,7 +204,7 @@ impl IncrementalCoverage {
         self.drop_changed_entries(geo);
         self.rasterise_changed(discs, geo);
         self.merge_dirty_rows(cov);
-        for &m in &self.changed {
+        for &(m, _) in &self.changed {
             self.is_changed[self.moving[m]] = false;
         }
         self.dirty.fill(false);
@@ -186,18 +213,25 @@ impl IncrementalCoverage {
     /// Lists the moving discs whose cells may have changed since their placement.
     fn find_changed(&mut self, discs: &[DiscState]) {
         self.changed.clear();
-        for (m, (&k, placed)) in self.moving.iter().zip(&self.placed).enumerate() {
-            if !placed.is_some_and(|p| p.still_holds(&discs[k])) {
-                self.changed.push(m);
-                self.is_changed[k] = true;
-            }
+        for (m, (&k, placed)) in self.moving.iter().zip(&mut self.placed).enumerate() {
+            let d = &discs[k];
+            let with_margin = match placed {
+                Some(p) if p.still_holds(d) => {
+                    p.held += 1;
+                    continue;
+                }
+                Some(p) => p.margin_worth_computing(d),
+                None => true,
+            };
+            self.changed.push((m, with_margin));
+            self.is_changed[k] = true;
         }
     }
 
     /// Marks the rows the changed discs covered at their placements and drops their entries
     /// there.
     fn drop_changed_entries(&mut self, geo: &Geometry) {
-        for &m in &self.changed {
+        for &(m, _) in &self.changed {
             let Some(p) = self.placed[m] else { continue };
             let was = DiscState {
                 pos: p.pos,
@@ -226,24 +260,30 @@ impl IncrementalCoverage {
     /// dirty) and their new placements.
     fn rasterise_changed(&mut self, discs: &[DiscState], geo: &Geometry) {
         let (method, samples, moving) = (self.method, self.samples, &self.moving);
-        let place = |k: usize, margin: f64| {
+        let place = |was: Option<Placement>, k: usize, with_margin: bool, margin: f64| {
+            let (last, without) = was.map_or((0.0, 0), |p| (p.last_margin, p.without));
             Some(Placement {
                 pos: discs[k].pos,
                 radius: discs[k].radius,
                 margin,
+                last_margin: if with_margin { margin } else { last },
+                held: 0,
+                without: if with_margin { 0 } else { without + 1 },
             })
         };
         self.rasterised += self.changed.len() as u64;
         if self.changed.len() < PARALLEL_DISCS {
             // Few discs: threads would cost more than they save.
-            for &m in &self.changed {
+            for &(m, with_margin) in &self.changed {
                 let k = moving[m];
                 let (rows, dirty) = (&mut self.moving_rows, &mut self.dirty);
-                let margin = disc_cells_with_margin(k, &discs[k], geo, method, samples, |y, e| {
+                let sink = |y: usize, e| {
                     rows[y].push(e);
                     dirty[y] = true;
-                });
-                self.placed[m] = place(k, margin);
+                };
+                let margin =
+                    disc_cells_placed(k, &discs[k], geo, method, samples, with_margin, sink);
+                self.placed[m] = place(self.placed[m], k, with_margin, margin);
             }
             return;
         }
@@ -255,11 +295,18 @@ impl IncrementalCoverage {
             .for_each(|(ms, (cells, margins))| {
                 cells.clear();
                 margins.clear();
-                for &m in ms {
+                for &(m, with_margin) in ms {
                     let k = moving[m];
                     let sink = |y, e| cells.push((y, e));
-                    margins.push(disc_cells_with_margin(
-                        k, &discs[k], geo, method, samples, sink,
+                    let d = &discs[k];
+                    margins.push(disc_cells_placed(
+                        k,
+                        d,
+                        geo,
+                        method,
+                        samples,
+                        with_margin,
+                        sink,
                     ));
                 }
             });
@@ -268,8 +315,8 @@ impl IncrementalCoverage {
                 self.moving_rows[y].push(e);
                 self.dirty[y] = true;
             }
-            for (&m, &margin) in ms.iter().zip(margins) {
-                self.placed[m] = place(moving[m], margin);
+            for (&(m, with_margin), &margin) in ms.iter().zip(margins) {
+                self.placed[m] = place(self.placed[m], moving[m], with_margin, margin);
             }
         }
     }

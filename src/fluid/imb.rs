@@ -133,45 +133,96 @@ fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
     inside as f32 / (N * N) as f32
 }
 
-/// `solid_fraction` and a margin of the cell: a distance the disc may move with the cell's ε
-/// unchanged. Sampled: ε counts the sub-cell points within R of the centre, so it stays while
-/// no point crosses the rim; the margin is a lower bound of the nearest point's distance to
-/// the rim, | |s − X| − R |. A move shorter than the margin less a slack far above the
-/// round-off of the squared distances (`coverage::MOVE_SLACK`) keeps every point's side in
-/// floating point too, so ε stays bitwise. Linear: 0 (ε changes with any move of a cut cell).
-#[inline(always)]
-pub(crate) fn solid_fraction_margin(
-    dx: f64,
-    dy: f64,
-    radius: f64,
-    method: SolidFractionMethod,
-    samples: usize,
-) -> (f32, f64) {
-    if method == SolidFractionMethod::Linear {
-        return (solid_fraction(dx, dy, radius, method, samples), 0.0);
+/// A lower bound of the distance a disc may move with the ε of the cells seen so far
+/// unchanged: [`MarginBound::cell`] gives a cell's `solid_fraction` and takes in its share,
+/// [`MarginBound::margin`] the bound. Sampled: ε counts the sub-cell points within R of the
+/// centre, so it stays while no point crosses the rim; the bound is the nearest point's
+/// distance to the rim, | |s − X| − R |, bounded from below per kind of cell (all inside, all
+/// outside, counted) and with one square root per disc, not per cell (a root per cell made
+/// the single channel's rebuild 40 % slower than before the margins). A move shorter than
+/// the margin less a slack far above the round-off of the squared distances
+/// (`coverage::MOVE_SLACK`) keeps every point's side in floating point too, so ε stays
+/// bitwise. Linear: 0 (ε changes with any move of a cut cell).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct MarginBound {
+    /// The largest squared centre distance of a cell with every point inside (−1: none).
+    inside_d2: f64,
+    /// The smallest squared centre distance of a cell with every point outside.
+    outside_d2: f64,
+    /// The smallest | |s|² − R² | over the points of the counted cells.
+    closest: f64,
+    /// A cell whose ε changes with any move was seen.
+    any_move: bool,
+}
+
+impl MarginBound {
+    pub(crate) fn new() -> Self {
+        Self {
+            inside_d2: -1.0,
+            outside_d2: f64::INFINITY,
+            closest: f64::INFINITY,
+            any_move: false,
+        }
     }
-    // The shortcuts and the count of `solid_fraction`, with the same arithmetic.
-    let d2 = dx * dx + dy * dy;
-    let reach = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2;
-    let spread = reach + SHORTCUT_SLACK;
-    let inner = radius - spread;
-    if inner > 0.0 && d2 < inner * inner {
-        // Every point lies within `reach` of the centre, inside the rim.
-        return (1.0, radius - reach - d2.sqrt());
+
+    /// `solid_fraction` of the cell centred at (dx, dy) from the disc's centre, bit for bit
+    /// (the same shortcuts and count); the cell's share goes into the bound.
+    #[inline(always)]
+    pub(crate) fn cell(
+        &mut self,
+        dx: f64,
+        dy: f64,
+        radius: f64,
+        method: SolidFractionMethod,
+        samples: usize,
+    ) -> f32 {
+        if method == SolidFractionMethod::Linear {
+            self.any_move = true;
+            return solid_fraction(dx, dy, radius, method, samples);
+        }
+        let d2 = dx * dx + dy * dy;
+        let spread = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2 + SHORTCUT_SLACK;
+        let inner = radius - spread;
+        if inner > 0.0 && d2 < inner * inner {
+            self.inside_d2 = self.inside_d2.max(d2);
+            return 1.0;
+        }
+        let outer = radius + spread;
+        if d2 > outer * outer {
+            self.outside_d2 = self.outside_d2.min(d2);
+            return 0.0;
+        }
+        let r2 = radius * radius;
+        let (eps, closest) = match samples {
+            4 => sampled_fraction_closest::<4>(dx, dy, r2),
+            8 => sampled_fraction_closest::<8>(dx, dy, r2),
+            // Other counts: no margin (the disc is rasterised again whenever it moves).
+            _ => (sampled_fraction_general(dx, dy, r2, samples), 0.0),
+        };
+        self.closest = self.closest.min(closest);
+        eps
     }
-    let outer = radius + spread;
-    if d2 > outer * outer {
-        return (0.0, d2.sqrt() - reach - radius);
+
+    /// The bound for a disc of `radius` sampled with `samples` per axis, over the cells seen
+    /// (0 when it is none; infinite when no cell was seen).
+    pub(crate) fn margin(&self, radius: f64, samples: usize) -> f64 {
+        if self.any_move {
+            return 0.0;
+        }
+        // Every point of a cell lies within `reach` of its centre.
+        let reach = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2;
+        let spread = reach + SHORTCUT_SLACK;
+        let inside = if self.inside_d2 >= 0.0 {
+            radius - reach - self.inside_d2.sqrt()
+        } else {
+            f64::INFINITY
+        };
+        let outside = self.outside_d2.sqrt() - reach - radius;
+        // | |s|² − R² | = | |s| − R | (|s| + R), and |s| ≤ |d| + reach ≤ R + 2·spread for a
+        // counted cell.
+        let counted = self.closest / (2.0 * (radius + spread));
+        inside.min(outside).min(counted)
     }
-    let r2 = radius * radius;
-    let (eps, closest) = match samples {
-        4 => sampled_fraction_closest::<4>(dx, dy, r2),
-        8 => sampled_fraction_closest::<8>(dx, dy, r2),
-        // Other counts: no margin (the disc is rasterised again whenever it moves).
-        _ => (sampled_fraction_general(dx, dy, r2, samples), 0.0),
-    };
-    // | |s|² − R² | = | |s| − R | (|s| + R), and |s| ≤ |d| + reach ≤ R + 2·spread here.
-    (eps, closest / (2.0 * (radius + spread)))
 }
 
 /// `sampled_fraction` and the smallest | |s|² − R² | over its points s.
@@ -192,7 +243,9 @@ fn sampled_fraction_closest<const N: usize>(dx: f64, dy: f64, r2: f64) -> (f32, 
         for y2 in sy2 {
             let s2 = x2 + y2;
             inside += usize::from(s2 <= r2);
-            closest = closest.min((s2 - r2).abs());
+            // A plain select (no NaN rule of f64::min): the distances are finite.
+            let gap = (s2 - r2).abs();
+            closest = if gap < closest { gap } else { closest };
         }
     }
     (inside as f32 / (N * N) as f32, closest)
@@ -301,34 +354,42 @@ fn disc_cells(
     });
 }
 
-/// The most a disc's margin is taken as: every cell outside its reach (R + 1 around its
-/// centre, `for_each_reach_cell`) lies at least one cell beyond its rim, so a move shorter
-/// than this brings no new cell within reach of it.
-pub(crate) const MAX_MARGIN: f64 = 0.5;
+/// The most a disc's margin is taken as, for N × N samples: a cell outside the disc's span
+/// (`reach_span`) has its centre at least R + ½ from the disc's centre along one axis, so its
+/// nearest sub-cell point lies at least ½/N beyond the rim; half of that keeps every such
+/// cell empty over a move within the margin.
+pub(crate) fn max_margin(samples: usize) -> f64 {
+    0.25 / samples as f64
+}
 
-/// `disc_cells`, also returning the disc's margin: a distance it may move from `d.pos` with
-/// every cell's ε unchanged bit for bit (0 when any ε changes with any move, as with
-/// `Linear`; at most [`MAX_MARGIN`]). The same ε as `disc_cells`, bit for bit.
-pub(crate) fn disc_cells_with_margin(
+/// `disc_cells`, also returning the disc's margin when `with_margin`: a distance it may move
+/// from `d.pos` with every cell's ε unchanged bit for bit (0 when any ε changes with any
+/// move, as with `Linear`, or without `with_margin`; at most [`max_margin`]). The same ε as
+/// `disc_cells`, bit for bit.
+pub(crate) fn disc_cells_placed(
     k: usize,
     d: &DiscState,
     geo: &Geometry,
     method: SolidFractionMethod,
     samples: usize,
+    with_margin: bool,
     mut sink: impl FnMut(usize, CellEntry),
 ) -> f64 {
-    let mut margin = MAX_MARGIN;
+    if !with_margin {
+        disc_cells(k, d, geo, method, samples, sink);
+        return 0.0;
+    }
+    let mut bound = MarginBound::new();
     for_each_reach_cell(d, geo, |y, x, dx, dy| {
-        let (eps, m) = solid_fraction_margin(dx, dy, d.radius, method, samples);
-        margin = margin.min(m);
+        let eps = bound.cell(dx, dy, d.radius, method, samples);
         if eps > 0.0 {
             sink(y, (x, k as u32, eps));
         }
     });
-    margin
+    bound.margin(d.radius, samples).min(max_margin(samples))
 }
 
-/// Visits every cell within R + 1 of disc d's centre (solid cells excluded) as
+/// Visits every cell of disc d's span (`reach_span`; solid cells excluded) as
 /// (row, x, dx, dy), (dx, dy) the cell centre's offset from the disc's centre.
 #[inline(always)]
 fn for_each_reach_cell(d: &DiscState, geo: &Geometry, mut visit: impl FnMut(usize, u32, f64, f64)) {
@@ -354,10 +415,20 @@ fn for_each_reach_cell(d: &DiscState, geo: &Geometry, mut visit: impl FnMut(usiz
     }
 }
 
-/// The unwrapped cell index spans [(x0, x1), (y0, y1)] within R + 1 of a disc's centre.
+/// The unwrapped cell index spans [(x0, x1), (y0, y1)] holding every cell a disc can give
+/// ε > 0: such a cell's centre lies within R + ½ of the disc's centre along each axis (a
+/// sub-cell point within R, or the linear ε's d < R + ½), so its index i satisfies
+/// c − R − 1 < i < c + R along an axis with centre c; 1e-9 cell of slack covers round-off.
+/// The span it replaced, ⌊c − R − 1⌋ to ⌈c + R + 1⌉, visited two or three more empty rows and
+/// columns per disc (44 % of the cells visited for R = 2, 30 % for R = 4: the same cells out).
 pub(crate) fn reach_span(d: &DiscState) -> [(i64, i64); 2] {
-    let reach = d.radius + 1.0;
-    let span = |c: f64| ((c - reach).floor() as i64, (c + reach).ceil() as i64);
+    let r = d.radius;
+    let span = |c: f64| {
+        (
+            (c - r - 1.0 - 1e-9).floor() as i64 + 1,
+            (c + r + 1e-9).ceil() as i64,
+        )
+    };
     [span(d.pos[0]), span(d.pos[1])]
 }
 
@@ -673,7 +744,9 @@ mod tests {
                 let (dx, dy) = (-4.5 + 0.00237 * k as f64, 3.1 - 0.00141 * k as f64);
                 let r = 2.0 + 0.29 * (k % 9) as f64;
                 let method = SolidFractionMethod::Sampled;
-                let (eps, margin) = solid_fraction_margin(dx, dy, r, method, n);
+                let mut bound = MarginBound::new();
+                let eps = bound.cell(dx, dy, r, method, n);
+                let margin = bound.margin(r, n);
                 assert_eq!(
                     eps.to_bits(),
                     solid_fraction(dx, dy, r, method, n).to_bits()
@@ -696,6 +769,54 @@ mod tests {
             }
         }
         assert!(roomy > 1000, "margins above 1e-3 cell: {roomy}");
+    }
+
+    /// Every cell with ε > 0 lies in the disc's span: both methods, N = 1 to 8, discs of R
+    /// 0.3 to 6 at positions on and off the cell grid, cells searched R + 3 around.
+    #[test]
+    fn the_span_holds_every_covered_cell() {
+        let mut seen = 0;
+        for k in 0..3000 {
+            let r = 0.3 + 0.0019 * k as f64;
+            let grid = |v: f64| {
+                if k % 4 == 0 {
+                    v.round()
+                } else if k % 4 == 1 {
+                    v.round() + 0.5
+                } else {
+                    v
+                }
+            };
+            let c = [
+                grid(20.0 + 0.37 * (k % 11) as f64),
+                grid(20.0 + 0.13 * (k % 17) as f64),
+            ];
+            let d = DiscState {
+                pos: c,
+                radius: r,
+                ..Default::default()
+            };
+            let [(x0, x1), (y0, y1)] = reach_span(&d);
+            for (method, n) in [
+                (SolidFractionMethod::Linear, 4),
+                (SolidFractionMethod::Sampled, 1 + k % 8),
+            ] {
+                let wide = (r + 3.0).ceil() as i64;
+                for yi in (c[1] as i64 - wide)..=(c[1] as i64 + wide) {
+                    for xi in (c[0] as i64 - wide)..=(c[0] as i64 + wide) {
+                        let (dx, dy) = (xi as f64 + 0.5 - c[0], yi as f64 + 0.5 - c[1]);
+                        if solid_fraction(dx, dy, r, method, n) > 0.0 {
+                            seen += 1;
+                            assert!(
+                                (x0..=x1).contains(&xi) && (y0..=y1).contains(&yi),
+                                "{method:?} {n} r {r} {c:?} cell ({xi}, {yi})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(seen > 100_000, "{seen} covered cells");
     }
 
     /// The sampled fraction integrates to the disc area; the linear one is close to it.
