@@ -425,7 +425,8 @@ pub(crate) fn reach_span(d: &DiscState) -> [(i64, i64); 2] {
     let r = d.radius;
     let span = |c: f64| {
         (
-            (c - r - 1.0 - 1e-9).floor() as i64 + 1,
+            // Saturating: a disc flung to 1e296 (particle_guard) must give an empty span.
+            ((c - r - 1.0 - 1e-9).floor() as i64).saturating_add(1),
             (c + r + 1e-9).ceil() as i64,
         )
     };
