@@ -1,6 +1,7 @@
-//! Candidate contact pairs in O(N): a uniform cell list, rebuilt every step (a counting sort,
-//! cheap next to the contact work), so 10 000 discs cost milliseconds instead of the
-//! 5·10⁷ pair tests of brute force.
+//! Candidate contact pairs in O(N): a uniform cell list (a counting sort), so 10 000 discs
+//! cost milliseconds instead of the 5·10⁷ pair tests of brute force. The DEM rebuilds and
+//! walks it only when its pair list (`pair_list`) must be built again; each step takes the
+//! order of its contacts from this list's layout (`pair_order`).
 //!
 //! Bins are at least 2·R_ref wide, R_ref being the largest radius of a moving disc, so two
 //! binned discs that touch lie in the same or neighbouring bins (wrapping on periodic axes).
