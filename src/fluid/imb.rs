@@ -133,6 +133,124 @@ fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
     inside as f32 / (N * N) as f32
 }
 
+/// A lower bound of the distance a disc may move with the ε of the cells seen so far
+/// unchanged: [`MarginBound::cell`] gives a cell's `solid_fraction` and takes in its share,
+/// [`MarginBound::margin`] the bound. Sampled: ε counts the sub-cell points within R of the
+/// centre, so it stays while no point crosses the rim; the bound is the nearest point's
+/// distance to the rim, | |s − X| − R |, bounded from below per kind of cell (all inside, all
+/// outside, counted) and with one square root per disc, not per cell (a root per cell made
+/// the single channel's rebuild 40 % slower than before the margins). A move shorter than
+/// the margin less a slack far above the round-off of the squared distances
+/// (`coverage::MOVE_SLACK`) keeps every point's side in floating point too, so ε stays
+/// bitwise. Linear: 0 (ε changes with any move of a cut cell).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct MarginBound {
+    /// The largest squared centre distance of a cell with every point inside (−1: none).
+    inside_d2: f64,
+    /// The smallest squared centre distance of a cell with every point outside.
+    outside_d2: f64,
+    /// The smallest | |s|² − R² | over the points of the counted cells.
+    closest: f64,
+    /// A cell whose ε changes with any move was seen.
+    any_move: bool,
+}
+
+impl MarginBound {
+    pub(crate) fn new() -> Self {
+        Self {
+            inside_d2: -1.0,
+            outside_d2: f64::INFINITY,
+            closest: f64::INFINITY,
+            any_move: false,
+        }
+    }
+
+    /// `solid_fraction` of the cell centred at (dx, dy) from the disc's centre, bit for bit
+    /// (the same shortcuts and count); the cell's share goes into the bound.
+    #[inline(always)]
+    pub(crate) fn cell(
+        &mut self,
+        dx: f64,
+        dy: f64,
+        radius: f64,
+        method: SolidFractionMethod,
+        samples: usize,
+    ) -> f32 {
+        if method == SolidFractionMethod::Linear {
+            self.any_move = true;
+            return solid_fraction(dx, dy, radius, method, samples);
+        }
+        let d2 = dx * dx + dy * dy;
+        let spread = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2 + SHORTCUT_SLACK;
+        let inner = radius - spread;
+        if inner > 0.0 && d2 < inner * inner {
+            self.inside_d2 = self.inside_d2.max(d2);
+            return 1.0;
+        }
+        let outer = radius + spread;
+        if d2 > outer * outer {
+            self.outside_d2 = self.outside_d2.min(d2);
+            return 0.0;
+        }
+        let r2 = radius * radius;
+        let (eps, closest) = match samples {
+            4 => sampled_fraction_closest::<4>(dx, dy, r2),
+            8 => sampled_fraction_closest::<8>(dx, dy, r2),
+            // Other counts: no margin (the disc is rasterised again whenever it moves).
+            _ => (sampled_fraction_general(dx, dy, r2, samples), 0.0),
+        };
+        self.closest = self.closest.min(closest);
+        eps
+    }
+
+    /// The bound for a disc of `radius` sampled with `samples` per axis, over the cells seen
+    /// (0 when it is none; infinite when no cell was seen).
+    pub(crate) fn margin(&self, radius: f64, samples: usize) -> f64 {
+        if self.any_move {
+            return 0.0;
+        }
+        // Every point of a cell lies within `reach` of its centre.
+        let reach = (0.5 - 0.5 / samples as f64) * std::f64::consts::SQRT_2;
+        let spread = reach + SHORTCUT_SLACK;
+        let inside = if self.inside_d2 >= 0.0 {
+            radius - reach - self.inside_d2.sqrt()
+        } else {
+            f64::INFINITY
+        };
+        let outside = self.outside_d2.sqrt() - reach - radius;
+        // | |s|² − R² | = | |s| − R | (|s| + R), and |s| ≤ |d| + reach ≤ R + 2·spread for a
+        // counted cell.
+        let counted = self.closest / (2.0 * (radius + spread));
+        inside.min(outside).min(counted)
+    }
+}
+
+/// `sampled_fraction` and the smallest | |s|² − R² | over its points s.
+#[inline(always)]
+fn sampled_fraction_closest<const N: usize>(dx: f64, dy: f64, r2: f64) -> (f32, f64) {
+    let n = N as f64;
+    let sx2: [f64; N] = std::array::from_fn(|a| {
+        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
+        sx * sx
+    });
+    let sy2: [f64; N] = std::array::from_fn(|b| {
+        let sy = dy - 0.5 + (b as f64 + 0.5) / n;
+        sy * sy
+    });
+    let mut inside = 0usize;
+    let mut closest = f64::INFINITY;
+    for x2 in sx2 {
+        for y2 in sy2 {
+            let s2 = x2 + y2;
+            inside += usize::from(s2 <= r2);
+            // A plain select (no NaN rule of f64::min): the distances are finite.
+            let gap = (s2 - r2).abs();
+            closest = if gap < closest { gap } else { closest };
+        }
+    }
+    (inside as f32 / (N * N) as f32, closest)
+}
+
 /// Rasterises discs into covered cells (cells of fixed solids excluded): the full rebuild,
 /// and the reference `super::coverage::IncrementalCoverage` must equal exactly.
 pub fn rasterize(
@@ -180,7 +298,7 @@ pub(crate) type CellEntry = (u32, u32, f32);
 pub(crate) const PARALLEL_DISCS: usize = 256;
 
 /// Discs per task of the parallel rasterisation.
-const DISCS_PER_TASK: usize = 32;
+pub(crate) const DISCS_PER_TASK: usize = 32;
 
 /// Appends the cells of discs `which` (ascending indices) to the row buckets, each bucket in
 /// the order of `which`.
@@ -228,16 +346,55 @@ fn disc_cells(
     samples: usize,
     mut sink: impl FnMut(usize, CellEntry),
 ) {
+    for_each_reach_cell(d, geo, |y, x, dx, dy| {
+        let eps = solid_fraction(dx, dy, d.radius, method, samples);
+        if eps > 0.0 {
+            sink(y, (x, k as u32, eps));
+        }
+    });
+}
+
+/// The most a disc's margin is taken as, for N × N samples: a cell outside the disc's span
+/// (`reach_span`) has its centre at least R + ½ from the disc's centre along one axis, so its
+/// nearest sub-cell point lies at least ½/N beyond the rim; half of that keeps every such
+/// cell empty over a move within the margin.
+pub(crate) fn max_margin(samples: usize) -> f64 {
+    0.25 / samples as f64
+}
+
+/// `disc_cells`, also returning the disc's margin when `with_margin`: a distance it may move
+/// from `d.pos` with every cell's ε unchanged bit for bit (0 when any ε changes with any
+/// move, as with `Linear`, or without `with_margin`; at most [`max_margin`]). The same ε as
+/// `disc_cells`, bit for bit.
+pub(crate) fn disc_cells_placed(
+    k: usize,
+    d: &DiscState,
+    geo: &Geometry,
+    method: SolidFractionMethod,
+    samples: usize,
+    with_margin: bool,
+    mut sink: impl FnMut(usize, CellEntry),
+) -> f64 {
+    if !with_margin {
+        disc_cells(k, d, geo, method, samples, sink);
+        return 0.0;
+    }
+    let mut bound = MarginBound::new();
+    for_each_reach_cell(d, geo, |y, x, dx, dy| {
+        let eps = bound.cell(dx, dy, d.radius, method, samples);
+        if eps > 0.0 {
+            sink(y, (x, k as u32, eps));
+        }
+    });
+    bound.margin(d.radius, samples).min(max_margin(samples))
+}
+
+/// Visits every cell of disc d's span (`reach_span`; solid cells excluded) as
+/// (row, x, dx, dy), (dx, dy) the cell centre's offset from the disc's centre.
+#[inline(always)]
+fn for_each_reach_cell(d: &DiscState, geo: &Geometry, mut visit: impl FnMut(usize, u32, f64, f64)) {
     let (nx, ny) = (geo.nx as i64, geo.ny as i64);
-    let reach = d.radius + 1.0;
-    let (x0, x1) = (
-        (d.pos[0] - reach).floor() as i64,
-        (d.pos[0] + reach).ceil() as i64,
-    );
-    let (y0, y1) = (
-        (d.pos[1] - reach).floor() as i64,
-        (d.pos[1] + reach).ceil() as i64,
-    );
+    let [(x0, x1), (y0, y1)] = reach_span(d);
     for yi in y0..=y1 {
         let Some(y) = wrap_index(yi, ny, geo.boundary_y) else {
             continue;
@@ -253,12 +410,27 @@ fn disc_cells(
                 continue;
             }
             let dx = xi as f64 + 0.5 - d.pos[0];
-            let eps = solid_fraction(dx, dy, d.radius, method, samples);
-            if eps > 0.0 {
-                sink(y, (x as u32, k as u32, eps));
-            }
+            visit(y, x as u32, dx, dy);
         }
     }
+}
+
+/// The unwrapped cell index spans [(x0, x1), (y0, y1)] holding every cell a disc can give
+/// ε > 0: such a cell's centre lies within R + ½ of the disc's centre along each axis (a
+/// sub-cell point within R, or the linear ε's d < R + ½), so its index i satisfies
+/// c − R − 1 < i < c + R along an axis with centre c; 1e-9 cell of slack covers round-off.
+/// The span it replaced, ⌊c − R − 1⌋ to ⌈c + R + 1⌉, visited two or three more empty rows and
+/// columns per disc (44 % of the cells visited for R = 2, 30 % for R = 4: the same cells out).
+pub(crate) fn reach_span(d: &DiscState) -> [(i64, i64); 2] {
+    let r = d.radius;
+    let span = |c: f64| {
+        (
+            // Saturating: a disc flung to 1e296 (particle_guard) must give an empty span.
+            ((c - r - 1.0 - 1e-9).floor() as i64).saturating_add(1),
+            (c + r + 1e-9).ceil() as i64,
+        )
+    };
+    [span(d.pos[0]), span(d.pos[1])]
 }
 
 /// Orders a row bucket by (x, disc). A disc covers a cell at most once, so the key is unique
@@ -310,7 +482,7 @@ pub(crate) fn merge_row_into(entries: &mut [CellEntry], row: &mut Vec<CoveredCel
     overfull
 }
 
-fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
+pub(crate) fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
     if (0..n).contains(&v) {
         Some(v as usize)
     } else if kind == BoundaryKind::Periodic {
@@ -558,6 +730,94 @@ mod tests {
                 assert_eq!(fast.to_bits(), count.to_bits(), "n {n} r {r} ({dx}, {dy})");
             }
         }
+    }
+
+    /// The margin version returns `solid_fraction`'s ε bit for bit, and a disc moved by less
+    /// than the margin (less the slack of the incremental coverage) in any direction gives the
+    /// cell the same ε: cells of a sweep of offsets and radii, N = 4 and 8, moved by 0.999 of
+    /// the allowed distance in 8 directions.
+    #[test]
+    fn a_move_within_the_margin_keeps_the_sampled_fraction() {
+        use crate::fluid::coverage::MOVE_SLACK;
+        let mut roomy = 0;
+        for n in [4, 8] {
+            for k in 0..4000 {
+                let (dx, dy) = (-4.5 + 0.00237 * k as f64, 3.1 - 0.00141 * k as f64);
+                let r = 2.0 + 0.29 * (k % 9) as f64;
+                let method = SolidFractionMethod::Sampled;
+                let mut bound = MarginBound::new();
+                let eps = bound.cell(dx, dy, r, method, n);
+                let margin = bound.margin(r, n);
+                assert_eq!(
+                    eps.to_bits(),
+                    solid_fraction(dx, dy, r, method, n).to_bits()
+                );
+                let allowed = 0.999 * (margin - MOVE_SLACK);
+                if allowed <= 0.0 {
+                    continue;
+                }
+                roomy += usize::from(allowed > 1e-3);
+                for a in 0..8 {
+                    let t = a as f64 * std::f64::consts::FRAC_PI_4 + 0.1;
+                    let (mx, my) = (dx + allowed * t.cos(), dy + allowed * t.sin());
+                    let moved = solid_fraction(mx, my, r, method, n);
+                    assert_eq!(
+                        moved.to_bits(),
+                        eps.to_bits(),
+                        "n {n} r {r} ({dx}, {dy}) {a}"
+                    );
+                }
+            }
+        }
+        assert!(roomy > 1000, "margins above 1e-3 cell: {roomy}");
+    }
+
+    /// Every cell with ε > 0 lies in the disc's span: both methods, N = 1 to 8, discs of R
+    /// 0.3 to 6 at positions on and off the cell grid, cells searched R + 3 around.
+    #[test]
+    fn the_span_holds_every_covered_cell() {
+        let mut seen = 0;
+        for k in 0..3000 {
+            let r = 0.3 + 0.0019 * k as f64;
+            let grid = |v: f64| {
+                if k % 4 == 0 {
+                    v.round()
+                } else if k % 4 == 1 {
+                    v.round() + 0.5
+                } else {
+                    v
+                }
+            };
+            let c = [
+                grid(20.0 + 0.37 * (k % 11) as f64),
+                grid(20.0 + 0.13 * (k % 17) as f64),
+            ];
+            let d = DiscState {
+                pos: c,
+                radius: r,
+                ..Default::default()
+            };
+            let [(x0, x1), (y0, y1)] = reach_span(&d);
+            for (method, n) in [
+                (SolidFractionMethod::Linear, 4),
+                (SolidFractionMethod::Sampled, 1 + k % 8),
+            ] {
+                let wide = (r + 3.0).ceil() as i64;
+                for yi in (c[1] as i64 - wide)..=(c[1] as i64 + wide) {
+                    for xi in (c[0] as i64 - wide)..=(c[0] as i64 + wide) {
+                        let (dx, dy) = (xi as f64 + 0.5 - c[0], yi as f64 + 0.5 - c[1]);
+                        if solid_fraction(dx, dy, r, method, n) > 0.0 {
+                            seen += 1;
+                            assert!(
+                                (x0..=x1).contains(&xi) && (y0..=y1).contains(&yi),
+                                "{method:?} {n} r {r} {c:?} cell ({xi}, {yi})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(seen > 100_000, "{seen} covered cells");
     }
 
     /// The sampled fraction integrates to the disc area; the linear one is close to it.
