@@ -110,11 +110,10 @@ fn sampled_fraction_general(dx: f64, dy: f64, r2: f64, samples: usize) -> f32 {
     inside as f32 / (samples * samples) as f32
 }
 
-/// The fraction of N × N sub-cell points within r² of the disc centre, for a cell centred at
-/// (dx, dy) from it: the sample offsets of `solid_fraction`'s general loop, computed once per
-/// axis, so each count is bitwise the same.
+/// The squared offsets from the disc centre of the N sub-cell sample points along x and along
+/// y, for a cell centred at (dx, dy) from it (`solid_fraction`'s general loop's offsets).
 #[inline(always)]
-fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
+fn sample_squares<const N: usize>(dx: f64, dy: f64) -> ([f64; N], [f64; N]) {
     let n = N as f64;
     let sx2: [f64; N] = std::array::from_fn(|a| {
         let sx = dx - 0.5 + (a as f64 + 0.5) / n;
@@ -124,6 +123,15 @@ fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
         let sy = dy - 0.5 + (b as f64 + 0.5) / n;
         sy * sy
     });
+    (sx2, sy2)
+}
+
+/// The fraction of N × N sub-cell points within r² of the disc centre, for a cell centred at
+/// (dx, dy) from it: the sample offsets of `solid_fraction`'s general loop, computed once per
+/// axis, so each count is bitwise the same.
+#[inline(always)]
+fn sampled_fraction<const N: usize>(dx: f64, dy: f64, r2: f64) -> f32 {
+    let (sx2, sy2) = sample_squares::<N>(dx, dy);
     let mut inside = 0usize;
     for x2 in sx2 {
         for y2 in sy2 {
@@ -228,15 +236,7 @@ impl MarginBound {
 /// `sampled_fraction` and the smallest | |s|² − R² | over its points s.
 #[inline(always)]
 fn sampled_fraction_closest<const N: usize>(dx: f64, dy: f64, r2: f64) -> (f32, f64) {
-    let n = N as f64;
-    let sx2: [f64; N] = std::array::from_fn(|a| {
-        let sx = dx - 0.5 + (a as f64 + 0.5) / n;
-        sx * sx
-    });
-    let sy2: [f64; N] = std::array::from_fn(|b| {
-        let sy = dy - 0.5 + (b as f64 + 0.5) / n;
-        sy * sy
-    });
+    let (sx2, sy2) = sample_squares::<N>(dx, dy);
     let mut inside = 0usize;
     let mut closest = f64::INFINITY;
     for x2 in sx2 {
