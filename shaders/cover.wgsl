@@ -98,7 +98,7 @@ fn init_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) gro
     let st = disc_static[k];
     for (var j = lid; j < st.side * st.side; j += 64u) {
         entry_disc[st.offset + j] = k;
-        entries[st.offset + j] = Entry(NO_CELL, k, 0.0, 0.0, 0.0);
+        entries[st.offset + j] = Entry(NO_CELL, local_disc(k), 0.0, 0.0, 0.0);
     }
 }
 
@@ -110,12 +110,13 @@ fn clear_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if (j >= cover.count) {
         return;
     }
-    if (j == 0u) {
-        atomicStore(&list_count[1], 0u);
+    if (!enter_case(cover.first + j, true)) {
+        return;
     }
+    atomicStore(&list_count[4u * case_id + 1u], 0u);
     let cell = entries[cover.first + j].cell;
     if (cell != NO_CELL) {
-        atomicStore(&cell_count[2u * cell + 1u], 0u);
+        atomicStore(&cell_count[2u * (cb + cell) + 1u], 0u);
     }
 }
 
@@ -135,22 +136,22 @@ fn wrap_index(v: i32, n: u32, periodic: bool) -> i32 {
 // and the cell on a covered-cell list if it is new there.
 fn list_entry(e: u32, cell: u32) {
     if (cover.fixed != 0u) {
-        let slot = atomicAdd(&cell_count[2u * cell], 1u);
+        let slot = atomicAdd(&cell_count[2u * (cb + cell)], 1u);
         if (slot < MAX_SLOTS) {
-            cell_slots[cell * MAX_SLOTS + slot] = e;
+            cell_slots[(cb + cell) * MAX_SLOTS + slot] = e;
         }
         if (slot == 0u) {
-            covered_cells[atomicAdd(&list_count[0], 1u)] = cell;
+            covered_cells[case_cover[case_id].list_base + atomicAdd(&list_count[4u * case_id], 1u)] = cell;
         }
         return;
     }
-    let rocks = atomicLoad(&cell_count[2u * cell]);
-    let m = atomicAdd(&cell_count[2u * cell + 1u], 1u);
+    let rocks = atomicLoad(&cell_count[2u * (cb + cell)]);
+    let m = atomicAdd(&cell_count[2u * (cb + cell) + 1u], 1u);
     if (rocks + m < MAX_SLOTS) {
-        cell_slots[cell * MAX_SLOTS + rocks + m] = e;
+        cell_slots[(cb + cell) * MAX_SLOTS + rocks + m] = e;
     }
     if (rocks == 0u && m == 0u) {
-        covered_cells[cover.first + atomicAdd(&list_count[1], 1u)] = cell;
+        covered_cells[moving_list_base() + atomicAdd(&list_count[4u * case_id + 1u], 1u)] = cell;
     }
 }
 
@@ -158,7 +159,7 @@ fn list_entry(e: u32, cell: u32) {
 fn rasterise(e: u32) -> Entry {
     let k = entry_disc[e];
     let st = disc_static[k];
-    var en = Entry(NO_CELL, k, 0.0, 0.0, 0.0);
+    var en = Entry(NO_CELL, local_disc(k), 0.0, 0.0, 0.0);
     let j = e - st.offset;
     let r = disc_radius(st);
     let reach = r + 1.0;
@@ -175,7 +176,7 @@ fn rasterise(e: u32) -> Entry {
     }
     let cell = u32(x) + NX * u32(y);
     if (HAS_SOLIDS) {
-        if (solid[cell] >= 1.0) {
+        if (solid[cb + cell] >= 1.0) {
             return en;
         }
     }
@@ -184,7 +185,7 @@ fn rasterise(e: u32) -> Entry {
     let dy = offset_from(yi, k, 1u);
     let eps = solid_fraction(dx, dy, r);
     if (eps > 0.0) {
-        en = Entry(cell, k, eps, f32(dx), f32(dy));
+        en = Entry(cell, local_disc(k), eps, f32(dx), f32(dy));
     }
     return en;
 }
@@ -198,6 +199,9 @@ fn static_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         return;
     }
     let e = cover.first + j;
+    if (!enter_case(e, false)) {
+        return;
+    }
     list_entry(e, entries[e].cell);
 }
 
@@ -208,6 +212,9 @@ fn cover_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         return;
     }
     let e = cover.first + j;
+    if (!enter_case(e, false)) {
+        return;
+    }
     entry_force[3u * e] = 0.0;
     entry_force[3u * e + 1u] = 0.0;
     entry_force[3u * e + 2u] = 0.0;
@@ -222,9 +229,56 @@ fn cover_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 // 2-D grid within the 65 535 workgroups per dimension every device allows.
 @compute @workgroup_size(1, 1, 1)
 fn args_main() {
-    let groups = (atomicLoad(&list_count[0]) + atomicLoad(&list_count[1]) + 63u) / 64u;
+    var groups = 0u;
+    for (var c = 0u; c < arrayLength(&case_cover); c++) {
+        groups = max(groups, (atomicLoad(&list_count[4u * c]) + atomicLoad(&list_count[4u * c + 1u]) + 63u) / 64u);
+    }
     let x = max(min(groups, 65535u), 1u);
     covered_args[0] = x;
     covered_args[1] = (groups + x - 1u) / x;
-    covered_args[2] = 1u;
+    covered_args[2] = arrayLength(&case_cover);
+}
+// ---- K cases in one set of buffers (layout in src/gpu/layout.rs): the entries of all cases lie
+// by pass then case, so each pass stays one flat range; `entry_disc` holds the global disc,
+// `Entry.disc` the case's own index, `Entry.cell` the case's own cell; each thread finds its
+// case through `disc_case` and indexes the per-cell arrays from the case's `cell_base`, its
+// covered-cell lists from `list_base`, and 4 list lengths per case. A case whose control row
+// does not step is left alone (the one-time passes, `cover.fixed`, serve every case).
+// The coupled ensemble's rasteriser (src/gpu/coupled_ensemble.rs).
+
+// CaseCover and CaseControl come from shadergen.rs (CASE_TABLES), shared with the batched
+// collide–stream.
+
+@group(0) @binding(12) var<storage, read> case_cover: array<CaseCover>;
+@group(0) @binding(13) var<storage, read> disc_case: array<u32>;
+@group(0) @binding(14) var<storage, read> control: array<CaseControl>;
+
+// The case of the thread's entry and the first cell of its grid.
+var<private> case_id: u32;
+var<private> cb: u32;
+
+// The case's own index of global disc k.
+fn local_disc(k: u32) -> u32 {
+    return k - case_cover[disc_case[k]].disc_base;
+}
+
+// The `disc_state` record of global disc k.
+fn disc_record(k: u32) -> u32 {
+    return case_cover[disc_case[k]].record_base + local_disc(k);
+}
+
+// Sets the thread's case from entry e; whether this pass changes that case.
+fn enter_case(e: u32, clearing: bool) -> bool {
+    case_id = disc_case[entry_disc[e]];
+    cb = case_cover[case_id].cell_base;
+    let ctl = control[case_id];
+    if (clearing) {
+        return ctl.step != 0u && ctl.live != 0u;
+    }
+    return cover.fixed != 0u || ctl.step != 0u;
+}
+
+// The moving list of the thread's case.
+fn moving_list_base() -> u32 {
+    return case_cover[case_id].list_base + case_cover[case_id].moving_list;
 }

@@ -54,7 +54,7 @@ pub fn cpu_copy_bandwidth(bytes: usize, seconds: f64) -> f64 {
 pub fn gpu_copy_bandwidth(seconds: f64) -> Option<(f64, String)> {
     let ctx = crate::gpu::context::GpuContext::new(true, Precision::F32).ok()?;
     Some((
-        crate::gpu::solver::copy_bandwidth(&ctx, seconds),
+        crate::gpu::device::copy_bandwidth(&ctx, seconds),
         ctx.describe(),
     ))
 }

@@ -2,7 +2,7 @@
 //! layer needs of it — the minimum-image separation of two points and the wrap of a point into
 //! the box. The fluid's covered cells (torque arms), the DEM's contacts, the flux meters'
 //! crossings, the scene generators and the case validation all use these, so a periodic
-//! distance is written once (its WGSL twin is `separation` in shaders/collide_stream.wgsl).
+//! distance is written once (its WGSL twin is the wrap in shaders/cover.wgsl).
 
 /// Boundary treatment along one axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

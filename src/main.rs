@@ -292,7 +292,7 @@ fn print_device_memory(c: &Case, file: &std::path::Path, scene: &Scene) -> anyho
         rockflow::case::Precision::F32 => 4,
         rockflow::case::Precision::F64 => 8,
     };
-    let needed = rockflow::gpu::solver::fits_device(&ctx, scene, value_bytes)
+    let needed = rockflow::gpu::device::fits_device(&ctx, scene, value_bytes)
         .map_err(|e| grid_error(file, scene, e.into()))?;
     let gib = |b: u64| rockflow::case::memory::gib(b as u128);
     rockflow::outln!(

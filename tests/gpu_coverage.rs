@@ -11,8 +11,8 @@ use common::*;
 use rockflow::case::{BackendChoice, Precision};
 use rockflow::coupling::{CoupledSolver, FluxProbe, Solver, Transfer};
 use rockflow::fluid::imb::{rasterize, Coverage};
+use rockflow::gpu::batch::GpuCase;
 use rockflow::gpu::context::GpuContext;
-use rockflow::gpu::solver::GpuSolver;
 use rockflow::scene::Scene;
 use std::path::Path;
 
@@ -160,7 +160,7 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
                 c.coupling.solid_fraction,
                 c.coupling.samples,
             );
-            let dev = gpu.fluid().download_coverage().unwrap().expect("discs");
+            let dev = gpu.fluid().coverage().unwrap().expect("discs");
             let (worst, overfull, seam) = compare(&cpu, &dev);
             let covered: usize = cpu.rows.iter().map(Vec::len).sum();
             eprintln!(
@@ -208,7 +208,7 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
             c.coupling.solid_fraction,
             c.coupling.samples,
         );
-        let dev = gpu.fluid().download_coverage().unwrap().expect("discs");
+        let dev = gpu.fluid().coverage().unwrap().expect("discs");
         let (worst, _, _) = compare(&cpu, &dev);
         assert!(
             worst <= 1e-7,
@@ -237,7 +237,7 @@ fn gpu_rasterises_the_hydraulic_radius() {
         c.coupling.solid_fraction,
         c.coupling.samples,
     );
-    let dev = gpu.fluid().download_coverage().unwrap().expect("discs");
+    let dev = gpu.fluid().coverage().unwrap().expect("discs");
     let (worst, _, _) = compare(&cpu, &dev);
     // f64 positions and ε on the device: equal to the last bit (measured 0).
     assert!(worst <= 1e-7, "max |Δε| = {worst:e}");
@@ -275,7 +275,7 @@ fn f32_rasterisation_differs_at_most_by_flipped_samples() {
         c.coupling.solid_fraction,
         c.coupling.samples,
     );
-    let dev = gpu.fluid().download_coverage().unwrap().expect("discs");
+    let dev = gpu.fluid().coverage().unwrap().expect("discs");
     let (worst, _, _) = compare(&cpu, &dev);
     eprintln!("f32 positions: max |Δε| = {worst:e}");
     assert!(worst <= 1.0 / 16.0 + 1e-6, "max |Δε| = {worst:e}");
@@ -376,8 +376,8 @@ stiffness_normal = 1.0
     let t0 = s.transfer().run;
     assert_eq!(t0, Transfer::default(), "set-up is counted apart");
     let mut last = t0;
-    let mut step = |s: &mut CoupledSolver<GpuSolver<f32>>,
-                    f: &dyn Fn(&mut CoupledSolver<GpuSolver<f32>>)| {
+    let mut step = |s: &mut CoupledSolver<GpuCase<f32>>,
+                    f: &dyn Fn(&mut CoupledSolver<GpuCase<f32>>)| {
         f(s);
         let now = s.transfer().run;
         let d = delta(now, last);
@@ -397,19 +397,20 @@ stiffness_normal = 1.0
         step(&mut s, &|s| s.advance(10).unwrap()),
         t(280, 240, 10, 10, 0)
     );
-    // The guard: its kernel and the copy of its 16-byte flag; the limit is written once.
+    // The guard: one dispatch and one wait for its 4-byte flag per case; the limit (16 B) is
+    // written once, and so are the control rows the guard reads (16 B per case).
     assert_eq!(
         step(&mut s, &|s| assert!(s.check(0.5).unwrap().is_none())),
-        t(16, 16, 2, 1, 0)
+        t(32, 4, 1, 1, 0)
     );
+    // The same state and limit again: the flags of the last guard, nothing moves.
     assert_eq!(
         step(&mut s, &|s| assert!(s.check(0.5).unwrap().is_none())),
-        t(0, 16, 2, 1, 0)
+        t(0, 0, 0, 0, 0)
     );
-    // A snapshot is a device-side copy.
-    assert_eq!(step(&mut s, &|s| s.snapshot().unwrap()), t(0, 0, 1, 0, 0));
-    // A row probe: 41 cells and weights, two offsets, the normal and the parameters, once;
-    // a sample reads back one f32.
+    // A snapshot is a device-side copy, recorded into the next submission.
+    assert_eq!(step(&mut s, &|s| s.snapshot().unwrap()), t(0, 0, 0, 0, 0));
+    // A row probe: registered on the host; its tables go up at the first sample.
     assert_eq!(
         step(&mut s, &|s| {
             s.add_probe(FluxProbe::Row {
@@ -418,11 +419,15 @@ stiffness_normal = 1.0
             })
             .unwrap();
         }),
-        t(41 * 4 + 41 * 4 + 8 + 8 + 16, 0, 0, 0, 0)
+        t(0, 0, 0, 0, 0)
     );
+    // The first sample: 41 cells and weights, two offsets and the probe's case, the normal
+    // and the parameters, once, and the control rows that rasterise the disc that moved
+    // (16 B); one submission (the snapshot's copy, the rasterisation, the probe) and one
+    // wait reading back one f32.
     assert_eq!(
         step(&mut s, &|s| assert_eq!(s.probe_fluxes().unwrap().len(), 1)),
-        t(0, 4, 1, 1, 0)
+        t(41 * 4 + 41 * 4 + 12 + 8 + 16 + 16, 4, 1, 1, 0)
     );
     // A restore copies on the device and uploads every disc's state.
     assert_eq!(
@@ -447,8 +452,10 @@ stiffness_normal = 1.0
 }
 
 /// summary.json's per-step figures of a 100-step run (guard and snapshot at steps 50 and
-/// 100, no flux) against the counts above: readback 24 + 32/100, upload 28 + 16/100,
-/// submits 1 + 6/100, syncs 1 + 2/100 per step; within the targets 16 B/disc + 64,
+/// 100, no flux) against the counts above: readback 12 B per disc + 2 × 4/100 (the guards'
+/// flags), upload 28 B per moving disc + 64/100 (the limit once, the control rows of each
+/// guard and of the steps after the first), submits and syncs 1 + 2/100 per step (the
+/// snapshots' copies go into the next step's submission); within the targets 16 B/disc + 64,
 /// 32 B/moving disc + 64 and 2 submits.
 fn summary_reports_the_transfer_per_step() {
     let c = case(
@@ -471,9 +478,9 @@ fn summary_reports_the_transfer_per_step() {
     let t = summary.transfer;
     eprintln!("{t:?}");
     let near = |a: f64, b: f64| (a - b).abs() < 1e-9;
-    assert!(near(t.readback_bytes_per_step, 12.0 * discs + 32.0 / 100.0));
-    assert!(near(t.upload_bytes_per_step, 28.0 * moving + 16.0 / 100.0));
-    assert!(near(t.submits_per_step, 1.06));
+    assert!(near(t.readback_bytes_per_step, 12.0 * discs + 8.0 / 100.0));
+    assert!(near(t.upload_bytes_per_step, 28.0 * moving + 64.0 / 100.0));
+    assert!(near(t.submits_per_step, 1.02));
     assert!(near(t.syncs_per_step, 1.02));
     assert!(t.readback_bytes_per_step <= 16.0 * discs + 64.0);
     assert!(t.upload_bytes_per_step <= 32.0 * moving + 64.0);
@@ -482,13 +489,13 @@ fn summary_reports_the_transfer_per_step() {
     assert_eq!(t.state_readback_bytes, 3 * 36 * 61 * 47);
 }
 
-/// `rockflow check`'s device-memory estimate (`gpu::solver::device_bytes_estimate`) against
+/// `rockflow check`'s device-memory estimate (`gpu::device::device_bytes_estimate`) against
 /// what the allocator reports once the solver is built (all its buffers, before any output
 /// download, so without the estimate's one state-sized staging buffer), for the discs and
 /// rocks of CASE and for a fluid-only grid; and a device-local memory below the estimate is
 /// refused as `OutOfDeviceMemory`, naming the bytes.
 fn device_memory_estimate_matches_the_allocator() {
-    use rockflow::gpu::solver::{device_bytes_estimate, fits_device};
+    use rockflow::gpu::device::{device_bytes_estimate, fits_device};
     let no_discs = CASE.split("[[particles]]").next().unwrap().to_string();
     for (label, text) in [("discs", CASE.to_string()), ("fluid only", no_discs)] {
         let case = common::case(&text, &[]);
@@ -501,7 +508,7 @@ fn device_memory_estimate_matches_the_allocator() {
             "a Vulkan adapter reports its device-local heap"
         );
         let dev = ctx.device.clone();
-        let _gpu = GpuSolver::<f32>::new(ctx, &scene).expect("gpu solver");
+        let _gpu = rockflow::gpu::batch::batch::<f32>(ctx, &[&scene]).expect("gpu batch");
         let Some(report) = dev.generate_allocator_report() else {
             eprintln!("{label}: the allocator gives no report; estimate {estimate} B");
             continue;
@@ -514,7 +521,7 @@ fn device_memory_estimate_matches_the_allocator() {
             .filter(|a| !a.name.starts_with("(wgpu internal)"))
             .map(|a| a.size)
             .sum();
-        let built = estimate - staging - rockflow::gpu::solver::WGPU_INTERNAL_BYTES;
+        let built = estimate - staging - rockflow::gpu::device::WGPU_INTERNAL_BYTES;
         let rel = (allocated as f64 - built as f64).abs() / built as f64;
         eprintln!(
             "{label}: allocated {allocated} B, estimate without staging {built} B ({rel:.3e})"

@@ -1,13 +1,13 @@
-//! GPU ensembles (issue 9, item 3): K fluid-only cases of one compiled variant in one set of
-//! buffers, stepped by one dispatch per kernel and step (`gpu::ensemble`). Each case of a batch
-//! must give the numbers of the same case in its own `GpuSolver`, "within f32 round-off"; the
-//! kernels are the same generated arithmetic indexed through the case's block, and lavapipe
-//! measured them identical (max |Δρ|/ρ = 0, max |Δu|/|u|max = 0), so the bounds below, 1e-6 and
-//! 1e-5, are those of f32 round-off grown over a few hundred steps, and far below what
-//! cross-talk between the cases gives (the three cases differ in viscosity, body force and
-//! obstacle position: swapping any two of their parameter rows or solid grids moves u by
-//! O(1) of |u|max). Cases are stepped by different step counts (odd and even) so that the
-//! masking of cases out of a dispatch and the halves of the ping-pong pair are exercised.
+//! GPU batches: K cases of one compiled variant in one set of buffers, stepped by one dispatch
+//! per kernel and step (`gpu::batch`); a single run is a batch of one. Each case of a batch
+//! must give the numbers of the same case run alone, "within f32 round-off"; the kernels are
+//! the same generated arithmetic indexed through the case's block, and lavapipe measured them
+//! identical (max |Δρ|/ρ = 0, max |Δu|/|u|max = 0), so the bounds below, 1e-6 and 1e-5, are
+//! those of f32 round-off grown over a few hundred steps, and far below what cross-talk
+//! between the cases gives (the three cases differ in viscosity, body force and obstacle
+//! position: swapping any two of their parameter rows or solid grids moves u by O(1) of
+//! |u|max). Cases are stepped by different step counts (odd and even) so that the masking of
+//! cases out of a dispatch and the halves of the ping-pong pair are exercised.
 //! A batch in which one case goes unstable stops that case alone, at the step its single run
 //! stops, and the others complete with their single-run numbers.
 //! The transfer counters of an ensemble count the whole batch: for 3 cases, 300 steps and one
@@ -100,14 +100,6 @@ fn main() -> std::process::ExitCode {
             gpu_coupled_sweep_batch_equals_unbatched,
         ),
         ("coupled_batch_layout", coupled_batch_layout),
-        (
-            "batched_rasteriser_equals_single_runs",
-            batched_rasteriser_equals_single_runs,
-        ),
-        (
-            "batched_coupled_step_equals_single_runs",
-            batched_coupled_step_equals_single_runs,
-        ),
         (
             "batched_coupled_snapshot_and_dispatches",
             batched_coupled_snapshot_and_dispatches,
@@ -234,8 +226,8 @@ fn ensemble_transfer_counters() {
             .collect();
     let setup = batch[0].transfer().setup;
     // Three cases' initial states (3 buffers × 3 populations × 851 cells × 4 B each), their
-    // solid grids (851 × 4 B) and parameter rows (16 × 4 B).
-    assert_eq!(setup.upload_bytes, 3 * (9 * 851 * 4 + 851 * 4 + 64));
+    // solid grids (851 × 4 B), parameter rows (16 × 4 B) and control rows (16 B).
+    assert_eq!(setup.upload_bytes, 3 * (9 * 851 * 4 + 851 * 4 + 64 + 16));
     for s in &mut batch {
         s.advance(300).unwrap();
     }
@@ -401,7 +393,7 @@ fn gpu_sweep_batch_equals_unbatched() {
 
 // ---- Coupled cases (discs: fixed rocks and moving discs) in one ensemble ----
 //
-// `gpu::coupled_ensemble`: per batch step one submission records every case's coupled step,
+// `gpu::batch` with discs: per batch step one submission records every case's coupled step,
 // one wait reads back all cases' per-disc forces, the DEMs run on the CPU, one queue write
 // uploads all moving-disc states. A case's device commands are those of its single run, so
 // its numbers are expected to be the single run's exactly; the bounds asserted are those of
@@ -604,12 +596,10 @@ fn coupled_ensemble_transfer_counters() {
         .iter()
         .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
         .sum();
-    // The set-up is the three single runs' set-up (initial states, parameters, disc tables,
-    // obstacle entries, the first disc states), less the 4-byte solid placeholder each single
-    // run uploads without solids, plus the batch's own tables: 4 B per disc (its case) and
-    // the three rasterisation passes' parameters once (48 B) — the list starts (16 B) and
-    // the three pass uniforms (48 B) of each single run become 16 B of list starts, 16 B of
-    // control row and 32 B of case table per case.
+    // The set-up is the three single runs' set-up (initial states, parameters, control rows,
+    // case tables, disc tables and their cases, list starts, obstacle entries, the first disc
+    // states), less the three rasterisation passes' parameters (48 B), written once per batch
+    // instead of once per case.
     let single: u64 = scenes
         .iter()
         .map(|s| {
@@ -618,10 +608,7 @@ fn coupled_ensemble_transfer_counters() {
         })
         .sum();
     assert!(scenes.iter().all(|s| s.geometry.solid_fraction.is_empty()));
-    assert_eq!(
-        batch[0].transfer().setup.upload_bytes,
-        single + 4 * discs + 48 - 4 * 3
-    );
+    assert_eq!(batch[0].transfer().setup.upload_bytes, single - 2 * 48);
     let n = 120u64;
     for s in &mut batch {
         s.advance(n).unwrap();
@@ -657,12 +644,12 @@ fn coupled_ensemble_transfer_counters() {
     // rasterisation (collide–stream, covered cells, force sums), every later one rasterises
     // the moving discs again (two more dispatches: the cover and its sizing).
     use rockflow::coupling::CoupledSolver;
-    use rockflow::gpu::coupled_batch_step::DISPATCHES_PER_STEP;
-    use rockflow::gpu::coupled_ensemble::{coupled_ensemble, CoupledCase};
+    use rockflow::gpu::batch::{batch as gpu_batch_of, GpuCase};
+    use rockflow::gpu::step::DISPATCHES_PER_STEP;
     for k in [1usize, 3] {
         let ctx = rockflow::gpu::context::GpuContext::new(true, prec).expect("adapter");
-        let cases = coupled_ensemble::<f32>(ctx, &refs[..k]).expect("ensemble");
-        let mut solvers: Vec<CoupledSolver<CoupledCase<f32>>> = cases
+        let cases = gpu_batch_of::<f32>(ctx, &refs[..k]).expect("batch");
+        let mut solvers: Vec<CoupledSolver<GpuCase<f32>>> = cases
             .into_iter()
             .zip(&scenes)
             .map(|(c, s)| CoupledSolver::new(s, c).expect("coupled"))
@@ -735,14 +722,13 @@ fn gpu_coupled_sweep_batch_equals_unbatched() {
     assert!(n3 >= 3, "{n3}");
 }
 
-/// The batched coupled layout (`gpu::coupled_batch`) of the three coupled
-/// cases plus one with immersed obstacles: each case's disc rows are its single run's
-/// (`gpu::imb::regions_of`) with the region offsets shifted, and the regions and obstacle
+/// The batched coupled layout (`gpu::layout`) of the three coupled
+/// cases plus one with immersed obstacles: each case's disc rows are its own
+/// (`gpu::layout::regions_of`) with the region offsets shifted, and the regions and obstacle
 /// entries of all cases tile the entries exactly, rocks first, then obstacles, then moving
 /// discs, each pass one contiguous range over all cases.
 fn coupled_batch_layout() {
-    use rockflow::gpu::coupled_batch::{BatchLayout, CaseDiscs};
-    use rockflow::gpu::imb::{region_side, regions_of};
+    use rockflow::gpu::layout::{region_side, regions_of, BatchLayout, CaseDiscs};
     let (_, mut scenes) = coupled_batch(&COUPLED_CASES);
     let with_obstacles = scenes[1].clone();
     scenes.push(with_obstacles);
@@ -817,154 +803,13 @@ fn coupled_batch_layout() {
     assert!(l.rocks > 0 && l.total > l.statics && l.statics - l.rocks == 37);
 }
 
-/// The batched rasteriser (`gpu::coupled_batch::BatchCover`): one dispatch per
-/// pass for the three coupled cases gives each case the covered cells, slots and ε of its own
-/// solver's rasterisation, bitwise (the same generated arithmetic, only indices differ); and
-/// after one case's discs move and only that case steps, that case's new coverage and the
-/// others' old ones, bitwise.
-fn batched_rasteriser_equals_single_runs() {
-    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem};
-    use rockflow::gpu::context::GpuContext;
-    use rockflow::gpu::coupled_batch::BatchCover;
-    use rockflow::gpu::solver::GpuSolver;
-    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
-    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
-    let refs: Vec<&Scene> = scenes.iter().collect();
-    let batch = BatchCover::new(&ctx, &refs);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    {
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        batch.record_first_cover(&mut pass);
-    }
-    ctx.queue.submit([enc.finish()]);
-    let (mut singles, mut before) = (Vec::new(), Vec::new());
-    for (c, s) in scenes.iter().enumerate() {
-        let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
-        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
-        single.cover(&discs, Changed::All).expect("cover");
-        let one = single.download_coverage().expect("read").expect("discs");
-        let all = batch.coverage(&ctx, c).expect("read");
-        let covered: usize = one.rows.iter().map(Vec::len).sum();
-        assert!(covered > 0, "case {c} covers cells");
-        assert_eq!(format!("{all:?}"), format!("{one:?}"), "case {c}: coverage");
-        before.push(format!("{one:?}"));
-        singles.push(single);
-    }
-    // Case 1's moving discs move and only case 1 steps: its unused rasterisation is cleared
-    // and redone; cases 0 and 2 keep theirs.
-    let s = &scenes[1];
-    let mut moved = ParticleSystem::from_scene(s).expect("discs").discs();
-    for (d, p) in moved.iter_mut().zip(&s.particles) {
-        if !p.fixed {
-            d.pos = [d.pos[0] + 0.37, d.pos[1] - 0.21];
-        }
-    }
-    batch.set_discs(&ctx, 1, &moved);
-    batch.set_control(&ctx, &[[0, 0, 0, 0], [1, 0, 1, 0], [0, 0, 1, 0]]);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    {
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        batch.record_moving_cover(&mut pass, true);
-    }
-    ctx.queue.submit([enc.finish()]);
-    singles[1].cover(&moved, Changed::All).expect("cover");
-    for (c, single) in singles.iter_mut().enumerate() {
-        let one = single.download_coverage().expect("read").expect("discs");
-        let all = batch.coverage(&ctx, c).expect("read");
-        assert_eq!(
-            format!("{all:?}"),
-            format!("{one:?}"),
-            "case {c}: after the move"
-        );
-    }
-}
-
-/// The batched coupled step (`gpu::coupled_batch_step::BatchStep`, the coupled ensemble's): each step
-/// one dispatch per kernel for the three coupled cases (rasterisation, collide–stream, the
-/// covered cells' partially saturated collision, the per-disc force sums) gives each case the
-/// populations and the per-disc forces and torques of its own solver's coupled step, bitwise
-/// (the same generated arithmetic, only indices differ). Four steps; case 1 sits out the
-/// second: its populations and forces stay those of its first step, bitwise, while the others
-/// go on. (The first step alone would prove little: the shifted rest state is zero there.)
-fn batched_coupled_step_equals_single_runs() {
-    use rockflow::coupling::{Changed, FluidBackend, ParticleSystem, StateRef};
-    use rockflow::gpu::context::GpuContext;
-    use rockflow::gpu::coupled_batch_step::BatchStep;
-    use rockflow::gpu::solver::GpuSolver;
-    let (cases, scenes) = coupled_batch(&COUPLED_CASES);
-    assert_eq!(cases[0].run.precision, rockflow::case::Precision::F32);
-    let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
-    let refs: Vec<&Scene> = scenes.iter().collect();
-    let batch = BatchStep::<f32>::new(&ctx, &refs).expect("batch step");
-    let mut singles: Vec<GpuSolver<f32>> = scenes
-        .iter()
-        .map(|s| {
-            let mut single = GpuSolver::<f32>::new(ctx.clone(), s).expect("gpu solver");
-            let discs = ParticleSystem::from_scene(s).expect("discs").discs();
-            single.cover(&discs, Changed::All).expect("cover");
-            single
-        })
-        .collect();
-    let plan = [
-        [true, true, true],
-        [true, false, true],
-        [true, true, true],
-        [true, true, true],
-    ];
-    let mut half = [0u32; 3];
-    for (n, stepping) in plan.iter().enumerate() {
-        let rows: Vec<[u32; 4]> = (0..3)
-            .map(|c| [u32::from(stepping[c]), half[c], 0, 0])
-            .collect();
-        batch.cover().set_control(&ctx, &rows);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            if n == 0 {
-                // Every case's regions, rocks and obstacles, and the moving discs' first pass.
-                batch.cover().record_first_cover(&mut pass);
-            }
-            batch.record_step(&mut pass, 0, n > 0, false);
-        }
-        ctx.queue.submit([enc.finish()]);
-        let lists = batch.cover().list_counts(&ctx).expect("lists");
-        for c in (0..3).filter(|&c| stepping[c]) {
-            assert!(lists[c][0] > 0, "case {c}: its rocks cover cells");
-            assert_eq!(lists[c][1], 0, "step {n} case {c}: its moving list used up");
-            singles[c].step(1, true).expect("single step");
-            half[c] ^= 1;
-        }
-        for (c, single) in singles.iter_mut().enumerate() {
-            let forces = batch.forces(&ctx, c).expect("forces");
-            let alone = single.disc_forces().expect("forces");
-            let pushed = alone.iter().filter(|f| f[0] != 0.0 || f[1] != 0.0).count();
-            assert!(pushed > 0, "step {n} case {c}: the fluid pushes discs");
-            let f = batch.download(&ctx, c, half[c]).expect("state");
-            let StateRef::F32(one) = single.download().expect("state") else {
-                panic!("f32 state")
-            };
-            let differing = f
-                .iter()
-                .zip(one)
-                .filter(|(a, b)| a.to_bits() != b.to_bits())
-                .count();
-            println!(
-                "step {n} case {c}: {pushed} discs pushed, {differing} of {} populations differ",
-                f.len()
-            );
-            assert_eq!((f.len(), differing), (one.len(), 0), "step {n} case {c}");
-            assert_eq!(forces, alone, "step {n} case {c}: per-disc forces");
-        }
-    }
-}
-
 /// The batched coupled step's dispatch counter (5 per step with moving discs, for K = 1 and
 /// K = 3), and a case's snapshot, restore and upload by block copies: a restored case gets its
 /// snapshot's populations bitwise, the others keep theirs; the batched guard flags each case
 /// alone (issue 9, item 3, step 5).
 fn batched_coupled_snapshot_and_dispatches() {
     use rockflow::gpu::context::GpuContext;
-    use rockflow::gpu::coupled_batch_step::{BatchStep, DISPATCHES_PER_STEP};
+    use rockflow::gpu::step::{BatchStep, DISPATCHES_PER_STEP};
     let (cases, scenes) = coupled_batch(&COUPLED_CASES);
     let ctx = GpuContext::new(true, cases[0].run.precision).expect("adapter");
     // One step of the cases marked in `stepping`, each its own submission (the first with the
@@ -973,12 +818,12 @@ fn batched_coupled_snapshot_and_dispatches() {
         let rows: Vec<[u32; 4]> = (0..half.len())
             .map(|c| [u32::from(stepping[c]), half[c], 0, 0])
             .collect();
-        batch.cover().set_control(&ctx, &rows);
+        batch.set_control(&ctx, &rows);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             if first {
-                batch.cover().record_first_cover(&mut pass);
+                batch.cover().expect("discs").record_first_cover(&mut pass);
             }
             batch.record_step(&mut pass, 0, !first, false);
         }
@@ -1067,7 +912,7 @@ fn batched_coupled_snapshot_and_dispatches() {
     }
     // Every case's guard in one dispatch, each over the half its control row names.
     let rows: Vec<[u32; 4]> = half.iter().map(|&h| [0, h, 0, 0]).collect();
-    batch.cover().set_control(&ctx, &rows);
+    batch.set_control(&ctx, &rows);
     let guard = |mach: [f64; 3]| {
         assert_eq!(batch.set_guard_limits(&ctx, &mach), 48, "one row per case");
         batch.guard_flags(&ctx).expect("guard")

@@ -1,4 +1,5 @@
-//! Per-operator twin tests: each rheology's WGSL (`src/fluid/rheology/*.wgsl`, as the shader
+//! Per-operator twin tests: the per-cell LBM operators of shaders/lbm_cell.wgsl (moments,
+//! state, equilibrium, MRT and BGK collisions) and each rheology's WGSL (`src/fluid/rheology/*.wgsl`, as the shader
 //! generator emits it) against its Rust function, on random cells, on whatever adapter exists
 //! (lavapipe in CI). A tiny compute kernel maps a buffer of (ρ, p'xx, p'xy) to (s_ν, |γ̇|).
 //! A drift shows at the operator, not after hundreds of steps of a whole run.
@@ -210,10 +211,16 @@ fn condition(k64: &RheologyKernel<f64>, c: &[f32; 4]) -> f64 {
 }
 
 fn main() -> std::process::ExitCode {
-    gpu_test_main(&[(
-        "every_rheology_wgsl_matches_its_rust_twin",
-        every_rheology_wgsl_matches_its_rust_twin,
-    )])
+    gpu_test_main(&[
+        (
+            "every_rheology_wgsl_matches_its_rust_twin",
+            every_rheology_wgsl_matches_its_rust_twin,
+        ),
+        (
+            "every_cell_operator_wgsl_matches_its_rust_twin",
+            every_cell_operator_wgsl_matches_its_rust_twin,
+        ),
+    ])
 }
 
 fn every_rheology_wgsl_matches_its_rust_twin() {
@@ -254,5 +261,222 @@ fn every_rheology_wgsl_matches_its_rust_twin() {
             worst[1],
             ctx.describe()
         );
+    }
+}
+
+/// The per-cell LBM operators of shaders/lbm_cell.wgsl (as every kernel includes them) on
+/// random cells: per cell the conserved moments (δρ, jx, jy), the cell state (ρ, u with the
+/// half-force shift), the shifted equilibrium and the MRT and BGK post-collision populations.
+const CELL_KERNEL: &str = r#"
+@group(0) @binding(0) var<storage, read> cells: array<f32>;
+@group(0) @binding(1) var<storage, read_write> result: array<f32>;
+@group(0) @binding(2) var<uniform> p: Params;
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x;
+    if (k >= arrayLength(&cells) / 9u) {
+        return;
+    }
+    var f: array<real, 9>;
+    for (var i = 0u; i < 9u; i++) {
+        f[i] = cells[9u * k + i];
+    }
+    let m = cell_moments(f);
+    let c = cell_state(f, p);
+    let feq = equilibrium(c.drho, c.rho, c.ux, c.uy);
+    let mrt = collide_mrt(f, c.drho, c.rho, c.ux, c.uy, c.fx, c.fy, c.s_nu, p.rates);
+    let bgk = collide_bgk(f, c.drho, c.rho, c.ux, c.uy, c.fx, c.fy, c.s_nu);
+    let o = CELL_OUT * k;
+    result[o] = m.drho;
+    result[o + 1u] = m.jx;
+    result[o + 2u] = m.jy;
+    result[o + 3u] = c.rho;
+    result[o + 4u] = c.ux;
+    result[o + 5u] = c.uy;
+    for (var i = 0u; i < 9u; i++) {
+        result[o + 6u + i] = feq[i];
+        result[o + 15u + i] = mrt[i];
+        result[o + 24u + i] = bgk[i];
+    }
+}
+"#;
+
+/// output; a few ulps from the GPU's division and contractions).
+const CELL_ULPS: f64 = 8.0;
+
+/// Values per cell the cell kernel writes.
+const CELL_OUT: usize = 33;
+
+/// The Rust twins of [`CELL_KERNEL`]'s outputs for one cell (src/fluid/collision.rs).
+fn cell_twin(f: &[f32; 9], p: &rockflow::fluid::collision::CollisionParams<f32>) -> Vec<f32> {
+    use rockflow::fluid::collision::{
+        cell_velocity, collide_bgk, collide_mrt, equilibrium_shifted,
+    };
+    let (drho, rho, ux, uy) = cell_velocity(f, p);
+    let drho_sum: f32 = f.iter().sum();
+    let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
+    let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
+    assert_eq!(drho.to_bits(), drho_sum.to_bits(), "collision's δρ is Σ f");
+    let mut out = vec![drho, jx, jy, rho, ux, uy];
+    out.extend(equilibrium_shifted(drho, rho, ux, uy));
+    let (mut mrt, mut bgk) = (*f, *f);
+    collide_mrt(&mut mrt, p, p.s_nu);
+    collide_bgk(&mut bgk, p, p.s_nu);
+    out.extend(mrt);
+    out.extend(bgk);
+    out
+}
+
+/// Runs [`CELL_KERNEL`] over `cells` (9 populations each) with parameters `params` (the
+/// kernel's `Params` row: rates, accel, ρ0, the rheology's coefficients).
+fn run_cells_on_gpu(ctx: &GpuContext, cells: &[[f32; 9]], params: &[f32]) -> Vec<f32> {
+    let geo = Geometry::new(
+        8,
+        8,
+        BoundaryKind::Periodic,
+        BoundaryKind::Periodic,
+        Vec::new(),
+    );
+    let kind = rockflow::fluid::rheology::RheologyKind::Newtonian;
+    let variant = ShaderVariant::new(&geo, CollisionKind::Mrt, kind, false);
+    let source = format!(
+        "{}{}{}\nconst CELL_OUT: u32 = {CELL_OUT}u;\n{CELL_KERNEL}",
+        header(&variant),
+        rheology::wgsl(kind),
+        rockflow::gpu::shadergen::LBM_CELL
+    );
+    let source = rockflow::gpu::unroll::unroll_direction_loops(&source, 9);
+    let dev = &ctx.device;
+    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("cell twin"),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pipe = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("cell twin"),
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let storage = |label, contents: &[u8], usage| {
+        dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents,
+            usage,
+        })
+    };
+    let input = storage(
+        "cells",
+        bytemuck::cast_slice(cells),
+        wgpu::BufferUsages::STORAGE,
+    );
+    let uniform = storage(
+        "params",
+        bytemuck::cast_slice(params),
+        wgpu::BufferUsages::UNIFORM,
+    );
+    let bytes = (cells.len() * CELL_OUT * 4) as u64;
+    let output = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("result"),
+        size: bytes,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("staging"),
+        size: bytes,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let entries: Vec<wgpu::BindGroupEntry> = [&input, &output, &uniform]
+        .iter()
+        .enumerate()
+        .map(|(b, buf)| wgpu::BindGroupEntry {
+            binding: b as u32,
+            resource: buf.as_entire_binding(),
+        })
+        .collect();
+    let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("cell twin"),
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &entries,
+    });
+    let mut enc = dev.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups((cells.len() as u32).div_ceil(64), 1, 1);
+    }
+    enc.copy_buffer_to_buffer(&output, 0, &staging, 0, bytes);
+    ctx.queue.submit([enc.finish()]);
+    staging.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
+    dev.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+    let out: Vec<f32> = bytemuck::pod_collect_to_vec(&staging.get_mapped_range(..).unwrap());
+    out
+}
+
+/// Agreement "within f32 round-off" of every per-cell operator with its Rust twin: the same
+/// operations in the same order, so |GPU − Rust| ≤ ULPS·ε_f32·S per value with S the scale of
+/// the cell's populations and moments (max |f_i|, ρ|u|, ρ): the divisions and the GPU
+/// compiler's contractions differ by at most a few ulps of the terms summed. A wrong index,
+/// sign or weight in any operator moves its values by O(S) (the random populations are O(1e-2)
+/// off equilibrium), 10⁵× the bound.
+fn every_cell_operator_wgsl_matches_its_rust_twin() {
+    use rockflow::fluid::collision::{CollisionKind as Kind, CollisionParams};
+    let ctx = GpuContext::new(true, Precision::F32).expect("adapter");
+    let mut rng = ChaCha8Rng::seed_from_u64(0x1b2c3d);
+    let mut uniform = |a: f32, b: f32| a + (b - a) * (rng.next_u32() as f32 / u32::MAX as f32);
+    let p = CollisionParams::<f32> {
+        kind: Kind::Mrt,
+        s_e: uniform(1.0, 1.6),
+        s_eps: uniform(1.0, 1.6),
+        s_q: uniform(1.0, 1.9),
+        s_nu: uniform(0.6, 1.9),
+        accel: [uniform(-1e-4, 1e-4), uniform(-1e-4, 1e-4)],
+        rho0: 1.0,
+    };
+    let cells: Vec<[f32; 9]> = (0..2048)
+        .map(|_| {
+            // A shifted equilibrium near rest plus O(1e-2) non-equilibrium parts.
+            let (drho, ux, uy) = (uniform(-0.05, 0.05), uniform(-0.1, 0.1), uniform(-0.1, 0.1));
+            let feq = rockflow::fluid::collision::equilibrium_shifted(drho, 1.0 + drho, ux, uy);
+            std::array::from_fn(|i| feq[i] + uniform(-0.01, 0.01) * rockflow::lattice::W[i] as f32)
+        })
+        .collect();
+    let mut params = vec![
+        p.s_e, p.s_eps, p.s_q, p.s_nu, p.accel[0], p.accel[1], p.rho0, 0.0,
+    ];
+    params.extend([0.0f32; 8]);
+    let gpu = run_cells_on_gpu(&ctx, &cells, &params);
+    let names = ["moments", "state", "equilibrium", "MRT", "BGK"];
+    let group = |j: usize| match j {
+        0..=2 => 0,
+        3..=5 => 1,
+        6..=14 => 2,
+        15..=23 => 3,
+        _ => 4,
+    };
+    let mut worst = [0.0f64; 5];
+    for (k, f) in cells.iter().enumerate() {
+        let rust = cell_twin(f, &p);
+        let g = &gpu[k * CELL_OUT..(k + 1) * CELL_OUT];
+        let scale = f.iter().fold(1.0f32, |m, x| m.max(x.abs())) as f64;
+        for j in 0..CELL_OUT {
+            let d = (g[j] as f64 - rust[j] as f64).abs() / (f32::EPSILON as f64 * scale);
+            assert!(
+                g[j].is_finite() && d <= CELL_ULPS,
+                "{}: value {j} of cell {k}: GPU {} vs Rust {} ({d:.1} ulp of {scale:.3})",
+                names[group(j)],
+                g[j],
+                rust[j]
+            );
+            worst[group(j)] = worst[group(j)].max(d);
+        }
+    }
+    for (n, w) in names.iter().zip(worst) {
+        eprintln!("{n}: worst {w:.2} ulp of the cell's scale");
     }
 }

@@ -9,9 +9,8 @@
 //! is shown to reject broken shaders, so a pass means something.
 
 use rockflow::gpu::shadergen::{
-    all_cover_variants, all_variants, batch_collide_source, batch_cover_source, batch_guard_source,
-    batch_reduce_source, collide_stream_source, cover_source, guard_source, ShaderVariant,
-    COLLIDE_STREAM_TEMPLATE, COPY_SHADER, REDUCE_FORCES_SHADER, WORKGROUP_X,
+    all_cover_variants, all_variants, cover_source, guard_source, reduce_source, step_source,
+    ShaderVariant, COPY_SHADER, LBM_STEP, WORKGROUP_X,
 };
 
 fn try_validate(source: &str, caps: naga::valid::Capabilities) -> Result<naga::Module, String> {
@@ -59,8 +58,8 @@ fn uses_f64(module: &naga::Module) -> bool {
 fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) {
     let module = validate(&format!("{name} {v:?}"), source, v.f64);
     for e in entries {
-        // The solver dispatches ⌈nx / WORKGROUP_X⌉ × ny groups (src/gpu/solver.rs) and the
-        // covered-cell pass ⌈count / WORKGROUP_X⌉ (src/gpu/imb.rs).
+        // The solver dispatches ⌈nx / WORKGROUP_X⌉ × ny groups (src/gpu/step.rs) and the
+        // covered-cell pass ⌈count / WORKGROUP_X⌉ (src/gpu/cover.rs).
         assert_entry(name, &module, e, WORKGROUP_X);
     }
     assert_eq!(
@@ -68,17 +67,6 @@ fn check_variant(name: &str, source: &str, v: &ShaderVariant, entries: &[&str]) 
         v.f64,
         "{name} {v:?}: precision of the kernel"
     );
-}
-
-/// The batched (ensemble) form of every variant, fluid-only and coupled, for 3 cases.
-fn batch_variants(variants: &[ShaderVariant]) -> Vec<ShaderVariant> {
-    variants
-        .iter()
-        .map(|v| ShaderVariant {
-            batch: Some(3),
-            ..*v
-        })
-        .collect()
 }
 
 /// `source` without its `//` comments.
@@ -108,54 +96,20 @@ fn every_shader_and_variant_validates() {
         let name = entry.unwrap().file_name().into_string().unwrap();
         match name.as_str() {
             "copy.wgsl" => {
-                // The bandwidth probe dispatches ⌈vec4s / 256⌉ groups (src/gpu/solver.rs).
+                // The bandwidth probe dispatches ⌈vec4s / 256⌉ groups (src/gpu/device.rs).
                 assert_entry(&name, &validate(&name, COPY_SHADER, false), "main", 256);
                 count += 1;
             }
             "reduce_forces.wgsl" => {
-                // One thread per disc, ⌈discs / 64⌉ groups (src/gpu/imb.rs), and the batched
-                // form over the global discs of K coupled cases (src/gpu/coupled_batch.rs).
-                let m = validate(&name, REDUCE_FORCES_SHADER, false);
-                assert_entry(&name, &m, "main", 64);
-                let batched = batch_reduce_source();
-                assert!(
-                    !code_of(&batched).contains("list_count[1]"),
-                    "{name}: batched"
-                );
-                assert_entry(&name, &validate(&name, &batched, false), "main", 64);
+                // One thread per global disc of K cases, ⌈discs / 64⌉ groups (src/gpu/step.rs).
+                assert_entry(&name, &validate(&name, &reduce_source(), false), "main", 64);
                 count += 1;
             }
             "cover.wgsl" => {
                 // Regions and entries in ⌈n / 64⌉ groups, the dispatch sizing on one thread
-                // (src/gpu/imb.rs).
+                // (src/gpu/cover.rs).
                 for v in all_cover_variants() {
-                    let m = validate(&format!("{name} {v:?}"), &cover_source(&v), v.f64);
-                    for e in ["init_main", "clear_main", "cover_main"] {
-                        assert_entry(&name, &m, e, 64);
-                    }
-                    assert_entry(&name, &m, "args_main", 1);
-                    assert_eq!(uses_f64(&m), v.f64, "{name} {v:?}: precision");
-                    count += 1;
-                }
-            }
-            "cover_batch.wgsl" => {
-                // The batched rasteriser of K coupled cases (src/gpu/coupled_batch.rs, not
-                // wired yet): the same entries and workgroup sizes.
-                for v in all_cover_variants() {
-                    let src = batch_cover_source(&v);
-                    // No single-run index is left: every list, cell and disc-state access
-                    // goes through the case.
-                    for single in [
-                        "list_count[0]",
-                        "list_count[1]",
-                        "cell_count[2u * cell",
-                        "[cell * MAX_SLOTS",
-                        "solid[cell]",
-                        "[k * DISC_STATE",
-                        "covered_cells[cover.first",
-                    ] {
-                        assert!(!src.contains(single), "{name} {v:?}: {single} left");
-                    }
+                    let src = cover_source(&v);
                     let m = validate(&format!("{name} {v:?}"), &src, v.f64);
                     for e in ["init_main", "clear_main", "cover_main", "static_main"] {
                         assert_entry(&name, &m, e, 64);
@@ -165,10 +119,22 @@ fn every_shader_and_variant_validates() {
                     count += 1;
                 }
             }
-            "collide_stream.wgsl" => {
+            // The per-cell operators and the immersed boundary go into the step kernel (the
+            // immersed part only for variants with covered cells, `covered_main` then).
+            "lbm_cell.wgsl" | "immersed.wgsl" => count += 1,
+            "lbm_step.wgsl" => {
                 for v in &variants {
-                    let src = collide_stream_source(v);
-                    check_variant(&name, &src, v, &["main", "covered_main", "probe_main"]);
+                    let src = step_source(v);
+                    let mut entries = vec!["main", "probe_main"];
+                    if v.discs {
+                        entries.push("covered_main");
+                    } else {
+                        assert!(
+                            !code_of(&src).contains("entries"),
+                            "{v:?}: no immersed boundary compiled without covered cells"
+                        );
+                    }
+                    check_variant(&name, &src, v, &entries);
                     count += 1;
                 }
             }
@@ -178,43 +144,12 @@ fn every_shader_and_variant_validates() {
                     count += 1;
                 }
             }
-            "collide_stream_batch.wgsl" => {
-                // The ensembles' kernels (src/gpu/ensemble.rs, src/gpu/coupled_batch.rs), every
-                // variant; no single-run index of the covered cells is left in the code.
-                for v in batch_variants(&variants) {
-                    let src = batch_collide_source(&v);
-                    let code = code_of(&src);
-                    for single in [
-                        "list_count[0]",
-                        "list_count[1]",
-                        "list_count[2]",
-                        "cell_count[2u * cell",
-                        "[cell * MAX_SLOTS",
-                        "solid[cell]",
-                        "en.disc * DISC_STATE",
-                        "covered_cells[i]",
-                    ] {
-                        assert!(!code.contains(single), "{name} {v:?}: {single} left");
-                    }
-                    let entries = ["main", "covered_main", "batch_probe_main"];
-                    check_variant(&name, &src, &v, &entries);
-                    count += 1;
-                }
-            }
-            "guard_batch.wgsl" => {
-                for v in batch_variants(&variants) {
-                    check_variant(&name, &batch_guard_source(&v), &v, &["main"]);
-                    count += 1;
-                }
-            }
             other => panic!("shaders/{other} has no generator in this test"),
         }
     }
     assert_eq!(
         count,
-        2 + 2 * variants.len()
-            + 2 * all_cover_variants().len()
-            + 2 * batch_variants(&variants).len(),
+        4 + 2 * variants.len() + all_cover_variants().len(),
         "a shader file is missing"
     );
 }
@@ -225,13 +160,13 @@ fn every_shader_and_variant_validates() {
 fn validation_rejects_broken_shaders() {
     let caps = naga::valid::Capabilities::all();
     let no_f64 = caps - naga::valid::Capabilities::FLOAT64;
-    let err = try_validate(COLLIDE_STREAM_TEMPLATE, caps).expect_err("template alone");
+    let err = try_validate(LBM_STEP, caps).expect_err("template alone");
     assert!(err.contains("real") || err.contains("NX"), "{err}");
     let bad_type = "@compute @workgroup_size(1) fn main() { let x: f32 = 1u; }";
     assert!(try_validate(bad_type, caps).is_err(), "u32 assigned to f32");
     let v = all_variants().into_iter().find(|v| v.f64).unwrap();
     assert!(
-        try_validate(&collide_stream_source(&v), no_f64).is_err(),
+        try_validate(&step_source(&v), no_f64).is_err(),
         "an f64 kernel needs the f64 capability"
     );
 }

@@ -55,7 +55,7 @@ impl TimeSplit {
 
 /// The DEM side of a case's coupled step: its discs and where the coupled step's time went.
 /// Shared ([`SharedDem`]) with a backend that runs the DEM itself: a coupled GPU ensemble
-/// (`gpu::coupled_ensemble`) steps the DEMs of all its cases in lock-step with their lattices.
+/// (`gpu::batch`) steps the DEMs of all its cases in lock-step with their lattices.
 pub struct CaseDem {
     pub particles: ParticleSystem,
     pub split: TimeSplit,

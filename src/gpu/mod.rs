@@ -1,16 +1,17 @@
-//! The wgpu backend: WGSL compute shaders generated from the `lattice` tables (`shadergen`),
-//! device selection (`context`), and the solver that owns the buffers and pipelines (`solver`).
+//! The wgpu backend: one fluid batch of K cases of one grid and compiled variant, a single
+//! run being K = 1 (`batch`, the one owner of the device state), over the batched step
+//! (`step`), the discs' rasteriser (`cover`), the flux probes (`probes`) and their buffer
+//! layout (`layout`); WGSL generated from the lattice descriptor with the scene's switches as
+//! constants (`shadergen`, `unroll`); device selection (`context`) and plumbing (`device`).
 
+pub mod batch;
 pub mod context;
-pub mod coupled_batch;
-pub mod coupled_batch_probes;
-pub mod coupled_batch_step;
-pub mod coupled_ensemble;
-pub mod ensemble;
-pub mod imb;
+pub mod cover;
+pub mod device;
+pub mod layout;
 pub mod probes;
 pub mod shadergen;
-pub mod solver;
+pub mod step;
 pub mod unroll;
 
 /// GPU set-up failures; `GridTooLarge`, `NoF64`, `TooManyParticles` and `OutOfDeviceMemory`

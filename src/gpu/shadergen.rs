@@ -20,15 +20,16 @@ pub const WORKGROUP_X: u32 = 64;
 /// common 128 MiB binding limit up to 2048² cells in f32).
 pub const POPS_PER_BUFFER: usize = 3;
 
-pub const COLLIDE_STREAM_TEMPLATE: &str = include_str!("../../shaders/collide_stream.wgsl");
-pub const GUARD_TEMPLATE: &str = include_str!("../../shaders/guard.wgsl");
+/// The per-cell operators (every kernel's), the batched collide–stream and flux probes, the
+/// immersed boundary's covered cells (compiled only for scenes with covered cells), the
+/// guard, the rasteriser, the per-disc force sums and the bandwidth probe.
+pub const LBM_CELL: &str = include_str!("../../shaders/lbm_cell.wgsl");
+pub const LBM_STEP: &str = include_str!("../../shaders/lbm_step.wgsl");
+pub const IMMERSED: &str = include_str!("../../shaders/immersed.wgsl");
+pub const GUARD: &str = include_str!("../../shaders/guard.wgsl");
+pub const COVER: &str = include_str!("../../shaders/cover.wgsl");
+pub const REDUCE_FORCES: &str = include_str!("../../shaders/reduce_forces.wgsl");
 pub const COPY_SHADER: &str = include_str!("../../shaders/copy.wgsl");
-pub const REDUCE_FORCES_SHADER: &str = include_str!("../../shaders/reduce_forces.wgsl");
-pub const COVER_TEMPLATE: &str = include_str!("../../shaders/cover.wgsl");
-pub const COVER_BATCH_TEMPLATE: &str = include_str!("../../shaders/cover_batch.wgsl");
-pub const COLLIDE_STREAM_BATCH_TEMPLATE: &str =
-    include_str!("../../shaders/collide_stream_batch.wgsl");
-pub const GUARD_BATCH_TEMPLATE: &str = include_str!("../../shaders/guard_batch.wgsl");
 
 /// Covered-cell entries one cell can list on the GPU. The CPU keeps every disc of a cell and
 /// uses the two of largest ε; three discs on one cell need contacts, four would need discs
@@ -51,10 +52,10 @@ pub struct ShaderVariant {
     pub discs: bool,
     pub nx: u32,
     pub ny: u32,
-    /// Some(K): the batched layout of K cases (`collide_stream_batch.wgsl`): populations
-    /// indexed through the case's `read_base`/`write_base`, the solid fraction through
-    /// `solid_base`.
-    pub batch: Option<u32>,
+    /// K: the cases stepped by one dispatch (workgroup z = case); a single run is K = 1.
+    /// Populations are indexed through the case's `read_base`/`write_base`, per-cell arrays
+    /// through `solid_base` (shaders/lbm_step.wgsl).
+    pub cases: u32,
 }
 
 impl ShaderVariant {
@@ -74,7 +75,7 @@ impl ShaderVariant {
             discs: false,
             nx: geo.nx as u32,
             ny: geo.ny as u32,
-            batch: None,
+            cases: 1,
         }
     }
 
@@ -82,28 +83,18 @@ impl ShaderVariant {
         self.nx as u64 * self.ny as u64
     }
 
-    /// Index expression of population i at cell expression `cell`, in buffer family `prefix`.
-    fn slot(&self, prefix: &str, i: usize, cell: &str) -> String {
+    /// Index expression of population i at cell expression `cell`, read (`read_base`) or
+    /// written (`write_base`): one buffer per population group holds both halves of every case.
+    fn slot(&self, write: bool, i: usize, cell: &str) -> String {
         let offset = (i % POPS_PER_BUFFER) as u64 * self.cells();
         let b = i / POPS_PER_BUFFER;
-        if self.batch.is_none() {
-            return format!("{prefix}{b}[{offset}u + {cell}]");
-        }
-        // Batched: one buffer per population group holds both halves of every case.
-        let base = if prefix == "f_out" {
-            "write_base"
-        } else {
-            "read_base"
-        };
+        let base = if write { "write_base" } else { "read_base" };
         format!("pop{b}[{base} + {offset}u + {cell}]")
     }
 
     /// Index expression of the solid fraction at cell expression `cell`.
     fn solid_at(&self, cell: &str) -> String {
-        match self.batch {
-            None => format!("solid[{cell}]"),
-            Some(_) => format!("solid[solid_base + {cell}]"),
-        }
+        format!("solid[solid_base + {cell}]")
     }
 }
 
@@ -123,20 +114,20 @@ pub fn header(v: &ShaderVariant) -> String {
     let _ = writeln!(s, "const NX: u32 = {}u;", v.nx);
     let _ = writeln!(s, "const NY: u32 = {}u;", v.ny);
     let _ = writeln!(s, "const WG_X: u32 = {WORKGROUP_X}u;");
-    if let Some(k) = v.batch {
-        // Values per case block of one population buffer, and the case count.
-        let stride = POPS_PER_BUFFER as u64 * v.cells();
-        let _ = writeln!(
-            s,
-            "const CASES: u32 = {k}u;\nconst CASE_STRIDE: u32 = {stride}u;"
-        );
-    }
+    // Values per case block of one population buffer, and the case count.
+    let stride = POPS_PER_BUFFER as u64 * v.cells();
+    let _ = writeln!(
+        s,
+        "const CASES: u32 = {}u;\nconst CASE_STRIDE: u32 = {stride}u;",
+        v.cases
+    );
     let _ = writeln!(
         s,
         "const MRT: bool = {};",
         v.collision == CollisionKind::Mrt
     );
     let _ = writeln!(s, "const HAS_SOLIDS: bool = {};", v.solids);
+    let _ = writeln!(s, "const Q: u32 = {Q}u;");
     let _ = writeln!(s, "const PERIODIC_X: bool = {};", !v.wall_x);
     let _ = writeln!(s, "const PERIODIC_Y: bool = {};", !v.wall_y);
     let join = |it: &mut dyn Iterator<Item = String>| it.collect::<Vec<_>>().join(", ");
@@ -176,6 +167,7 @@ pub fn header(v: &ShaderVariant) -> String {
     s += "struct Rheo {\n    p0: vec4<real>,\n    p1: vec4<real>,\n}\n";
     s += &moment_functions();
     s += &coupling_constants();
+    s += CASE_TABLES;
     s
 }
 
@@ -229,71 +221,34 @@ pub fn cover_source(v: &CoverVariant) -> String {
     );
     s += &coupling_constants();
     // The offset of a cell centre from a disc centre: exact inputs (f64), or the hi part
-    // first and the lo part after, so the f32 difference is rounded once.
+    // first and the lo part after, so the f32 difference is rounded once. Disc k is global;
+    // its record is its case's (`disc_record`, cover.wgsl).
     let coord = if v.f64 {
         "fn disc_radius(st: DiscStatic) -> rreal { return rreal(st.r_hi) + rreal(st.r_lo); }
 fn disc_coord(k: u32, a: u32) -> rreal {
-    let i = k * DISC_STATE + 2u * a;
+    let i = disc_record(k) * DISC_STATE + 2u * a;
     return rreal(disc_state[i]) + rreal(disc_state[i + 1u]);
 }
 fn offset_from(v: i32, k: u32, a: u32) -> rreal { return (rreal(v) + 0.5) - disc_coord(k, a); }
 "
     } else {
         "fn disc_radius(st: DiscStatic) -> rreal { return st.r_hi + st.r_lo; }
-fn disc_coord(k: u32, a: u32) -> rreal { return disc_state[k * DISC_STATE + 2u * a]; }
+fn disc_coord(k: u32, a: u32) -> rreal { return disc_state[disc_record(k) * DISC_STATE + 2u * a]; }
 fn offset_from(v: i32, k: u32, a: u32) -> rreal {
-    let i = k * DISC_STATE + 2u * a;
+    let i = disc_record(k) * DISC_STATE + 2u * a;
     return ((f32(v) + 0.5) - disc_state[i]) - disc_state[i + 1u];
 }
 "
     };
     s += coord;
-    s += COVER_TEMPLATE;
+    s += CASE_TABLES;
+    s += COVER;
     s
 }
 
-/// What [`batch_cover_source`] rewrites in the rasteriser (each present in cover.wgsl or its
-/// generated `disc_coord`/`offset_from`): global disc → the case's disc and record, the
-/// case's cells from `cb`, its lists from its own bases and lengths, each pass entered per
-/// case, and the covered-cell dispatch sized by the largest case with z = case.
-const COVER_BATCH_REWRITES: [(&str, &str); 11] = [
-    ("k * DISC_STATE", "disc_record(k) * DISC_STATE"),
-    ("Entry(NO_CELL, k,", "Entry(NO_CELL, local_disc(k),"),
-    ("Entry(cell, k,", "Entry(cell, local_disc(k),"),
-    ("2u * cell", "2u * (cb + cell)"),
-    (
-        "cell_slots[cell * MAX_SLOTS",
-        "cell_slots[(cb + cell) * MAX_SLOTS",
-    ),
-    ("solid[cell]", "solid[cb + cell]"),
-    (
-        "covered_cells[atomicAdd(&list_count[0], 1u)]",
-        "covered_cells[case_cover[case_id].list_base + atomicAdd(&list_count[4u * case_id], 1u)]",
-    ),
-    (
-        "covered_cells[cover.first + atomicAdd(&list_count[1], 1u)]",
-        "covered_cells[moving_list_base() + atomicAdd(&list_count[4u * case_id + 1u], 1u)]",
-    ),
-    (
-        "    if (j == 0u) {\n        atomicStore(&list_count[1], 0u);\n    }\n    let cell",
-        "    if (!enter_case(cover.first + j, true)) {\n        return;\n    }\n    \
-         atomicStore(&list_count[4u * case_id + 1u], 0u);\n    let cell",
-    ),
-    (
-        "let groups = (atomicLoad(&list_count[0]) + atomicLoad(&list_count[1]) + 63u) / 64u;",
-        "var groups = 0u;\n    for (var c = 0u; c < arrayLength(&case_cover); c++) {\n        \
-         groups = max(groups, (atomicLoad(&list_count[4u * c]) + \
-         atomicLoad(&list_count[4u * c + 1u]) + 63u) / 64u);\n    }",
-    ),
-    (
-        "covered_args[2] = 1u;",
-        "covered_args[2] = arrayLength(&case_cover);",
-    ),
-];
-
-/// The per-case tables of the batched coupled kernels (`super::coupled_batch`): the static
-/// `CaseCover` rows and the per-submission `CaseControl` rows, declared once for the batched
-/// rasteriser, collide–stream (fluid-only and coupled), guard and force reduction.
+/// The per-case tables of the batched kernels (`super::layout`): the static `CaseCover` rows
+/// and the per-submission `CaseControl` rows, declared once for the rasteriser, the
+/// collide–stream, the guard and the force sums.
 const CASE_TABLES: &str = "struct CaseCover {
     disc_base: u32,
     record_base: u32,
@@ -314,30 +269,6 @@ struct CaseControl {
     pad1: u32,
 }
 ";
-
-/// The first line of `static_main` and `cover_main` after their range test, where the batched
-/// rasteriser enters the entry's case.
-const COVER_ENTRY: &str = "    let e = cover.first + j;\n";
-
-/// The batched rasteriser of K coupled cases (`super::coupled_batch`): the
-/// single run's [`cover_source`] with [`COVER_BATCH_REWRITES`] and the case entered in each
-/// pass, then cover_batch.wgsl. Same arithmetic, only indices change.
-pub fn batch_cover_source(v: &CoverVariant) -> String {
-    let mut s = cover_source(v);
-    for (from, to) in COVER_BATCH_REWRITES {
-        assert!(s.contains(from), "cover.wgsl has {from}");
-        s = s.replace(from, to);
-    }
-    assert_eq!(
-        s.matches(COVER_ENTRY).count(),
-        2,
-        "static_main and cover_main"
-    );
-    let entered =
-        "    let e = cover.first + j;\n    if (!enter_case(e, false)) {\n        return;\n    }\n";
-    s = s.replace(COVER_ENTRY, entered);
-    s + CASE_TABLES + COVER_BATCH_TEMPLATE
-}
 
 /// Every rasteriser variant family on a small odd grid, for shader validation.
 pub fn all_cover_variants() -> Vec<CoverVariant> {
@@ -433,6 +364,22 @@ fn moment_functions() -> String {
         let _ = writeln!(s, "        {},", sum(terms));
     }
     s += "    );\n}\n";
+    // The conserved moments δρ = Σ f_i, j = Σ c_i f_i, summed in direction order as
+    // src/fluid/collision.rs does (the one `cell_moments` every kernel calls).
+    let axis = |a: usize| -> String {
+        sum((0..Q)
+            .filter_map(|i| term(C[i][a], format!("f[{i}]")))
+            .collect())
+    };
+    let _ = writeln!(
+        s,
+        "struct Moments {{\n    drho: real,\n    jx: real,\n    jy: real,\n}}\n\
+         fn cell_moments(f: array<real, 9>) -> Moments {{\n    \
+         return Moments({}, {}, {});\n}}",
+        sum((0..Q).map(|i| (false, format!("f[{i}]"))).collect()),
+        axis(0),
+        axis(1)
+    );
     s
 }
 
@@ -444,7 +391,7 @@ fn stream_functions(v: &ShaderVariant) -> String {
     for i in 0..Q {
         let (cx, cy) = (C[i][0], C[i][1]);
         if cx == 0 && cy == 0 {
-            let _ = writeln!(s, "    f[{i}] = {};", v.slot("f_in", i, "cell"));
+            let _ = writeln!(s, "    f[{i}] = {};", v.slot(false, i, "cell"));
             continue;
         }
         let _ = writeln!(s, "    {{\n        var xs = x - ({cx});\n        var ys = y - ({cy});\n        var bounce = false;");
@@ -475,17 +422,14 @@ fn stream_functions(v: &ShaderVariant) -> String {
         let _ = writeln!(
             s,
             "        if (bounce) {{ f[{i}] = {}; }} else {{ f[{i}] = {}; }}\n    }}",
-            v.slot("f_in", OPPOSITE[i], "cell"),
-            v.slot("f_in", i, src)
+            v.slot(false, OPPOSITE[i], "cell"),
+            v.slot(false, i, src)
         );
     }
     s += "    return f;\n}\n";
     if v.discs {
-        // Batched: the case's cell counts start at its first cell (`solid_base`).
-        let c = match v.batch {
-            None => "cell",
-            Some(_) => "(solid_base + cell)",
-        };
+        // The case's cell counts start at its first cell (`solid_base`).
+        let c = "(solid_base + cell)";
         let _ = writeln!(
             s,
             "fn is_covered(cell: u32) -> bool {{\n    \
@@ -496,7 +440,7 @@ fn stream_functions(v: &ShaderVariant) -> String {
     }
     s += "fn store(cell: u32, f: array<real, 9>) {\n";
     for i in 0..Q {
-        let _ = writeln!(s, "    {} = f[{i}];", v.slot("f_out", i, "cell"));
+        let _ = writeln!(s, "    {} = f[{i}];", v.slot(true, i, "cell"));
     }
     s += "}\n";
     s
@@ -506,17 +450,26 @@ fn load_state_function(v: &ShaderVariant) -> String {
     let mut s =
         String::from("fn load_state(cell: u32) -> array<real, 9> {\n    return array<real, 9>(\n");
     for i in 0..Q {
-        let _ = writeln!(s, "        {},", v.slot("g", i, "cell"));
+        let _ = writeln!(s, "        {},", v.slot(false, i, "cell"));
     }
     s += "    );\n}\n";
     s
 }
 
-/// The collide–stream kernel of a variant (its direction loops unrolled, `super::unroll`).
-pub fn collide_stream_source(v: &ShaderVariant) -> String {
+/// The batched collide–stream kernels of a variant: entries `main` (every case's plain step,
+/// covered cells skipped with discs), `probe_main` (every case's flux probes) and, for
+/// variants with covered cells, `covered_main` (their partially saturated collision). The
+/// immersed boundary's WGSL goes in only for those variants (without it `covered_fraction` is
+/// 0); the direction loops are unrolled (`super::unroll`).
+pub fn step_source(v: &ShaderVariant) -> String {
+    let immersed = if v.discs {
+        IMMERSED
+    } else {
+        "fn covered_fraction(cell: u32) -> f32 {\n    return 0.0;\n}\n"
+    };
     unroll_direction_loops(
         &format!(
-            "{}{}{}\n{COLLIDE_STREAM_TEMPLATE}",
+            "{}{}{}\n{LBM_CELL}\n{LBM_STEP}\n{immersed}",
             header(v),
             rheology::wgsl(v.rheology),
             stream_functions(v)
@@ -525,185 +478,20 @@ pub fn collide_stream_source(v: &ShaderVariant) -> String {
     )
 }
 
-/// The declarations of collide_stream.wgsl that the batched kernel replaces: the nine
-/// populations' two sets become the three two-half buffers `pop{b}`, the uniform `params`
-/// the per-case table `case_params` (read into the private `params` by `enter_case`).
-const BATCH_REWRITES: [(&str, &str); 2] = [
-    (
-        "@group(0) @binding(0) var<storage, read> f_in0: array<real>;
-@group(0) @binding(1) var<storage, read> f_in1: array<real>;
-@group(0) @binding(2) var<storage, read> f_in2: array<real>;
-@group(0) @binding(3) var<storage, read_write> f_out0: array<real>;
-@group(0) @binding(4) var<storage, read_write> f_out1: array<real>;
-@group(0) @binding(5) var<storage, read_write> f_out2: array<real>;",
-        "@group(0) @binding(0) var<storage, read_write> pop0: array<real>;
-@group(0) @binding(1) var<storage, read_write> pop1: array<real>;
-@group(0) @binding(2) var<storage, read_write> pop2: array<real>;",
-    ),
-    (
-        "@group(0) @binding(7) var<uniform> params: Params;",
-        "@group(0) @binding(7) var<storage, read> case_params: array<Params>;",
-    ),
-];
-
-/// What the batched kernels of coupled cases rewrite in collide_stream.wgsl (each present
-/// exactly once): `main` and `covered_main` enter the case of workgroup z (`enter_case` of
-/// collide_stream_batch.wgsl: its halves, first cell, parameters; a case that does not step
-/// returns), a cell's counts and slots are the case's (from `solid_base`), the covered-cell
-/// lists the case's (its `list_base`, 4 lengths per case as the batched rasteriser writes
-/// them), and a slot's disc record the case's (its `record_base`). Same arithmetic.
-///
-/// The first two compute the solid-side equilibrium of `slot_term` element by element
-/// (`feq_at` of collide_stream_batch.wgsl, feq_shifted's expression for one i) instead of
-/// as a returned array: with the array, lavapipe (Mesa llvmpipe) returned W₈·δρ for all nine
-/// directions inside the batched `slot_term` (measured: every element δρ/36 in a fully covered
-/// cell, the same call in `covered_main` right), so the cases after the first were off from
-/// their second step on; element by element, every case is bitwise its single run
-/// (tests/gpu_ensemble.rs `batched_coupled_step_equals_single_runs`).
-const COVERED_BATCH_REWRITES: [(&str, &str); 11] = [
-    (
-        "    let feq_solid = feq_shifted(drho, rho, usx, usy);\n",
-        "",
-    ),
-    (
-        "feq_solid[i] - feq_fluid[o]",
-        "feq_at(i, drho, rho, usx, usy) - feq_fluid[o]",
-    ),
-    (
-        "    let x = gid.x;\n    let y = gid.y;\n    if (x >= NX || y >= NY) {",
-        "    let x = gid.x;\n    let y = gid.y;\n    if (!enter_case(gid.z) || x >= NX || y >= NY) {",
-    ),
-    (
-        "@builtin(num_workgroups) groups: vec3<u32>) {\n    let cell = listed_cell(",
-        "@builtin(num_workgroups) groups: vec3<u32>) {\n    if (!enter_case(gid.z)) {\n        \
-         return;\n    }\n    record_base = case_cover[case_id].record_base;\n    \
-         let cell = listed_cell(",
-    ),
-    ("let rocks = list_count[0];", "let rocks = list_count[4u * case_id];"),
-    (
-        "return covered_cells[i];",
-        "return covered_cells[case_cover[case_id].list_base + i];",
-    ),
-    (
-        "if (i - rocks < list_count[1]) {",
-        "if (i - rocks < list_count[4u * case_id + 1u]) {",
-    ),
-    (
-        "return covered_cells[list_count[2] + i - rocks];",
-        "return covered_cells[case_cover[case_id].list_base + list_count[4u * case_id + 2u] + \
-         i - rocks];",
-    ),
-    (
-        "let n = min(cell_count[2u * cell] + cell_count[2u * cell + 1u], MAX_SLOTS);\n    \
-         let base = cell * MAX_SLOTS;",
-        "let n = min(cell_count[2u * (solid_base + cell)] + \
-         cell_count[2u * (solid_base + cell) + 1u], MAX_SLOTS);\n    \
-         let base = (solid_base + cell) * MAX_SLOTS;",
-    ),
-    (
-        "let c = cell_slots[cell * MAX_SLOTS + s];",
-        "let c = cell_slots[(solid_base + cell) * MAX_SLOTS + s];",
-    ),
-    (
-        "let k = en.disc * DISC_STATE;",
-        "let k = (record_base + en.disc) * DISC_STATE;",
-    ),
-];
-
-/// The batched flux probes of coupled cases: `probe_main` of collide_stream.wgsl entered per
-/// probe (`enter_probe_case` of collide_stream_batch.wgsl), whose case the host writes after
-/// the probes' offsets (`probe_offsets[probes + 1 + p]`), so the kernel binds what the single
-/// run's binds; the probe's cells, weights and normals are its case's, and the covered
-/// fraction reads the case's counts and slots through `solid_base` (the rewrites above). Same
-/// arithmetic and summation order as a single run's probe.
-const PROBE_BATCH_REWRITE: (&str, &str) = (
-    "    if (p < probe_params.probes) {\n",
-    "    if (p < probe_params.probes) {\n        \
-     enter_probe_case(probe_offsets[probe_params.probes + 1u + p]);\n",
-);
-
-/// The last rewrite of a coupled case's covered cell: its moving count used up.
-const COVERED_RESET: (&str, &str) = (
-    "cell_count[2u * cell + 1u] = 0u;",
-    "cell_count[2u * (solid_base + cell) + 1u] = 0u;",
-);
-
-/// `from` → `to` in `s`, which has `from` exactly once.
-fn rewrite_once(s: &str, (from, to): (&str, &str), what: &str) -> String {
-    assert_eq!(s.matches(from).count(), 1, "{what} has {from} once");
-    s.replace(from, to)
+/// The per-disc force sums of K cases (reduce_forces.wgsl over the global discs).
+pub fn reduce_source() -> String {
+    format!("{CASE_TABLES}{REDUCE_FORCES}")
 }
 
-/// The batched collide–stream kernels of a variant with `v.batch` set: collide_stream.wgsl
-/// with [`BATCH_REWRITES`], [`COVERED_BATCH_REWRITES`] and the per-case solid index, then
-/// collide_stream_batch.wgsl. Entries: `main` (every case's plain step, covered cells
-/// skipped with discs), `covered_main` (coupled cases: `super::coupled_batch`) and
-/// `batch_probe_main` (fluid-only cases).
-pub fn batch_collide_source(v: &ShaderVariant) -> String {
-    assert!(v.batch.is_some(), "a batched variant");
-    let mut template = COLLIDE_STREAM_TEMPLATE.to_string();
-    for from_to in BATCH_REWRITES.into_iter().chain(COVERED_BATCH_REWRITES) {
-        template = rewrite_once(&template, from_to, "collide_stream.wgsl");
-    }
-    template = rewrite_once(&template, COVERED_RESET, "collide_stream.wgsl");
-    template = rewrite_once(&template, PROBE_BATCH_REWRITE, "collide_stream.wgsl");
-    let template = template.replace("solid[", "solid[solid_base + ");
-    unroll_direction_loops(
-        &format!(
-            "{}{}{}\n{template}\n{CASE_TABLES}{COLLIDE_STREAM_BATCH_TEMPLATE}",
-            header(v),
-            rheology::wgsl(v.rheology),
-            stream_functions(v)
-        ),
-        Q,
-    )
-}
-
-/// What the batched force reduction rewrites in reduce_forces.wgsl: a disc of a case that does
-/// not step keeps its forces, and thread c (c < K) empties case c's moving list when it steps.
-const REDUCE_BATCH_REWRITES: [(&str, &str); 2] = [
-    (
-        "    if (k == 0u) {\n        list_count[1] = 0u;\n    }\n",
-        "    if (k < arrayLength(&control) && control[k].step != 0u) {\n        \
-         list_count[4u * k + 1u] = 0u;\n    }\n",
-    ),
-    (
-        "    let st = disc_static[k];\n",
-        "    if (control[disc_case[k]].step == 0u) {\n        return;\n    }\n    \
-         let st = disc_static[k];\n",
-    ),
-];
-
-/// The batched force reduction of K coupled cases (`super::coupled_batch`): reduce_forces.wgsl
-/// over the global discs (their regions' global offsets) with [`REDUCE_BATCH_REWRITES`]; the
-/// per-disc sums are the single runs' (same entries, same order).
-pub fn batch_reduce_source() -> String {
-    let mut s = REDUCE_FORCES_SHADER.to_string();
-    for from_to in REDUCE_BATCH_REWRITES {
-        s = rewrite_once(&s, from_to, "reduce_forces.wgsl");
-    }
-    s + CASE_TABLES
-        + "@group(0) @binding(4) var<storage, read> control: array<CaseControl>;\n\
-           @group(0) @binding(5) var<storage, read> disc_case: array<u32>;\n"
-}
-
-/// The batched stability guard (guard_batch.wgsl) of a variant with `v.batch` set.
-pub fn batch_guard_source(v: &ShaderVariant) -> String {
-    assert!(v.batch.is_some(), "a batched variant");
-    unroll_direction_loops(
-        &format!(
-            "{}{}\n{CASE_TABLES}{GUARD_BATCH_TEMPLATE}",
-            header(v),
-            load_state_function(v)
-        ),
-        Q,
-    )
-}
-
-/// The stability-guard kernel of a variant.
+/// The stability guard of every case of a variant in one dispatch.
 pub fn guard_source(v: &ShaderVariant) -> String {
     unroll_direction_loops(
-        &format!("{}{}\n{GUARD_TEMPLATE}", header(v), load_state_function(v)),
+        &format!(
+            "{}{}{}\n{LBM_CELL}\n{GUARD}",
+            header(v),
+            rheology::wgsl(v.rheology),
+            load_state_function(v)
+        ),
         Q,
     )
 }
@@ -731,7 +519,7 @@ pub fn all_variants() -> Vec<ShaderVariant> {
                                 discs,
                                 nx: 37,
                                 ny: 23,
-                                batch: None,
+                                cases: 3,
                             });
                         }
                     }

@@ -1,206 +1,34 @@
-//! Design and host-side layout of the batched coupled kernels (issue 9, item 3): the K cases
-//! of a coupled ensemble (`super::coupled_ensemble`) in one set of buffers with a per-case
-//! parameter table, so one dispatch per kernel per step serves all K. This module holds the
-//! layout the batched
-//! kernels index ([`BatchLayout`], checked against the single runs' `super::imb::regions` by
-//! tests/gpu_ensemble.rs) and the batched rasteriser ([`BatchCover`]);
-//! `super::coupled_batch_step` the batched step over them.
+//! The discs' covered cells rasterised on the device for K cases in one set of buffers
+//! (shaders/cover.wgsl, the twin of src/fluid/imb.rs::rasterize; layout in `super::layout`):
+//! each pass — the rocks' and the immersed obstacles' once, the moving discs' before every
+//! step they moved — is one dispatch for all K. A step uploads only the moving discs' states
+//! (28 bytes each) and reads back three floats per disc: nothing of the size of the grid or
+//! of the covered cells crosses the bus. Per submission the control rows (step, phase, live)
+//! say which cases step: a case that does not is left untouched (its counts would double if
+//! rasterised twice), and `live` marks a rasterisation no step used (`clear_main` first).
 //!
-//! # Buffers (one of each for all K cases)
-//! * Populations, solid fractions, per-case `Params`: as the fluid-only ensemble
-//!   (`super::ensemble`, shaders/collide_stream_batch.wgsl): `[half][case][i % 3][y][x]`, and
-//!   case c's cells at `c · cells ..` of every per-cell array (`solid_base` of the batch kernel).
-//! * Entries (`entries`, `entry_disc`, `entry_force`): ordered by pass, then by case — all
-//!   cases' rock regions, then all cases' obstacle entries, then all cases' moving regions —
-//!   so each rasterisation pass of `cover.wgsl` (rocks once, obstacles once, moving discs every
-//!   step) is one contiguous range over all K and stays one dispatch with `[first, first +
-//!   count)` as today. Within a case, its regions keep the single run's order and sizes
-//!   (`regions`), only shifted ([`CaseCover::global_entry`]).
-//! * Disc table (`disc_static`): the cases' tables concatenated, global disc g =
-//!   `disc_base_c` plus the local k, each `offset` the global entry of the region.
-//!   `entry_disc` holds g (for an obstacle entry, which has no region, the host writes
-//!   `disc_base_c`: only its case is looked up), but `Entry.disc` keeps the local k (the
-//!   pseudo disc `n_c` for obstacle entries) and `Entry.cell` the case's own cell index, so
-//!   the slot order (`before_by_disc`) and the covered collision's arithmetic are the single
-//!   run's, and each case's coverage reads back as its single run's.
-//! * Disc states (`disc_state`): per case `n_c` records plus the obstacles' pseudo disc when
-//!   the case has obstacles, at `record_base_c`; local disc k at `record_base_c + k` (the
-//!   generated `disc_coord`/`offset_from` index through it). Forces (`disc_force`): by global
-//!   disc, so the K cases' forces are one contiguous copy to the staging buffer (`force_at`
-//!   of the ensemble becomes `12 · disc_base_c`).
-//! * Per-cell lists (`cell_count` 2 per cell, `cell_slots` MAX_SLOTS per cell): case c at
-//!   `c · cells` (= `solid_base`). Covered-cell lists (`covered_cells`): case c's block at
-//!   `list_base_c`, its single-run length (its entry count), the moving list at
-//!   `list_base_c + moving_list_c` (the single run's F). List lengths (`list_count`): 4 per
-//!   case (rocks, moving, F, 0).
-//!
-//! # Case index in the kernels
-//! The static per-case table ([`CaseCover`], a storage array written once) and a per-disc
-//! case index (`disc_case`): the rasteriser's threads run over a flat entry range and find
-//! their case through `disc_case[entry_disc[e]]`; the covered-cell collision runs with
-//! workgroup z = case (its indirect arguments from one `args_main` thread: the largest case's
-//! list, z = K); the force reduction is one thread per global disc (thread c < K empties case
-//! c's moving list). Per submission, the collide–stream batch's `control` rows (step, phase)
-//! say which cases step: a case that does not is left untouched by every batched kernel
-//! (its counts would double if rasterised twice), and a spare word of its row carries the
-//! single run's `live` flag (rasterised but unused: `clear_main` first). Each batch step is
-//! one submission when discs move, so the rows are written once per submission. The WGSL is
-//! the single-run source of `shadergen.rs` with index rewrites (as `BATCH_REWRITES` and
-//! `solid[` → `solid[solid_base + ` do for `batch_collide_source`), never copied arithmetic,
-//! so each case's numbers stay bitwise the single run's.
-//!
-//! # Steps
-//! 1. This layout (done, tests/gpu_ensemble.rs `coupled_batch_layout`).
-//! 2. Batched rasteriser (done: [`BatchCover`], cover.wgsl rewritten through the table by
-//!    `shadergen::batch_cover_source`; `batched_rasteriser_equals_single_runs` checks each
-//!    case's coverage against its own solver's, bitwise, also after one case moves alone).
-//! 3. Batched covered-cell collision and force reduction (done: `covered_main` of
-//!    collide_stream.wgsl entered per case, workgroup z = case, through
-//!    `shadergen::COVERED_BATCH_REWRITES`; reduce_forces.wgsl over the global discs with the
-//!    moving-list reset per stepping case, `batch_reduce_source`).
-//! 4. Batched collide–stream with discs (done: `main` of collide_stream.wgsl entered per case,
-//!    `is_covered` through `solid_base`). Steps 3–4 run as `super::coupled_batch_step::
-//!    BatchStep`; `batched_coupled_step_equals_single_runs` checks each case's populations and
-//!    forces against its own solver's over four steps, bitwise, one case sitting one out.
-//! 5. The coupled ensemble switched to them (done: `super::coupled_ensemble` holds one
-//!    `BatchStep`; its tests in tests/gpu_ensemble.rs — batched equals single runs bitwise,
-//!    an unstable case stops alone, the sweep with `--batch 3` writes the `--batch 1` files
-//!    byte for byte, the transfer counters and 5 dispatches per batch step for K = 1 and 3).
-//!
-//! The batched rasteriser binds 14 storage buffers and a uniform, and so does the batched
-//! `covered_main` (populations 3, solid, parameters, control; the coupling's 7 and the case
-//! table): the context asks for the adapter's limits (lavapipe and Vulkan GPUs allow far more;
-//! WebGPU's default is 8).
+//! The rasteriser binds 14 storage buffers and a uniform, and so does `covered_main`: the
+//! context asks for the adapter's limits (lavapipe and Vulkan GPUs allow far more; WebGPU's
+//! default is 8).
 
 use super::context::GpuContext;
-use super::imb::{
-    changed_records, disc_record, dispatch_size, group, moving_runs, numbered, regions_of, storage,
-    EntryLayout, DISC_STATE_BYTES, ENTRY_BYTES,
+use super::device::{dispatch_size, group, map_read, numbered, storage};
+use super::layout::{
+    changed_records, coverage_from, disc_record, moving_runs, BatchLayout, CaseDiscs,
+    DISC_STATE_BYTES, ENTRY_BYTES,
 };
 use super::shadergen::{self, CoverVariant, MAX_SLOTS};
 use super::GpuError;
+use crate::case::SolidFractionMethod;
 use crate::coupling::{Changed, ParticleSystem};
 use crate::fluid::imb::{Coverage, DiscState};
 use crate::scene::Scene;
 
-/// One case's row of the per-case table, as the batched kernels will read it.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct CaseCover {
-    /// First global disc of the case (`disc_static`, `disc_force`).
-    pub disc_base: u32,
-    /// First record of the case in `disc_state`.
-    pub record_base: u32,
-    /// First cell of the case in the per-cell arrays (case · cells).
-    pub cell_base: u32,
-    /// First element of the case's covered-cell block.
-    pub list_base: u32,
-    /// Offset of the moving list in that block (the single run's F).
-    pub moving_list: u32,
-    /// Global first entry of the case's rock regions, obstacle entries and moving regions.
-    pub rocks_at: u32,
-    pub statics_at: u32,
-    pub moving_at: u32,
-}
-
-/// One case's discs as the layout needs them.
-pub struct CaseDiscs<'a> {
-    pub radii: &'a [f64],
-    pub fixed: &'a [bool],
-    /// Obstacle (static) entries.
-    pub n_static: u64,
-}
-
-/// Where the K cases' entries, discs, records and lists lie in the shared buffers.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct BatchLayout {
-    pub cases: Vec<CaseCover>,
-    /// Per global disc: radius hi, lo, global region offset, side (the `DiscStatic` rows).
-    pub discs: Vec<[u32; 4]>,
-    /// Per global disc: its case.
-    pub disc_case: Vec<u32>,
-    /// Global entry ranges of the three passes: rocks [0, rocks), obstacles [rocks, statics),
-    /// moving discs [statics, total).
-    pub rocks: u64,
-    pub statics: u64,
-    pub total: u64,
-    /// `disc_state` records and covered-cell list elements of all cases.
-    pub records: u64,
-    pub list_len: u64,
-}
-
-impl BatchLayout {
-    /// The layout of `cases`, each on `cells` cells.
-    pub fn new(cases: &[CaseDiscs], cells: u64) -> Self {
-        let singles: Vec<_> = cases
-            .iter()
-            .map(|c| regions_of(c.radii, c.fixed, c.n_static))
-            .collect();
-        let at: Vec<EntryLayout> = singles.iter().map(|s| s.1).collect();
-        let rocks: u64 = at.iter().map(|a| a.rocks).sum();
-        let statics = rocks + at.iter().map(|a| a.statics - a.rocks).sum::<u64>();
-        let mut out = Self {
-            cases: Vec::with_capacity(cases.len()),
-            discs: Vec::new(),
-            disc_case: Vec::new(),
-            rocks,
-            statics,
-            total: statics + at.iter().map(|a| a.total - a.statics).sum::<u64>(),
-            records: 0,
-            list_len: 0,
-        };
-        let (mut r, mut s, mut m) = (0u64, rocks, statics);
-        for (c, ((table, a), case)) in singles.iter().zip(cases).enumerate() {
-            let row = CaseCover {
-                disc_base: out.discs.len() as u32,
-                record_base: out.records as u32,
-                cell_base: (c as u64 * cells) as u32,
-                list_base: out.list_len as u32,
-                moving_list: a.statics as u32,
-                rocks_at: r as u32,
-                statics_at: s as u32,
-                moving_at: m as u32,
-            };
-            for d in table {
-                out.discs
-                    .push([d[0], d[1], row.global_entry(*a, d[2]), d[3]]);
-                out.disc_case.push(c as u32);
-            }
-            out.records += case.radii.len() as u64 + u64::from(case.n_static > 0);
-            out.list_len += a.total;
-            r += a.rocks;
-            s += a.statics - a.rocks;
-            m += a.total - a.statics;
-            out.cases.push(row);
-        }
-        out
-    }
-}
-
-impl BatchLayout {
-    /// The global discs of case `c`.
-    pub fn disc_range(&self, c: usize) -> std::ops::Range<usize> {
-        let end = self
-            .cases
-            .get(c + 1)
-            .map_or(self.discs.len(), |n| n.disc_base as usize);
-        self.cases[c].disc_base as usize..end
-    }
-}
-
-impl CaseCover {
-    /// The global entry of a case's local entry `e` (single-run layout `a`).
-    pub fn global_entry(&self, a: EntryLayout, e: u32) -> u32 {
-        let e = e as u64;
-        let g = if e < a.rocks {
-            self.rocks_at as u64 + e
-        } else if e < a.statics {
-            self.statics_at as u64 + e - a.rocks
-        } else {
-            self.moving_at as u64 + e - a.statics
-        };
-        g as u32
-    }
+/// The buffers the rasteriser shares with the step: every case's solid fractions and the
+/// per-submission control rows.
+pub struct SharedBuffers {
+    pub solid: wgpu::Buffer,
+    pub control: wgpu::Buffer,
 }
 
 /// Bindings of the batched rasteriser: cover.wgsl's 0–11, then the case table, the discs'
@@ -236,12 +64,7 @@ fn batch_cover_pipelines(
     v: &CoverVariant,
     layout: &wgpu::BindGroupLayout,
 ) -> [wgpu::ComputePipeline; 5] {
-    crate::gpu::imb::rasteriser_pipelines(
-        dev,
-        "batch cover",
-        &shadergen::batch_cover_source(v),
-        layout,
-    )
+    rasteriser_pipelines(dev, "batch cover", &shadergen::cover_source(v), layout)
 }
 
 /// The batched rasteriser on a device (step 2; the coupled ensemble's): every case's
@@ -273,7 +96,6 @@ pub(super) mod buf {
     pub const LIST_COUNT: usize = 6;
     pub const DISC_STATE: usize = 7;
     pub const DISC_STATIC: usize = 8;
-    pub const SOLID: usize = 9;
     pub const COVERED_ARGS: usize = 10;
     pub const CASE_COVER: usize = 11;
     pub const DISC_CASE: usize = 12;
@@ -285,7 +107,7 @@ fn batch_buffers(
     ctx: &GpuContext,
     l: &BatchLayout,
     cells: u64,
-    solids: bool,
+    shared: &SharedBuffers,
 ) -> [wgpu::Buffer; 14] {
     let dev = &ctx.device;
     let k = l.cases.len() as u64;
@@ -302,12 +124,7 @@ fn batch_buffers(
         storage(dev, "batch covered lists", k * 16, read),
         storage(dev, "batch disc state", l.records * DISC_STATE_BYTES, none),
         storage(dev, "batch disc static", n_discs * 16, none),
-        storage(
-            dev,
-            "batch solid",
-            if solids { k * cells * 4 } else { 0 },
-            none,
-        ),
+        shared.solid.clone(),
         storage(
             dev,
             "batch covered dispatch",
@@ -316,7 +133,7 @@ fn batch_buffers(
         ),
         storage(dev, "batch case table", k * 32, none),
         storage(dev, "batch disc case", n_discs * 4, none),
-        storage(dev, "batch control", k * 16, none),
+        shared.control.clone(),
     ]
 }
 
@@ -335,8 +152,8 @@ fn case_discs(scenes: &[&Scene]) -> Vec<(Vec<f64>, Vec<bool>)> {
         .collect()
 }
 
-/// Writes the static tables, the obstacles' entries, the list starts, the control rows (every
-/// case steps) and every case's initial disc states; returns the bytes written.
+/// Writes the static tables, the obstacles' entries, the list starts and every case's initial
+/// disc states; returns the bytes written.
 fn upload(ctx: &GpuContext, l: &BatchLayout, scenes: &[&Scene], b: &[wgpu::Buffer; 14]) -> u64 {
     let q = &ctx.queue;
     let mut bytes = Vec::new();
@@ -347,11 +164,8 @@ fn upload(ctx: &GpuContext, l: &BatchLayout, scenes: &[&Scene], b: &[wgpu::Buffe
     write(&b[8], 0, bytemuck::cast_slice(&l.discs));
     write(&b[11], 0, bytemuck::cast_slice(&l.cases));
     write(&b[12], 0, bytemuck::cast_slice(&l.disc_case));
-    let control: Vec<[u32; 4]> = l.cases.iter().map(|_| [1, 0, 0, 0]).collect();
-    write(&b[13], 0, bytemuck::cast_slice(&control));
     let lists: Vec<[u32; 4]> = l.cases.iter().map(|c| [0, 0, c.moving_list, 0]).collect();
     write(&b[6], 0, bytemuck::cast_slice(&lists));
-    let mut solid = Vec::new();
     for (s, row) in scenes.iter().zip(&l.cases) {
         let pseudo = s.particles.len() as u32;
         let raw: Vec<[u32; 5]> = s
@@ -366,22 +180,19 @@ fn upload(ctx: &GpuContext, l: &BatchLayout, scenes: &[&Scene], b: &[wgpu::Buffe
             at * 4,
             bytemuck::cast_slice(&vec![row.disc_base; raw.len()]),
         );
-        let discs = ParticleSystem::from_scene(s).expect("discs").discs();
+        let discs = ParticleSystem::from_scene(s).map_or_else(Vec::new, |p| p.discs());
         let records: Vec<_> = discs.iter().map(disc_record).collect();
         let at = row.record_base as u64 * DISC_STATE_BYTES;
         write(&b[7], at, bytemuck::cast_slice(&records));
-        solid.extend_from_slice(&s.geometry.solid_fraction);
-    }
-    if !solid.is_empty() {
-        write(&b[9], 0, bytemuck::cast_slice(&solid));
     }
     bytes.iter().sum()
 }
 
 impl BatchCover {
-    /// The rasteriser of `scenes` (coupled, one variant) with their initial disc states.
-    pub fn new(ctx: &GpuContext, scenes: &[&Scene]) -> Self {
-        let v = super::solver::cover_variant(ctx, scenes[0]);
+    /// The rasteriser of `scenes` (one variant with covered cells) with their initial disc
+    /// states, over the step's solid fractions and control rows (`shared`).
+    pub fn new(ctx: &GpuContext, scenes: &[&Scene], shared: &SharedBuffers) -> Self {
+        let v = cover_variant(ctx, scenes[0]);
         let cells = v.nx as u64 * v.ny as u64;
         let discs = case_discs(scenes);
         let cases: Vec<CaseDiscs> = discs
@@ -394,7 +205,7 @@ impl BatchCover {
             })
             .collect();
         let l = BatchLayout::new(&cases, cells);
-        let b = batch_buffers(ctx, &l, cells, v.solids);
+        let b = batch_buffers(ctx, &l, cells, shared);
         let setup_bytes = upload(ctx, &l, scenes, &b) + 3 * 16;
         let moving = discs.iter().map(|(_, f)| moving_runs(f)).collect();
         let dev = &ctx.device;
@@ -429,7 +240,7 @@ impl BatchCover {
     }
 
     /// Records the one-time passes (regions, rocks, obstacles) and the moving discs' pass,
-    /// each one dispatch for all cases, as `GpuImb::record_cover` does for one.
+    /// each one dispatch for all cases.
     pub fn record_first_cover(&self, pass: &mut wgpu::ComputePass<'_>) {
         let l = &self.layout;
         let [init, _, cover, args, statics] = &self.pipes;
@@ -465,8 +276,7 @@ impl BatchCover {
     }
 
     /// The device records of case `case`'s discs that `changed` names, as (byte offset in the
-    /// shared disc-state buffer, bytes): what its single run's `GpuImb::state_records` gives,
-    /// shifted to the case's `record_base`.
+    /// shared disc-state buffer, bytes), shifted to the case's `record_base`.
     pub fn state_records(
         &self,
         case: usize,
@@ -496,15 +306,8 @@ impl BatchCover {
         );
     }
 
-    /// Writes the control rows (step, phase, live, 0) of every case.
-    pub fn set_control(&self, ctx: &GpuContext, rows: &[[u32; 4]]) {
-        assert_eq!(rows.len(), self.layout.cases.len(), "a row per case");
-        ctx.queue
-            .write_buffer(&self.bufs[buf::CONTROL], 0, bytemuck::cast_slice(rows));
-    }
-
     /// Records the moving discs' pass of the cases that step: first the clearing of those
-    /// whose last rasterisation no step used (`live`, when `clear`), as `GpuImb::record_cover`;
+    /// whose last rasterisation no step used (`live`, when `clear`);
     /// returns the dispatches recorded.
     pub fn record_moving_cover(&self, pass: &mut wgpu::ComputePass<'_>, clear: bool) -> u64 {
         let l = &self.layout;
@@ -525,17 +328,17 @@ impl BatchCover {
         2 + u64::from(clear)
     }
 
-    /// Case `case`'s covered cells, read back in the CPU's form (`GpuImb::coverage_from`).
-    pub fn coverage(&self, ctx: &GpuContext, case: usize) -> Result<Coverage, GpuError> {
+    /// Case `case`'s covered cells, read back in the CPU's form (`layout::coverage_from`),
+    /// and the bytes read.
+    pub fn coverage(&self, ctx: &GpuContext, case: usize) -> Result<(Coverage, u64), GpuError> {
         let c = case as u64;
         let slots = 4 * MAX_SLOTS as u64 * self.cells;
         let b = &self.bufs;
         let entries = read_range(ctx, &b[buf::ENTRIES], 0, b[buf::ENTRIES].size())?;
         let counts = read_range(ctx, &b[buf::CELL_COUNT], c * 8 * self.cells, 8 * self.cells)?;
         let slots = read_range(ctx, &b[buf::CELL_SLOTS], c * slots, slots)?;
-        Ok(super::imb::GpuImb::coverage_from(
-            &entries, &counts, &slots, self.nx,
-        ))
+        let bytes = (entries.len() + counts.len() + slots.len()) as u64;
+        Ok((coverage_from(&entries, &counts, &slots, self.nx), bytes))
     }
 
     /// Every case's covered-cell list lengths (rocks, moving, moving-list offset, 0).
@@ -577,5 +380,57 @@ pub(super) fn read_range(
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     enc.copy_buffer_to_buffer(buffer, at, &staging, 0, len);
     ctx.queue.submit([enc.finish()]);
-    super::solver::map_read(&ctx.device, &staging)
+    map_read(&ctx.device, &staging)
+}
+
+/// The rasteriser's five passes (init, clear, cover, args, static) compiled from `source`
+/// (the single run's `cover.wgsl` or its batched rewrite) over one bind group `layout`.
+fn rasteriser_pipelines(
+    dev: &wgpu::Device,
+    label: &str,
+    source: &str,
+    layout: &wgpu::BindGroupLayout,
+) -> [wgpu::ComputePipeline; 5] {
+    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let shared = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &[Some(layout)],
+        immediate_size: 0,
+    });
+    [
+        "init_main",
+        "clear_main",
+        "cover_main",
+        "args_main",
+        "static_main",
+    ]
+    .map(|entry_point| {
+        dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry_point),
+            layout: Some(&shared),
+            module: &module,
+            entry_point: Some(entry_point),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    })
+}
+
+/// The rasteriser variant of a scene on this device: f64 positions and ε where the device has
+/// SHADER_F64, so the covered cells match the CPU's to round-off.
+pub(crate) fn cover_variant(ctx: &GpuContext, scene: &Scene) -> CoverVariant {
+    let geo = &scene.geometry;
+    CoverVariant {
+        f64: ctx.has_f64,
+        linear: scene.coupling.solid_fraction == SolidFractionMethod::Linear,
+        samples: scene.coupling.samples as u32,
+        nx: geo.nx as u32,
+        ny: geo.ny as u32,
+        periodic_x: geo.boundary_x == crate::fluid::BoundaryKind::Periodic,
+        periodic_y: geo.boundary_y == crate::fluid::BoundaryKind::Periodic,
+        solids: geo.has_solids(),
+    }
 }

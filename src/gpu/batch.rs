@@ -1,39 +1,39 @@
-//! Coupled cases in a GPU ensemble (issue 9, item 3): K cases with discs (fixed rocks of the
-//! immersed boundary and moving discs) of one grid and compiled variant, in one set of
-//! buffers ([`BatchStep`], layout in `super::coupled_batch`) and stepped in lock-step. Per
-//! batch step one submission holds one dispatch per kernel for all K (the moving discs'
-//! rasterisation, collide–stream, the covered cells' collision, the per-disc force sums:
-//! [`super::coupled_batch_step::DISPATCHES_PER_STEP`]) and one copy of all K cases' per-disc
-//! forces; one wait reads them back; the K DEMs run on the CPU, one rayon task per case
-//! ([`crate::coupling::CaseDem::after_fluid_step`], the coupled step's DEM part as
-//! `CoupledSolver` runs it alone); one queue write uploads all K cases' moving-disc states,
-//! copied into place at the start of the next submission. Every case's guard is one dispatch
-//! with one wait reading K flags, and every case's flux probes one dispatch with one wait
-//! ([`BatchProbes`]); snapshots are block copies recorded into the next submission.
+//! The GPU fluid batch: K cases of one grid and compiled variant (a single run is K = 1) in
+//! one set of buffers ([`BatchStep`], layout in `super::layout`), stepped in lock-step. Per
+//! batch step one submission holds one dispatch per kernel for all K (with discs: the moving
+//! discs' rasterisation, collide–stream, the covered cells' collision, the per-disc force
+//! sums, [`super::step::DISPATCHES_PER_STEP`]; without, the collide–stream alone, up to
+//! [`STEPS_PER_SUBMIT`] steps per submission) and, with discs, one copy of all K cases'
+//! per-disc forces; one wait reads them back; the K DEMs run on the CPU, one rayon task per
+//! case ([`crate::coupling::CaseDem::after_fluid_step`]); one queue write uploads all K
+//! cases' moving-disc states, copied into place at the start of the next submission. Every
+//! case's guard is one dispatch with one wait reading K flags, and every case's flux probes
+//! one dispatch with one wait ([`BatchProbes`]); snapshots are block copies recorded into
+//! the next submission.
 //!
-//! Each case is a [`CoupledCase`], a [`FluidBackend`] that takes its case's DEM
+//! Each case is a [`GpuCase`], a [`FluidBackend`] that takes its case's DEM
 //! ([`FluidBackend::attach_dem`]), so the run loop, meters, outputs, guard and checkpoints of
-//! every case are those of a single run. Stepping is deferred as in the fluid-only ensemble
-//! (`super::ensemble`): `step` books coupled steps, and the first call needing a state (guard,
-//! sample, snapshot, download, the DEM's discs) runs the booked steps of every case, step by
-//! step while any has moving discs, the cases with nothing booked left out (their control
-//! rows do not step). The kernels are the single run's WGSL with index rewrites, and each
-//! case's moving discs are rasterised exactly when its single run's are (`stale`, `live` as
-//! `GpuImb`), so each case's numbers are its single run's (tests/gpu_ensemble.rs).
+//! every case are those of a single run. Stepping is deferred: `step` books steps, and the
+//! first call needing a state (guard, sample, snapshot, download, the DEM's discs) runs the
+//! booked steps of every case, step by step while any has moving discs, the cases with
+//! nothing booked left out (their control rows do not step). Each case's moving discs are
+//! rasterised exactly when they moved (`stale`, `live`), so a case's numbers do not depend on
+//! its batch-mates (tests/gpu_ensemble.rs).
 //!
 //! Control rows are `[step, phase, live, 0]` with `phase` = the case's half XOR the
-//! ensemble's step parity, so while the same cases go on stepping the rows stay as written
+//! batch's step parity, so while the same cases go on stepping the rows stay as written
 //! (no upload per step); the guard kernel reads `phase` alone and gets rows with the parity 0.
 
 use super::context::GpuContext;
-use super::coupled_batch_probes::BatchProbes;
-use super::coupled_batch_step::BatchStep;
-use super::solver::map_read;
+use super::device::map_read;
+use super::layout::DISC_STATE_BYTES;
+use super::probes::BatchProbes;
+use super::step::{variant_of, BatchStep};
 use super::GpuError;
 use crate::coupling::probes::FluxProbe;
 use crate::coupling::{Changed, FluidBackend, SharedDem, State, StateRef, Transfer};
 use crate::fluid::geometry::Geometry;
-use crate::fluid::imb::DiscState;
+use crate::fluid::imb::{Coverage, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
 use crate::lattice::Q;
 use crate::real::Real;
@@ -41,32 +41,19 @@ use crate::scene::Scene;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Steps of fixed-rock-only cases recorded into one submission at most (as a single run).
-const STEPS_PER_SUBMIT: u64 = 256;
-
-/// Whether a scene can join a coupled ensemble: it has discs (fixed rocks, moving discs).
-pub fn coupled(scene: &Scene) -> bool {
-    !scene.particles.is_empty()
-}
-
-/// The compiled variant of a coupled scene (its grid, operator, law, walls, solids, discs);
-/// scenes of equal variants go into one ensemble.
-pub fn variant_of(scene: &Scene, f64: bool) -> super::shadergen::ShaderVariant {
-    super::shadergen::ShaderVariant {
-        discs: true,
-        ..super::ensemble::variant_of(scene, f64)
-    }
-}
+/// Steps recorded into one submission at most when no case has moving discs.
+pub const STEPS_PER_SUBMIT: u64 = 256;
 
 /// A control row: step, phase, live, 0.
 type Row = [u32; 4];
 
-/// The shared state of a coupled ensemble; each [`CoupledCase`] holds it behind one mutex.
+/// The shared state of a batch; each [`GpuCase`] holds it behind one mutex.
 struct Ensemble<T: Real> {
     ctx: GpuContext,
     batch: BatchStep<T>,
-    /// Each case's DEM, once its coupled solver has attached it.
+    /// Each case's DEM, once its coupled solver has attached it, and whether it has one.
     dems: Vec<Option<SharedDem>>,
+    has_dem: Vec<bool>,
     /// Whether each case has moving discs (else no DEM step moves anything and steps go in
     /// submissions of up to STEPS_PER_SUBMIT).
     moving: Vec<bool>,
@@ -76,7 +63,7 @@ struct Ensemble<T: Real> {
     /// Which half holds each case's state, and the parity of the batch steps run so far.
     half: Vec<u32>,
     parity: u32,
-    /// Per case, as `GpuImb`: its moving discs' states changed since their last
+    /// Per case: its moving discs' states changed since their last
     /// rasterisation (`stale`), and that rasterisation is in the lists unused by a step
     /// (`live`: cleared before the next).
     stale: Vec<bool>,
@@ -119,8 +106,8 @@ struct Ensemble<T: Real> {
     probe_pipe: Option<wgpu::ComputePipeline>,
 }
 
-/// One case of a coupled ensemble: a fluid backend for its own run.
-pub struct CoupledCase<T: Real> {
+/// One case of a batch: a fluid backend for its own run.
+pub struct GpuCase<T: Real> {
     shared: Arc<Mutex<Ensemble<T>>>,
     case: usize,
     cases: usize,
@@ -128,30 +115,29 @@ pub struct CoupledCase<T: Real> {
     host_state: Vec<T>,
 }
 
-/// Builds the coupled ensemble of `scenes` (with discs, all of one [`variant_of`]) on `ctx`:
-/// one backend per scene, in order. The cases' initial disc states are uploaded and every
-/// case's discs rasterised (rocks, obstacles and moving discs) in one set-up submission.
-pub fn coupled_ensemble<T: Real>(
-    ctx: GpuContext,
-    scenes: &[&Scene],
-) -> Result<Vec<CoupledCase<T>>, GpuError> {
+/// Builds the batch of `scenes` (all of one [`variant_of`]) on `ctx`: one backend per scene,
+/// in order. The cases' initial disc states are uploaded and every case's discs rasterised
+/// (rocks, obstacles and moving discs) in one set-up submission.
+pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<T>>, GpuError> {
     let f64 = T::WGSL == "f64";
-    let base = variant_of(scenes[0], f64);
+    let base = variant_of(scenes[0], f64, 1);
     assert!(
-        scenes
-            .iter()
-            .all(|s| coupled(s) && variant_of(s, f64) == base),
-        "a coupled ensemble's scenes have discs and share one variant"
+        scenes.iter().all(|s| variant_of(s, f64, 1) == base),
+        "a batch's scenes share one variant"
     );
     let k = scenes.len();
     let batch = BatchStep::<T>::new(&ctx, scenes)?;
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    {
-        // The control rows as set up: every case steps (so every case is rasterised).
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        batch.cover().record_first_cover(&mut pass);
+    let mut submits = 0;
+    if let Some(cover) = batch.cover() {
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            // The control rows as set up: every case steps (so every case is rasterised).
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            cover.record_first_cover(&mut pass);
+        }
+        ctx.queue.submit([enc.finish()]);
+        submits = 1;
     }
-    ctx.queue.submit([enc.finish()]);
     let buffer = |label: &str, size: u64, usage| {
         ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -167,29 +153,33 @@ pub fn coupled_ensemble<T: Real>(
         .iter()
         .map(|s| s.particles.iter().filter(|p| !p.fixed).count() as u64)
         .sum::<u64>()
-        * super::imb::DISC_STATE_BYTES;
+        * DISC_STATE_BYTES;
     let upload = buffer(
         "ensemble disc states",
         moving_bytes,
         U::COPY_SRC | U::COPY_DST,
     );
-    let moving: Vec<bool> = (0..k).map(|c| batch.cover().has_moving(c)).collect();
+    let moving: Vec<bool> = (0..k)
+        .map(|c| batch.cover().is_some_and(|cv| cv.has_moving(c)))
+        .collect();
+    // The disc states written at set-up (none without particles).
     let initial = scenes
         .iter()
         .map(|s| {
-            let p = crate::coupling::ParticleSystem::from_scene(s).expect("discs");
-            Some(p.discs())
+            let p = crate::coupling::ParticleSystem::from_scene(s);
+            Some(p.map_or_else(Vec::new, |p| p.discs()))
         })
         .collect();
     let ens = Ensemble::<T> {
         transfer: Transfer {
             upload_bytes: batch.setup_bytes(),
-            submits: 1,
+            submits,
             ..Default::default()
         },
         ctx,
         batch,
         dems: vec![None; k],
+        has_dem: scenes.iter().map(|s| !s.particles.is_empty()).collect(),
         live: moving.clone(),
         moving,
         requested: vec![0; k],
@@ -217,7 +207,7 @@ pub fn coupled_ensemble<T: Real>(
     };
     let shared = Arc::new(Mutex::new(ens));
     Ok((0..k)
-        .map(|case| CoupledCase {
+        .map(|case| GpuCase {
             shared: shared.clone(),
             case,
             cases: k,
@@ -234,7 +224,7 @@ impl<T: Real> Ensemble<T> {
     /// a failure is kept and fails every later call.
     fn flush(&mut self) -> anyhow::Result<()> {
         if let Some(e) = &self.error {
-            anyhow::bail!("the coupled ensemble failed: {e}");
+            anyhow::bail!("the GPU batch failed: {e}");
         }
         let r = self.run_booked();
         if let Err(e) = &r {
@@ -280,7 +270,7 @@ impl<T: Real> Ensemble<T> {
         if self.control.as_ref() == Some(&want) {
             return;
         }
-        self.batch.cover().set_control(&self.ctx, &want);
+        self.batch.set_control(&self.ctx, &want);
         self.transfer.upload_bytes += 16 * want.len() as u64;
         self.control = Some(want);
     }
@@ -314,13 +304,22 @@ impl<T: Real> Ensemble<T> {
                     .record_step(&mut pass, flip, cover && t == 0, clear);
             }
         }
-        let bytes = self.batch.record_forces(&mut enc, &self.staging, 0);
+        // Only cases with discs need their forces (their DEMs wait for them).
+        let forces = active.iter().any(|&j| self.has_dem[j]);
+        let bytes = if forces {
+            self.batch.record_forces(&mut enc, &self.staging, 0)
+        } else {
+            0
+        };
         self.ctx.queue.submit([enc.finish()]);
-        let raw = map_read(&self.ctx.device, &self.staging)?;
-        let t = &mut self.transfer;
-        t.submits += 1;
-        t.syncs += 1;
-        t.readback_bytes += bytes;
+        self.transfer.submits += 1;
+        let raw = if forces {
+            self.transfer.syncs += 1;
+            self.transfer.readback_bytes += bytes;
+            map_read(&self.ctx.device, &self.staging)?
+        } else {
+            Vec::new()
+        };
         for &j in active {
             self.stepped[j] += n;
             self.half[j] ^= (n & 1) as u32;
@@ -349,10 +348,11 @@ impl<T: Real> Ensemble<T> {
         use rayon::prelude::*;
         let jobs: Vec<(usize, SharedDem)> = active
             .iter()
+            .filter(|&&j| self.has_dem[j])
             .map(|&j| {
                 let d = self.dems[j].clone();
                 d.map(|d| (j, d))
-                    .ok_or_else(|| anyhow::anyhow!("case {j} of a coupled ensemble has no DEM"))
+                    .ok_or_else(|| anyhow::anyhow!("case {j} of a GPU batch has no DEM attached"))
             })
             .collect::<anyhow::Result<_>>()?;
         Ok(jobs
@@ -378,7 +378,8 @@ impl<T: Real> Ensemble<T> {
         let mut all = Vec::new();
         for (j, discs, _) in moved {
             let Some(discs) = discs else { continue };
-            for (to, raw) in self.batch.cover().state_records(*j, discs, Changed::Moving) {
+            let cover = self.batch.cover().expect("discs moved");
+            for (to, raw) in cover.state_records(*j, discs, Changed::Moving) {
                 let bytes = raw.len() as u64;
                 self.pending.push((*j, all.len() as u64, to, bytes));
                 all.extend_from_slice(&raw);
@@ -395,7 +396,10 @@ impl<T: Real> Ensemble<T> {
         for j in std::mem::take(&mut self.pending_snapshots) {
             self.batch.record_snapshot(enc, j, self.half[j]);
         }
-        let states = self.batch.cover().disc_state_buffer();
+        let Some(cover) = self.batch.cover() else {
+            return;
+        };
+        let states = cover.disc_state_buffer();
         for (_, from, to, bytes) in std::mem::take(&mut self.pending) {
             enc.copy_buffer_to_buffer(&self.upload, from, states, to, bytes);
         }
@@ -482,7 +486,8 @@ impl<T: Real> Ensemble<T> {
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             if cover {
-                self.batch.cover().record_moving_cover(&mut pass, clear);
+                let cover = self.batch.cover().expect("moving discs");
+                cover.record_moving_cover(&mut pass, clear);
             }
             let probes = self.probe_tables.as_ref().expect("built");
             probes.record(&mut pass, self.parity as usize);
@@ -501,6 +506,38 @@ impl<T: Real> Ensemble<T> {
         t.readback_bytes += size;
         let v: Vec<T> = bytemuck::pod_collect_to_vec(&raw[..size as usize]);
         Ok(v.into_iter().map(|x| x.to_f64_lossless()).collect())
+    }
+
+    /// Case `case`'s covered cells as the device rasterised them for its discs' current
+    /// states, in the CPU's form (for checks against `fluid::imb::rasterize`; booked as a
+    /// state download): the pending disc copies and the stale cases' rasterisation first.
+    fn coverage(&mut self, case: usize) -> anyhow::Result<Option<Coverage>> {
+        self.flush()?;
+        if self.batch.cover().is_none() {
+            return Ok(None);
+        }
+        let k = self.half.len();
+        let stale: Vec<bool> = (0..k).map(|c| self.moving[c] && self.stale[c]).collect();
+        let (cover, clear) = self.cover_rows(&stale);
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_pending(&mut enc);
+        if cover {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            let cover = self.batch.cover().expect("discs");
+            cover.record_moving_cover(&mut pass, clear);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+        for c in (0..k).filter(|&c| stale[c]) {
+            (self.stale[c], self.live[c]) = (false, true);
+        }
+        let (cov, bytes) = self
+            .batch
+            .cover()
+            .expect("discs")
+            .coverage(&self.ctx, case)?;
+        self.transfer.state_bytes += bytes;
+        Ok(Some(cov))
     }
 
     /// Submits the pending copies and snapshots (with `restore`, then `case`'s return to its
@@ -540,8 +577,11 @@ impl<T: Real> Ensemble<T> {
         self.epoch += 1;
         // The discs written now supersede the case's pending copies (every moving disc).
         self.pending.retain(|p| p.0 != case);
-        let states = self.batch.cover().disc_state_buffer().clone();
-        for (at, raw) in self.batch.cover().state_records(case, discs, changed) {
+        let Some(cover) = self.batch.cover() else {
+            return Ok(());
+        };
+        let states = cover.disc_state_buffer().clone();
+        for (at, raw) in cover.state_records(case, discs, changed) {
             self.ctx.queue.write_buffer(&states, at, &raw);
             self.transfer.upload_bytes += raw.len() as u64;
         }
@@ -550,35 +590,39 @@ impl<T: Real> Ensemble<T> {
     }
 }
 
-impl<T: Real> CoupledCase<T> {
+impl<T: Real> GpuCase<T> {
     fn ens(&self) -> MutexGuard<'_, Ensemble<T>> {
-        self.shared
-            .lock()
-            .expect("a coupled ensemble case panicked")
+        self.shared.lock().expect("a GPU batch case panicked")
     }
 
     /// Dispatches the ensemble's batch steps recorded so far (every case's together): grows
-    /// by [`super::coupled_batch_step::DISPATCHES_PER_STEP`] per batch step with moving discs,
+    /// by [`super::step::DISPATCHES_PER_STEP`] per batch step with moving discs,
     /// whatever K.
     pub fn dispatches(&self) -> u64 {
         self.ens().batch.dispatches()
     }
+
+    /// The case's covered cells on the device, in the CPU's form (None without covered
+    /// cells).
+    pub fn coverage(&mut self) -> anyhow::Result<Option<Coverage>> {
+        self.ens().coverage(self.case)
+    }
 }
 
-impl<T: Real> FluidBackend for CoupledCase<T> {
+impl<T: Real> FluidBackend for GpuCase<T> {
     /// Books `steps` coupled steps (DEM included), run with the other cases' when a state is
     /// needed.
     fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
         let mut ens = self.ens();
         anyhow::ensure!(
-            ens.dems[self.case].is_some(),
-            "a coupled ensemble case steps only with its DEM attached"
+            ens.dems[self.case].is_some() || !ens.has_dem[self.case],
+            "a GPU batch case with discs steps only with its DEM attached"
         );
         ens.requested[self.case] += steps;
         Ok(())
     }
     fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
-        anyhow::bail!("a coupled ensemble case hands its forces to its DEM itself")
+        anyhow::bail!("a GPU batch case hands its forces to its DEM itself")
     }
     fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
         self.ens().cover(self.case, discs, changed)
@@ -649,10 +693,15 @@ impl<T: Real> FluidBackend for CoupledCase<T> {
     }
     /// The whole ensemble's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {
-        self.ens().transfer
+        // The booked steps first, so the counters hold what the steps asked for moved. A
+        // failure is kept in the batch and returned by the next fallible call.
+        let mut ens = self.ens();
+        let _ = ens.flush();
+        ens.transfer
     }
+    /// Some(K) for a batch of two or more (a single run's traffic is its own).
     fn batch_cases(&self) -> Option<usize> {
-        Some(self.cases)
+        (self.cases > 1).then_some(self.cases)
     }
     fn name(&self) -> &'static str {
         "gpu"
