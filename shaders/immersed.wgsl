@@ -114,11 +114,11 @@ fn listed_cell(i: u32) -> u32 {
 // The partially saturated share of one slot: B·Ω^s_i for its disc's surface velocity at the
 // cell, and the force (fx, fy, torque) on the disc from this cell.
 struct SlotTerm {
-    d: array<real, 9>,
+    d: array<real, Q>,
     force: vec3<f32>,
 }
 
-fn slot_term(f: array<real, 9>, feq_fluid: array<real, 9>, drho: real, rho: real, e: u32, b: real) -> SlotTerm {
+fn slot_term(f: array<real, Q>, feq_fluid: array<real, Q>, drho: real, rho: real, e: u32, b: real) -> SlotTerm {
     let en = entries[e];
     let k = (record_base + en.disc) * DISC_STATE;
     let omega = disc_state[k + 6u];
@@ -127,7 +127,7 @@ fn slot_term(f: array<real, 9>, feq_fluid: array<real, 9>, drho: real, rho: real
     var t: SlotTerm;
     var mx: real = 0.0;
     var my: real = 0.0;
-    for (var i = 0u; i < 9u; i++) {
+    for (var i = 0u; i < Q; i++) {
         let o = OPP[i];
         let term = b * (f[o] - f[i] + equilibrium_at(i, drho, rho, usx, usy) - feq_fluid[o]);
         t.d[i] = term;
@@ -197,18 +197,18 @@ fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
         b1 = b1 / total;
     }
     let keep = 1.0 - (b0 + b1);
-    var out: array<real, 9>;
-    for (var i = 0u; i < 9u; i++) {
+    var out: array<real, Q>;
+    for (var i = 0u; i < Q; i++) {
         out[i] = f[i] + keep * (fluid[i] - f[i]);
     }
     let t0 = slot_term(f, feq_fluid, st.drho, st.rho, sl.e0, b0);
-    for (var i = 0u; i < 9u; i++) {
+    for (var i = 0u; i < Q; i++) {
         out[i] = out[i] + t0.d[i];
     }
     write_force(sl.e0, t0.force);
     if (two) {
         let t1 = slot_term(f, feq_fluid, st.drho, st.rho, sl.e1, b1);
-        for (var i = 0u; i < 9u; i++) {
+        for (var i = 0u; i < Q; i++) {
             out[i] = out[i] + t1.d[i];
         }
         write_force(sl.e1, t1.force);

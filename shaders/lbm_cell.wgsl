@@ -24,10 +24,10 @@ fn equilibrium_at(i: u32, drho: real, rho: real, ux: real, uy: real) -> real {
 }
 
 // The shifted equilibrium of every direction.
-fn equilibrium(drho: real, rho: real, ux: real, uy: real) -> array<real, 9> {
+fn equilibrium(drho: real, rho: real, ux: real, uy: real) -> array<real, Q> {
     let u2 = ux * ux + uy * uy;
-    var feq: array<real, 9>;
-    for (var i = 0u; i < 9u; i++) {
+    var feq: array<real, Q>;
+    for (var i = 0u; i < Q; i++) {
         let cu = real(CX[i]) * ux + real(CY[i]) * uy;
         feq[i] = W[i] * (drho + rho * (3.0 * cu + 4.5 * cu * cu - 1.5 * u2));
     }
@@ -35,32 +35,32 @@ fn equilibrium(drho: real, rho: real, ux: real, uy: real) -> array<real, 9> {
 }
 
 // MRT collision with Guo forcing in moment space (paper Eq 1; rates s_e, s_ε, s_q, s_ν).
-fn collide_mrt(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s_nu: real, rates: vec4<real>) -> array<real, 9> {
+fn collide_mrt(f_in: array<real, Q>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s_nu: real, rates: vec4<real>) -> array<real, Q> {
     let m = to_moments(f_in);
     let jx = rho * ux;
     let jy = rho * uy;
     let j2_over_rho = (jx * jx + jy * jy) / rho;
-    var meq = array<real, 9>(
+    var meq = array<real, Q>(
         drho, -2.0 * drho + 3.0 * j2_over_rho, drho - 3.0 * j2_over_rho,
         jx, -jx, jy, -jy, (jx * jx - jy * jy) / rho, jx * jy / rho);
     let uf = ux * fx + uy * fy;
-    var fm = array<real, 9>(
+    var fm = array<real, Q>(
         0.0, 6.0 * uf, -6.0 * uf, fx, -fx, fy, -fy,
         2.0 * (ux * fx - uy * fy), ux * fy + uy * fx);
-    var s = array<real, 9>(0.0, rates.x, rates.y, 1.0, rates.z, 1.0, rates.z, s_nu, s_nu);
-    var post: array<real, 9>;
-    for (var k = 0u; k < 9u; k++) {
+    var s = array<real, Q>(0.0, rates.x, rates.y, 1.0, rates.z, 1.0, rates.z, s_nu, s_nu);
+    var post: array<real, Q>;
+    for (var k = 0u; k < Q; k++) {
         post[k] = m[k] - s[k] * (m[k] - meq[k]) + (1.0 - 0.5 * s[k]) * fm[k];
     }
     return from_moments(post);
 }
 
 // BGK collision with Guo forcing.
-fn collide_bgk(f_in: array<real, 9>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s: real) -> array<real, 9> {
+fn collide_bgk(f_in: array<real, Q>, drho: real, rho: real, ux: real, uy: real, fx: real, fy: real, s: real) -> array<real, Q> {
     var f = f_in;
     let u2 = ux * ux + uy * uy;
     let keep = 1.0 - 0.5 * s;
-    for (var i = 0u; i < 9u; i++) {
+    for (var i = 0u; i < Q; i++) {
         let cx = real(CX[i]);
         let cy = real(CY[i]);
         let cu = cx * ux + cy * uy;
@@ -85,7 +85,7 @@ struct CellState {
 
 // A fluid cell's state: its moments, and s_ν from its non-equilibrium stress through the
 // scene's rheology (paper Eqs 3–5 for the Bingham mortar).
-fn cell_state(f: array<real, 9>, p: Params) -> CellState {
+fn cell_state(f: array<real, Q>, p: Params) -> CellState {
     let m = cell_moments(f);
     let drho = m.drho;
     let rho = p.accel.z + drho;
@@ -108,7 +108,7 @@ fn cell_state(f: array<real, 9>, p: Params) -> CellState {
 
 // The moments of a cell wholly inside one disc: B = 1 for any τ, so neither the fluid
 // collision nor the cell's viscosity is needed (src/fluid/imb.rs collide_fully_covered).
-fn covered_state(f: array<real, 9>, p: Params) -> CellState {
+fn covered_state(f: array<real, Q>, p: Params) -> CellState {
     let m = cell_moments(f);
     let rho = p.accel.z + m.drho;
     let fx = rho * p.accel.x;
@@ -117,7 +117,7 @@ fn covered_state(f: array<real, 9>, p: Params) -> CellState {
 }
 
 // The velocity the outputs and the flux probes report: u = (j + F/2)/ρ with F = ρ a.
-fn output_velocity(f: array<real, 9>, p: Params) -> vec2<real> {
+fn output_velocity(f: array<real, Q>, p: Params) -> vec2<real> {
     let m = cell_moments(f);
     let rho = p.accel.z + m.drho;
     let ux = (m.jx + 0.5 * rho * p.accel.x) / rho;
@@ -126,7 +126,7 @@ fn output_velocity(f: array<real, 9>, p: Params) -> vec2<real> {
 }
 
 // The fluid collision with the cell's own rate (MRT or BGK, fixed per variant).
-fn collide(f: array<real, 9>, c: CellState, p: Params) -> array<real, 9> {
+fn collide(f: array<real, Q>, c: CellState, p: Params) -> array<real, Q> {
     if (MRT) {
         return collide_mrt(f, c.drho, c.rho, c.ux, c.uy, c.fx, c.fy, c.s_nu, p.rates);
     }

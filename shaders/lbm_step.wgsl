@@ -52,7 +52,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let cell = x + NX * y;
     if (HAS_SOLIDS) {
         if (solid[solid_base + cell] >= 1.0) {
-            store(cell, array<real, 9>());
+            store(cell, array<real, Q>());
             return;
         }
     }

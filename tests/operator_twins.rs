@@ -278,8 +278,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (k >= arrayLength(&cells) / 9u) {
         return;
     }
-    var f: array<real, 9>;
-    for (var i = 0u; i < 9u; i++) {
+    var f: array<real, Q>;
+    for (var i = 0u; i < Q; i++) {
         f[i] = cells[9u * k + i];
     }
     let m = cell_moments(f);
@@ -294,7 +294,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     result[o + 3u] = c.rho;
     result[o + 4u] = c.ux;
     result[o + 5u] = c.uy;
-    for (var i = 0u; i < 9u; i++) {
+    for (var i = 0u; i < Q; i++) {
         result[o + 6u + i] = feq[i];
         result[o + 15u + i] = mrt[i];
         result[o + 24u + i] = bgk[i];

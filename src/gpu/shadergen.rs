@@ -133,22 +133,22 @@ pub fn header(v: &ShaderVariant) -> String {
     let join = |it: &mut dyn Iterator<Item = String>| it.collect::<Vec<_>>().join(", ");
     let _ = writeln!(
         s,
-        "const CX = array<i32, 9>({});",
+        "const CX = array<i32, Q>({});",
         join(&mut C.iter().map(|c| c[0].to_string()))
     );
     let _ = writeln!(
         s,
-        "const CY = array<i32, 9>({});",
+        "const CY = array<i32, Q>({});",
         join(&mut C.iter().map(|c| c[1].to_string()))
     );
     let _ = writeln!(
         s,
-        "const W = array<real, 9>({});",
+        "const W = array<real, Q>({});",
         join(&mut W.iter().map(|&w| real_lit(w)))
     );
     let _ = writeln!(
         s,
-        "const OPP = array<u32, 9>({});",
+        "const OPP = array<u32, Q>({});",
         join(&mut OPPOSITE.iter().map(|o| format!("{o}u")))
     );
     // exp and log are 32-bit only in SPIR-V's GLSL.std.450; f64 kernels evaluate them in f32
@@ -340,7 +340,7 @@ fn moment_functions() -> String {
             out
         }
     };
-    s += "fn to_moments(f: array<real, 9>) -> array<real, 9> {\n    return array<real, 9>(\n";
+    s += "fn to_moments(f: array<real, Q>) -> array<real, Q> {\n    return array<real, Q>(\n";
     for k in 0..Q {
         let terms = (0..Q)
             .filter_map(|i| term(M[k][i], format!("f[{i}]")))
@@ -348,7 +348,7 @@ fn moment_functions() -> String {
         let _ = writeln!(s, "        {},", sum(terms));
     }
     s += "    );\n}\n";
-    s += "fn from_moments(m: array<real, 9>) -> array<real, 9> {\n";
+    s += "fn from_moments(m: array<real, Q>) -> array<real, Q> {\n";
     for k in 0..Q {
         let _ = writeln!(
             s,
@@ -356,7 +356,7 @@ fn moment_functions() -> String {
             real_lit(1.0 / M_ROW_NORM2[k] as f64)
         );
     }
-    s += "    return array<real, 9>(\n";
+    s += "    return array<real, Q>(\n";
     for i in 0..Q {
         let terms = (0..Q)
             .filter_map(|k| term(M[k][i], format!("n{k}")))
@@ -374,7 +374,7 @@ fn moment_functions() -> String {
     let _ = writeln!(
         s,
         "struct Moments {{\n    drho: real,\n    jx: real,\n    jy: real,\n}}\n\
-         fn cell_moments(f: array<real, 9>) -> Moments {{\n    \
+         fn cell_moments(f: array<real, Q>) -> Moments {{\n    \
          return Moments({}, {}, {});\n}}",
         sum((0..Q).map(|i| (false, format!("f[{i}]"))).collect()),
         axis(0),
@@ -387,7 +387,7 @@ fn moment_functions() -> String {
 /// population; store(): write the nine populations of a cell.
 fn stream_functions(v: &ShaderVariant) -> String {
     let mut s = String::new();
-    s += "fn gather(x: i32, y: i32, cell: u32) -> array<real, 9> {\n    var f: array<real, 9>;\n";
+    s += "fn gather(x: i32, y: i32, cell: u32) -> array<real, Q> {\n    var f: array<real, Q>;\n";
     for i in 0..Q {
         let (cx, cy) = (C[i][0], C[i][1]);
         if cx == 0 && cy == 0 {
@@ -438,7 +438,7 @@ fn stream_functions(v: &ShaderVariant) -> String {
     } else {
         s += "fn is_covered(cell: u32) -> bool {\n    return false;\n}\n";
     }
-    s += "fn store(cell: u32, f: array<real, 9>) {\n";
+    s += "fn store(cell: u32, f: array<real, Q>) {\n";
     for i in 0..Q {
         let _ = writeln!(s, "    {} = f[{i}];", v.slot(true, i, "cell"));
     }
@@ -448,7 +448,7 @@ fn stream_functions(v: &ShaderVariant) -> String {
 
 fn load_state_function(v: &ShaderVariant) -> String {
     let mut s =
-        String::from("fn load_state(cell: u32) -> array<real, 9> {\n    return array<real, 9>(\n");
+        String::from("fn load_state(cell: u32) -> array<real, Q> {\n    return array<real, Q>(\n");
     for i in 0..Q {
         let _ = writeln!(s, "        {},", v.slot(false, i, "cell"));
     }

@@ -10,7 +10,8 @@
 //! covered-cell pass 3.1–3.2 ms per dispatch with the loops, 0.48–1.0 ms unrolled. Hardware
 //! GPU compilers unroll such loops themselves; there the pass changes nothing.
 
-/// The loops' header: `for (var <v> = <a>u; <v> < <q>u; <v>++) {`; returns the variable, the
+/// The loops' header: `for (var <v> = <a>u; <v> < <q>u; <v>++) {` (or `< Q;`, the generated
+/// header's direction count); returns the variable, the
 /// first direction and the header's length when `s` starts with one over `q` directions.
 fn header(s: &str, q: usize) -> Option<(&str, usize, usize)> {
     let rest = s.strip_prefix("for (var ")?;
@@ -22,8 +23,13 @@ fn header(s: &str, q: usize) -> Option<(&str, usize, usize)> {
     let rest = &rest[v_end + 3..];
     let a_end = rest.find("u; ")?;
     let a: usize = rest[..a_end].parse().ok()?;
-    let tail = format!("u; {v} < {q}u; {v}++) {{");
-    let rest = rest[a_end..].strip_prefix(&tail)?;
+    // Over the q directions: the literal or the header's constant Q.
+    let literal = format!("u; {v} < {q}u; {v}++) {{");
+    let named = format!("u; {v} < Q; {v}++) {{");
+    let rest = &rest[a_end..];
+    let rest = rest
+        .strip_prefix(&literal)
+        .or_else(|| rest.strip_prefix(&named))?;
     Some((v, a, s.len() - rest.len()))
 }
 
