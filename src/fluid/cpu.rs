@@ -11,11 +11,11 @@ use super::collision::{
     cell_rate, collide_with_rate, shear_inputs, CollisionKind, CollisionParams,
 };
 use super::geometry::Geometry;
-use super::imb::{collide_covered, collide_fully_covered, Coverage, CoveredCell, DiscState};
+use super::imb::{collide_covered, Coverage, CoveredCell, DiscState};
 use super::rheology::{RheologyKernel, ShearLaw};
 use super::stream_store::copy_streaming;
 use super::{BoundaryKind, FluidModel, InitialFlow};
-use crate::lattice::{C, OPPOSITE, Q};
+use crate::lattice::{C, D, OPPOSITE, Q};
 use crate::real::Real;
 use rayon::prelude::*;
 
@@ -133,7 +133,7 @@ const BLOCK: usize = 256;
 /// (all slices of one length), each cell's s_ν into `rates[k]` (the covered cells reuse both;
 /// a Newtonian span leaves `rates` alone: its rate is p.s_nu). `wide`: inside the AVX2 + FMA
 /// row, where an f32 Bingham MRT span of 8 cells or more takes the fused 8-wide kernel
-/// (`fused_avx2`, bitwise the generic passes), its last vector overlapping the one before.
+/// (`avx2`, bitwise the generic passes), its last vector overlapping the one before.
 #[inline(always)]
 fn collide_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
@@ -175,7 +175,7 @@ fn fused_span<T: Real, R: ShearLaw<T>>(
         let rates: &mut [f32] = bytemuck::cast_slice_mut(&mut rates[..input[0].len()]);
         let p32 = params_f32(p);
         // SAFETY: `wide` rows run only where avx2 and fma were detected (`wide_simd_available`).
-        return unsafe { super::fused_avx2::bingham_mrt_span(&input, &mut out, rates, &p32, &k) };
+        return unsafe { super::avx2::bingham_mrt_span(&input, &mut out, rates, &p32, &k) };
     }
     let _ = (input, out, rates, p, law);
     0
@@ -367,21 +367,16 @@ fn covered_cells<T: Real, R: ShearLaw<T>>(
     for cell in covered.iter_mut() {
         let x = cell.x as usize;
         let mut f = streamed.at(x);
-        if cell.fully_covered() {
-            // B = 1 whatever τ: neither the plain collision nor the viscosity enters.
-            collide_fully_covered(&mut f, p, cell, y, discs, geo);
-        } else {
-            let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
-            let s_nu = if R::SHEAR_DEPENDENT { rates[x] } else { p.s_nu };
-            collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
-        }
+        let fluid: [T; Q] = std::array::from_fn(|i| out[i * nx + x]);
+        let s_nu = if R::SHEAR_DEPENDENT { rates[x] } else { p.s_nu };
+        collide_covered(&mut f, &fluid, p, s_nu, cell, y, discs, geo);
         for i in 0..Q {
             out[i * nx + x] = f[i];
         }
     }
 }
 
-/// [`covered_cells`] 8 cells at a time in AVX2 lanes (`covered_avx2`, bitwise the same), for
+/// [`covered_cells`] 8 cells at a time in AVX2 lanes (`avx2`, the same generic operator), for
 /// f32 inside the AVX2 + FMA row; false (nothing done) in f64 or off x86-64. Measured in
 /// README ("Coupled step", session 7).
 #[inline(always)]
@@ -395,16 +390,16 @@ fn covered_cells_lanes<T: Real, R: ShearLaw<T>>(
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
     if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
-        use super::covered_avx2::{collide_covered_lanes, CoveredGroup};
-        use super::fused_avx2::WIDTH;
-        use super::imb::{surface_velocity, NO_PARTICLE};
+        use super::avx2::{collide_covered_lanes, CoveredGroup, WIDTH};
+        use super::cell::SLOTS;
+        use super::imb::{slot_force, surface_velocity, NO_PARTICLE};
         let (nx, y, geo) = (streamed.geo.nx, streamed.y, streamed.geo);
         // T is f32 here: these conversions keep every bit.
         let narrow = |v: T| v.to_f64_lossless() as f32;
         let p32 = params_f32(p);
         for chunk in covered.chunks_mut(WIDTH) {
             let mut g = CoveredGroup::default();
-            let mut arms = [[[0.0f64; 2]; 2]; WIDTH];
+            let mut arms = [[[0.0f64; D]; SLOTS]; WIDTH];
             for (l, cell) in chunk.iter().enumerate() {
                 let x = cell.x as usize;
                 let f = streamed.at(x);
@@ -415,14 +410,16 @@ fn covered_cells_lanes<T: Real, R: ShearLaw<T>>(
                 g.s_nu[l] = narrow(if R::SHEAR_DEPENDENT { rates[x] } else { p.s_nu });
                 g.full[l] = cell.fully_covered();
                 let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
-                for s in 0..2 {
+                for s in 0..SLOTS {
                     g.present[s][l] = cell.ids[s] != NO_PARTICLE;
                     g.eps[s][l] = cell.eps[s];
                     if cell.ids[s] != NO_PARTICLE {
                         let d = &discs[cell.ids[s] as usize];
                         let (arm, us) = surface_velocity::<f32>(d, centre, geo);
                         arms[l][s] = arm;
-                        (g.us[s][0][l], g.us[s][1][l]) = (us[0], us[1]);
+                        for a in 0..D {
+                            g.us[s][a][l] = us[a];
+                        }
                     }
                 }
             }
@@ -433,15 +430,12 @@ fn covered_cells_lanes<T: Real, R: ShearLaw<T>>(
                 for i in 0..Q {
                     out[i * nx + x] = T::lit(r.f[i][l] as f64);
                 }
-                for s in 0..2 {
-                    // SolidSide::add_collision: widen, then the torque in f64.
-                    let (fx, fy) = (r.force[s][0][l] as f64, r.force[s][1][l] as f64);
-                    let [rx, ry] = arms[l][s];
-                    cell.force[s] = if g.present[s][l] {
-                        [fx, fy, rx * fy - ry * fx]
-                    } else {
-                        [0.0; 3]
-                    };
+                for s in 0..SLOTS {
+                    let mut force = [0.0f32; D];
+                    for a in 0..D {
+                        force[a] = r.force[s][a][l];
+                    }
+                    cell.force[s] = slot_force(g.present[s][l], force, arms[l][s]);
                 }
             }
         }
@@ -609,11 +603,10 @@ pub fn initial_state<T: Real>(geo: &Geometry, rho0: f64, init: &InitialFlow) -> 
                 continue;
             }
             let (rho, ux, uy) = init.at(x, y, nx, ny, rho0);
-            let feq = super::collision::equilibrium_shifted(
+            let feq = super::cell::equilibrium_shifted(
                 T::lit(rho - rho0),
                 T::lit(rho),
-                T::lit(ux),
-                T::lit(uy),
+                [T::lit(ux), T::lit(uy)],
             );
             for i in 0..Q {
                 f[(y * Q + i) * nx + x] = feq[i];

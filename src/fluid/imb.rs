@@ -7,16 +7,17 @@
 //!   Ω^s_{k,i} = f_{−i} − f_i + f^eq_i(ρ, u_s,k) − f^eq_{−i}(ρ, u),
 //!   B_k = ε_k (τ − ½) / ((1 − ε_k) + (τ − ½)),
 //! with the cell's own τ (Bingham viscosity varies per cell) and u_s the disc's surface velocity
-//! at the cell centre (rotation included). The force on disc k is
+//! at the cell centre (rotation included); the arithmetic is `cell::collide_partially_saturated`. The force on disc k is
 //! Σ_cells B_k (ρ a − Σ_i Ω^s_{k,i} c_i), a the fluid's body acceleration (the collision forces
 //! the cell with weight 1 − ΣB only, so the disc takes the shielded share), and its torque the
 //! sum of (x − X_k) × that cell force.
 
-use super::collision::{cell_velocity, equilibrium_shifted, CollisionParams};
+use super::cell::{collide_partially_saturated, CoveredInputs, SLOTS};
+use super::collision::CollisionParams;
 use super::geometry::Geometry;
 use super::BoundaryKind;
 use crate::case::SolidFractionMethod;
-use crate::lattice::{C, OPPOSITE, Q};
+use crate::lattice::{D, Q};
 use crate::real::Real;
 use rayon::prelude::*;
 
@@ -26,8 +27,8 @@ pub const NO_PARTICLE: u32 = u32::MAX;
 /// What the fluid needs of a disc (lattice units).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DiscState {
-    pub pos: [f64; 2],
-    pub vel: [f64; 2],
+    pub pos: [f64; D],
+    pub vel: [f64; D],
     pub omega: f64,
     pub radius: f64,
 }
@@ -36,10 +37,10 @@ pub struct DiscState {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CoveredCell {
     pub x: u32,
-    pub ids: [u32; 2],
-    pub eps: [f32; 2],
+    pub ids: [u32; SLOTS],
+    pub eps: [f32; SLOTS],
     /// (fx, fy, torque) on each slot's disc from this cell in the last step.
-    pub force: [[f64; 3]; 2],
+    pub force: [[f64; 3]; SLOTS],
 }
 
 /// The covered cells of every row.
@@ -468,9 +469,9 @@ pub(crate) fn merge_row_into(entries: &mut [CellEntry], row: &mut Vec<CoveredCel
         }
         let mut c = CoveredCell {
             x,
-            ids: [NO_PARTICLE; 2],
-            eps: [0.0; 2],
-            force: [[0.0; 3]; 2],
+            ids: [NO_PARTICLE; SLOTS],
+            eps: [0.0; SLOTS],
+            force: [[0.0; 3]; SLOTS],
         };
         for (s, e) in group.iter().take(2).enumerate() {
             c.ids[s] = e.1;
@@ -492,10 +493,11 @@ pub(crate) fn wrap_index(v: i64, n: i64, kind: BoundaryKind) -> Option<usize> {
     }
 }
 
-/// Partially saturated collision of one covered cell (x, y) with shear rate s_nu, given its
-/// streamed populations `f` and their plain collision at rate s_nu (`fluid`; the CPU bulk
-/// kernel has computed it for every cell of the row). Writes the slot forces into `cell`.
-/// A cell wholly inside one disc takes [`collide_fully_covered`] instead (the same numbers).
+/// Partially saturated collision of one covered cell (x, y) with shear rate s_nu
+/// (`cell::collide_partially_saturated`), given its streamed populations `f` and their plain
+/// collision at rate s_nu (`fluid`; the CPU bulk kernel has computed it for every cell of the
+/// row; unused for a cell wholly inside one disc, where B = 1 whatever τ). Writes the slot
+/// forces and torques into `cell`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn collide_covered<T: Real>(
@@ -508,114 +510,40 @@ pub fn collide_covered<T: Real>(
     discs: &[DiscState],
     geo: &Geometry,
 ) {
-    let f_pre = *f;
-    let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
-    let tau_minus_half = T::one() / s_nu - T::lit(0.5);
-    let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
-    let mut b = [T::zero(); 2];
-    for s in 0..2 {
-        if cell.ids[s] != NO_PARTICLE {
-            let eps = T::lit(cell.eps[s] as f64);
-            b[s] = eps * tau_minus_half / ((T::one() - eps) + tau_minus_half);
-        }
-    }
-    let total = b[0] + b[1];
-    if total > T::one() {
-        b[0] = b[0] / total;
-        b[1] = b[1] / total;
-    }
-    let keep = T::one() - (b[0] + b[1]);
-    for i in 0..Q {
-        f[i] = f_pre[i] + keep * (fluid[i] - f_pre[i]);
-    }
     let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
-    let solid = SolidSide {
-        f_pre: &f_pre,
-        drho,
-        rho,
-        feq_fluid: &feq_fluid,
+    let mut inputs = CoveredInputs {
+        f: *f,
+        fluid: *fluid,
+        s_nu,
+        eps: [T::zero(); SLOTS],
+        present: [false; SLOTS],
+        full: cell.fully_covered(),
+        us: [[T::zero(); D]; SLOTS],
     };
-    for s in 0..2 {
-        cell.force[s] = [0.0; 3];
+    let mut arms = [[0.0; D]; SLOTS];
+    for s in 0..SLOTS {
         if cell.ids[s] != NO_PARTICLE {
-            let d = &discs[cell.ids[s] as usize];
-            cell.force[s] = solid.add_collision(f, b[s], d, centre, p, geo);
+            inputs.present[s] = true;
+            inputs.eps[s] = T::lit(cell.eps[s] as f64);
+            (arms[s], inputs.us[s]) = surface_velocity(&discs[cell.ids[s] as usize], centre, geo);
         }
+    }
+    let (post, force) = collide_partially_saturated(&inputs, p);
+    *f = post;
+    for s in 0..SLOTS {
+        cell.force[s] = slot_force(inputs.present[s], force[s], arms[s]);
     }
 }
 
-/// The collision of a cell wholly inside one disc (ε = 1, one slot): B = 1, so
-/// f ← f + Ω^s and neither the fluid collision nor the viscosity enters. Bitwise the numbers
-/// [`collide_covered`] gives such a cell (its B is eps·t/(0 + t) = 1 exactly), without the
-/// plain collision it would discard: in the shipped single channel about two thirds of the
-/// covered cells are inside the rocks and discs.
+/// (fx, fy, torque) on a slot's disc from its f32/f64 force and torque arm: the torque in f64;
+/// zero for an empty slot.
 #[inline(always)]
-pub fn collide_fully_covered<T: Real>(
-    f: &mut [T; Q],
-    p: &CollisionParams<T>,
-    cell: &mut CoveredCell,
-    y: usize,
-    discs: &[DiscState],
-    geo: &Geometry,
-) {
-    let f_pre = *f;
-    let (drho, rho, ux, uy) = cell_velocity(&f_pre, p);
-    let feq_fluid = equilibrium_shifted(drho, rho, ux, uy);
-    let centre = [cell.x as f64 + 0.5, y as f64 + 0.5];
-    let solid = SolidSide {
-        f_pre: &f_pre,
-        drho,
-        rho,
-        feq_fluid: &feq_fluid,
-    };
-    let d = &discs[cell.ids[0] as usize];
-    cell.force = [
-        solid.add_collision(f, T::one(), d, centre, p, geo),
-        [0.0; 3],
-    ];
-}
-
-/// What the solid collision Ω^s of a covered cell reads of its fluid.
-struct SolidSide<'a, T> {
-    f_pre: &'a [T; Q],
-    drho: T,
-    rho: T,
-    feq_fluid: &'a [T; Q],
-}
-
-impl<T: Real> SolidSide<'_, T> {
-    /// Adds B Ω^s of one disc to `out` (paper Eq 7) and returns the (fx, fy, torque) on it:
-    /// Ω^s_i = f_{−i} − f_i + f^eq_i(ρ, u_s) − f^eq_{−i}(ρ, u), u_s the disc's surface velocity
-    /// at the cell centre.
-    #[inline(always)]
-    fn add_collision(
-        &self,
-        out: &mut [T; Q],
-        b: T,
-        d: &DiscState,
-        centre: [f64; 2],
-        p: &CollisionParams<T>,
-        geo: &Geometry,
-    ) -> [f64; 3] {
-        let f_pre = self.f_pre;
-        let ([rx, ry], [usx, usy]) = surface_velocity::<T>(d, centre, geo);
-        let feq_solid = equilibrium_shifted(self.drho, self.rho, usx, usy);
-        let (mut mx, mut my) = (T::zero(), T::zero());
-        for i in 0..Q {
-            let omega_s =
-                f_pre[OPPOSITE[i]] - f_pre[i] + feq_solid[i] - self.feq_fluid[OPPOSITE[i]];
-            let term = b * omega_s;
-            out[i] = out[i] + term;
-            mx = mx + term * T::lit(C[i][0] as f64);
-            my = my + term * T::lit(C[i][1] as f64);
-        }
-        // The collision forces this cell's fluid with weight 1 − B only; the shielded share
-        // B·ρ·a of its body force goes to the disc, so the fluid a disc carries along costs
-        // the disc nothing and a uniformly driven mixture accelerates as one.
-        let fx = (-mx + b * self.rho * p.accel[0]).to_f64_lossless();
-        let fy = (-my + b * self.rho * p.accel[1]).to_f64_lossless();
-        [fx, fy, rx * fy - ry * fx]
+pub fn slot_force<T: Real>(present: bool, force: [T; D], arm: [f64; D]) -> [f64; 3] {
+    if !present {
+        return [0.0; 3];
     }
+    let (fx, fy) = (force[0].to_f64_lossless(), force[1].to_f64_lossless());
+    [fx, fy, arm[0] * fy - arm[1] * fx]
 }
 
 /// The torque arm (rx, ry) from disc d's centre to a cell centre (nearest image) and the
@@ -623,9 +551,9 @@ impl<T: Real> SolidSide<'_, T> {
 #[inline(always)]
 pub fn surface_velocity<T: Real>(
     d: &DiscState,
-    centre: [f64; 2],
+    centre: [f64; D],
     geo: &Geometry,
-) -> ([f64; 2], [T; 2]) {
+) -> ([f64; D], [T; D]) {
     let [rx, ry] = geo.periodicity().separation(d.pos, centre);
     let usx = T::lit(d.vel[0] - d.omega * ry);
     let usy = T::lit(d.vel[1] + d.omega * rx);
@@ -645,7 +573,7 @@ pub fn total_forces(cov: &Coverage, n: usize) -> Vec<[f64; 3]> {
     let mut out = vec![[0.0; 3]; n];
     for row in &cov.rows {
         for c in row {
-            for s in 0..2 {
+            for s in 0..SLOTS {
                 if (c.ids[s] as usize) < n {
                     let o = &mut out[c.ids[s] as usize];
                     for k in 0..3 {

@@ -2,10 +2,11 @@
 //! apparent viscosity and the yielded map for outputs, total mass, and the stability guard.
 //! Both backends hand their state to these functions, so outputs are computed one way only.
 
+use super::cell::{momentum, population_sum, stress_inputs};
 use super::cpu::gather_row;
 use super::geometry::Geometry;
 use super::FluidModel;
-use crate::lattice::{C, Q, W};
+use crate::lattice::{D, Q, W};
 use crate::real::Real;
 use rayon::prelude::*;
 
@@ -13,7 +14,7 @@ use rayon::prelude::*;
 #[derive(Clone, Debug, Default)]
 pub struct Macroscopic {
     pub density: Vec<f64>,
-    pub velocity: Vec<[f64; 2]>,
+    pub velocity: Vec<[f64; D]>,
     pub shear_rate: Vec<f64>,
     pub viscosity: Vec<f64>,
     pub yielded: Vec<bool>,
@@ -30,7 +31,7 @@ impl Macroscopic {
 }
 
 /// (ρ, u, |γ̇|, ν_app, yielded, solid) of one cell.
-type CellFields = (f64, [f64; 2], f64, f64, bool, bool);
+type CellFields = (f64, [f64; D], f64, f64, bool, bool);
 
 /// Computes the macroscopic fields of the streamed (pre-collision) populations, the same
 /// moments the collision sees: ρ, u = (j + F/2)/ρ, and the strain rate from the corrected
@@ -49,16 +50,14 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
             (0..nx)
                 .map(|x| {
                     if geo.is_solid(x, y) {
-                        return (model.density, [0.0; 2], 0.0, 0.0, false, true);
+                        return (model.density, [0.0; D], 0.0, 0.0, false, true);
                     }
                     let f: [f64; Q] = std::array::from_fn(|i| {
                         row[i * nx + x].to_f64_lossless() + W[i] * model.density
                     });
-                    let (rho, [ux, uy]) = density_velocity(&f, model.body_force);
-                    let (fx, fy) = (rho * ax, rho * ay);
-                    let pxx =
-                        f[1] - f[2] + f[3] - f[4] - rho * (ux * ux - uy * uy) + (ux * fx - uy * fy);
-                    let pxy = f[5] - f[6] + f[7] - f[8] - rho * ux * uy + 0.5 * (ux * fy + uy * fx);
+                    let (rho, u) = density_velocity(&f, model.body_force);
+                    let force = [rho * ax, rho * ay];
+                    let (pxx, pxy) = stress_inputs(&f, rho, u, force);
                     let (gamma, nu, yielded) = if model.is_non_newtonian() {
                         let (_, gamma) = law.relaxation_rate(rho, pxx, pxy);
                         let nu =
@@ -70,7 +69,7 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
                         let amp = 3.0 / rho * (0.25 * pxx * pxx + pxy * pxy).sqrt();
                         (s_plastic * amp, model.plastic_viscosity, true)
                     };
-                    (rho, [ux, uy], gamma, nu, yielded, false)
+                    (rho, u, gamma, nu, yielded, false)
                 })
                 .collect()
         })
@@ -89,13 +88,17 @@ pub fn macroscopic<T: Real>(state: &[T], geo: &Geometry, model: &FluidModel) -> 
 
 /// ρ and u = (j + F/2)/ρ (Guo's half-force shift, F = ρ a) of one cell's unshifted streamed
 /// populations, in f64: the one place the output fields and the flux probes take them from.
+/// The sums are `cell`'s; u is divided by ρ (the collision multiplies by 1/ρ), as the outputs
+/// always were.
 #[inline]
-pub fn density_velocity(f: &[f64; Q], accel: [f64; 2]) -> (f64, [f64; 2]) {
-    let rho: f64 = f.iter().sum();
-    let jx: f64 = (0..Q).map(|i| C[i][0] as f64 * f[i]).sum();
-    let jy: f64 = (0..Q).map(|i| C[i][1] as f64 * f[i]).sum();
-    let (fx, fy) = (rho * accel[0], rho * accel[1]);
-    (rho, [(jx + 0.5 * fx) / rho, (jy + 0.5 * fy) / rho])
+pub fn density_velocity(f: &[f64; Q], accel: [f64; D]) -> (f64, [f64; D]) {
+    let rho = population_sum(f);
+    let j = momentum(f);
+    let mut u = [0.0; D];
+    for a in 0..D {
+        u[a] = (j[a] + 0.5 * (rho * accel[a])) / rho;
+    }
+    (rho, u)
 }
 
 /// Velocity (with the Guo half-force shift) of the cells of row y; zero in solid cells.
@@ -104,14 +107,14 @@ pub fn row_velocity<T: Real>(
     geo: &Geometry,
     model: &FluidModel,
     y: usize,
-) -> Vec<[f64; 2]> {
+) -> Vec<[f64; D]> {
     let nx = geo.nx;
     let mut row = vec![T::zero(); Q * nx];
     gather_row(state, &mut row, y, geo);
     (0..nx)
         .map(|x| {
             if geo.is_solid(x, y) {
-                return [0.0; 2];
+                return [0.0; D];
             }
             let f: [f64; Q] =
                 std::array::from_fn(|i| row[i * nx + x].to_f64_lossless() + W[i] * model.density);
@@ -121,7 +124,7 @@ pub fn row_velocity<T: Real>(
 }
 
 /// Σ_x (1 − ε_x)·u_x·n over one row: the fluid flux through it, ε the discs' solid fraction.
-pub fn row_flux(velocity: &[[f64; 2]], particle_fraction: &[f32], normal: [f64; 2]) -> f64 {
+pub fn row_flux(velocity: &[[f64; D]], particle_fraction: &[f32], normal: [f64; D]) -> f64 {
     velocity
         .iter()
         .enumerate()
@@ -185,17 +188,11 @@ pub fn find_instability<T: Real>(
                 if geo.is_solid(x, y) {
                     return None;
                 }
-                let f = |i: usize| row[i * nx + x].to_f64_lossless();
-                let mut rho = rho0;
-                let (mut jx, mut jy) = (0.0, 0.0);
-                let mut finite = true;
-                for i in 0..Q {
-                    let v = f(i);
-                    finite &= v.is_finite();
-                    rho += v;
-                    jx += C[i][0] as f64 * v;
-                    jy += C[i][1] as f64 * v;
-                }
+                let f: [f64; Q] = std::array::from_fn(|i| row[i * nx + x].to_f64_lossless());
+                let finite = f.iter().all(|v| v.is_finite());
+                let rho = rho0 + population_sum(&f);
+                let j = momentum(&f);
+                let (jx, jy) = (j[0], j[1]);
                 let cause = if !finite {
                     Some(Instability::NotFinite)
                 } else if rho <= 0.0 {

@@ -1,18 +1,19 @@
 //! The fluid (mortar): D2Q9 lattice Boltzmann on the CPU, and the pieces both backends share.
 //!
-//! `collision` and `rheology` (one file per law: Newtonian, Bingham, Herschel–Bulkley) are the
-//! per-cell equations of the paper, `geometry` the domain's walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
+//! `cell` holds the per-cell operators (moments, equilibrium, MRT, BGK, the partially saturated
+//! collision), written once over a lane type and instantiated per cell and in AVX2 lanes
+//! (`avx2`); `collision` and `rheology` (one file per law: Newtonian, Bingham,
+//! Herschel–Bulkley) are the per-cell equations of the paper around them, `geometry` the domain's walls and solid cells, `cpu` the rayon solver, `macroscopic` the fields read back from a
 //! distribution state (used for outputs of both backends and for the stability guard).
 
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
 #[cfg(all(test, target_arch = "x86_64"))]
 mod avx2_tests;
+pub mod cell;
 pub mod collision;
 pub mod coverage;
-#[cfg(target_arch = "x86_64")]
-pub mod covered_avx2;
 pub mod cpu;
-#[cfg(target_arch = "x86_64")]
-pub mod fused_avx2;
 pub mod geometry;
 pub mod imb;
 pub mod macroscopic;
@@ -41,7 +42,7 @@ pub struct FluidModel {
     /// The law of the apparent viscosity (Newtonian skips all viscosity work).
     pub rheology: Rheology,
     /// Body acceleration [ax, ay].
-    pub body_force: [f64; 2],
+    pub body_force: [f64; crate::lattice::D],
     /// MRT relaxation rates of the non-hydrodynamic moments.
     pub s_e: f64,
     pub s_eps: f64,
@@ -87,7 +88,7 @@ impl FluidModel {
 #[derive(Clone, Debug, PartialEq)]
 pub enum InitialFlow {
     /// Uniform velocity (zero = fluid at rest).
-    Uniform([f64; 2]),
+    Uniform([f64; crate::lattice::D]),
     /// Taylor–Green vortex u = u0 (−cos kx sin ky, sin kx cos ky)·… with one period over the
     /// domain, and its pressure field.
     TaylorGreen { u0: f64 },

@@ -17,8 +17,8 @@
 //! Its WGSL twin is `bingham.wgsl` (after the shared `series.wgsl`).
 
 use super::lanes::LANES;
-use super::{stress_amplitude, wgsl_real, ShearLaw};
-use crate::real::Real;
+use super::{stress_amplitude, stress_amplitude_with, wgsl_real, ShearLaw};
+use crate::real::{Lane, LaneMask, Real};
 
 /// Most Newton iterations of the local yield solve; shared with the WGSL generator. Far from
 /// the yield surface 2–4 iterations converge; at the yield surface (c ≈ b) Newton climbs about
@@ -58,36 +58,36 @@ impl<T: Real> BinghamCoefficients<T> {
 
 /// (1 − e^{−z}) / z, finite and accurate down to z = 0 (limit 1).
 #[inline(always)]
-pub fn one_minus_exp_over_z<T: Real>(z: T) -> T {
+pub fn one_minus_exp_over_z<V: Lane>(z: V) -> V {
     one_minus_exp_over_z_with(z, (-z).exp_lane())
+}
+
+/// The cubic series of (1 − e^{−z})/z, used below [`SERIES_THRESHOLD`].
+#[inline(always)]
+fn series_over_z<V: Lane>(z: V) -> V {
+    V::lit(1.0) - z * (V::lit(0.5) - z * (V::lit(1.0 / 6.0) - z * V::lit(1.0 / 24.0)))
 }
 
 /// The same with e^{−z} already computed (the Newton step needs it anyway).
 #[inline(always)]
-pub fn one_minus_exp_over_z_with<T: Real>(z: T, exp_minus_z: T) -> T {
-    if z < T::lit(SERIES_THRESHOLD) {
-        T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0)))
-    } else {
-        (T::one() - exp_minus_z) / z
-    }
+pub fn one_minus_exp_over_z_with<V: Lane>(z: V, exp_minus_z: V) -> V {
+    let below = z.lt_mask(V::lit(SERIES_THRESHOLD));
+    V::select(below, series_over_z(z), (V::lit(1.0) - exp_minus_z) / z)
 }
 
 /// 1 − e^{−z} given e^{−z}: z times the series of (1 − e^{−z})/z below the series threshold,
 /// where the difference cancels (the same series as [`one_minus_exp_over_z_with`]).
 #[inline(always)]
-pub fn one_minus_exp_with<T: Real>(z: T, exp_minus_z: T) -> T {
-    if z < T::lit(SERIES_THRESHOLD) {
-        z * (T::one() - z * (T::lit(0.5) - z * (T::lit(1.0 / 6.0) - z * T::lit(1.0 / 24.0))))
-    } else {
-        T::one() - exp_minus_z
-    }
+pub fn one_minus_exp_with<V: Lane>(z: V, exp_minus_z: V) -> V {
+    let below = z.lt_mask(V::lit(SERIES_THRESHOLD));
+    V::select(below, z * series_over_z(z), V::lit(1.0) - exp_minus_z)
 }
 
 /// One Newton step on φ(z) = a z + b (1 − e^{−z}) − c: (next z, step). One exp, the lanes'
 /// branch-free exp (`rheology::lanes`), so the scalar and the lane solve are the same
 /// operations on every cell (see `LANES_ENV`).
 #[inline(always)]
-fn newton_step<T: Real>(a: T, b: T, c: T, z: T) -> (T, T) {
+fn newton_step<V: Lane>(a: V, b: V, c: V, z: V) -> (V, V) {
     let e = (-z).exp_lane();
     let phi = a * z + b * one_minus_exp_with(z, e) - c;
     let step = phi / (a + b * e);
@@ -96,12 +96,13 @@ fn newton_step<T: Real>(a: T, b: T, c: T, z: T) -> (T, T) {
 
 /// Whether a Newton step has converged. From the lower bound the iterates climb (φ concave, the
 /// step φ/φ' negative), so a step that does not climb by more than the tolerance, one that
-/// descends included, is round-off: stop there. (Testing |step| instead kept about 2 % of the lane groups of the 256² bench
-/// channel running all NEWTON_MAX_ITERATIONS, their steps bouncing at the noise floor of φ
-/// near the yield surface: 29 % of all Newton iterations, measured.)
+/// descends included, is round-off: stop there. (Testing |step| instead kept about 2 % of the
+/// lane groups of the 256² bench channel running all NEWTON_MAX_ITERATIONS, their steps
+/// bouncing at the noise floor of φ near the yield surface: 29 % of all Newton iterations,
+/// measured.)
 #[inline(always)]
-fn newton_done<T: Real>(step: T, z_next: T) -> bool {
-    -step <= T::lit(NEWTON_TOLERANCE_EPS) * T::epsilon() * z_next
+fn newton_done<V: Lane>(step: V, z_next: V) -> V::Mask {
+    (-step).le_mask(V::lit(NEWTON_TOLERANCE_EPS) * V::lane_epsilon() * z_next)
 }
 
 /// s_ν = 1/(a + b (1 − e^{−z})/z) at the root z. Measured alternatives that save this exp
@@ -111,22 +112,42 @@ fn newton_done<T: Real>(step: T, z_next: T) -> bool {
 /// order 2.07e-4: each moves the f32 error further from the f64 one than the 2.5 % that
 /// tests/poiseuille.rs allows.
 #[inline(always)]
-fn rate_at_root<T: Real>(a: T, b: T, z: T) -> T {
-    T::one() / (a + b * one_minus_exp_over_z(z))
+fn rate_at_root<V: Lane>(a: V, b: V, z: V) -> V {
+    V::lit(1.0) / (a + b * one_minus_exp_over_z(z))
 }
 
-/// Solves for z = m|γ̇| given c = m A and b = 3τ0 m/ρ.
+/// Solves for z = m|γ̇| given c = m A and b = 3τ0 m/ρ, in any lane type: a lane stops where
+/// its Newton step converged (the scalar loop breaks there), a vector runs until every lane
+/// has.
 #[inline(always)]
-pub fn solve_z<T: Real>(a: T, b: T, c: T) -> T {
-    let mut z = (c / (a + b)).max((c - b) / a);
+pub fn solve_z<V: Lane>(a: V, b: V, c: V) -> V {
+    let mut z = (c / (a + b)).lane_max((c - b) / a);
+    let mut done = V::Mask::none();
     for _ in 0..NEWTON_MAX_ITERATIONS {
         let (next, step) = newton_step(a, b, c, z);
-        z = next;
-        if newton_done(step, z) {
+        z = V::select(done, z, next);
+        done = done.or(newton_done(step, next));
+        if done.all() {
             break;
         }
     }
     z
+}
+
+/// (s_ν, |γ̇|) from 1/ρ and the corrected non-equilibrium moments p'xx, p'xy, in any lane
+/// type (the AVX2 kernel passes the 1/ρ of its cell moments, the same division).
+#[inline(always)]
+pub fn yield_rate<V: Lane>(
+    inv_rho: V,
+    pxx_neq: V,
+    pxy_neq: V,
+    k: &BinghamCoefficients<V>,
+) -> (V, V) {
+    let amp = stress_amplitude_with(inv_rho, pxx_neq, pxy_neq);
+    let b = k.b_times_rho * inv_rho;
+    let c = k.m * amp;
+    let z = solve_z(k.a, b, c);
+    (rate_at_root(k.a, b, z), z / k.m)
 }
 
 /// Local shear relaxation rate s_ν from the corrected non-equilibrium moments p'xx, p'xy.
@@ -138,11 +159,8 @@ pub fn relaxation_rate<T: Real>(
     pxy_neq: T,
     k: &BinghamCoefficients<T>,
 ) -> (T, T) {
-    let (amp, inv_rho) = stress_amplitude(rho, pxx_neq, pxy_neq);
-    let b = k.b_times_rho * inv_rho;
-    let c = k.m * amp;
-    let z = solve_z(k.a, b, c);
-    (rate_at_root(k.a, b, z), z / k.m)
+    let (_, inv_rho) = stress_amplitude(rho, pxx_neq, pxy_neq);
+    yield_rate(inv_rho, pxx_neq, pxy_neq, k)
 }
 
 impl<T: Real> ShearLaw<T> for BinghamCoefficients<T> {

@@ -18,7 +18,7 @@ pub mod herschel_bulkley;
 pub mod lanes;
 pub mod newtonian;
 
-use crate::real::Real;
+use crate::real::{Lane, Real};
 use bingham::BinghamCoefficients;
 use herschel_bulkley::{HerschelBulkley, HerschelBulkleyCoefficients};
 use newtonian::NewtonianRate;
@@ -136,7 +136,7 @@ pub trait ShearLaw<T: Real>: Copy + Send + Sync {
     }
 
     /// This law's coefficients in f32 where its bulk spans may take the fused 8-wide kernel
-    /// (`fluid::fused_avx2`): Bingham with the lane solve, in f32. None (the default): the
+    /// (`fluid::avx2::bingham_mrt_span`): Bingham with the lane solve, in f32. None (the default): the
     /// generic passes of `cpu::collide_span`.
     #[inline(always)]
     fn fused_bingham_f32(&self) -> Option<bingham::BinghamCoefficients<f32>> {
@@ -157,8 +157,13 @@ pub enum RheologyKernel<T> {
 #[inline(always)]
 pub fn stress_amplitude<T: Real>(rho: T, pxx_neq: T, pxy_neq: T) -> (T, T) {
     let inv_rho = T::one() / rho;
-    let amp = T::lit(3.0) * inv_rho * (T::lit(0.25) * pxx_neq * pxx_neq + pxy_neq * pxy_neq).sqrt();
-    (amp, inv_rho)
+    (stress_amplitude_with(inv_rho, pxx_neq, pxy_neq), inv_rho)
+}
+
+/// A given 1/ρ, in any lane type (the AVX2 kernel has 1/ρ from the cell moments).
+#[inline(always)]
+pub fn stress_amplitude_with<V: Lane>(inv_rho: V, pxx_neq: V, pxy_neq: V) -> V {
+    V::lit(3.0) * inv_rho * (V::lit(0.25) * pxx_neq * pxx_neq + pxy_neq * pxy_neq).lane_sqrt()
 }
 
 /// Formats a constant for WGSL (`{:?}` always prints a point or an exponent, so WGSL reads an
