@@ -308,21 +308,19 @@ const CELL_ULPS: f64 = 8.0;
 /// Values per cell the cell kernel writes.
 const CELL_OUT: usize = 33;
 
-/// The Rust twins of [`CELL_KERNEL`]'s outputs for one cell (src/fluid/collision.rs).
+/// The Rust twins of [`CELL_KERNEL`]'s outputs for one cell (src/fluid/cell.rs, the one
+/// Rust form of each operator, which the scalar and the AVX2 paths instantiate).
 fn cell_twin(f: &[f32; 9], p: &rockflow::fluid::collision::CollisionParams<f32>) -> Vec<f32> {
-    use rockflow::fluid::collision::{
-        cell_velocity, collide_bgk, collide_mrt, equilibrium_shifted,
+    use rockflow::fluid::cell::{
+        cell_moments, collide_bgk, collide_mrt, equilibrium_shifted, momentum,
     };
-    let (drho, rho, ux, uy) = cell_velocity(f, p);
-    let drho_sum: f32 = f.iter().sum();
-    let jx = f[1] - f[3] + f[5] - f[6] - f[7] + f[8];
-    let jy = f[2] - f[4] + f[5] + f[6] - f[7] - f[8];
-    assert_eq!(drho.to_bits(), drho_sum.to_bits(), "collision's δρ is Σ f");
-    let mut out = vec![drho, jx, jy, rho, ux, uy];
-    out.extend(equilibrium_shifted(drho, rho, ux, uy));
+    let m = cell_moments(f, p);
+    let j = momentum(f);
+    let mut out = vec![m.drho, j[0], j[1], m.rho, m.u[0], m.u[1]];
+    out.extend(equilibrium_shifted(m.drho, m.rho, m.u));
     let (mut mrt, mut bgk) = (*f, *f);
-    collide_mrt(&mut mrt, p, p.s_nu);
-    collide_bgk(&mut bgk, p, p.s_nu);
+    collide_mrt(&mut mrt, &m, p, p.s_nu);
+    collide_bgk(&mut bgk, &m, p.s_nu);
     out.extend(mrt);
     out.extend(bgk);
     out
@@ -442,7 +440,7 @@ fn every_cell_operator_wgsl_matches_its_rust_twin() {
         .map(|_| {
             // A shifted equilibrium near rest plus O(1e-2) non-equilibrium parts.
             let (drho, ux, uy) = (uniform(-0.05, 0.05), uniform(-0.1, 0.1), uniform(-0.1, 0.1));
-            let feq = rockflow::fluid::collision::equilibrium_shifted(drho, 1.0 + drho, ux, uy);
+            let feq = rockflow::fluid::cell::equilibrium_shifted(drho, 1.0 + drho, [ux, uy]);
             std::array::from_fn(|i| feq[i] + uniform(-0.01, 0.01) * rockflow::lattice::W[i] as f32)
         })
         .collect();
