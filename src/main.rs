@@ -449,6 +449,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let (mut c, scene) = load(&case, &set)?;
             refuse_steps_on_flux(&case, &c, steps, &user_set)?;
             rockflow::output::out_dir::check(&out)?;
+            rockflow::sweep::lock::refuse_live_sweep(&out)?;
             if let Some(b) = backend {
                 c.run.backend = b;
             }

@@ -35,6 +35,8 @@ pub struct Summary {
     pub adapter: String,
     pub precision: String,
     pub collision: String,
+    /// `run::checkpoint::case_hash` of the case (`--resume` refuses another case's folder).
+    pub case_hash: String,
     pub steps_done: u64,
     /// The checkpoint step a resumed run continued from (`--resume`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -515,8 +517,11 @@ impl<'a> CaseRun<'a> {
         // Checked before anything in --out is touched: a refused checkpoint changes nothing.
         let resumed = opts
             .resume
-            .then(|| checkpoint::read(&opts.out_dir, case, solver.backend(), case.total_steps()))
-            .transpose()?;
+            .then(|| {
+                checkpoint::resume_point(&opts.out_dir, case, solver.backend(), case.total_steps())
+            })
+            .transpose()?
+            .flatten();
         std::fs::create_dir_all(&opts.out_dir).map_err(|e| OutputError::io(&opts.out_dir, e))?;
         if resumed.is_some() {
             crate::output::out_dir::remove_temporary(&opts.out_dir)?;
@@ -811,6 +816,7 @@ impl<'a> CaseRun<'a> {
             adapter: solver.adapter(),
             precision: format!("{:?}", case.run.precision).to_lowercase(),
             collision: format!("{:?}", case.run.collision).to_lowercase(),
+            case_hash: checkpoint::case_hash(case),
             steps_done: done,
             resumed_from: self.resumed_from,
             cells: geo.cells(),

@@ -11,8 +11,8 @@
 //!   or doubled);
 //! - SIGINT and SIGTERM write a checkpoint and summary.json "interrupted" and exit 130 / 143;
 //!   a second SIGINT ends the process at once and leaves a resumable folder;
-//! - a checkpoint of another case, format version or precision, a damaged one and a missing
-//!   one are refused with exit 2 naming which, and change nothing;
+//! - a checkpoint of another case, format version or precision and a damaged one are refused
+//!   with exit 2 naming which, and change nothing; a missing one starts from step 0;
 //! - a finished run deletes its checkpoint unless `run.keep_checkpoints`;
 //! - an interrupted sweep marks its running case "interrupted" and the next sweep resumes it
 //!   from its checkpoint, with the same outputs.
@@ -324,13 +324,13 @@ fn a_checkpoint_of_another_case_format_or_precision_is_refused() {
         &["--resume", "--set", "run.precision=\"f64\""],
         &["checkpoint.bin", "precision f32", "f64"],
     );
-    let mut v2 = good.clone();
-    v2[8..12].copy_from_slice(&2u32.to_le_bytes());
-    std::fs::write(&ck, &v2).unwrap();
+    let mut v1 = good.clone();
+    v1[8..12].copy_from_slice(&1u32.to_le_bytes());
+    std::fs::write(&ck, &v1).unwrap();
     refused(
-        "format 2",
+        "format 1",
         &["--resume"],
-        &["checkpoint.bin", "format version 2", "reads version 1"],
+        &["checkpoint.bin", "format version 1", "reads version 2"],
     );
     std::fs::write(&ck, &good[..good.len() / 2]).unwrap();
     refused(
@@ -346,10 +346,12 @@ fn a_checkpoint_of_another_case_format_or_precision_is_refused() {
     );
     let empty = d.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
+    // No checkpoint yet (a job requeued before its first one): from step 0, exit 0
+    // (tests/resume_requeue.rs checks the outputs).
     let o = run(&empty, &["--resume"]);
-    assert_eq!(o.status.code(), Some(BAD_INPUT), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("no checkpoint to resume from"),
+        stderr(&o).contains("starting from step 0"),
         "{}",
         stderr(&o)
     );

@@ -86,10 +86,10 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
         Ok(())
     }
     fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
-        Ok(macroscopic::find_instability(
+        Ok(macroscopic::find_instability_streamed(
             self.solver.state(),
             &self.solver.geometry,
-            self.model.density,
+            &self.model,
             mach_limit,
         ))
     }

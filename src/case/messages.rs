@@ -140,7 +140,10 @@ fn enum_values(path: &str) -> Option<String> {
     fn expected<'de, T: Deserialize<'de>>() -> Option<String> {
         let probe = serde::de::value::StrDeserializer::<serde::de::value::Error>::new("\u{1}");
         let e = T::deserialize(probe).err()?.to_string();
-        e.split_once("expected ").map(|(_, rest)| rest.to_string())
+        // "expected one of `a`, `b`, `c`" or "expected `a` or `b`": the list alone, which the
+        // message introduces with its own "one of".
+        e.split_once("expected ")
+            .map(|(_, rest)| rest.trim_start_matches("one of ").to_string())
     }
     use crate::case::{BackendChoice, InitialKind, Precision, SceneKind, SolidFractionMethod};
     match field.as_str() {
@@ -195,6 +198,8 @@ mod tests {
             Some("`periodic` or `wall`")
         );
         assert!(enum_values("run.precision").unwrap().contains("`f64`"));
+        let three = enum_values("initial.kind").unwrap();
+        assert!(!three.starts_with("one of"), "{three}");
         assert_eq!(enum_values("fluid.viscosity"), None);
     }
 }

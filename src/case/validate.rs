@@ -1,6 +1,7 @@
 //! Validation of a parsed case and the derived lattice parameters printed by `check` and `run`.
 
 use super::{Case, CaseError, Fluid, InitialKind, Obstacle};
+use crate::dem::integrate::MIN_DENSITY_RATIO;
 use crate::domain::Axis;
 use crate::fluid::rheology::herschel_bulkley::{HerschelBulkley, FLOW_INDEX_RANGE};
 use crate::fluid::rheology::{Rheology, RheologyKind};
@@ -291,6 +292,8 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             1.0 / s_nu_min
         ));
     }
+    warnings.extend(unused_keys(case));
+    warnings.extend(scene_gap_warning(case));
     for (k, p) in case.particles.iter().enumerate() {
         let r = units.length(p.radius);
         if r < 2.0 {
@@ -473,15 +476,30 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
     if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION
         && f.rheology_kind() == RheologyKind::HerschelBulkley
     {
+        // A cap at or below the law's least viscosity sets it everywhere: only the cap helps.
+        let capped = f
+            .max_viscosity
+            .filter(|&v| u.kinematic_viscosity(v) <= derived.model.plastic_viscosity);
+        let (field, value, remedy) = match capped {
+            Some(v) => (
+                "fluid.max_viscosity",
+                v,
+                "raise fluid.max_viscosity (it caps the law below its least viscosity)",
+            ),
+            None => (
+                "fluid.consistency",
+                f.consistency.unwrap_or(0.0),
+                "raise the consistency or the yield stress",
+            ),
+        };
         return Err(invalid(
             file,
-            "fluid.consistency",
-            f.consistency.unwrap_or(0.0),
+            field,
+            value,
             format!(
                 "the apparent viscosity falls to ν = {:.4e} (lattice) for shear rates up to {:.3} \
                  per step (run.max_mach · c_s per cell), giving s_ν = {:.4} ≥ {MAX_SHEAR_RATE_RELAXATION}: \
-                 too close to τ = 1/2 to run stably; raise the consistency or the yield stress, or \
-                 refine dx or enlarge dt",
+                 too close to τ = 1/2 to run stably; {remedy}, or refine dx or enlarge dt",
                 derived.model.plastic_viscosity,
                 shear_rate_limit(case.run.max_mach),
                 derived.s_nu_max
@@ -616,12 +634,12 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
                         ));
                     }
                 }
-                if let Err(e) = crate::scene::polygon::Polygon::new(points.clone()) {
+                if let Err(reason) = polygon_problem(points) {
                     return Err(invalid(
                         file,
                         field("points"),
                         format!("{} points", points.len()),
-                        e.to_string(),
+                        reason,
                     ));
                 }
             }
@@ -798,6 +816,21 @@ fn validate_initial_speed(
                 allowed(),
             ));
         }
+        // The rim moves at |ω|·R relative to the centre: held to the same limit as v.
+        if !p.fixed && u.velocity(p.omega.abs() * p.radius) / CS > limit {
+            return Err(invalid(
+                file,
+                format!("particles[{k}].omega"),
+                p.omega,
+                format!(
+                    "the rim speed |ω|·R is above the Mach limit run.max_mach = {limit}: allowed \
+                     |ω| ≤ {:.6e} {} for radius {} (|ω|·R ≤ max_mach · c_s)",
+                    u.to_case_velocity(limit * CS) / p.radius,
+                    u.unit_name("rate"),
+                    p.radius
+                ),
+            ));
+        }
     }
     Ok(())
 }
@@ -866,6 +899,115 @@ fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
     Ok(())
 }
 
+/// A single channel's gap ar·d leaves no room for its rocks at ar·d ≥ width: the generator
+/// places none and the case is an open channel (the paper's matrix runs Ar = 10 at width
+/// 10 d as such), so this warns rather than refuses.
+fn scene_gap_warning(case: &Case) -> Option<String> {
+    let sc = &case.scene;
+    if sc.kind != super::SceneKind::SingleChannel || !sc.rocks {
+        return None;
+    }
+    let limit = sc.width as f64 / sc.particle_diameter;
+    (sc.ar >= limit).then(|| {
+        format!(
+            "scene.ar = {}: the gap ar·d = {} is not below scene.width = {}, so no rocks fit and \
+             the channel is open (rocks need ar < width/d = {limit})",
+            sc.ar,
+            sc.ar * sc.particle_diameter,
+            sc.width
+        )
+    })
+}
+
+/// Keys set in the case that its chosen model does not use (issue 23: they were silently
+/// ignored): the Papanastasiou regularization of a Newtonian fluid, the Taylor–Green amplitude
+/// of a uniform start, and `[scene]` keys with `scene.kind = "none"`.
+fn unused_keys(case: &Case) -> Vec<String> {
+    let mut out = Vec::new();
+    let f = &case.fluid;
+    if let (Some(m), RheologyKind::Newtonian) = (f.regularization, f.rheology_kind()) {
+        out.push(format!(
+            "fluid.regularization = {m} is unused: the fluid is Newtonian (fluid.yield_stress = 0)"
+        ));
+    }
+    let i = &case.initial;
+    if i.kind == InitialKind::Uniform && i.amplitude != super::Initial::default().amplitude {
+        out.push(format!(
+            "initial.amplitude = {} is unused: initial.kind = \"uniform\" starts from initial.velocity",
+            i.amplitude
+        ));
+    }
+    let none = super::SceneCase::default();
+    if case.scene.kind == super::SceneKind::None && case.scene != none {
+        out.push(
+            "the [scene] keys are unused with scene.kind = \"none\" (set scene.kind to generate a scene)"
+                .into(),
+        );
+    }
+    out
+}
+
+/// Why `points` is no simple polygon, in the case file's terms: a repeated point (the ring is
+/// closed implicitly, so a last point equal to the first is one), collinear points, an edge
+/// crossing another (the closing edge is points n−1–0).
+fn polygon_problem(points: &[[f64; 2]]) -> Result<(), String> {
+    use crate::scene::polygon::{Polygon, PolygonError};
+    let n = points.len();
+    if n >= 3 && points.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
+        if points[n - 1] == points[0] {
+            return Err(format!(
+                "point {} repeats point 0: list each vertex once (the closing edge is implied)",
+                n - 1
+            ));
+        }
+        if let Some(k) = (0..n - 1).find(|&k| points[k] == points[k + 1]) {
+            return Err(format!(
+                "points {k} and {} coincide: list each vertex once",
+                k + 1
+            ));
+        }
+        let (o, a) = (points[0], points[1]);
+        let collinear = points
+            .iter()
+            .all(|p| (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) == 0.0);
+        if collinear {
+            return Err("the points lie on one line: they enclose no area".into());
+        }
+    }
+    match Polygon::new(points.to_vec()) {
+        Ok(_) => Ok(()),
+        Err(PolygonError::TooFew(_)) => Err("a polygon needs at least 3 points".into()),
+        Err(PolygonError::SelfIntersection { edge, other }) => Err(format!(
+            "edge {edge} (points {edge}–{}) intersects edge {other}: the polygon must be simple",
+            (edge + 1) % n
+        )),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A moving disc's density against the fluid's: below [`MIN_DENSITY_RATIO`] the light-disc
+/// coupling (the virtual mass of `dem::integrate`) is not verified.
+fn light_disc_supported(
+    file: &Path,
+    field: &str,
+    density: f64,
+    fluid_density: f64,
+) -> Result<(), CaseError> {
+    let ratio = density / fluid_density;
+    if ratio < MIN_DENSITY_RATIO {
+        return Err(invalid(
+            file,
+            field,
+            density,
+            format!(
+                "is {ratio:.3} times fluid.density = {fluid_density}: discs lighter than \
+                 {MIN_DENSITY_RATIO} times the fluid are not supported (allowed ρ_p/ρ_f ≥ {MIN_DENSITY_RATIO})"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Particles: geometry inside the domain and clear of walls and of each other; DEM and
 /// coupling settings in range.
 fn validate_particles(
@@ -878,12 +1020,18 @@ fn validate_particles(
     let b = &case.boundary;
     let (lx, ly) = (d.nx as f64, d.ny as f64);
     let len = u.unit_name("length");
+    if case.scene.kind != super::SceneKind::None {
+        // The generated aggregates: blamed on the key that set them.
+        let density = case.scene.particle_density;
+        light_disc_supported(file, "scene.particle_density", density, case.fluid.density)?;
+    }
     let mut discs = Vec::with_capacity(case.particles.len());
     for (k, p) in case.particles.iter().enumerate() {
         let field = |name: &str| format!("particles[{k}].{name}");
         positive(file, &field("radius"), p.radius)?;
         if !p.fixed {
             positive(file, &field("density"), p.density)?;
+            light_disc_supported(file, &field("density"), p.density, case.fluid.density)?;
         }
         for (name, v) in [("vx", p.vx), ("vy", p.vy), ("omega", p.omega)] {
             finite(file, &field(name), v)?;
@@ -908,6 +1056,18 @@ fn validate_particles(
             // reach into it (a rock embedded in the wall, e.g. scene.rock_layout =
             // "centred_on_walls"), its centre inside the domain.
             let slack = 1e-9 * l;
+            if wall && !p.fixed && 2.0 * r > l + slack {
+                return Err(invalid(
+                    file,
+                    field("radius"),
+                    p.radius,
+                    format!(
+                        "the disc is wider than the domain between its walls ({} {len}): allowed at most {} {len}",
+                        u.to_case_length(l),
+                        u.to_case_length(0.5 * l)
+                    ),
+                ));
+            }
             if wall && !p.fixed && (c - r < -slack || c + r > l + slack) {
                 return Err(invalid(
                     file,

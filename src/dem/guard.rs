@@ -5,7 +5,9 @@
 //! - a NaN or infinite position, velocity, rotation rate, force or torque;
 //! - a centre outside the domain (on a walled axis: a disc that crossed its wall by more than
 //!   its radius; on a periodic axis positions are wrapped, so only a broken state gets there);
-//! - a speed |v| above `mach_limit` · c_s, the limit the fluid is held to;
+//! - a speed |v| above `mach_limit` · c_s, the limit the fluid is held to, or a rim speed
+//!   |ω|·R above it (the covered cells at the rim move at v + ω × r, which the fluid must
+//!   follow);
 //! - and then, over all contacts, an overlap above half the smaller radius (a disc against a
 //!   wall: half its own). The contact laws assume overlaps of ~1 % of R (see the module docs of
 //!   `dem`); half a radius means the spring was far too soft or the time step too long.
@@ -39,6 +41,8 @@ pub enum DiscFault {
     OutsideDomain { pos: [f64; 2] },
     /// |v|/c_s above the limit.
     TooFast { mach: f64 },
+    /// |ω|·R/c_s above the limit.
+    SpinsTooFast { mach: f64 },
     /// Overlap / smaller radius above [`MAX_OVERLAP_RATIO`], with disc `partner` or a wall.
     Overlap { partner: Option<usize>, ratio: f64 },
 }
@@ -57,6 +61,12 @@ impl std::fmt::Display for DiscFault {
                 write!(
                     f,
                     "its speed is Mach {mach:.3}, above the limit run.max_mach"
+                )
+            }
+            DiscFault::SpinsTooFast { mach } => {
+                write!(
+                    f,
+                    "its rim speed |ω|·R is Mach {mach:.3}, above the limit run.max_mach"
                 )
             }
             DiscFault::Overlap { partner, ratio } => {
@@ -114,6 +124,10 @@ pub fn check_discs(discs: &[DiscSample], domain: &DemDomain, mach_limit: f64) ->
         let mach = d.vel[0].hypot(d.vel[1]) / cs;
         if mach > mach_limit {
             return bad(id, DiscFault::TooFast { mach });
+        }
+        let rim = d.omega.abs() * d.radius / cs;
+        if rim > mach_limit {
+            return bad(id, DiscFault::SpinsTooFast { mach: rim });
         }
     }
     worst_overlap(discs, domain)
@@ -220,6 +234,18 @@ mod tests {
         assert!(
             matches!(b.cause, DiscFault::TooFast { mach } if (mach - 0.3 * 3f64.sqrt()).abs() < 1e-12)
         );
+
+        // ω = 0.075 at R = 4: rim speed 0.3 = Mach 0.52 > 0.5, while ω = 0.07 (Mach 0.485)
+        // passes, at rest as in spin.
+        d[0].vel = [0.0; 2];
+        d[1].omega = 0.075;
+        let b = check_discs(&d, &BOX, 0.5).unwrap();
+        assert_eq!(b.id, 1);
+        assert!(
+            matches!(b.cause, DiscFault::SpinsTooFast { mach } if (mach - 0.3 * 3f64.sqrt()).abs() < 1e-12)
+        );
+        d[1].omega = -0.07;
+        assert_eq!(check_discs(&d, &BOX, 0.5), None);
 
         // Centres 3 apart with R = 4 and 2: overlap 3 = 1.5 × the smaller radius.
         let d = [disc(10.0, 10.0, 4.0), disc(13.0, 10.0, 2.0)];

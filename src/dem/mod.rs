@@ -160,6 +160,15 @@ pub struct Particle {
     pub contact_force: [f64; 2],
     /// Total contact torque of the last substep (for output).
     pub contact_torque: f64,
+    /// (v_x, v_y, ω) the fluid step before the last one forced the covered cells to: the
+    /// last fluid step's force holds the inner fluid's reaction −ρ_f V (v − v_seen)/Δt,
+    /// which the virtual-mass scheme of a light disc cancels (`integrate`).
+    #[serde(default)]
+    pub seen_motion: [f64; 3],
+    /// The estimate (a_x, a_y, α) of the disc's acceleration over the last fluid step that
+    /// the virtual-mass term uses, held constant over the substeps (`integrate`).
+    #[serde(default)]
+    pub virtual_acceleration: [f64; 3],
 }
 
 impl Particle {
@@ -176,6 +185,8 @@ impl Particle {
             hydro_torque: 0.0,
             contact_force: [0.0; 2],
             contact_torque: 0.0,
+            seen_motion: [0.0; 3],
+            virtual_acceleration: [0.0; 3],
         }
     }
 

@@ -168,7 +168,46 @@ pub struct BadCell {
     pub cause: Instability,
 }
 
-/// Scans a state for NaN/Inf, non-positive density or |u|/c_s above `mach_limit`.
+/// Scans a state for NaN/Inf, non-positive density or |u|/c_s above `mach_limit`, with the
+/// moments the outputs report ([`macroscopic`]): the streamed populations, u = (j + F/2)/ρ
+/// ([`density_velocity`]), |u| = √(u_x² + u_y²). So a state the guard passes never has a
+/// cell above the limit in its fields or in summary.json's max_mach (issue 23: 0.515 with
+/// run.max_mach = 0.5, when the guard read the unstreamed j without the half-force).
+pub fn find_instability_streamed<T: Real>(
+    state: &[T],
+    geo: &Geometry,
+    model: &FluidModel,
+    mach_limit: f64,
+) -> Option<BadCell> {
+    let nx = geo.nx;
+    let cs = (1.0f64 / 3.0).sqrt();
+    (0..geo.ny).into_par_iter().find_map_first(|y| {
+        let mut row = vec![T::zero(); Q * nx];
+        gather_row(state, &mut row, y, geo);
+        (0..nx).find_map(|x| {
+            if geo.is_solid(x, y) {
+                return None;
+            }
+            let f: [f64; Q] =
+                std::array::from_fn(|i| row[i * nx + x].to_f64_lossless() + W[i] * model.density);
+            let (rho, [ux, uy]) = density_velocity(&f, model.body_force);
+            let cause = if !f.iter().all(|v| v.is_finite()) {
+                Some(Instability::NotFinite)
+            } else if rho <= 0.0 {
+                Some(Instability::NonPositiveDensity(rho))
+            } else {
+                let ma = (ux * ux + uy * uy).sqrt() / cs;
+                (ma > mach_limit).then_some(Instability::MachTooHigh(ma))
+            };
+            cause.map(|cause| BadCell { x, y, cause })
+        })
+    })
+}
+
+/// Scans a state for NaN/Inf, non-positive density or |u|/c_s above `mach_limit` in the stored
+/// (unstreamed) moments, u = j/ρ without the half-force: what the GPU guard kernels evaluate
+/// today, used to name the cell they flag. The run's guard is [`find_instability_streamed`],
+/// which the GPU guard must match (issue 23, item 2).
 pub fn find_instability<T: Real>(
     state: &[T],
     geo: &Geometry,

@@ -337,10 +337,8 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
                 .iter()
                 .any(|f| checkpoint::exists(&out.join(f))));
     if opts.resume && !any_checkpoint {
-        return Err(checkpoint::CheckpointError::Missing {
-            path: checkpoint::path(out),
-        }
-        .into());
+        // None yet (a requeued job): the study starts from step 0 (`checkpoint::resume_point`).
+        checkpoint::fresh_start(out, c)?;
     }
     // Ok(stats) of a completed reference, Err(summary) of an interrupted one.
     let reference_run =
@@ -374,12 +372,20 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
             if s.status == Status::Interrupted {
                 return Ok(Err(s));
             }
+            if s.status == Status::Unstable {
+                // The study ends unstable (exit 3), its summary.json at the top as well.
+                let mut top = s;
+                top.message = format!("the {what} went unstable: {}", top.message);
+                top.case_hash = checkpoint::case_hash(c);
+                crate::simulation::write_summary(opts, &top)?;
+                return Ok(Err(top));
+            }
             if s.status != Status::Completed {
                 anyhow::bail!("the {what} did not complete: {}", s.message);
             }
             Ok(Ok(stats))
         };
-    let mut main_resume = opts.resume;
+    let mut main_resume = opts.resume && any_checkpoint;
     // The no-rock, hydraulic and open-channel fluxes, in that order.
     let mut fluxes: Vec<FluxStats> = Vec::new();
     if rocks {

@@ -2,8 +2,9 @@
 //! `--out` every `run.checkpoint_every` steps and when the run is interrupted, read back by
 //! `rockflow run --resume` (and by a sweep that finds an unfinished case).
 //!
-//! Layout: the magic `RFLOWCKP`, the format version (u32, little-endian), then two postcard
-//! records: the [`Header`] (hash of the effective case, step, backend, precision) and the
+//! Layout: the magic `RFLOWCKP`, the format version (u32, little-endian), the 64-bit FNV-1a
+//! checksum of the body (u64, little-endian: a flipped bit anywhere in it is refused as
+//! damaged), then the body, two postcard records: the [`Header`] (hash of the effective case, step, backend, precision) and the
 //! [`RunState`] (populations, the DEM with its contact springs, the flux and throat
 //! accumulators, the byte length of `particles.csv.partial` at the step, the run's counters).
 //! postcard stores floats as their IEEE bits, so the state comes back exactly.
@@ -27,7 +28,7 @@ pub const FILE: &str = "checkpoint.bin";
 /// The first 8 bytes of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"RFLOWCKP";
 /// Bumped whenever the layout of [`Header`] or [`RunState`] changes.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// What is checked before the state is read.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -99,6 +100,12 @@ pub enum CheckpointError {
         found: String,
         expected: String,
     },
+    #[error("{path}: --resume found no checkpoint, and the folder holds the outputs of another case (summary.json of case hash {found}, this case {expected}); choose another --out, or run without --resume to replace them")]
+    OtherOutputs {
+        path: PathBuf,
+        found: String,
+        expected: String,
+    },
     #[error("{path}: the checkpoint is at step {step}, past the run's {total} steps")]
     PastEnd {
         path: PathBuf,
@@ -118,12 +125,18 @@ pub fn case_hash(case: &Case) -> String {
     c.run.keep_checkpoints = d.keep_checkpoints;
     c.run.backend = d.backend;
     let text = serde_json::to_string(&c).expect("a case serialises to JSON");
+    format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
+/// 64-bit FNV-1a of `bytes` (Fowler, Noll & Vo: offset basis 0xcbf29ce484222325, prime
+/// 0x100000001b3); every single-bit change alters it.
+fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
+    for &b in bytes {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
-    format!("{h:016x}")
+    h
 }
 
 /// "f32" or "f64" of a case.
@@ -138,11 +151,13 @@ pub fn path(out_dir: &Path) -> PathBuf {
 
 /// The file's bytes.
 pub fn encode(header: &Header, state: &RunState) -> Vec<u8> {
+    // postcard only fails on a writer that runs out of room; a Vec never does.
+    let mut body = postcard::to_stdvec(header).expect("header serialises");
+    body.extend(postcard::to_stdvec(state).expect("state serialises"));
     let mut bytes = MAGIC.to_vec();
     bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    // postcard only fails on a writer that runs out of room; a Vec never does.
-    bytes.extend(postcard::to_stdvec(header).expect("header serialises"));
-    bytes.extend(postcard::to_stdvec(state).expect("state serialises"));
+    bytes.extend_from_slice(&fnv1a(&body).to_le_bytes());
+    bytes.extend(body);
     bytes
 }
 
@@ -171,6 +186,64 @@ pub fn read(
     decode(&path, &bytes, case, backend, total_steps)
 }
 
+/// Where `--resume` continues: the checkpoint in `out_dir` ([`read`], which refuses one that
+/// does not fit), or None when there is none yet, so the run starts from step 0 with a note,
+/// as molecular-dynamics codes do when a batch job is requeued after being killed before its
+/// first checkpoint. Without a checkpoint it refuses only a folder whose `summary.json` was
+/// written by another case (or by a rockflow that did not record the case); the partial
+/// outputs of a killed run name no case and are replaced, as a fresh run replaces them.
+pub fn resume_point(
+    out_dir: &Path,
+    case: &Case,
+    backend: &str,
+    total_steps: u64,
+) -> anyhow::Result<Option<Checkpoint>> {
+    match read(out_dir, case, backend, total_steps) {
+        Err(e) if matches!(e.downcast_ref(), Some(CheckpointError::Missing { .. })) => {
+            fresh_start(out_dir, case)?;
+            Ok(None)
+        }
+        other => other.map(Some),
+    }
+}
+
+/// `--resume` without a checkpoint in `out_dir` ([`resume_point`]): refuses a folder whose
+/// `summary.json` is another case's, else notes that the run starts from step 0.
+pub fn fresh_start(out_dir: &Path, case: &Case) -> anyhow::Result<()> {
+    let summary = out_dir.join("summary.json");
+    if let Some(found) = summary_case_hash(&summary) {
+        let expected = case_hash(case);
+        if found != expected {
+            return Err(CheckpointError::OtherOutputs {
+                path: summary,
+                found,
+                expected,
+            }
+            .into());
+        }
+    }
+    crate::errln!(
+        "note: --resume: no {FILE} in {} yet, starting from step 0",
+        out_dir.display()
+    );
+    Ok(())
+}
+
+/// The `case_hash` a `summary.json` records: None without the file, "none" for one that
+/// records no case (or cannot be read as a summary).
+fn summary_case_hash(summary: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(summary).ok()?;
+    let value: Option<serde_json::Value> = serde_json::from_str(&text).ok();
+    Some(
+        value
+            .as_ref()
+            .and_then(|v| v.get("case_hash"))
+            .and_then(|h| h.as_str())
+            .unwrap_or("none")
+            .to_string(),
+    )
+}
+
 /// [`read`] of bytes already loaded (`path` names them in messages).
 pub fn decode(
     path: &Path,
@@ -195,8 +268,16 @@ pub fn decode(
         }
         .into());
     }
-    let (header, rest): (Header, &[u8]) = postcard::take_from_bytes(&bytes[12..])
-        .map_err(|e| not(&format!("unreadable header: {e}")))?;
+    if bytes.len() < 20 {
+        return Err(not("truncated before its checksum").into());
+    }
+    let stored = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
+    let body = &bytes[20..];
+    if fnv1a(body) != stored {
+        return Err(not("truncated or damaged: the checksum of its body does not match").into());
+    }
+    let (header, rest): (Header, &[u8]) =
+        postcard::take_from_bytes(body).map_err(|e| not(&format!("unreadable header: {e}")))?;
     let expected = precision_name(case);
     if header.precision != expected {
         return Err(CheckpointError::Precision {
@@ -305,11 +386,17 @@ mod tests {
         other.fluid.density *= 2.0;
         assert!(msg(decode(p, &bytes, &other, "cpu", 10)).contains("another case"));
         assert!(msg(decode(p, &bytes, &case, "cpu", 5)).contains("past the run's 5 steps"));
-        let mut v2 = bytes.clone();
-        v2[8] = 2;
-        assert!(msg(decode(p, &v2, &case, "cpu", 10)).contains("format version 2"));
+        let mut v9 = bytes.clone();
+        v9[8] = 9;
+        assert!(msg(decode(p, &v9, &case, "cpu", 10)).contains("format version 9"));
         assert!(msg(decode(p, b"PK\x03\x04zip", &case, "cpu", 10)).contains("not a rockflow"));
-        assert!(msg(decode(p, &bytes[..bytes.len() - 3], &case, "cpu", 10)).contains("truncated"));
+        assert!(msg(decode(p, &bytes[..bytes.len() - 3], &case, "cpu", 10)).contains("damaged"));
+        // Every bit of the body is covered by the checksum, the first and the last alike.
+        for at in [20, bytes.len() - 1] {
+            let mut flipped = bytes.clone();
+            flipped[at] ^= 1;
+            assert!(msg(decode(p, &flipped, &case, "cpu", 10)).contains("damaged"));
+        }
         // The keys that change neither physics nor outputs leave the hash alone.
         let mut same = case.clone();
         same.run.checkpoint_every = 50;

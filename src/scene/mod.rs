@@ -155,7 +155,7 @@ impl Scene {
         }
         let mut dem = dem;
         dem.fluid_acceleration = derived.model.body_force;
-        Ok(Scene {
+        let scene = Scene {
             derived,
             geometry,
             initial,
@@ -167,7 +167,9 @@ impl Scene {
             obstacle_cells,
             rock_polygons,
             rock_field: fixed.field.map(std::sync::Arc::new),
-        })
+        };
+        crate::coupling::particles::check_fluid_left(&scene, file)?;
+        Ok(scene)
     }
 }
 

@@ -179,6 +179,27 @@ pub fn acquire(out: &Path, shard: Option<Shard>) -> anyhow::Result<SweepLock> {
     Ok(lock)
 }
 
+/// The live sweep lock (of any shard) in `out`: a `run` must not write into a running sweep's
+/// folder (`docs/case-format.md`; exit 2).
+pub fn refuse_live_sweep(out: &Path) -> Result<(), SweepLocked> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(()); // No folder yet: no lock.
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let is_lock = entry.file_name().to_str().and_then(lock_shard).is_some();
+        if let Some(msg) = is_lock.then(|| live_holder(&path)).flatten() {
+            return Err(SweepLocked {
+                path,
+                message: format!(
+                    "{msg}: `run` does not write into a sweep's folder; choose another --out"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 fn read_info(path: &Path) -> Option<LockInfo> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
