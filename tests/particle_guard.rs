@@ -75,12 +75,12 @@ const BOX: &str =
 
 #[test]
 fn an_overflowing_force_is_named_at_step_1() {
-    // A disc of density 1e-300 in a fluid of density 1 under g = 1e10: its buoyancy-reduced
-    // acceleration (1 − ρ_f/ρ_p)·g = 1e310 overflows f64, so its state is infinite after the
-    // first DEM step.
+    // A disc of density 0.3 (the lightest supported) in a fluid of density 1 under g = 1e308:
+    // its buoyancy-reduced acceleration (1 − ρ_f/ρ_p)·g = 2.3e308 overflows f64, so its state
+    // is infinite after the first DEM step.
     let case = format!(
-        "{BOX}steps = 300\n[domain]\nnx = 30\nny = 30\n[dem]\ngravity = [0.0, -1e10]\n\
-         [[particles]]\nx = 15.0\ny = 15.0\nradius = 3.0\ndensity = 1e-300\n"
+        "{BOX}steps = 300\n[domain]\nnx = 30\nny = 30\n[dem]\ngravity = [0.0, -1e308]\n\
+         [[particles]]\nx = 15.0\ny = 15.0\nradius = 3.0\ndensity = 0.3\n"
     );
     let (s, dir) = run(&case);
     let step = assert_unstable(&s, dir.path(), 0, "NaN or infinite");
