@@ -78,7 +78,6 @@ fn cpu_guard_checks_the_moments_the_outputs_report() {
 /// The GPU guard kernels must evaluate the same moments (the lead's shaders/guard*.wgsl):
 /// today they pass the Taylor–Green state of step 13 whose fields reach Mach 0.5009.
 #[test]
-#[ignore = "the GPU guard kernels evaluate the unstreamed moments without the half-force (issue 23, item 2): run with --ignored once they match"]
 fn gpu_guard_checks_the_moments_the_outputs_report() {
     if gpu_available() {
         guard_agrees_with_outputs(BackendChoice::Gpu);
@@ -131,7 +130,6 @@ fn cpu_last_good_fields_stay_within_the_limit() {
 
 /// Measured on lavapipe today: Taylor–Green's last good max_mach 0.5154 (the GPU guard).
 #[test]
-#[ignore = "the GPU guard kernels evaluate the unstreamed moments without the half-force (issue 23, item 2): run with --ignored once they match"]
 fn gpu_last_good_fields_stay_within_the_limit() {
     if gpu_available() {
         last_good_fields_stay_within_the_limit("gpu");

@@ -35,6 +35,7 @@ use crate::coupling::{Changed, FluidBackend, SharedDem, State, StateRef, Transfe
 use crate::fluid::geometry::Geometry;
 use crate::fluid::imb::{Coverage, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
+use crate::fluid::FluidModel;
 use crate::lattice::Q;
 use crate::real::Real;
 use crate::scene::Scene;
@@ -84,9 +85,9 @@ struct Ensemble<T: Real> {
     /// The disc states each case got at set-up (its coupled solver's first `cover` is then
     /// already done).
     initial: Vec<Option<Vec<DiscState>>>,
-    /// Each case's grid and ρ0 (the guard's cell search).
+    /// Each case's grid and fluid model (the guard's cell search).
     geometry: Vec<Geometry>,
-    rho0: Vec<f64>,
+    models: Vec<FluidModel>,
     /// The whole ensemble's traffic, set-up included.
     transfer: Transfer,
     /// A failed batch step fails every later call of every case.
@@ -195,7 +196,7 @@ pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<
         pending_snapshots: Vec::new(),
         initial,
         geometry: scenes.iter().map(|s| s.geometry.clone()).collect(),
-        rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
+        models: scenes.iter().map(|s| s.derived.model.clone()).collect(),
         error: None,
         epoch: 0,
         limits: vec![f64::NAN; k],
@@ -667,16 +668,20 @@ impl<T: Real> FluidBackend for GpuCase<T> {
         if !self.ens().guard(self.case, mach_limit)? {
             return Ok(None);
         }
-        let (geo, rho0) = {
+        let (geo, model) = {
             let ens = self.ens();
-            (ens.geometry[self.case].clone(), ens.rho0[self.case])
+            (
+                ens.geometry[self.case].clone(),
+                ens.models[self.case].clone(),
+            )
         };
         let f = self.ens().download(self.case)?;
         self.host_state = f;
-        Ok(macroscopic::find_instability(
+        // The f64 verdict on the streamed moments, as the outputs write them.
+        Ok(macroscopic::find_instability_streamed(
             &self.host_state,
             &geo,
-            rho0,
+            &model,
             mach_limit,
         ))
     }

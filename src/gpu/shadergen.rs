@@ -386,6 +386,11 @@ fn moment_functions() -> String {
 /// gather(): pull streaming with half-way bounce-back at walls and solid cells, unrolled per
 /// population; store(): write the nine populations of a cell.
 fn stream_functions(v: &ShaderVariant) -> String {
+    gather_function(v) + &cell_functions(v)
+}
+
+/// gather(): the pulled (streamed) populations of a cell, the outputs' and the guard's input.
+fn gather_function(v: &ShaderVariant) -> String {
     let mut s = String::new();
     s += "fn gather(x: i32, y: i32, cell: u32) -> array<real, Q> {\n    var f: array<real, Q>;\n";
     for i in 0..Q {
@@ -427,6 +432,12 @@ fn stream_functions(v: &ShaderVariant) -> String {
         );
     }
     s += "    return f;\n}\n";
+    s
+}
+
+/// is_covered() (generated false without covered cells) and store().
+fn cell_functions(v: &ShaderVariant) -> String {
+    let mut s = String::new();
     if v.discs {
         // The case's cell counts start at its first cell (`solid_base`).
         let c = "(solid_base + cell)";
@@ -443,16 +454,6 @@ fn stream_functions(v: &ShaderVariant) -> String {
         let _ = writeln!(s, "    {} = f[{i}];", v.slot(true, i, "cell"));
     }
     s += "}\n";
-    s
-}
-
-fn load_state_function(v: &ShaderVariant) -> String {
-    let mut s =
-        String::from("fn load_state(cell: u32) -> array<real, Q> {\n    return array<real, Q>(\n");
-    for i in 0..Q {
-        let _ = writeln!(s, "        {},", v.slot(false, i, "cell"));
-    }
-    s += "    );\n}\n";
     s
 }
 
@@ -483,14 +484,15 @@ pub fn reduce_source() -> String {
     format!("{CASE_TABLES}{REDUCE_FORCES}")
 }
 
-/// The stability guard of every case of a variant in one dispatch.
+/// The stability guard of every case of a variant in one dispatch, on the streamed
+/// populations (the moments the outputs write).
 pub fn guard_source(v: &ShaderVariant) -> String {
     unroll_direction_loops(
         &format!(
             "{}{}{}\n{LBM_CELL}\n{GUARD}",
             header(v),
             rheology::wgsl(v.rheology),
-            load_state_function(v)
+            gather_function(v)
         ),
         Q,
     )

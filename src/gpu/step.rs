@@ -34,6 +34,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// collide–stream, covered cells, force sums), whatever K.
 pub const DISPATCHES_PER_STEP: u64 = 5;
 
+/// The guard kernel's relative margin below the squared Mach limit: far above the f32
+/// round-off of |u|² (a few 1e-7) and far below any physical meaning (5e-5 in Mach number).
+/// A cell it flags that the host's f64 check passes is not an instability.
+const GUARD_MARGIN: f64 = 1e-4;
+
 /// Bytes of one disc's force and torque (3 × f32).
 const FORCE_BYTES: u64 = 12;
 
@@ -95,8 +100,6 @@ pub struct BatchStep<T: Real> {
     snapshot: [wgpu::Buffer; BUFFERS],
     /// Dispatches recorded by `record_step` so far.
     dispatches: AtomicU64,
-    /// Each case's ρ0 (the stored shift), for the guard limits.
-    rho0: Vec<f64>,
     /// The guard: per case (lim2, ρ0, -, -) and its flag.
     guard_pipe: wgpu::ComputePipeline,
     guard_group: wgpu::BindGroup,
@@ -327,7 +330,7 @@ impl Immersed {
 fn guard_objects(
     ctx: &GpuContext,
     v: &ShaderVariant,
-    pops: &[wgpu::Buffer; BUFFERS],
+    (pops, params): (&[wgpu::Buffer; BUFFERS], &wgpu::Buffer),
     shared: &SharedBuffers,
 ) -> (
     wgpu::ComputePipeline,
@@ -349,6 +352,7 @@ fn guard_objects(
     let mut e: Vec<_> = (0..BUFFERS).map(|i| entry(i as u32, &pops[i])).collect();
     e.extend([entry(3, &shared.solid), entry(4, &result)]);
     e.extend([entry(5, &limits), entry(6, &shared.control)]);
+    e.push(entry(7, params));
     let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("batch guard"),
         layout: &pipe.get_bind_group_layout(0),
@@ -395,7 +399,7 @@ impl<T: Real> BatchStep<T> {
             Immersed::new(ctx, scenes, &source, &main_pipe, lattice, &shared)
         });
         let (guard_pipe, guard_group, guard_limits, guard_result) =
-            guard_objects(ctx, &v, &pops, &shared);
+            guard_objects(ctx, &v, (&pops, &params), &shared);
         let cover_bytes = immersed.as_ref().map_or(0, |i| i.cover.setup_bytes());
         Ok(Self {
             cases: k,
@@ -410,7 +414,6 @@ impl<T: Real> BatchStep<T> {
             setup_bytes: lattice_bytes + shared_bytes + cover_bytes,
             snapshot,
             dispatches: AtomicU64::new(0),
-            rho0: scenes.iter().map(|s| s.derived.model.density).collect(),
             guard_pipe,
             guard_group,
             guard_limits,
@@ -493,13 +496,14 @@ impl<T: Real> BatchStep<T> {
         self.dispatches.load(Ordering::Relaxed)
     }
 
-    /// Writes every case's guard limit (Mach number, `mach[case]`); returns the bytes.
+    /// Writes every case's guard limit (Mach number, `mach[case]`) as (Ma c_s)², lowered by
+    /// [`GUARD_MARGIN`] so that the f32 kernel flags every cell the host's f64 check would;
+    /// returns the bytes.
     pub fn set_guard_limits(&self, ctx: &GpuContext, mach: &[f64]) -> u64 {
         assert_eq!(mach.len(), self.cases, "a limit per case");
         let table: Vec<[f32; 4]> = mach
             .iter()
-            .zip(&self.rho0)
-            .map(|(&m, &rho0)| [(m * m / 3.0) as f32, rho0 as f32, 0.0, 0.0])
+            .map(|&m| [(m * m / 3.0 * (1.0 - GUARD_MARGIN)) as f32, 0.0, 0.0, 0.0])
             .collect();
         ctx.queue
             .write_buffer(&self.guard_limits, 0, bytemuck::cast_slice(&table));
