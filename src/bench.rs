@@ -336,7 +336,7 @@ fn sweep_bench_case(
         format!("run.backend=\"{backend}\""),
         format!("scene.seed={seed}"),
     ];
-    Ok(Case::load(case_file, &set)?)
+    Ok(crate::scene::load_case(case_file, &set)?)
 }
 
 /// Runs `k` copies of the case (seeds 1..=k) into `dir`, as `--batch k` (`jobs` = None) or
@@ -350,77 +350,14 @@ fn sweep_bench_row(
     jobs: Option<usize>,
     dir: &std::path::Path,
 ) -> anyhow::Result<SweepRow> {
-    use crate::simulation::{self, RunOptions};
+    use crate::simulation;
     let cases: Vec<Case> = (0..k)
         .map(|i| sweep_bench_case(case_file, steps, backend, 1 + i as u64))
         .collect::<anyhow::Result<_>>()?;
-    let opts = |i: usize| RunOptions {
-        out_dir: dir.join(format!("run{i}")),
-        ..Default::default()
-    };
     let t = Instant::now();
-    let summaries: Vec<simulation::Summary> = match jobs {
-        None => {
-            // As `run_flux_batch`: built in parallel on the CPU, one after another on a GPU.
-            // On a GPU as one batch: the fluid-only runs share an ensemble.
-            let build = |c: &Case| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
-                let scene = Scene::build(c, case_file)?;
-                let solver = create_solver(&scene, backend, c.run.precision)?;
-                Ok((scene, solver))
-            };
-            let (scenes, mut solvers): (Vec<Scene>, Vec<_>) = if backend == BackendChoice::Cpu {
-                let built: Vec<_> = cases.par_iter().map(build).collect::<anyhow::Result<_>>()?;
-                built.into_iter().unzip()
-            } else {
-                let scenes: Vec<Scene> = cases
-                    .iter()
-                    .map(|c| Scene::build(c, case_file))
-                    .collect::<Result<_, _>>()?;
-                let refs: Vec<&Scene> = scenes.iter().collect();
-                let precision = cases[0].run.precision;
-                let solvers = crate::backend::create_batch_solvers(&refs, backend, precision)
-                    .into_iter()
-                    .collect::<anyhow::Result<Vec<_>>>()?;
-                (scenes, solvers)
-            };
-            let batch = cases
-                .iter()
-                .zip(&scenes)
-                .zip(solvers.iter_mut())
-                .enumerate()
-                .map(|(i, ((case, scene), solver))| simulation::BatchCase {
-                    case,
-                    scene,
-                    solver: solver.as_mut(),
-                    opts: opts(i),
-                })
-                .collect();
-            simulation::run_batch(batch)
-                .into_iter()
-                .collect::<anyhow::Result<_>>()?
-        }
-        Some(jobs) => {
-            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
-            let threads = (cores / jobs).max(1);
-            let one = |i: usize| -> anyhow::Result<simulation::Summary> {
-                let inner = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()?;
-                inner.install(|| {
-                    let scene = Scene::build(&cases[i], case_file)?;
-                    let mut solver = create_solver(&scene, backend, cases[i].run.precision)?;
-                    simulation::run(&cases[i], &scene, solver.as_mut(), &opts(i))
-                })
-            };
-            pool.install(|| {
-                (0..k)
-                    .into_par_iter()
-                    .with_max_len(1)
-                    .map(one)
-                    .collect::<anyhow::Result<_>>()
-            })?
-        }
+    let summaries = match jobs {
+        None => run_as_batch(&cases, case_file, backend, dir)?,
+        Some(jobs) => run_on_jobs(&cases, case_file, backend, jobs, dir)?,
     };
     let wall = t.elapsed().as_secs_f64();
     if let Some(s) = summaries
@@ -439,6 +376,95 @@ fn sweep_bench_row(
         wall,
         cells_steps,
         transfer: summaries[0].transfer,
+    })
+}
+
+/// Run `i` of a benchmark row writes into `dir/run<i>`.
+fn bench_run_options(dir: &std::path::Path, i: usize) -> crate::simulation::RunOptions {
+    crate::simulation::RunOptions {
+        out_dir: dir.join(format!("run{i}")),
+        ..Default::default()
+    }
+}
+
+/// `cases` stepped as one batch (`--batch k`): as `run_flux_batch`, built in parallel on the
+/// CPU, one after another on a GPU, where the fluid-only runs share an ensemble.
+fn run_as_batch(
+    cases: &[Case],
+    case_file: &std::path::Path,
+    backend: BackendChoice,
+    dir: &std::path::Path,
+) -> anyhow::Result<Vec<crate::simulation::Summary>> {
+    use crate::simulation;
+    let build = |c: &Case| -> anyhow::Result<(Scene, Box<dyn crate::backend::Solver>)> {
+        let scene = Scene::build(c, case_file)?;
+        let solver = create_solver(&scene, backend, c.run.precision)?;
+        Ok((scene, solver))
+    };
+    let (scenes, mut solvers): (Vec<Scene>, Vec<_>) = if backend == BackendChoice::Cpu {
+        let built: Vec<_> = cases.par_iter().map(build).collect::<anyhow::Result<_>>()?;
+        built.into_iter().unzip()
+    } else {
+        let scenes: Vec<Scene> = cases
+            .iter()
+            .map(|c| Scene::build(c, case_file))
+            .collect::<Result<_, _>>()?;
+        let refs: Vec<&Scene> = scenes.iter().collect();
+        let precision = cases[0].run.precision;
+        let solvers = crate::backend::create_batch_solvers(&refs, backend, precision)
+            .into_iter()
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        (scenes, solvers)
+    };
+    let batch = cases
+        .iter()
+        .zip(&scenes)
+        .zip(solvers.iter_mut())
+        .enumerate()
+        .map(|(i, ((case, scene), solver))| simulation::BatchCase {
+            case,
+            scene,
+            solver: solver.as_mut(),
+            opts: bench_run_options(dir, i),
+        })
+        .collect();
+    simulation::run_batch(batch).into_iter().collect()
+}
+
+/// `cases` one at a time on `jobs` worker threads, each with a rayon pool of cores / jobs
+/// threads (the sweep's `--jobs`).
+fn run_on_jobs(
+    cases: &[Case],
+    case_file: &std::path::Path,
+    backend: BackendChoice,
+    jobs: usize,
+    dir: &std::path::Path,
+) -> anyhow::Result<Vec<crate::simulation::Summary>> {
+    use crate::simulation;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
+    let threads = (cores / jobs).max(1);
+    let one = |i: usize| -> anyhow::Result<simulation::Summary> {
+        let inner = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        inner.install(|| {
+            let scene = Scene::build(&cases[i], case_file)?;
+            let mut solver = create_solver(&scene, backend, cases[i].run.precision)?;
+            simulation::run(
+                &cases[i],
+                &scene,
+                solver.as_mut(),
+                &bench_run_options(dir, i),
+            )
+        })
+    };
+    pool.install(|| {
+        (0..cases.len())
+            .into_par_iter()
+            .with_max_len(1)
+            .map(one)
+            .collect::<anyhow::Result<_>>()
     })
 }
 

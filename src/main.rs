@@ -23,31 +23,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a case and write summary.json, fields/*.vti and frames/*.png.
-    Run {
-        case: PathBuf,
-        /// Overrides run.backend.
-        #[arg(long, value_enum)]
-        backend: Option<BackendChoice>,
-        /// Output directory.
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
-        /// Overrides run.steps (not for a [flux] case, whose length is set by its windows).
-        #[arg(long, value_name = "N", allow_hyphen_values = true, value_parser = parse_steps)]
-        steps: Option<u64>,
-        /// Override any case field: --set fluid.yield_stress=2e-6 (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// No progress output.
-        #[arg(long)]
-        quiet: bool,
-        /// Continue from OUT/checkpoint.bin (written with [run] checkpoint_every = N, or on
-        /// SIGINT/SIGTERM). The case, with the same --set overrides, must be the one that wrote it.
-        #[arg(long)]
-        resume: bool,
-        /// Testing: stop at step N as if SIGINT arrived then (checkpoint, exit 130).
-        #[arg(long, value_name = "N", hide = true)]
-        interrupt_at: Option<u64>,
-    },
+    Run(RunArgs),
     /// Parse and validate a case, print the derived lattice parameters; run nothing.
     Check {
         case: PathBuf,
@@ -78,75 +54,111 @@ enum Command {
         output: Option<PathBuf>,
     },
     /// Measure MLUPS of both backends and the memory bandwidth of this machine.
-    Bench {
-        /// Grid sizes (square), e.g. --sizes 256,1024,2048.
-        #[arg(long, value_delimiter = ',', default_value = "256,1024,2048")]
-        sizes: Vec<usize>,
-        /// Which backends: cpu, gpu or both.
-        #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
-        backends: Vec<String>,
-        /// Minimum seconds of stepping per measurement.
-        #[arg(long, default_value_t = 1.0)]
-        seconds: f64,
-        /// Also write the table as Markdown to this file.
-        #[arg(long)]
-        markdown: Option<PathBuf>,
-        /// Instead: the coupled fluid–particle step at 512² with 100, 1 000 and 10 000 discs.
-        #[arg(long)]
-        coupled: bool,
-        /// Instead: CPU MRT f32 Newtonian, Bingham (SIMD-lane yield solve) and Bingham (scalar
-        /// solve) at each size, stepped in interleaved rounds in one process, best round each:
-        /// the ratios hold on a loaded machine.
-        #[arg(long)]
-        rheology: bool,
-        /// Instead: runs/hour and total MLUPS of the shipped single-channel case (--case),
-        /// shortened to --steps, at each batch size of --batches (as `rockflow sweep --batch
-        /// K`), per backend, with the transfer counters; on the CPU also --jobs-runs runs with
-        /// `--jobs 2` beside a batch of the same size.
-        #[arg(long)]
-        sweep: bool,
-        /// The case of --sweep.
-        #[arg(long, value_name = "FILE", default_value = "cases/single_channel.toml")]
-        case: PathBuf,
-        /// Batch sizes of --sweep.
-        #[arg(long, value_delimiter = ',', default_value = "1,4,16,64", value_parser = clap::value_parser!(u32).range(1..=4096))]
-        batches: Vec<u32>,
-        /// Steps of each --sweep run (flux warm-up and 3 windows).
-        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(5..=100_000_000))]
-        steps: u64,
-        /// Runs of the --sweep `--jobs 2` comparison on the CPU (0: none).
-        #[arg(long, default_value_t = 4)]
-        jobs_runs: usize,
-    },
+    Bench(BenchArgs),
     /// Run a parameter sweep (docs/sweep-format.md), or merge the results of its shards.
-    Sweep {
-        /// The sweep file.
-        #[arg(required_unless_present = "merge", conflicts_with = "merge")]
-        spec: Option<PathBuf>,
-        /// Output directory (cases/, references/, results.csv, plots/).
-        #[arg(long, required_unless_present = "merge", conflicts_with = "merge")]
-        out: Option<PathBuf>,
-        /// Runs at once; each gets max(1, cores / N) CPU threads.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-        jobs: u32,
-        /// Step K runs of one grid size and solver variant together as one batch (overrides
-        /// the sweep file's `batch`); 1 runs them one at a time.
-        #[arg(long, value_name = "K", conflicts_with = "merge", value_parser = clap::value_parser!(u32).range(1..=rockflow::sweep::spec::MAX_BATCH as i64))]
-        batch: Option<u32>,
-        /// Run only the cases with index % N == I − 1 (1-based I), e.g. --shard 2/4.
-        #[arg(long, value_name = "I/N", conflicts_with = "merge")]
-        shard: Option<rockflow::sweep::Shard>,
-        /// Overrides run.backend of every run.
-        #[arg(long, value_enum, conflicts_with = "merge")]
-        backend: Option<BackendChoice>,
-        /// Instead: merge DIR/results-shard-*.csv and DIR/cases/*/result.json into
-        /// DIR/results.csv and make the plots.
-        #[arg(long, value_name = "DIR")]
-        merge: Option<PathBuf>,
-        /// No progress output.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Sweep(SweepArgs),
+}
+
+// The arguments of `rockflow run` (its help text is the variant's doc comment).
+#[derive(clap::Args)]
+struct RunArgs {
+    case: PathBuf,
+    /// Overrides run.backend.
+    #[arg(long, value_enum)]
+    backend: Option<BackendChoice>,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Overrides run.steps (not for a [flux] case, whose length is set by its windows).
+    #[arg(long, value_name = "N", allow_hyphen_values = true, value_parser = parse_steps)]
+    steps: Option<u64>,
+    /// Override any case field: --set fluid.yield_stress=2e-6 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    /// Continue from OUT/checkpoint.bin (written with [run] checkpoint_every = N, or on
+    /// SIGINT/SIGTERM). The case, with the same --set overrides, must be the one that wrote it.
+    #[arg(long)]
+    resume: bool,
+    /// Testing: stop at step N as if SIGINT arrived then (checkpoint, exit 130).
+    #[arg(long, value_name = "N", hide = true)]
+    interrupt_at: Option<u64>,
+}
+
+// The arguments of `rockflow bench` (its help text is the variant's doc comment).
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Grid sizes (square), e.g. --sizes 256,1024,2048.
+    #[arg(long, value_delimiter = ',', default_value = "256,1024,2048")]
+    sizes: Vec<usize>,
+    /// Which backends: cpu, gpu or both.
+    #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
+    backends: Vec<String>,
+    /// Minimum seconds of stepping per measurement.
+    #[arg(long, default_value_t = 1.0)]
+    seconds: f64,
+    /// Also write the table as Markdown to this file.
+    #[arg(long)]
+    markdown: Option<PathBuf>,
+    /// Instead: the coupled fluid–particle step at 512² with 100, 1 000 and 10 000 discs.
+    #[arg(long)]
+    coupled: bool,
+    /// Instead: CPU MRT f32 Newtonian, Bingham (SIMD-lane yield solve) and Bingham (scalar
+    /// solve) at each size, stepped in interleaved rounds in one process, best round each:
+    /// the ratios hold on a loaded machine.
+    #[arg(long)]
+    rheology: bool,
+    /// Instead: runs/hour and total MLUPS of the shipped single-channel case (--case),
+    /// shortened to --steps, at each batch size of --batches (as `rockflow sweep --batch
+    /// K`), per backend, with the transfer counters; on the CPU also --jobs-runs runs with
+    /// `--jobs 2` beside a batch of the same size.
+    #[arg(long)]
+    sweep: bool,
+    /// The case of --sweep.
+    #[arg(long, value_name = "FILE", default_value = "cases/single_channel.toml")]
+    case: PathBuf,
+    /// Batch sizes of --sweep.
+    #[arg(long, value_delimiter = ',', default_value = "1,4,16,64", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    batches: Vec<u32>,
+    /// Steps of each --sweep run (flux warm-up and 3 windows).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(5..=100_000_000))]
+    steps: u64,
+    /// Runs of the --sweep `--jobs 2` comparison on the CPU (0: none).
+    #[arg(long, default_value_t = 4)]
+    jobs_runs: usize,
+}
+
+// The arguments of `rockflow sweep` (its help text is the variant's doc comment).
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// The sweep file.
+    #[arg(required_unless_present = "merge", conflicts_with = "merge")]
+    spec: Option<PathBuf>,
+    /// Output directory (cases/, references/, results.csv, plots/).
+    #[arg(long, required_unless_present = "merge", conflicts_with = "merge")]
+    out: Option<PathBuf>,
+    /// Runs at once; each gets max(1, cores / N) CPU threads.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    jobs: u32,
+    /// Step K runs of one grid size and solver variant together as one batch (overrides
+    /// the sweep file's `batch`); 1 runs them one at a time.
+    #[arg(long, value_name = "K", conflicts_with = "merge", value_parser = clap::value_parser!(u32).range(1..=rockflow::sweep::spec::MAX_BATCH as i64))]
+    batch: Option<u32>,
+    /// Run only the cases with index % N == I − 1 (1-based I), e.g. --shard 2/4.
+    #[arg(long, value_name = "I/N", conflicts_with = "merge")]
+    shard: Option<rockflow::sweep::Shard>,
+    /// Overrides run.backend of every run.
+    #[arg(long, value_enum, conflicts_with = "merge")]
+    backend: Option<BackendChoice>,
+    /// Instead: merge DIR/results-shard-*.csv and DIR/cases/*/result.json into
+    /// DIR/results.csv and make the plots.
+    #[arg(long, value_name = "DIR")]
+    merge: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// `--steps N`: a whole number in [0, 2^53], named with its range when it is not one.
@@ -183,6 +195,7 @@ fn main() -> ExitCode {
                 || e.downcast_ref::<rockflow::sweep::SweepError>().is_some()
                 || e.downcast_ref::<rockflow::output::out_dir::OutDirError>()
                     .is_some()
+                || e.downcast_ref::<rockflow::plot::BadPlotInput>().is_some()
                 || e.downcast_ref::<rockflow::sweep::lock::SweepLocked>()
                     .is_some()
                 || e.downcast_ref::<rockflow::output::animate::AnimateError>()
@@ -216,33 +229,16 @@ fn refuse_steps_on_flux(
     steps: Option<u64>,
     set: &[String],
 ) -> Result<(), CaseError> {
-    if c.flux.windows == 0 {
-        return Ok(());
+    use rockflow::passing::{refuse_steps_on_flux, steps_override};
+    match (steps, steps_override(set)) {
+        (Some(n), _) => refuse_steps_on_flux(file, c, "--steps", &n.to_string()),
+        (None, Some(v)) => refuse_steps_on_flux(file, c, "--set run.steps", v),
+        (None, None) => Ok(()),
     }
-    let from_set = set
-        .iter()
-        .find(|a| a.split('=').next().is_some_and(|k| k.trim() == "run.steps"));
-    let (field, value) = match (steps, from_set) {
-        (Some(n), _) => ("--steps".to_string(), n.to_string()),
-        (None, Some(a)) => (
-            "--set run.steps".to_string(),
-            a.split_once('=').map_or("", |x| x.1).trim().to_string(),
-        ),
-        (None, None) => return Ok(()),
-    };
-    Err(CaseError::Invalid {
-        file: file.to_path_buf(),
-        field,
-        value,
-        reason: format!(
-            "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
-            c.total_steps()
-        ),
-    })
 }
 
 fn load(case: &std::path::Path, set: &[String]) -> anyhow::Result<(Case, Scene)> {
-    let case_data = Case::load(case, set)?;
+    let case_data = rockflow::scene::load_case(case, set)?;
     let scene = Scene::build(&case_data, case)?;
     Ok((case_data, scene))
 }
@@ -404,110 +400,9 @@ fn report(summary: &simulation::Summary) {
 
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Check { case, set } => {
-            let (c, scene) = load(&case, &set)?;
-            refuse_steps_on_flux(&case, &c, None, &set)?;
-            rockflow::outln!(
-                "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
-                case.display(),
-                c.domain.nx,
-                c.domain.ny,
-                scene.geometry.fluid_cells(),
-                c.total_steps(),
-                c.domain.units
-            );
-            if let Some(r) = &c.scene_report {
-                rockflow::outln!("{}", r.describe());
-            }
-            rockflow::outln!(
-                "{}",
-                rockflow::case::memory::describe(
-                    scene.geometry.cells() as u128,
-                    c.particles.len() as u128,
-                    c.run.precision
-                )
-            );
-            print_device_memory(&c, &case, &scene)?;
-            print_derived(&scene);
-            print_wall_time_estimate(&c, &case, &scene)?;
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Run {
-            case,
-            backend,
-            out,
-            steps,
-            mut set,
-            quiet,
-            resume,
-            interrupt_at,
-        } => {
-            let user_set = set.clone();
-            if let Some(s) = steps {
-                set.push(format!("run.steps={s}"));
-            }
-            let (mut c, scene) = load(&case, &set)?;
-            refuse_steps_on_flux(&case, &c, steps, &user_set)?;
-            rockflow::output::out_dir::check(&out)?;
-            if let Some(b) = backend {
-                c.run.backend = b;
-            }
-            print_derived(&scene);
-            let opts = RunOptions {
-                out_dir: out.clone(),
-                progress: !quiet,
-                resume,
-                interrupt_at,
-            };
-            let summary = if c.flux.windows > 0 {
-                rockflow::passing::run_study(&c, &case, &opts)?
-            } else {
-                let mut solver =
-                    rockflow::backend::create_solver(&scene, c.run.backend, c.run.precision)
-                        .map_err(|e| grid_error(&case, &scene, e))?;
-                rockflow::errln!(
-                    "running {} on {} [{}], {}×{} cells, {} steps → {}",
-                    case.display(),
-                    solver.backend(),
-                    solver.adapter(),
-                    c.domain.nx,
-                    c.domain.ny,
-                    c.run.steps,
-                    out.display()
-                );
-                simulation::run(&c, &scene, solver.as_mut(), &opts)
-                    .with_context(|| format!("running {}", case.display()))?
-            };
-            report(&summary);
-            if summary.status == Status::Interrupted {
-                rockflow::errln!("{}", summary.message);
-                return Ok(interrupted_code(rockflow::run::signals::pending()));
-            }
-            if summary.status == Status::Unstable {
-                rockflow::errln!("error: {}", summary.message);
-                return Ok(ExitCode::from(3));
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Plot { csv, out } => {
-            let out = out.unwrap_or_else(|| {
-                csv.parent()
-                    .unwrap_or(std::path::Path::new("."))
-                    .join("plots")
-            });
-            for p in rockflow::plot::plot_particles(&csv, &out)? {
-                rockflow::outln!("{}", p.display());
-            }
-            // A rockfill run: its throat map beside the particle charts.
-            let run_dir = csv.parent().unwrap_or(std::path::Path::new("."));
-            let channels = run_dir.join("channels.csv");
-            if channels.is_file() {
-                let grid = rockflow::plot_throats::grid_of_run(run_dir);
-                let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
-                rockflow::outln!("{}", p.display());
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::Check { case, set } => check(&case, &set),
+        Command::Run(args) => run(args),
+        Command::Plot { csv, out } => plot(&csv, out),
         Command::Animate {
             out_dir,
             fps,
@@ -524,159 +419,246 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep {
-            spec,
-            out,
-            jobs,
-            batch,
-            shard,
-            backend,
-            merge,
-            quiet,
-        } => sweep(
-            spec,
-            out,
-            (jobs as usize, batch.map(|b| b as usize)),
-            shard,
-            backend,
-            merge,
-            quiet,
-        ),
-        Command::Info => {
-            let adapters = rockflow::gpu::context::adapters();
-            if adapters.is_empty() {
-                rockflow::outln!("no GPU adapters found; the cpu backend will be used");
-            }
-            for a in adapters {
-                let info = a.get_info();
-                let f = a.features();
-                let l = a.limits();
-                rockflow::outln!("{}", rockflow::gpu::context::describe(&info));
-                rockflow::outln!(
-                    "  f64: {}, timestamps: {}",
-                    f.contains(wgpu::Features::SHADER_F64),
-                    f.contains(wgpu::Features::TIMESTAMP_QUERY)
-                );
-                rockflow::outln!(
-                    "  max storage buffer binding {} MiB, max buffer {} MiB, storage buffers per stage {}, workgroups per dim {}",
-                    l.max_storage_buffer_binding_size >> 20,
-                    l.max_buffer_size >> 20,
-                    l.max_storage_buffers_per_shader_stage,
-                    l.max_compute_workgroups_per_dimension
-                );
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Bench {
-            sizes,
-            backends,
-            seconds,
-            markdown,
-            coupled,
-            rheology,
-            sweep,
-            case,
-            batches,
-            steps,
-            jobs_runs,
-        } => {
-            let table = if sweep {
-                let choices = backends
-                    .iter()
-                    .map(|b| match b.as_str() {
-                        "cpu" => Ok(BackendChoice::Cpu),
-                        "gpu" => Ok(BackendChoice::Gpu),
-                        other => Err(anyhow::anyhow!(
-                            "unknown backend `{other}` (use cpu or gpu)"
-                        )),
-                    })
-                    .collect::<anyhow::Result<Vec<_>>>()?;
-                let batches: Vec<usize> = batches.iter().map(|&b| b as usize).collect();
-                rockflow::bench::run_sweep_bench(&case, &choices, &batches, steps, jobs_runs)?
-            } else if rheology {
-                rockflow::bench::run_rheology_bench(&sizes, seconds)?
-            } else if coupled {
-                let mut t = String::new();
-                for b in &backends {
-                    let choice = match b.as_str() {
-                        "cpu" => BackendChoice::Cpu,
-                        "gpu" => BackendChoice::Gpu,
-                        other => anyhow::bail!("unknown backend `{other}` (use cpu or gpu)"),
-                    };
-                    t += &rockflow::bench::run_coupled_bench(
-                        512,
-                        &[100, 1000, 10000],
-                        2.0,
-                        50,
-                        choice,
-                    )?;
-                }
-                t
-            } else {
-                rockflow::bench::run_bench(&sizes, &backends, seconds)?
-            };
-            rockflow::outln!("{table}");
-            if let Some(p) = markdown {
-                rockflow::output::atomic::write_atomic(&p, table.as_bytes())?;
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::Sweep(args) => sweep(args),
+        Command::Info => info(),
+        Command::Bench(args) => bench(args),
     }
 }
 
-/// `rockflow sweep`: exit 1 when any run (or, with --merge, any listed case) failed.
-fn sweep(
-    spec: Option<PathBuf>,
-    out: Option<PathBuf>,
-    (jobs, batch): (usize, Option<usize>),
-    shard: Option<rockflow::sweep::Shard>,
-    backend: Option<BackendChoice>,
-    merge: Option<PathBuf>,
-    quiet: bool,
-) -> anyhow::Result<ExitCode> {
-    use rockflow::sweep;
-    let print_plots = |p: &sweep::PlotReport| {
-        for n in &p.notes {
-            rockflow::errln!("note: {n}");
-        }
-        for f in &p.written {
-            rockflow::outln!("{}", f.display());
-        }
-    };
-    if let Some(dir) = merge {
-        let m = sweep::merge(&dir)?;
-        let failed: Vec<_> = m.failed().collect();
-        rockflow::errln!(
-            "merged {} cases from {} shard files and the case folders into {} ({} failed)",
-            m.rows.len(),
-            m.sources.len(),
-            m.results_csv.display(),
-            failed.len()
-        );
-        for r in &failed {
-            rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);
-        }
-        if !m.missing.is_empty() {
-            rockflow::errln!(
-                "warning: no result for case indices {:?} (shards not run or not finished)",
-                m.missing
-            );
-        }
-        print_plots(&m.plots);
-        return Ok(ExitCode::from(if failed.is_empty() { 0 } else { 1 }));
+/// `rockflow check`: the case, its scene, memory and derived parameters, and the estimated
+/// wall time.
+fn check(case: &std::path::Path, set: &[String]) -> anyhow::Result<ExitCode> {
+    let (c, scene) = load(case, set)?;
+    refuse_steps_on_flux(case, &c, None, set)?;
+    rockflow::outln!(
+        "{}: ok, {}×{} cells ({} fluid), {} steps, {:?} units",
+        case.display(),
+        c.domain.nx,
+        c.domain.ny,
+        scene.geometry.fluid_cells(),
+        c.total_steps(),
+        c.domain.units
+    );
+    if let Some(r) = &c.scene_report {
+        rockflow::outln!("{}", r.describe());
     }
-    let (Some(spec), Some(out)) = (spec, out) else {
+    rockflow::outln!(
+        "{}",
+        rockflow::case::memory::describe(
+            scene.geometry.cells() as u128,
+            c.particles.len() as u128,
+            c.run.precision
+        )
+    );
+    print_device_memory(&c, case, &scene)?;
+    print_derived(&scene);
+    print_wall_time_estimate(&c, case, &scene)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `rockflow run`: a `[flux]` case as a passing study, any other as one run; exit 3 when it
+/// went unstable, 128 + the signal when interrupted.
+fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let RunArgs {
+        case,
+        backend,
+        out,
+        steps,
+        mut set,
+        quiet,
+        resume,
+        interrupt_at,
+    } = args;
+    let user_set = set.clone();
+    if let Some(s) = steps {
+        set.push(format!("run.steps={s}"));
+    }
+    let (mut c, scene) = load(&case, &set)?;
+    refuse_steps_on_flux(&case, &c, steps, &user_set)?;
+    rockflow::output::out_dir::check(&out)?;
+    if let Some(b) = backend {
+        c.run.backend = b;
+    }
+    print_derived(&scene);
+    let opts = RunOptions {
+        out_dir: out,
+        progress: !quiet,
+        resume,
+        interrupt_at,
+    };
+    let summary = if c.flux.windows > 0 {
+        rockflow::passing::run_study(&c, &case, &opts)?
+    } else {
+        run_single(&c, &case, &scene, &opts)?
+    };
+    report(&summary);
+    if summary.status == Status::Interrupted {
+        rockflow::errln!("{}", summary.message);
+        return Ok(interrupted_code(rockflow::run::signals::pending()));
+    }
+    if summary.status == Status::Unstable {
+        rockflow::errln!("error: {}", summary.message);
+        return Ok(ExitCode::from(3));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One run of a case without `[flux]` windows, on its own solver.
+fn run_single(
+    c: &Case,
+    case: &std::path::Path,
+    scene: &Scene,
+    opts: &RunOptions,
+) -> anyhow::Result<simulation::Summary> {
+    let mut solver = rockflow::backend::create_solver(scene, c.run.backend, c.run.precision)
+        .map_err(|e| grid_error(case, scene, e))?;
+    rockflow::errln!(
+        "running {} on {} [{}], {}×{} cells, {} steps → {}",
+        case.display(),
+        solver.backend(),
+        solver.adapter(),
+        c.domain.nx,
+        c.domain.ny,
+        c.run.steps,
+        opts.out_dir.display()
+    );
+    simulation::run(c, scene, solver.as_mut(), opts)
+        .with_context(|| format!("running {}", case.display()))
+}
+
+/// `rockflow plot`: the particle charts, and a rockfill run's throat map beside them.
+fn plot(csv: &std::path::Path, out: Option<PathBuf>) -> anyhow::Result<ExitCode> {
+    let run_dir = csv.parent().unwrap_or(std::path::Path::new("."));
+    let out = out.unwrap_or_else(|| run_dir.join("plots"));
+    for p in rockflow::plot::plot_particles(csv, &out)? {
+        rockflow::outln!("{}", p.display());
+    }
+    let channels = run_dir.join("channels.csv");
+    if channels.is_file() {
+        let grid = rockflow::plot_throats::grid_of_run(run_dir);
+        let p = rockflow::plot_throats::plot_throats(&channels, &out, grid)?;
+        rockflow::outln!("{}", p.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `rockflow info`: the GPU adapters wgpu sees, with the features and limits rockflow uses.
+fn info() -> anyhow::Result<ExitCode> {
+    let adapters = rockflow::gpu::context::adapters();
+    if adapters.is_empty() {
+        rockflow::outln!("no GPU adapters found; the cpu backend will be used");
+    }
+    for a in adapters {
+        let info = a.get_info();
+        let f = a.features();
+        let l = a.limits();
+        rockflow::outln!("{}", rockflow::gpu::context::describe(&info));
+        rockflow::outln!(
+            "  f64: {}, timestamps: {}",
+            f.contains(wgpu::Features::SHADER_F64),
+            f.contains(wgpu::Features::TIMESTAMP_QUERY)
+        );
+        rockflow::outln!(
+            "  max storage buffer binding {} MiB, max buffer {} MiB, storage buffers per stage {}, workgroups per dim {}",
+            l.max_storage_buffer_binding_size >> 20,
+            l.max_buffer_size >> 20,
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_workgroups_per_dimension
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--backends cpu,gpu` as backend choices.
+fn backend_choices(backends: &[String]) -> anyhow::Result<Vec<BackendChoice>> {
+    backends
+        .iter()
+        .map(|b| match b.as_str() {
+            "cpu" => Ok(BackendChoice::Cpu),
+            "gpu" => Ok(BackendChoice::Gpu),
+            other => Err(anyhow::anyhow!(
+                "unknown backend `{other}` (use cpu or gpu)"
+            )),
+        })
+        .collect()
+}
+
+/// `rockflow bench`: the table of the chosen measurement, also as Markdown with --markdown.
+fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let table = if args.sweep {
+        let batches: Vec<usize> = args.batches.iter().map(|&b| b as usize).collect();
+        rockflow::bench::run_sweep_bench(
+            &args.case,
+            &backend_choices(&args.backends)?,
+            &batches,
+            args.steps,
+            args.jobs_runs,
+        )?
+    } else if args.rheology {
+        rockflow::bench::run_rheology_bench(&args.sizes, args.seconds)?
+    } else if args.coupled {
+        let mut t = String::new();
+        for choice in backend_choices(&args.backends)? {
+            t += &rockflow::bench::run_coupled_bench(512, &[100, 1000, 10000], 2.0, 50, choice)?;
+        }
+        t
+    } else {
+        rockflow::bench::run_bench(&args.sizes, &args.backends, args.seconds)?
+    };
+    rockflow::outln!("{table}");
+    if let Some(p) = args.markdown {
+        rockflow::output::atomic::write_atomic(&p, table.as_bytes())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The notes and written files of a sweep's plots.
+fn print_plots(p: &rockflow::sweep::PlotReport) {
+    for n in &p.notes {
+        rockflow::errln!("note: {n}");
+    }
+    for f in &p.written {
+        rockflow::outln!("{}", f.display());
+    }
+}
+
+/// `rockflow sweep`: exit 1 when any run (or, with --merge, any listed case) failed, or a
+/// merge lacks cases.
+fn sweep(args: SweepArgs) -> anyhow::Result<ExitCode> {
+    use rockflow::sweep;
+    if let Some(dir) = args.merge {
+        return merge_sweep(&dir);
+    }
+    let (Some(spec), Some(out)) = (args.spec, args.out) else {
         unreachable!("clap requires SWEEP.toml and --out without --merge");
     };
     let opts = sweep::SweepOptions {
-        jobs,
-        shard,
-        progress: !quiet,
+        jobs: args.jobs as usize,
+        shard: args.shard,
+        progress: !args.quiet,
         plots: true,
-        batch,
+        batch: args.batch.map(|b| b as usize),
     };
-    let runner = sweep::SimulationRunner { backend };
+    let runner = sweep::SimulationRunner {
+        backend: args.backend,
+    };
     let report = sweep::run_sweep(&spec, &out, &opts, &runner)?;
+    print_sweep_report(&report, args.shard);
+    if args.shard.is_some() {
+        rockflow::errln!(
+            "plots: run `rockflow sweep --merge {}` once every shard is done",
+            out.display()
+        );
+    }
+    print_plots(&report.plots);
+    Ok(ExitCode::from(if report.any_failed() { 1 } else { 0 }))
+}
+
+/// What a sweep ran and reused, and its failures.
+fn print_sweep_report(
+    report: &rockflow::sweep::SweepReport,
+    shard: Option<rockflow::sweep::Shard>,
+) {
     rockflow::errln!(
         "sweep{}: {} cases ({} run, {} already done{}), {} references ({} run, {} already done), {} hydraulic references ({} run, {} already done), {} open-channel references ({} run, {} already done) → {}",
         shard.map_or(String::new(), |s| format!(" shard {s}")),
@@ -708,12 +690,42 @@ fn sweep(
     for r in &report.failed {
         rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);
     }
-    if shard.is_some() {
+}
+
+/// `rockflow sweep --merge DIR`: exit 1 when a merged case failed or a case of the sweep has
+/// no result.
+fn merge_sweep(dir: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let m = rockflow::sweep::merge(dir)?;
+    let failed: Vec<_> = m.failed().collect();
+    rockflow::errln!(
+        "merged {} cases from {} shard files and the case folders into {} ({} failed)",
+        m.rows.len(),
+        m.sources.len(),
+        m.results_csv.display(),
+        failed.len()
+    );
+    for r in &failed {
+        rockflow::errln!("  {} {}: {}", r.status, r.name, r.message);
+    }
+    if !m.missing.is_empty() {
         rockflow::errln!(
-            "plots: run `rockflow sweep --merge {}` once every shard is done",
-            out.display()
+            "error: no result for {} of the sweep's {} cases (shards not run or not finished): {}",
+            m.missing.len(),
+            if m.planned.is_empty() {
+                format!("at least {}", m.rows.len() + m.missing.len())
+            } else {
+                m.planned.len().to_string()
+            },
+            m.missing_cases().join(", ")
         );
     }
-    print_plots(&report.plots);
-    Ok(ExitCode::from(if report.any_failed() { 1 } else { 0 }))
+    if m.planned.is_empty() {
+        rockflow::errln!(
+            "warning: {} has no sweep-plan.json (an older sweep's folder): cases missing after the last result cannot be told",
+            dir.display()
+        );
+    }
+    print_plots(&m.plots);
+    let complete = failed.is_empty() && m.missing.is_empty();
+    Ok(ExitCode::from(if complete { 0 } else { 1 }))
 }

@@ -99,13 +99,12 @@ const CHARTS: [ChartSpec; 4] = [
 /// Only the columns `time,id,x,y,vx,vy` are used; they may appear in any order and other
 /// columns are ignored. Non-finite values (a diverged run) are left out of the lines.
 ///
-/// Errors (each naming `csv`): the file cannot be read, a column is missing, a value does not
-/// parse, or there are no data rows.
+/// Errors (each naming `csv`, a [`BadPlotInput`]): the file cannot be read, a column is
+/// missing, a value does not parse, or there are no data rows. An `out_dir` that is a file is
+/// an [`crate::output::out_dir::OutDirError`].
 pub fn plot_particles(csv: &Path, out_dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let text = std::fs::read_to_string(csv)
-        .with_context(|| format!("cannot read particles file {}", csv.display()))?;
-    let particles =
-        parse_particles(&text).with_context(|| format!("bad particles file {}", csv.display()))?;
+    let particles = read_input(csv, "particles", parse_particles)?;
+    crate::output::out_dir::check(out_dir)?;
     ensure_font()?;
     let mut written = Vec::with_capacity(CHARTS.len());
     for spec in &CHARTS {
@@ -116,6 +115,24 @@ pub fn plot_particles(csv: &Path, out_dir: &Path) -> anyhow::Result<Vec<PathBuf>
         written.push(path);
     }
     Ok(written)
+}
+
+/// A CSV that cannot be read or parsed: bad input (exit 2). The message names the file and
+/// what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadPlotInput(pub String);
+
+/// Reads and parses the `what` file `csv` (`particles`, `channels`); any failure is a
+/// [`BadPlotInput`] naming the file.
+pub(crate) fn read_input<T>(
+    csv: &Path,
+    what: &str,
+    parse: impl FnOnce(&str) -> anyhow::Result<T>,
+) -> Result<T, BadPlotInput> {
+    let text = std::fs::read_to_string(csv)
+        .map_err(|e| BadPlotInput(format!("cannot read {what} file {}: {e}", csv.display())))?;
+    parse(&text).map_err(|e| BadPlotInput(format!("bad {what} file {}: {e:#}", csv.display())))
 }
 
 /// Registers the bundled font with plotters once per process.

@@ -104,10 +104,8 @@ pub fn plot_throats(
     out_dir: &Path,
     grid: Option<(f64, f64)>,
 ) -> anyhow::Result<PathBuf> {
-    let text = std::fs::read_to_string(channels)
-        .with_context(|| format!("cannot read {}", channels.display()))?;
-    let rows = parse_channels(&text)
-        .with_context(|| format!("bad channels file {}", channels.display()))?;
+    let rows = crate::plot::read_input(channels, "channels", parse_channels)?;
+    crate::output::out_dir::check(out_dir)?;
     ensure_font()?;
     let (nx, ny) = grid.unwrap_or_else(|| {
         rows.iter().fold((1.0f64, 1.0f64), |(a, b), r| {

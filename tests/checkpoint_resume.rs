@@ -165,7 +165,7 @@ fn resume_and_compare(what: &str, out: &Path, from: Option<u64>) {
 
 /// Tangential springs of open contacts that involve a moving disc, in the checkpoint in `out`.
 fn moving_springs(out: &Path) -> usize {
-    let case = rockflow::case::Case::load(&case_file(), &[]).unwrap();
+    let case = rockflow::scene::load_case(&case_file(), &[]).unwrap();
     let ck = rockflow::run::checkpoint::read(out, &case, "cpu", TOTAL).unwrap();
     let dem = ck.state.solver.dem.expect("discs");
     dem.springs()

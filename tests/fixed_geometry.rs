@@ -15,7 +15,7 @@ use std::path::Path;
 fn case_in(dir: &Path, toml: &str) -> Result<Case, rockflow::case::CaseError> {
     let path = dir.join("case.toml");
     std::fs::write(&path, toml).unwrap();
-    Case::load(&path, &[])
+    rockflow::scene::load_case(&path, &[])
 }
 
 fn scene_in(dir: &Path, c: &Case) -> Scene {

@@ -11,7 +11,7 @@
 
 use proptest::prelude::*;
 use rockflow::backend::create_solver;
-use rockflow::case::{BackendChoice, Case, CaseError};
+use rockflow::case::{BackendChoice, CaseError};
 use rockflow::scene::Scene;
 use rockflow::simulation::{self, RunOptions, Status};
 use std::path::Path;
@@ -240,7 +240,7 @@ const MAX_STEPS: u64 = 100;
 /// is returned as Err with its message. Runs at most MAX_STEPS steps of at most MAX_CELLS.
 fn outcome(text: &str, set: &[String], out: &Path) -> Result<i32, String> {
     let file = Path::new("fuzz.toml");
-    let mut case = match Case::from_toml_str(text, file, set) {
+    let mut case = match rockflow::scene::case_from_toml(text, file, set) {
         Ok(c) => c,
         Err(_) => return Ok(2),
     };

@@ -7,7 +7,7 @@
 //! contact far too soft.
 
 use rockflow::backend::create_solver;
-use rockflow::case::{BackendChoice, Case};
+use rockflow::case::BackendChoice;
 use rockflow::scene::Scene;
 use rockflow::simulation::{self, RunOptions, Status, Summary};
 use std::path::Path;
@@ -18,7 +18,8 @@ fn run(toml: &str) -> (Summary, tempfile::TempDir) {
 }
 
 fn run_on(toml: &str, backend: BackendChoice) -> (Summary, tempfile::TempDir) {
-    let case = Case::from_toml_str(toml, Path::new("<guard>"), &[]).expect("valid case");
+    let case =
+        rockflow::scene::case_from_toml(toml, Path::new("<guard>"), &[]).expect("valid case");
     let scene = Scene::build(&case, Path::new("<guard>")).expect("scene");
     let mut solver = create_solver(&scene, backend, case.run.precision).unwrap();
     let dir = tempfile::tempdir().unwrap();

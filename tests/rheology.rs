@@ -37,7 +37,7 @@ fn as_herschel_bulkley(c: &Case) -> Case {
     f.consistency = Some(f.density * f.plastic_viscosity());
     f.flow_index = Some(1.0);
     f.viscosity = None;
-    hb.regenerated(Path::new("<hb>")).expect("valid HB case")
+    rockflow::scene::regenerated(hb, Path::new("<hb>")).expect("valid HB case")
 }
 
 fn same_bits(a: &State, b: &State) -> bool {

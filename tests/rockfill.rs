@@ -18,7 +18,7 @@ const CASE: &str = "[scene]\nkind = \"rockfill\"\nwidth = 240\nheight = 240\n\
 
 fn load(extra: &[&str]) -> Result<Case, rockflow::case::CaseError> {
     let o: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
-    Case::from_toml_str(CASE, Path::new("rockfill.toml"), &o)
+    rockflow::scene::case_from_toml(CASE, Path::new("rockfill.toml"), &o)
 }
 
 #[test]
@@ -156,21 +156,29 @@ fn bad_rockfill_keys_are_named() {
         "grading = [[20.0, 0.0], [32.0, 0.5], [48.0, 1.0]]\n",
         "rock_d_min = 30.0\n",
     );
-    let e = Case::from_toml_str(&text, Path::new("r.toml"), &[])
+    let e = rockflow::scene::case_from_toml(&text, Path::new("r.toml"), &[])
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("scene.rock_d_max") && e.contains("missing"),
         "{e}"
     );
-    let e = Case::from_toml_str(&text, Path::new("r.toml"), &["scene.rock_d_max=20".into()])
-        .unwrap_err()
-        .to_string();
+    let e = rockflow::scene::case_from_toml(
+        &text,
+        Path::new("r.toml"),
+        &["scene.rock_d_max=20".into()],
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains("scene.rock_d_max") && e.contains("> rock_d_min"),
         "{e}"
     );
-    let ok = Case::from_toml_str(&text, Path::new("r.toml"), &["scene.rock_d_max=40".into()]);
+    let ok = rockflow::scene::case_from_toml(
+        &text,
+        Path::new("r.toml"),
+        &["scene.rock_d_max=40".into()],
+    );
     assert!(ok.is_ok(), "{:?}", ok.err());
 }
 
@@ -294,7 +302,7 @@ fn square_polygons_give_the_analytic_gap() {
         square(27.0, 12.0),
         square(25.0, 25.0)
     );
-    let c = Case::from_toml_str(&text, Path::new("squares.toml"), &[]).unwrap();
+    let c = rockflow::scene::case_from_toml(&text, Path::new("squares.toml"), &[]).unwrap();
     let rows = channel_rows(&c);
     let width = |between: &str| {
         rows.iter()

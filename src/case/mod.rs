@@ -664,17 +664,19 @@ fn default_threshold() -> f64 {
 }
 
 impl Case {
-    /// Reads a case file, applies `--set key=value` overrides, deserialises and validates it.
-    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+    /// Reads a case file and applies `--set key=value` overrides: the case as written, its
+    /// `[scene]` not generated and nothing validated. `scene::load_case` does both.
+    pub fn read(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
         let text = std::fs::read_to_string(path).map_err(|source| CaseError::Io {
             file: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml_str(&text, path, overrides)
+        Self::parse(&text, path, overrides)
     }
 
-    /// Parses case text; `path` is only used in messages.
-    pub fn from_toml_str(text: &str, path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+    /// Parses case text and applies the overrides, as [`Case::read`]; `path` is only used in
+    /// messages.
+    pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
         let mut table: toml::Table = toml::from_str(text).map_err(|e| CaseError::Parse {
             file: path.to_path_buf(),
             message: messages::toml_syntax(text, &e),
@@ -686,7 +688,7 @@ impl Case {
                 reason,
             })?;
         }
-        let case: Case = serde_path_to_error::deserialize(table.clone()).map_err(
+        serde_path_to_error::deserialize(table.clone()).map_err(
             |e: serde_path_to_error::Error<toml::de::Error>| CaseError::Parse {
                 file: path.to_path_buf(),
                 message: messages::deserialize_error(
@@ -695,8 +697,7 @@ impl Case {
                     e.inner().message().trim_end(),
                 ),
             },
-        )?;
-        case.regenerated(path)
+        )
     }
 
     /// Steps the run lasts: `flux.warmup + flux.window × flux.windows` with `[flux]` windows
@@ -714,11 +715,9 @@ impl Case {
         }
     }
 
-    /// Generates the `[scene]` (when it has a kind) into domain, fluid and particles, then
-    /// validates. Call it again after changing `[scene]` keys.
-    pub fn regenerated(mut self, file: &Path) -> Result<Case, CaseError> {
-        crate::scene::expand::expand(&mut self, file)?;
-        validate::validate(&self, file)?;
-        Ok(self)
+    /// Checks every field of a case whose `[scene]` is generated (`scene::regenerated`); `file`
+    /// names the case in errors.
+    pub fn validate(&self, file: &Path) -> Result<(), CaseError> {
+        validate::validate(self, file)
     }
 }

@@ -17,6 +17,37 @@ use crate::simulation::{self, RunOptions, Status, Summary};
 use anyhow::Context;
 use std::path::Path;
 
+/// The value of the first `run.steps=…` among `--set`-style overrides, if any.
+pub fn steps_override(set: &[String]) -> Option<&str> {
+    set.iter().find_map(|a| {
+        let (key, value) = a.split_once('=')?;
+        (key.trim() == "run.steps").then(|| value.trim())
+    })
+}
+
+/// `run.steps` given to a `[flux]` case, whose length its windows set, is refused (bad input,
+/// exit 2) naming `field` (where it came from: `--steps`, `--set run.steps`, a sweep's
+/// `set` or axis), the value and the run's real length. Any other case passes.
+pub fn refuse_steps_on_flux(
+    file: &Path,
+    case: &Case,
+    field: &str,
+    value: &str,
+) -> Result<(), crate::case::CaseError> {
+    if case.flux.windows == 0 {
+        return Ok(());
+    }
+    Err(crate::case::CaseError::Invalid {
+        file: file.to_path_buf(),
+        field: field.into(),
+        value: value.into(),
+        reason: format!(
+            "a [flux] case runs flux.warmup + flux.window × flux.windows = {} steps; set those instead (e.g. --set flux.windows=N)",
+            case.total_steps()
+        ),
+    })
+}
+
 /// The hydraulic pair of references: the case's rocks with no moving discs, and the open
 /// channel (no rocks, no moving discs). Both are fluid only.
 #[derive(Clone, Copy, Debug)]
@@ -106,7 +137,7 @@ pub fn reference_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
         // The same box and packing seed without rocks (as the single channel).
         SceneKind::Rockfill => r.scene.rocks = false,
     }
-    r.regenerated(file)
+    crate::scene::regenerated(r, file)
 }
 
 /// The hydraulic reference of a case: the same scene with its rocks and no moving discs
@@ -134,7 +165,7 @@ pub fn hydraulic_case(case: &Case, file: &Path) -> Result<Case, crate::case::Cas
             r.scene.particle_density = defaults.particle_density;
         }
     }
-    r.regenerated(file)
+    crate::scene::regenerated(r, file)
 }
 
 /// The open-channel reference of a case: no rocks and no moving discs (fluid only), the
@@ -195,7 +226,7 @@ pub fn run_flux(
             case_file.display()
         );
     }
-    // The case comes generated and validated (Case::load, reference_case).
+    // The case comes generated and validated (scene::load_case, reference_case).
     let scene = Scene::build(case, case_file)?;
     let mut solver = create_solver(&scene, backend, case.run.precision)?;
     let mut summary = simulation::run(case, &scene, solver.as_mut(), opts)?;
@@ -329,7 +360,7 @@ fn device_batch(
 /// (status `interrupted`).
 pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow::Result<Summary> {
     use crate::run::checkpoint;
-    let (out, progress) = (opts.out_dir.as_path(), opts.progress);
+    let out = opts.out_dir.as_path();
     let rocks = has_rocks(c);
     let any_checkpoint = checkpoint::exists(out)
         || (rocks
@@ -342,43 +373,6 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
         }
         .into());
     }
-    // Ok(stats) of a completed reference, Err(summary) of an interrupted one.
-    let reference_run =
-        |rc: &Case, what: &str, folder: &str| -> anyhow::Result<Result<FluxStats, Summary>> {
-            let dir = out.join(folder);
-            if opts.resume {
-                if let Some(stats) = completed_flux(&dir) {
-                    crate::errln!("{what}: completed earlier, in {}", dir.display());
-                    return Ok(Ok(stats));
-                }
-            }
-            crate::errln!(
-                "{what} ({} moving discs) → {}",
-                rc.particles.iter().filter(|p| !p.fixed).count(),
-                dir.display()
-            );
-            let resume = opts.resume && checkpoint::exists(&dir);
-            let (s, stats) = run_flux(
-                rc,
-                case,
-                c.run.backend,
-                References::default(),
-                &RunOptions {
-                    out_dir: dir,
-                    progress,
-                    resume,
-                    interrupt_at: None,
-                },
-            )
-            .with_context(|| format!("{what} of {}", case.display()))?;
-            if s.status == Status::Interrupted {
-                return Ok(Err(s));
-            }
-            if s.status != Status::Completed {
-                anyhow::bail!("the {what} did not complete: {}", s.message);
-            }
-            Ok(Ok(stats))
-        };
     let mut main_resume = opts.resume;
     // The no-rock, hydraulic and open-channel fluxes, in that order.
     let mut fluxes: Vec<FluxStats> = Vec::new();
@@ -399,7 +393,7 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
             ),
         ];
         for (rc, what, folder) in &runs {
-            match reference_run(rc, what, folder)? {
+            match study_reference(c, case, opts, rc, what, folder)? {
                 Ok(stats) => fluxes.push(stats),
                 Err(interrupted) => return Ok(interrupted),
             }
@@ -422,6 +416,53 @@ pub fn run_study(c: &Case, case: &std::path::Path, opts: &RunOptions) -> anyhow:
     )
     .with_context(|| format!("running {}", case.display()))?;
     Ok(summary)
+}
+
+/// One reference `rc` of the study of `c` (`what`, in `OUT/folder`), on the case's backend:
+/// Ok(stats) of a completed reference (with --resume, one completed earlier is not rerun),
+/// Err(summary) of an interrupted one.
+fn study_reference(
+    c: &Case,
+    case: &std::path::Path,
+    opts: &RunOptions,
+    rc: &Case,
+    what: &str,
+    folder: &str,
+) -> anyhow::Result<Result<FluxStats, Summary>> {
+    use crate::run::checkpoint;
+    let dir = opts.out_dir.join(folder);
+    if opts.resume {
+        if let Some(stats) = completed_flux(&dir) {
+            crate::errln!("{what}: completed earlier, in {}", dir.display());
+            return Ok(Ok(stats));
+        }
+    }
+    crate::errln!(
+        "{what} ({} moving discs) → {}",
+        rc.particles.iter().filter(|p| !p.fixed).count(),
+        dir.display()
+    );
+    let resume = opts.resume && checkpoint::exists(&dir);
+    let (s, stats) = run_flux(
+        rc,
+        case,
+        c.run.backend,
+        References::default(),
+        &RunOptions {
+            out_dir: dir,
+            progress: opts.progress,
+            resume,
+            interrupt_at: None,
+        },
+    )
+    .with_context(|| format!("{what} of {}", case.display()))?;
+    if s.status == Status::Interrupted {
+        return Ok(Err(s));
+    }
+    if s.status != Status::Completed {
+        anyhow::bail!("the {what} did not complete: {}", s.message);
+    }
+    Ok(Ok(stats))
 }
 
 /// The fluxes of a completed run in `dir` (its summary.json), if there is one.

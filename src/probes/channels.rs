@@ -101,6 +101,19 @@ impl ChannelMeter {
     }
 }
 
+/// The unit normal of a throat's segment that points downstream (−y; a vertical
+/// segment's points +x), the sign of the flux through it.
+fn downstream_normal(t: &Throat) -> [f64; 2] {
+    let (tx, ty) = (t.p1[0] - t.p0[0], t.p1[1] - t.p0[1]);
+    let len = (tx * tx + ty * ty).sqrt().max(1e-12);
+    let n = [ty / len, -tx / len];
+    if n[1] > 1e-12 || (n[1].abs() <= 1e-12 && n[0] < 0.0) {
+        [-n[0], -n[1]]
+    } else {
+        n
+    }
+}
+
 fn side_name(s: Side) -> String {
     match s {
         Side::Rock(i) => format!("rock {i}"),
@@ -145,18 +158,7 @@ impl ChannelMeter {
         } else {
             return Ok(None);
         };
-        let normals: Vec<[f64; 2]> = throats
-            .iter()
-            .map(|t| {
-                let (tx, ty) = (t.p1[0] - t.p0[0], t.p1[1] - t.p0[1]);
-                let len = (tx * tx + ty * ty).sqrt().max(1e-12);
-                let mut n = [ty / len, -tx / len];
-                if n[1] > 1e-12 || (n[1].abs() <= 1e-12 && n[0] < 0.0) {
-                    n = [-n[0], -n[1]];
-                }
-                n
-            })
-            .collect();
+        let normals: Vec<[f64; 2]> = throats.iter().map(downstream_normal).collect();
         let k = throats.len();
         // Bins of two moving-disc diameters (at least 8 cells): a disc moves far less per
         // sample.

@@ -11,6 +11,25 @@ use std::path::Path;
 
 use super::generate::{self, GeneratedScene};
 
+/// Reads a case file, applies `--set key=value` overrides, generates its `[scene]` and
+/// validates it: the case a run, a sweep or `check` starts from.
+pub fn load_case(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+    regenerated(Case::read(path, overrides)?, path)
+}
+
+/// [`load_case`] of case text; `path` is only used in messages.
+pub fn case_from_toml(text: &str, path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+    regenerated(Case::parse(text, path, overrides)?, path)
+}
+
+/// Generates the `[scene]` (when it has a kind) into domain, fluid and particles, then
+/// validates. Call it again after changing `[scene]` keys.
+pub fn regenerated(mut case: Case, file: &Path) -> Result<Case, CaseError> {
+    expand(&mut case, file)?;
+    case.validate(file)?;
+    Ok(case)
+}
+
 /// Fills `case` from its `[scene]` section (nothing to do when `scene.kind = "none"`).
 /// Idempotent: calling it again after changing `[scene]` keys regenerates the scene.
 pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
@@ -32,6 +51,19 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         value,
         reason,
     };
+    check_scene_keys(case, &invalid)?;
+    let (g, polygons) = generate_scene(case, &invalid)?;
+    write_scene(case, &g, polygons);
+    Ok(())
+}
+
+/// The `[scene]` keys (and the case keys a generated scene constrains) the generator needs
+/// before it runs, and the memory of the scene it would make.
+fn check_scene_keys(
+    case: &Case,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> Result<(), CaseError> {
+    let sc = &case.scene;
     if case.domain.units != UnitSystem::Lattice {
         return Err(invalid(
             "domain.units",
@@ -74,29 +106,44 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             "a generated scene's mortar has a yield stress (Gn = G·d/τ0 sets its pressure gradient): allowed \"bingham\" (the default) or \"herschel_bulkley\"".into(),
         ));
     }
-    check_scene_memory(&sc, case.run.precision, &invalid)?;
-    // Name the `[scene]` key the generator refused.
-    let scene_error = |e: generate::GenerateError| {
-        use generate::GenerateError as G;
-        let (field, value) = match &e {
-            G::BadParameter { name, value, .. } => (format!("scene.{name}"), value.clone()),
-            G::PhiNotReached { target, .. } => ("scene.phi_s".into(), target.to_string()),
-            G::NarrowChannels { requested, .. } => {
-                ("scene.narrow_channels".into(), requested.to_string())
-            }
-        };
-        let reason = match &e {
-            G::BadParameter { reason, .. } | G::NarrowChannels { reason, .. } => reason.clone(),
-            other => other.to_string(),
-        };
-        invalid(&field, value, reason)
+    check_scene_memory(sc, case.run.precision, invalid)
+}
+
+/// A `[scene]` key the generator refused, named.
+fn generator_error(
+    e: generate::GenerateError,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> CaseError {
+    use generate::GenerateError as G;
+    let (field, value) = match &e {
+        G::BadParameter { name, value, .. } => (format!("scene.{name}"), value.clone()),
+        G::PhiNotReached { target, .. } => ("scene.phi_s".into(), target.to_string()),
+        G::NarrowChannels { requested, .. } => {
+            ("scene.narrow_channels".into(), requested.to_string())
+        }
     };
+    let reason = match &e {
+        G::BadParameter { reason, .. } | G::NarrowChannels { reason, .. } => reason.clone(),
+        other => other.to_string(),
+    };
+    invalid(&field, value, reason)
+}
+
+/// Runs the generator of `case.scene` (setting `case.scene_report` for a rockfill): the scene
+/// and, for polygon rocks, their outlines.
+#[allow(clippy::type_complexity)]
+fn generate_scene(
+    case: &mut Case,
+    invalid: &dyn Fn(&str, String, String) -> CaseError,
+) -> Result<(GeneratedScene, Vec<Vec<[f64; 2]>>), CaseError> {
+    let sc = case.scene.clone();
+    let scene_error = |e| generator_error(e, invalid);
     let mut polygons = Vec::new();
     case.scene_report = None;
     let g: GeneratedScene = match sc.kind {
         SceneKind::Rockfill => {
             if sc.grading.is_none() {
-                check_rock_sizes(&sc, &invalid)?;
+                check_rock_sizes(&sc, invalid)?;
             }
             let r = generate::rockfill(&rockfill_params(&sc, case.flux.channel_max_ar))
                 .map_err(scene_error)?;
@@ -136,6 +183,13 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
         .map_err(scene_error)?,
         SceneKind::None => unreachable!(),
     };
+    Ok((g, polygons))
+}
+
+/// Writes a generated scene into the case: the domain and walls, the paper's mortar driven by
+/// Gn, the rocks (fixed) and moving discs, and polygon rocks as obstacles.
+fn write_scene(case: &mut Case, g: &GeneratedScene, polygons: Vec<Vec<[f64; 2]>>) {
+    let sc = case.scene.clone();
     case.domain.nx = g.width;
     case.domain.ny = g.height;
     case.domain.dx = 1.0;
@@ -170,7 +224,6 @@ pub fn expand(case: &mut Case, file: &Path) -> Result<(), CaseError> {
             .map(|points| crate::case::Obstacle::Polygon { points })
             .collect();
     }
-    Ok(())
 }
 
 /// The mortar of a generated scene: the paper's Bingham fluid from the `[scene]` keys

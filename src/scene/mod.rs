@@ -7,12 +7,15 @@ pub mod obstacles;
 pub mod polygon;
 pub mod sdf;
 
+pub use expand::{case_from_toml, load_case, regenerated};
+
 use crate::case::{
     derived_parameters, Case, CaseError, CouplingCase, DerivedParameters, InitialKind,
     ObstacleCoupling,
 };
 use crate::dem::{DemDomain, DemParams, Particle};
 use crate::fluid::{BoundaryKind, Geometry, InitialFlow};
+use crate::units::Units;
 use std::path::Path;
 
 /// Everything a solver needs, in lattice units.
@@ -43,21 +46,13 @@ pub struct Scene {
 impl Scene {
     /// Builds the scene of a validated case; `file` names the case in errors.
     pub fn build(case: &Case, file: &Path) -> Result<Scene, CaseError> {
-        let derived = derived_parameters(case);
+        let mut derived = derived_parameters(case);
         let u = &derived.units;
         let (nx, ny) = (case.domain.nx, case.domain.ny);
         let periodic = [
             case.boundary.x == BoundaryKind::Periodic,
             case.boundary.y == BoundaryKind::Periodic,
         ];
-        // The field resolves contacts of the largest moving disc, with 2 cells to spare.
-        let band = case
-            .particles
-            .iter()
-            .filter(|p| !p.fixed)
-            .map(|p| u.length(p.radius))
-            .fold(None, |m: Option<f64>, r| Some(m.unwrap_or(0.0).max(r)))
-            .map(|r| r + 2.0);
         let shapes = obstacles::shapes(&case.obstacles, u, file)?;
         let rock_polygons: Vec<polygon::Polygon> = shapes
             .iter()
@@ -66,6 +61,7 @@ impl Scene {
                 _ => None,
             })
             .collect();
+        let band = contact_band(case, u);
         let fixed =
             sdf::FixedGeometry::build(&shapes, nx, ny, periodic, band, case.coupling.samples);
         let mut solid = fixed.solid.clone();
@@ -84,76 +80,25 @@ impl Scene {
             obstacle_cells = immersed.cells;
         }
         let geometry = Geometry::new(nx, ny, case.boundary.x, case.boundary.y, solid);
-        let initial = match case.initial.kind {
-            InitialKind::Uniform => InitialFlow::Uniform([
-                u.velocity(case.initial.velocity[0]),
-                u.velocity(case.initial.velocity[1]),
-            ]),
-            InitialKind::TaylorGreen => InitialFlow::TaylorGreen {
-                u0: u.velocity(case.initial.amplitude),
-            },
-        };
-        let particles: Vec<Particle> = case
-            .particles
-            .iter()
-            .map(|p| {
-                let mut q = Particle::new(
-                    [u.length(p.x), u.length(p.y)],
-                    u.length(p.radius),
-                    u.density(p.density),
-                );
-                q.vel = [u.velocity(p.vx), u.velocity(p.vy)];
-                q.omega = u.rate(p.omega);
-                q.fixed = p.fixed;
-                q
-            })
-            .collect();
-        let dc = &case.dem;
-        let dem = DemParams {
-            gravity: [u.acceleration(dc.gravity[0]), u.acceleration(dc.gravity[1])],
-            substeps: dc.substeps,
-            stiffness_normal: u.stiffness(dc.stiffness_normal),
-            stiffness_tangential: u.stiffness(dc.stiffness_tangential),
-            damping_normal: dc.damping_normal,
-            damping_tangential: dc.damping_tangential,
-            friction: dc.friction,
-            fluid_density: derived.model.density,
-            fluid_acceleration: [0.0; 2],
-            normal_force: dc.normal_force,
-        };
-        // Along a periodic axis nothing holds up the discs' excess weight: the fluid carries
-        // the opposite mean pressure gradient (as in periodic sedimentation), so the mixture
-        // as a whole does not accelerate.
-        let mut derived = derived;
-        let rho_f = derived.model.density;
-        let excess: f64 = particles
-            .iter()
-            .filter(|p: &&Particle| !p.fixed)
-            .map(|p| (p.density - rho_f) * std::f64::consts::PI * p.radius * p.radius)
-            .sum();
-        // The fluid is forced with weight (1 − B), so the area inside discs gets no body
-        // force; moving discs take ρ_f·a·V directly (DemParams::fluid_acceleration) and fixed
-        // rocks hold theirs. Zero net force on the mixture: a·(cells − rock area) = −excess·g/ρ_f.
+        let initial = initial_flow(case, u);
+        let particles = lattice_particles(case, u);
+        let mut dem = dem_params(case, u, derived.model.density);
         let dem_domain = DemDomain {
             lx: nx as f64,
             ly: ny as f64,
             wall_x: case.boundary.x == BoundaryKind::Wall,
             wall_y: case.boundary.y == BoundaryKind::Wall,
         };
-        let rock_area: f64 = particles
-            .iter()
-            .filter(|p: &&Particle| p.fixed)
-            .map(|p: &Particle| area_inside(p, &dem_domain))
-            .sum();
         // Immersed obstacle cells are fluid cells of the lattice shielded by their ε.
         let obstacle_area: f64 = obstacle_cells.iter().map(|&(_, e)| e as f64).sum();
-        let carrying_area = (geometry.fluid_cells() as f64 - rock_area - obstacle_area).max(1.0);
-        for a in 0..2 {
-            if periodic[a] && excess != 0.0 {
-                derived.model.body_force[a] -= excess * dem.gravity[a] / (rho_f * carrying_area);
-            }
-        }
-        let mut dem = dem;
+        let carrying_area = carrying_area(&particles, &dem_domain, &geometry, obstacle_area);
+        carry_excess_weight(
+            &mut derived,
+            &particles,
+            dem.gravity,
+            periodic,
+            carrying_area,
+        );
         dem.fluid_acceleration = derived.model.body_force;
         Ok(Scene {
             derived,
@@ -168,6 +113,107 @@ impl Scene {
             rock_polygons,
             rock_field: fixed.field.map(std::sync::Arc::new),
         })
+    }
+}
+
+/// How far the obstacles' distance field reaches: the contacts of the largest moving disc,
+/// with 2 cells to spare (None without moving discs).
+fn contact_band(case: &Case, u: &Units) -> Option<f64> {
+    case.particles
+        .iter()
+        .filter(|p| !p.fixed)
+        .map(|p| u.length(p.radius))
+        .fold(None, |m: Option<f64>, r| Some(m.unwrap_or(0.0).max(r)))
+        .map(|r| r + 2.0)
+}
+
+/// The initial flow of `[initial]`, in lattice units.
+fn initial_flow(case: &Case, u: &Units) -> InitialFlow {
+    match case.initial.kind {
+        InitialKind::Uniform => InitialFlow::Uniform([
+            u.velocity(case.initial.velocity[0]),
+            u.velocity(case.initial.velocity[1]),
+        ]),
+        InitialKind::TaylorGreen => InitialFlow::TaylorGreen {
+            u0: u.velocity(case.initial.amplitude),
+        },
+    }
+}
+
+/// The case's discs in lattice units.
+fn lattice_particles(case: &Case, u: &Units) -> Vec<Particle> {
+    case.particles
+        .iter()
+        .map(|p| {
+            let mut q = Particle::new(
+                [u.length(p.x), u.length(p.y)],
+                u.length(p.radius),
+                u.density(p.density),
+            );
+            q.vel = [u.velocity(p.vx), u.velocity(p.vy)];
+            q.omega = u.rate(p.omega);
+            q.fixed = p.fixed;
+            q
+        })
+        .collect()
+}
+
+/// `[dem]` in lattice units; `fluid_acceleration` is set once the body force is known.
+fn dem_params(case: &Case, u: &Units, fluid_density: f64) -> DemParams {
+    let dc = &case.dem;
+    DemParams {
+        gravity: [u.acceleration(dc.gravity[0]), u.acceleration(dc.gravity[1])],
+        substeps: dc.substeps,
+        stiffness_normal: u.stiffness(dc.stiffness_normal),
+        stiffness_tangential: u.stiffness(dc.stiffness_tangential),
+        damping_normal: dc.damping_normal,
+        damping_tangential: dc.damping_tangential,
+        friction: dc.friction,
+        fluid_density,
+        fluid_acceleration: [0.0; 2],
+        normal_force: dc.normal_force,
+    }
+}
+
+/// The area that carries the discs' excess weight: the fluid cells less the fixed rocks
+/// (clipped at the walls) and the immersed obstacles' `obstacle_area`, at least 1.
+fn carrying_area(
+    particles: &[Particle],
+    domain: &DemDomain,
+    geometry: &Geometry,
+    obstacle_area: f64,
+) -> f64 {
+    let rock_area: f64 = particles
+        .iter()
+        .filter(|p: &&Particle| p.fixed)
+        .map(|p: &Particle| area_inside(p, domain))
+        .sum();
+    (geometry.fluid_cells() as f64 - rock_area - obstacle_area).max(1.0)
+}
+
+/// Along a periodic axis nothing holds up the discs' excess weight: the fluid carries the
+/// opposite mean pressure gradient (as in periodic sedimentation), so the mixture as a whole
+/// does not accelerate. The fluid is forced with weight (1 − B), so the area inside discs
+/// gets no body force; moving discs take ρ_f·a·V directly (DemParams::fluid_acceleration) and
+/// fixed rocks hold theirs. Zero net force on the mixture: a·(cells − rock area) =
+/// −excess·g/ρ_f.
+fn carry_excess_weight(
+    derived: &mut DerivedParameters,
+    particles: &[Particle],
+    gravity: [f64; 2],
+    periodic: [bool; 2],
+    carrying_area: f64,
+) {
+    let rho_f = derived.model.density;
+    let excess: f64 = particles
+        .iter()
+        .filter(|p: &&Particle| !p.fixed)
+        .map(|p| (p.density - rho_f) * std::f64::consts::PI * p.radius * p.radius)
+        .sum();
+    for a in 0..2 {
+        if periodic[a] && excess != 0.0 {
+            derived.model.body_force[a] -= excess * gravity[a] / (rho_f * carrying_area);
+        }
     }
 }
 

@@ -112,15 +112,37 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
     if pts.is_empty() {
         return Vec::new();
     }
-    let low = |p: &&Point| p.ar < 2.0;
-    let high = |p: &&Point| p.ar > 3.5;
-    let mut series: BTreeMap<(i64, i64), Vec<&Point>> = BTreeMap::new();
+    let mut series: Series<'_> = BTreeMap::new();
     for p in pts {
         series.entry((key(p.phi), key(p.gn))).or_default().push(p);
     }
-    let mut out = Vec::new();
+    let mut out = vec![
+        pf_tends_to_one(pts),
+        pf_falls_with_ar(&series),
+        phi_passed_follows_phi(pts),
+        solids_fall_faster(pts),
+    ];
+    out.extend(pf_lower_at_high_phi(pts));
+    out.push(jamming_below_critical_ar(pts));
+    out.extend(gn_weak_effect(pts, &series));
+    out
+}
 
-    // 1. PF → 1 as Ar → 10.
+/// The points of each (φ_s, Gn), over Ar.
+type Series<'a> = BTreeMap<(i64, i64), Vec<&'a Point>>;
+
+/// The jamming range of the paper (Ar < 2).
+fn low(p: &&Point) -> bool {
+    p.ar < 2.0
+}
+
+/// Wide gaps, where the rocks hardly matter (Ar > 3.5).
+fn high(p: &&Point) -> bool {
+    p.ar > 3.5
+}
+
+/// Finding 1: PF → 1 as Ar → 10.
+fn pf_tends_to_one(pts: &[Point]) -> Finding {
     let ar_max = pts.iter().map(|p| p.ar).fold(f64::MIN, f64::max);
     let ar_next = pts
         .iter()
@@ -129,16 +151,18 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
         .fold(f64::MIN, f64::max);
     let pf_max = mean(pts.iter().filter(|p| p.ar == ar_max).map(|p| p.pf));
     let pf_next = mean(pts.iter().filter(|p| p.ar == ar_next).map(|p| p.pf));
-    out.push(Finding {
+    Finding {
         claim: "PF → 1 as Ar → 10",
         holds: (pf_max - 1.0).abs() < 0.1 && pf_next > 0.5,
         margins: vec![0.1 - (pf_max - 1.0).abs(), pf_next - 0.5],
         detail: format!(
             "mean PF = {pf_max:.3} at Ar = {ar_max} (at Ar = width/d the rocks vanish, so this run is the reference scene), {pf_next:.3} at Ar = {ar_next}"
         ),
-    });
+    }
+}
 
-    // 2. PF falls as Ar falls, markedly faster below Ar ≈ 2.
+/// Finding 2: PF falls as Ar falls, markedly faster below Ar ≈ 2.
+fn pf_falls_with_ar(series: &Series<'_>) -> Finding {
     let slopes = |f: &dyn Fn(&&Point) -> bool| -> Vec<f64> {
         series
             .values()
@@ -157,7 +181,7 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
             .map(|s| slope(&s.iter().map(|p| (p.ar, p.pf)).collect::<Vec<_>>()))
             .filter(|v| v.is_finite()),
     );
-    out.push(Finding {
+    Finding {
         claim: "PF decreases as Ar falls, with a markedly steeper drop below Ar ≈ 2",
         holds: overall > 0.0 && s_low > 0.0 && s_low > 2.0 * s_high.max(0.0),
         margins: vec![overall, s_low, s_low - 2.0 * s_high.max(0.0)],
@@ -165,36 +189,43 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
             "mean dPF/dAr: {s_low:.3} over Ar < 2, {s_high:.3} over Ar > 3.5 (ratio {:.1}); over all Ar {overall:.3} (rule: both positive overall and below 2, and the Ar < 2 slope > 2× the Ar > 3.5 slope)",
             s_low / s_high
         ),
-    });
+    }
+}
 
-    // 3. φ_s^p ≈ φ_s for Ar > 3.5 and clearly lower for Ar < 2.
+/// Finding 3: φ_s^p ≈ φ_s for Ar > 3.5 and clearly lower for Ar < 2.
+fn phi_passed_follows_phi(pts: &[Point]) -> Finding {
     let ratio =
         |f: &dyn Fn(&&Point) -> bool| mean(pts.iter().filter(|p| f(p)).map(|p| p.phi_p / p.phi));
     let (r_high, r_low) = (ratio(&high), ratio(&low));
-    out.push(Finding {
+    Finding {
         claim: "φ_s^p stays close to φ_s for Ar > 3.5 and is clearly lower for Ar < 2",
         holds: (r_high - 1.0).abs() < 0.2 && r_low < r_high - 0.2,
         margins: vec![0.2 - (r_high - 1.0).abs(), r_high - 0.2 - r_low],
         detail: format!(
             "mean φ_s^p/φ_s = {r_high:.3} over Ar > 3.5, {r_low:.3} over Ar < 2 (rule: within 0.2 of 1, and at least 0.2 lower)"
         ),
-    });
+    }
+}
 
-    // 4. PF_s falls faster than PF_f below Ar = 2.
+/// Finding 4: PF_s falls faster than PF_f below Ar = 2.
+fn solids_fall_faster(pts: &[Point]) -> Finding {
     let frac = |f: &dyn Fn(&Point) -> f64| {
         mean(pts.iter().filter(low).map(f)) / mean(pts.iter().filter(high).map(f))
     };
     let (keep_s, keep_f) = (frac(&|p| p.pf_s), frac(&|p| p.pf_f));
-    out.push(Finding {
+    Finding {
         claim: "PF_s falls faster than PF_f below Ar = 2",
         holds: keep_s < keep_f,
         margins: vec![keep_f - keep_s],
         detail: format!(
             "mean over Ar < 2 / mean over Ar > 3.5: PF_s keeps {keep_s:.3}, PF_f keeps {keep_f:.3}"
         ),
-    });
+    }
+}
 
-    // 5. PF lower at the largest φ_s than at the smallest in the jamming range.
+/// Finding 5: PF lower at the largest φ_s than at the smallest in the jamming range. A sweep
+/// of one φ_s has nothing to compare: no verdict (as a sweep of one Gn in [`gn_weak_effect`]).
+fn pf_lower_at_high_phi(pts: &[Point]) -> Option<Finding> {
     let phis: Vec<f64> = {
         let mut v: Vec<f64> = pts.iter().map(|p| p.phi).collect();
         v.sort_by(f64::total_cmp);
@@ -213,19 +244,21 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
         .iter()
         .map(|&f| format!("φ_s = {f}: {:.3}", pf_at(f)))
         .collect();
-    // A sweep of one φ_s has nothing to compare: no verdict (as a sweep of one Gn below).
-    if phis.len() > 1 {
-        let (lo, hi) = (phis[0], phis[phis.len() - 1]);
-        out.push(Finding {
-            claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
-            holds: pf_at(hi) < pf_at(lo),
-            margins: vec![pf_at(lo) - pf_at(hi)],
-            detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
-        });
+    if phis.len() < 2 {
+        return None;
     }
+    let (lo, hi) = (phis[0], phis[phis.len() - 1]);
+    Some(Finding {
+        claim: "PF is lower at φ_s = 0.46 than at 0.25 in the jamming range (Ar < 2)",
+        holds: pf_at(hi) < pf_at(lo),
+        margins: vec![pf_at(lo) - pf_at(hi)],
+        detail: format!("mean PF over Ar < 2: {}", per_phi.join(", ")),
+    })
+}
 
-    // 5b. Jams (no particle crossing over the last windows) appear below Ar ≈ 2 (the paper's
-    // critical Ar, §5).
+/// Finding 5b: jams (no particle crossing over the last windows) appear below Ar ≈ 2 (the
+/// paper's critical Ar, §5).
+fn jamming_below_critical_ar(pts: &[Point]) -> Finding {
     let jam_share = |f: &dyn Fn(&&Point) -> bool| {
         let sel: Vec<&Point> = pts.iter().filter(|p| f(p)).collect();
         (sel.iter().filter(|p| p.jammed).count(), sel.len())
@@ -233,7 +266,7 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
     let (j_low, n_low) = jam_share(&low);
     let (j_mid, n_mid) = jam_share(&|p: &&Point| p.ar >= 2.0 && p.ar <= 3.5);
     let (j_high, n_high) = jam_share(&high);
-    out.push(Finding {
+    Finding {
         claim: "jamming sets in below a critical Ar ≈ 2",
         holds: j_low > 0 && j_high == 0 && (j_mid as f64) / (n_mid.max(1) as f64) < (j_low as f64) / (n_low.max(1) as f64),
         // Counts are integers: 0.5 − j_high > 0 ⇔ no jam above 3.5.
@@ -245,15 +278,17 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
         detail: format!(
             "cases flagged jammed (no particle crossed S over the last jam_windows windows): {j_low}/{n_low} at Ar < 2, {j_mid}/{n_mid} at 2 ≤ Ar ≤ 3.5, {j_high}/{n_high} at Ar > 3.5"
         ),
-    });
+    }
+}
 
-    // 6. Gn has a weak effect: the spread over Gn at fixed (Ar, φ_s) is small next to the
-    // spread over Ar. Not evaluated on a sweep of one Gn.
+/// Finding 6: Gn has a weak effect: the spread over Gn at fixed (Ar, φ_s) is small next to the
+/// spread over Ar. Not evaluated on a sweep of one Gn.
+fn gn_weak_effect(pts: &[Point], series: &Series<'_>) -> Option<Finding> {
     let mut gns: Vec<i64> = pts.iter().map(|p| key(p.gn)).collect();
     gns.sort_unstable();
     gns.dedup();
     if gns.len() < 2 {
-        return out;
+        return None;
     }
     let mut by_ar_phi: BTreeMap<(i64, i64), Vec<f64>> = BTreeMap::new();
     for p in pts {
@@ -276,15 +311,14 @@ fn findings_of(pts: &[Point]) -> Vec<Finding> {
             .values()
             .map(|s| spread(&s.iter().map(|p| p.pf).collect::<Vec<_>>())),
     );
-    out.push(Finding {
+    Some(Finding {
         claim: "the pressure gradient Gn has a weak effect on PF",
         holds: gn_spread < 0.25 * ar_spread,
         margins: vec![0.25 * ar_spread - gn_spread],
         detail: format!(
             "mean PF range over Gn at fixed (Ar, φ_s) = {gn_spread:.3}; mean PF range over Ar at fixed (φ_s, Gn) = {ar_spread:.3} (rule: the first < ¼ of the second)"
         ),
-    });
-    out
+    })
 }
 
 /// `findings.md`: a Markdown table of the findings.
@@ -338,88 +372,102 @@ pub struct Evaluation {
 /// when every margin's Student-t 95 % interval lies above 0, fails when one lies below 0, and
 /// is undecided at this N otherwise.
 pub fn evaluate(table: &ResultsTable) -> Evaluation {
-    let mut replica_values: Vec<String> = table
+    let replicas = replica_values(table);
+    Evaluation {
+        replicas: replicas.len().max(1),
+        literal: evaluate_norm(table, &replicas, Norm::Literal),
+        relative: evaluate_norm(table, &replicas, Norm::Relative),
+    }
+}
+
+/// The distinct values of the replica column, sorted (empty without replicas).
+fn replica_values(table: &ResultsTable) -> Vec<String> {
+    let mut values: Vec<String> = table
         .rows
         .iter()
         .filter_map(|r| super::results::axis_value(&r.axes, super::spec::REPLICA_KEY))
         .map(str::to_string)
         .collect();
-    replica_values.sort();
-    replica_values.dedup();
-    let read = |norm: Norm| -> Vec<Evaluated> {
-        let single = one_gn(table);
-        let pooled = findings_of(&points(table.rows.iter(), norm, single));
-        let per_replica: Vec<Vec<Finding>> = if replica_values.len() > 1 {
-            replica_values
-                .iter()
-                .map(|v| {
-                    findings_of(&points(
-                        table.rows.iter().filter(|r| {
-                            super::results::axis_value(&r.axes, super::spec::REPLICA_KEY)
-                                == Some(v.as_str())
-                        }),
-                        norm,
-                        single,
-                    ))
-                })
-                .filter(|f| f.len() == pooled.len())
-                .collect()
-        } else {
-            Vec::new()
-        };
-        pooled
-            .into_iter()
-            .enumerate()
-            .map(|(i, f)| {
-                if per_replica.len() < 2 {
-                    let verdict = if f.holds {
-                        Verdict::Holds
-                    } else {
-                        Verdict::Failed
-                    };
-                    let margins = f.margins.iter().map(|&m| (m, None)).collect();
-                    return Evaluated {
-                        finding: f,
-                        verdict,
-                        margins,
-                    };
-                }
-                let margins: Vec<(f64, Option<f64>)> = (0..f.margins.len())
-                    .map(|j| {
-                        let v: Vec<f64> = per_replica
-                            .iter()
-                            .map(|g| g[i].margins[j])
-                            .filter(|m| m.is_finite())
-                            .collect();
-                        super::stats::mean_ci95(&v).unwrap_or((f64::NAN, None))
-                    })
-                    .collect();
-                let interval = |&(m, h): &(f64, Option<f64>)| h.map(|h| (m - h, m + h));
-                let verdict = if margins
-                    .iter()
-                    .any(|x| interval(x).is_some_and(|(_, hi)| hi < 0.0) || x.0.is_nan())
-                {
-                    Verdict::Failed
-                } else if margins
-                    .iter()
-                    .all(|x| interval(x).is_some_and(|(lo, _)| lo > 0.0))
-                {
-                    Verdict::Holds
-                } else {
-                    Verdict::Undecided
-                };
-                Evaluated {
-                    finding: f,
-                    verdict,
-                    margins,
-                }
+    values.sort();
+    values.dedup();
+    values
+}
+
+/// The findings of the pooled points under `norm`, each judged on the per-replica margins
+/// ([`judged`]).
+fn evaluate_norm(table: &ResultsTable, replicas: &[String], norm: Norm) -> Vec<Evaluated> {
+    let single = one_gn(table);
+    let pooled = findings_of(&points(table.rows.iter(), norm, single));
+    let per_replica: Vec<Vec<Finding>> = if replicas.len() > 1 {
+        replicas
+            .iter()
+            .map(|v| {
+                findings_of(&points(
+                    table.rows.iter().filter(|r| {
+                        super::results::axis_value(&r.axes, super::spec::REPLICA_KEY)
+                            == Some(v.as_str())
+                    }),
+                    norm,
+                    single,
+                ))
             })
+            .filter(|f| f.len() == pooled.len())
             .collect()
+    } else {
+        Vec::new()
     };
-    Evaluation {
-        replicas: replica_values.len().max(1),
-        literal: read(Norm::Literal),
-        relative: read(Norm::Relative),
+    pooled
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| judged(f, i, &per_replica))
+        .collect()
+}
+
+/// Finding `i` (pooled) judged on its margins over the replicas' findings: failed when a
+/// margin's 95 % interval lies below 0 (or a margin is undefined), holds when every interval
+/// lies above 0, else undecided. With fewer than two replicas, its own verdict.
+fn judged(f: Finding, i: usize, per_replica: &[Vec<Finding>]) -> Evaluated {
+    if per_replica.len() < 2 {
+        let verdict = if f.holds {
+            Verdict::Holds
+        } else {
+            Verdict::Failed
+        };
+        let margins = f.margins.iter().map(|&m| (m, None)).collect();
+        return Evaluated {
+            finding: f,
+            verdict,
+            margins,
+        };
+    }
+    let margins: Vec<(f64, Option<f64>)> = (0..f.margins.len())
+        .map(|j| {
+            let v: Vec<f64> = per_replica
+                .iter()
+                .map(|g| g[i].margins[j])
+                .filter(|m| m.is_finite())
+                .collect();
+            super::stats::mean_ci95(&v).unwrap_or((f64::NAN, None))
+        })
+        .collect();
+    let interval = |&(m, h): &(f64, Option<f64>)| h.map(|h| (m - h, m + h));
+    let verdict = if margins
+        .iter()
+        .any(|x| interval(x).is_some_and(|(_, hi)| hi < 0.0) || x.0.is_nan())
+    {
+        Verdict::Failed
+    } else if margins
+        .iter()
+        .all(|x| interval(x).is_some_and(|(lo, _)| lo > 0.0))
+    {
+        Verdict::Holds
+    } else {
+        Verdict::Undecided
+    };
+    Evaluated {
+        finding: f,
+        verdict,
+        margins,
     }
 }
 

@@ -82,7 +82,12 @@ pub struct MergeReport {
     pub results_csv: PathBuf,
     /// All rows, by index.
     pub rows: Vec<ResultRow>,
-    /// Indices below the largest one that no source has (a shard not run or not finished).
+    /// The sweep's case names by index, from its `sweep-plan.json` (empty when the folder has
+    /// none: a sweep written before the file existed).
+    pub planned: Vec<String>,
+    /// Indices of the sweep's cases that no source has (a shard not run or not finished):
+    /// every planned index without a row, or without `sweep-plan.json` those below the
+    /// largest index found.
     pub missing: Vec<usize>,
     /// Shard files read.
     pub sources: Vec<PathBuf>,
@@ -93,24 +98,35 @@ impl MergeReport {
     pub fn failed(&self) -> impl Iterator<Item = &ResultRow> {
         self.rows.iter().filter(|r| !r.ok())
     }
+
+    /// `index name` of each missing case (the name when the plan is known).
+    pub fn missing_cases(&self) -> Vec<String> {
+        self.missing
+            .iter()
+            .map(|&i| match self.planned.get(i) {
+                Some(name) => format!("{i} {name}"),
+                None => i.to_string(),
+            })
+            .collect()
+    }
 }
 
-/// `rockflow sweep --merge DIR`: the union of every `results-shard-*.csv` and every
-/// `cases/*/result.json` (and `error.json`) in `dir`, one row per case index, written to
-/// `dir/results.csv` sorted by index, then the plots in `dir/plots/`. Where a case appears
-/// more than once, a successful row beats a failed one, and a result.json beats a CSV row.
-pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
-    let mut report = MergeReport {
-        results_csv: dir.join("results.csv"),
-        ..Default::default()
-    };
-    // (rank, row): higher rank wins. ok: +2; from result.json / error.json: +1.
-    let mut best: BTreeMap<usize, (u8, ResultRow, String)> = BTreeMap::new();
-    let mut axis_keys: Option<(Vec<String>, String)> = None;
-    let mut offer = |row: ResultRow, json: bool, source: String| -> anyhow::Result<()> {
+/// The best row of every case index found in a sweep folder, and where it came from.
+#[derive(Default)]
+struct MergedRows {
+    /// index → (rank, row, source): higher rank wins. ok: +2; from result.json / error.json: +1.
+    best: BTreeMap<usize, (u8, ResultRow, String)>,
+    /// The axis keys of the first row, and its source.
+    axis_keys: Option<(Vec<String>, String)>,
+}
+
+impl MergedRows {
+    /// Offers `row` from `source`: kept when it beats the row of its index found so far. Rows
+    /// of other axes or of another name at the same index are not of one sweep.
+    fn offer(&mut self, row: ResultRow, json: bool, source: String) -> anyhow::Result<()> {
         let keys: Vec<String> = row.axes.iter().map(|(k, _)| k.clone()).collect();
-        match &axis_keys {
-            None => axis_keys = Some((keys, source.clone())),
+        match &self.axis_keys {
+            None => self.axis_keys = Some((keys, source.clone())),
             Some((k, first)) if *k != keys => bail!(
                 "{source} has the axes [{}] but {first} has [{}]: not one sweep",
                 keys.join(", "),
@@ -119,7 +135,7 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
             _ => {}
         }
         let rank = 2 * u8::from(row.ok()) + u8::from(json);
-        match best.get(&row.index) {
+        match self.best.get(&row.index) {
             Some((_, old, old_src)) if old.name != row.name => bail!(
                 "case {} is `{}` in {old_src} but `{}` in {source}: not one sweep",
                 row.index,
@@ -128,13 +144,16 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
             ),
             Some((r, _, _)) if *r >= rank => {}
             _ => {
-                best.insert(row.index, (rank, row, source));
+                self.best.insert(row.index, (rank, row, source));
             }
         }
         Ok(())
-    };
+    }
+}
 
-    let mut shard_files: Vec<PathBuf> = std::fs::read_dir(dir)
+/// The `results-shard-*.csv` files of a sweep folder, sorted.
+fn shard_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read the sweep folder {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
@@ -143,60 +162,110 @@ pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
                 .is_some_and(|n| n.starts_with("results-shard-") && n.ends_with(".csv"))
         })
         .collect();
-    shard_files.sort();
-    for f in &shard_files {
-        let table = read_csv(f)?;
-        for row in table.rows {
-            offer(row, false, f.display().to_string())?;
-        }
-    }
+    files.sort();
+    Ok(files)
+}
+
+/// Offers the `result.json` (or a case's `error.json`) of every folder in `dir/cases`.
+fn offer_case_folders(dir: &Path, merged: &mut MergedRows) -> anyhow::Result<()> {
     let cases = dir.join("cases");
-    if cases.is_dir() {
-        let mut dirs: Vec<PathBuf> = std::fs::read_dir(&cases)
-            .with_context(|| format!("cannot read {}", cases.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_dir())
-            .collect();
-        dirs.sort();
-        for d in dirs {
-            if let Some(r) = read_json::<CaseResult>(&d.join(RESULT_FILE)) {
-                offer(
-                    ResultRow::from(&r),
-                    true,
-                    d.join(RESULT_FILE).display().to_string(),
-                )?;
-            } else if let Some(f) = read_json::<FailedRun>(&d.join(ERROR_FILE)) {
-                if f.index.is_some() {
-                    offer(
-                        ResultRow::from(&f),
-                        true,
-                        d.join(ERROR_FILE).display().to_string(),
-                    )?;
-                }
-            }
+    if !cases.is_dir() {
+        return Ok(());
+    }
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&cases)
+        .with_context(|| format!("cannot read {}", cases.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    for d in dirs {
+        let (result, error) = (d.join(RESULT_FILE), d.join(ERROR_FILE));
+        if let Some(r) = read_json::<CaseResult>(&result) {
+            merged.offer(ResultRow::from(&r), true, result.display().to_string())?;
+        } else if let Some(f) = read_json::<FailedRun>(&error).filter(|f| f.index.is_some()) {
+            merged.offer(ResultRow::from(&f), true, error.display().to_string())?;
         }
     }
-    if best.is_empty() {
+    Ok(())
+}
+
+/// The indices of `planned` (or, without a plan, below the largest one in `rows`) that no row
+/// has; a row outside the plan, or named otherwise, is not of this sweep.
+fn missing_indices(
+    rows: &[ResultRow],
+    planned: &[String],
+    plan_file: &Path,
+) -> anyhow::Result<Vec<usize>> {
+    let have: std::collections::BTreeSet<usize> = rows.iter().map(|r| r.index).collect();
+    if planned.is_empty() {
+        let last = rows.last().map_or(0, |r| r.index);
+        return Ok((0..last).filter(|i| !have.contains(i)).collect());
+    }
+    for r in rows {
+        match planned.get(r.index) {
+            Some(name) if *name == r.name => {}
+            other => bail!(
+                "case {} `{}` is not case {} of {} ({}): not one sweep",
+                r.index,
+                r.name,
+                r.index,
+                plan_file.display(),
+                other.map_or_else(
+                    || format!("it has {} cases", planned.len()),
+                    |n| format!("`{n}`")
+                )
+            ),
+        }
+    }
+    Ok((0..planned.len()).filter(|i| !have.contains(i)).collect())
+}
+
+/// `rockflow sweep --merge DIR`: the union of every `results-shard-*.csv` and every
+/// `cases/*/result.json` (and `error.json`) in `dir`, one row per case index, written to
+/// `dir/results.csv` sorted by index, then the plots in `dir/plots/`. Where a case appears
+/// more than once, a successful row beats a failed one, and a result.json beats a CSV row.
+/// The sweep's cases come from `dir/sweep-plan.json`: the report names those without a row
+/// ([`MergeReport::missing`]), trailing ones too.
+pub fn merge(dir: &Path) -> anyhow::Result<MergeReport> {
+    let mut merged = MergedRows::default();
+    let sources = shard_files(dir)?;
+    for f in &sources {
+        for row in read_csv(f)?.rows {
+            merged.offer(row, false, f.display().to_string())?;
+        }
+    }
+    offer_case_folders(dir, &mut merged)?;
+    if merged.best.is_empty() {
         bail!(
             "{}: no results-shard-*.csv and no cases/*/result.json to merge",
             dir.display()
         );
     }
-    let keys = axis_keys.map(|(k, _)| k).unwrap_or_default();
-    report.rows = best.into_values().map(|(_, r, _)| r).collect();
-    let last = report.rows.last().map_or(0, |r| r.index);
-    let have: std::collections::BTreeSet<usize> = report.rows.iter().map(|r| r.index).collect();
-    report.missing = (0..last).filter(|i| !have.contains(i)).collect();
-    report.sources = shard_files;
-    results::write_csv(&report.results_csv, &keys, &report.rows)?;
+    let keys = merged.axis_keys.map(|(k, _)| k).unwrap_or_default();
+    let rows: Vec<ResultRow> = merged.best.into_values().map(|(_, r, _)| r).collect();
+    let plan_file = dir.join(results::PLAN_FILE);
+    let planned = read_json::<results::PlanRecord>(&plan_file).map_or(Vec::new(), |p| p.cases);
+    let missing = missing_indices(&rows, &planned, &plan_file)?;
+    let report = MergeReport {
+        results_csv: dir.join("results.csv"),
+        planned,
+        missing,
+        sources,
+        ..Default::default()
+    };
+    results::write_csv(&report.results_csv, &keys, &rows)?;
     let table = ResultsTable {
         axis_keys: keys,
-        rows: report.rows.clone(),
+        rows,
     };
-    report.plots = make_plots(&table, &dir.join("plots"))?;
+    let plots = make_plots(&table, &dir.join("plots"))?;
     summary::write(&table, dir)?;
     write_findings(&table, dir)?;
-    Ok(report)
+    Ok(MergeReport {
+        rows: table.rows,
+        plots,
+        ..report
+    })
 }
 
 /// Writes `findings.md` (the paper's §4.1 findings checked on `table`) when the table has the

@@ -141,148 +141,188 @@ fn fixed_note(label: &str, value: Option<f64>) -> String {
     value.map_or(String::new(), |v| format!(", {label} = {}", fmt_num(v)))
 }
 
-/// Writes the four plots of [`PLOT_FILES`] into `out_dir` from `table`. A plot that cannot be
+/// Writes the plots of [`PLOT_FILES`] into `out_dir` from `table`. A plot that cannot be
 /// made (no Ar axis, a single Ar value, no successful case) is skipped with a note; a missing
 /// φ_s or Gn axis gives a plot of all cases with a note.
 pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotReport> {
     let mut report = PlotReport::default();
     let ok: Vec<&ResultRow> = table.rows.iter().filter(|r| r.ok()).collect();
-    if ok.is_empty() {
-        report
-            .notes
-            .push("no plots: no case finished successfully".into());
+    let Some(sl) = slices(ok, &mut report.notes) else {
         return Ok(report);
+    };
+    ensure_font()?;
+    write_plots(figures(&sl), out_dir, &mut report)?;
+    Ok(report)
+}
+
+/// The successful rows and the slices of them the figures show.
+struct Slices<'a> {
+    ok: Vec<&'a ResultRow>,
+    phi_max: Option<f64>,
+    gn_max: Option<f64>,
+    phi_mid: Option<f64>,
+    gn_mid: Option<f64>,
+    /// The rows at the middle φ_s and Gn.
+    mid: Vec<&'a ResultRow>,
+}
+
+/// The slices of the successful rows `ok`; `None` (with a note) when there is nothing to plot
+/// against Ar. A missing φ_s or Gn axis is noted.
+fn slices<'a>(ok: Vec<&'a ResultRow>, notes: &mut Vec<String>) -> Option<Slices<'a>> {
+    if ok.is_empty() {
+        notes.push("no plots: no case finished successfully".into());
+        return None;
     }
     let ars = distinct(&ok, "ar");
     if ars.len() < 2 {
-        report.notes.push(format!(
+        notes.push(format!(
             "no plots: they are against Ar, and the results have {} (an `ar` or `scene.ar` axis with at least two values is needed)",
             if ars.is_empty() { "no Ar column".to_string() } else { format!("the single value Ar = {}", ars[0]) }
         ));
-        return Ok(report);
+        return None;
     }
     let phis = distinct(&ok, "phi_s");
     let gns = distinct(&ok, "gn");
     for (name, vals) in [("phi_s", &phis), ("gn", &gns)] {
         if vals.is_empty() {
-            report.notes.push(format!(
+            notes.push(format!(
                 "no `{name}` axis: the plots treat all cases as one {name} value"
             ));
         }
     }
-    let (phi_max, gn_max, phi_mid, gn_mid) = (
-        phis.last().copied(),
-        gns.last().copied(),
-        middle(&phis),
-        middle(&gns),
-    );
-    let pf: fn(&PassingResult) -> (f64, f64) = |p| (p.pf, p.pf_window_std);
-    // Against the hydraulic reference: divided by PF_hyd (a constant of the point's geometry);
-    // NaN (left out) without one.
-    let pf_rel: fn(&PassingResult) -> (f64, f64) = |p| {
-        (
-            p.pf_rel.unwrap_or(f64::NAN),
-            p.pf_window_std / p.pf_hyd.unwrap_or(f64::NAN),
-        )
-    };
-    ensure_font()?;
+    let (phi_mid, gn_mid) = (middle(&phis), middle(&gns));
+    Some(Slices {
+        mid: at(&at(&ok, "phi_s", phi_mid), "gn", gn_mid),
+        ok,
+        phi_max: phis.last().copied(),
+        gn_max: gns.last().copied(),
+        phi_mid,
+        gn_mid,
+    })
+}
 
-    let mut plots: Vec<(&str, String, &str, Vec<Series>)> = Vec::new();
-    // Fig 10: PF vs Ar by Gn at the largest φ_s.
-    plots.push((
-        PLOT_FILES[0],
-        format!("Passing factor PF vs Ar{}", fixed_note("φs", phi_max)),
-        "passing factor PF",
-        series_by(&at(&ok, "phi_s", phi_max), "gn", "Gn", pf),
-    ));
-    // Fig 11: PF vs Ar by φ_s at the largest Gn.
-    plots.push((
-        PLOT_FILES[1],
-        format!("Passing factor PF vs Ar{}", fixed_note("Gn", gn_max)),
-        "passing factor PF",
-        series_by(&at(&ok, "gn", gn_max), "phi_s", "φs", pf),
-    ));
-    // Fig 12: the components at the middle φ_s and Gn.
-    let mid = at(&at(&ok, "phi_s", phi_mid), "gn", gn_mid);
-    plots.push((
+/// A plot to draw: file name, caption, y-axis description and its series.
+type PlannedPlot = (&'static str, String, &'static str, Vec<Series>);
+
+/// What a series plots of a case: (value, error bar half-width).
+type Measure = fn(&PassingResult) -> (f64, f64);
+
+/// PF with its window standard deviation.
+const PF: Measure = |p| (p.pf, p.pf_window_std);
+
+/// Against the hydraulic reference: divided by PF_hyd (a constant of the point's geometry);
+/// NaN (left out) without one.
+const PF_REL: Measure = |p| {
+    (
+        p.pf_rel.unwrap_or(f64::NAN),
+        p.pf_window_std / p.pf_hyd.unwrap_or(f64::NAN),
+    )
+};
+
+/// The paper's Figs 10–13, then Figs 10–12 against the hydraulic reference.
+fn figures(sl: &Slices<'_>) -> Vec<PlannedPlot> {
+    let y_rel = "PF_rel (PF over the fluid-only PF_hyd of the rocks)";
+    let [fig10, fig11] =
+        by_gn_and_by_phi(sl, 0, "Passing factor PF vs Ar", "passing factor PF", PF);
+    let [rel10, rel11] = by_gn_and_by_phi(sl, 4, "PF_rel = PF/PF_hyd vs Ar", y_rel, PF_REL);
+    let fig12 = components(
+        sl,
         PLOT_FILES[2],
-        format!(
-            "PF, PF_s and PF_f vs Ar{}{}",
-            fixed_note("Gn", gn_mid),
-            fixed_note("φs", phi_mid)
-        ),
-        "passing factor",
-        vec![
-            Series {
-                label: "PF".into(),
-                points: points(&mid, pf),
-            },
-            Series {
-                label: "PF_s (particles)".into(),
-                points: points(&mid, |p| (p.pf_s, p.pf_s_window_std)),
-            },
-            Series {
-                label: "PF_f (fluid)".into(),
-                points: points(&mid, |p| (p.pf_f, p.pf_f_window_std)),
-            },
+        ("PF, PF_s and PF_f vs Ar", "passing factor"),
+        [
+            ("PF", PF),
+            ("PF_s (particles)", |p| (p.pf_s, p.pf_s_window_std)),
+            ("PF_f (fluid)", |p| (p.pf_f, p.pf_f_window_std)),
         ],
-    ));
+    );
+    let rel12 = components(
+        sl,
+        PLOT_FILES[6],
+        ("PF_rel and its components vs Ar", "passing factor / PF_hyd"),
+        [
+            ("PF_rel", PF_REL),
+            ("PF_s/PF_hyd (particles)", |p| {
+                let h = p.pf_hyd.unwrap_or(f64::NAN);
+                (p.pf_s / h, p.pf_s_window_std / h)
+            }),
+            ("PF_f/PF_hyd (fluid)", |p| {
+                let h = p.pf_hyd.unwrap_or(f64::NAN);
+                (p.pf_f / h, p.pf_f_window_std / h)
+            }),
+        ],
+    );
     // Fig 13: φ_s^p vs Ar by φ_s at the middle Gn (no window std available).
-    plots.push((
+    let fig13 = (
         PLOT_FILES[3],
         format!(
             "Passed solid fraction φs^p vs Ar{}",
-            fixed_note("Gn", gn_mid)
+            fixed_note("Gn", sl.gn_mid)
         ),
         "φs^p = Q_s/(Q_s + Q_f)",
-        series_by(&at(&ok, "gn", gn_mid), "phi_s", "φs", |p| {
+        series_by(&at(&sl.ok, "gn", sl.gn_mid), "phi_s", "φs", |p| {
             (p.phi_s_passed, 0.0)
         }),
-    ));
+    );
+    vec![fig10, fig11, fig12, fig13, rel10, rel11, rel12]
+}
 
-    // Figs 10–12 against the hydraulic reference.
-    plots.push((
-        PLOT_FILES[4],
-        format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("φs", phi_max)),
-        "PF_rel (PF over the fluid-only PF_hyd of the rocks)",
-        series_by(&at(&ok, "phi_s", phi_max), "gn", "Gn", pf_rel),
-    ));
-    plots.push((
-        PLOT_FILES[5],
-        format!("PF_rel = PF/PF_hyd vs Ar{}", fixed_note("Gn", gn_max)),
-        "PF_rel (PF over the fluid-only PF_hyd of the rocks)",
-        series_by(&at(&ok, "gn", gn_max), "phi_s", "φs", pf_rel),
-    ));
-    plots.push((
-        PLOT_FILES[6],
-        format!(
-            "PF_rel and its components vs Ar{}{}",
-            fixed_note("Gn", gn_mid),
-            fixed_note("φs", phi_mid)
+/// `y` against Ar as in Figs 10 and 11 (files `PLOT_FILES[first]` and the next): one series
+/// per Gn at the largest φ_s, and one per φ_s at the largest Gn.
+fn by_gn_and_by_phi(
+    sl: &Slices<'_>,
+    first: usize,
+    title: &str,
+    y_desc: &'static str,
+    y: Measure,
+) -> [PlannedPlot; 2] {
+    [
+        (
+            PLOT_FILES[first],
+            format!("{title}{}", fixed_note("φs", sl.phi_max)),
+            y_desc,
+            series_by(&at(&sl.ok, "phi_s", sl.phi_max), "gn", "Gn", y),
         ),
-        "passing factor / PF_hyd",
-        vec![
-            Series {
-                label: "PF_rel".into(),
-                points: points(&mid, pf_rel),
-            },
-            Series {
-                label: "PF_s/PF_hyd (particles)".into(),
-                points: points(&mid, |p| {
-                    let h = p.pf_hyd.unwrap_or(f64::NAN);
-                    (p.pf_s / h, p.pf_s_window_std / h)
-                }),
-            },
-            Series {
-                label: "PF_f/PF_hyd (fluid)".into(),
-                points: points(&mid, |p| {
-                    let h = p.pf_hyd.unwrap_or(f64::NAN);
-                    (p.pf_f / h, p.pf_f_window_std / h)
-                }),
-            },
-        ],
-    ));
+        (
+            PLOT_FILES[first + 1],
+            format!("{title}{}", fixed_note("Gn", sl.gn_max)),
+            y_desc,
+            series_by(&at(&sl.ok, "gn", sl.gn_max), "phi_s", "φs", y),
+        ),
+    ]
+}
 
+/// A PF and its components against Ar at the middle φ_s and Gn, as Fig 12: one series per
+/// (label, y) of `parts`; `(title, y_desc)` caption it.
+fn components(
+    sl: &Slices<'_>,
+    file: &'static str,
+    (title, y_desc): (&str, &'static str),
+    parts: [(&str, Measure); 3],
+) -> PlannedPlot {
+    (
+        file,
+        format!(
+            "{title}{}{}",
+            fixed_note("Gn", sl.gn_mid),
+            fixed_note("φs", sl.phi_mid)
+        ),
+        y_desc,
+        parts
+            .iter()
+            .map(|&(label, y)| Series {
+                label: label.into(),
+                points: points(&sl.mid, y),
+            })
+            .collect(),
+    )
+}
+
+/// Draws each plot with a series into `out_dir`; an empty one is skipped with a note.
+fn write_plots(
+    plots: Vec<PlannedPlot>,
+    out_dir: &Path,
+    report: &mut PlotReport,
+) -> anyhow::Result<()> {
     for (file, caption, y_desc, series) in plots {
         let series: Vec<Series> = series
             .into_iter()
@@ -300,7 +340,7 @@ pub fn make_plots(table: &ResultsTable, out_dir: &Path) -> anyhow::Result<PlotRe
         crate::output::atomic::write_atomic(&path, &png)?;
         report.written.push(path);
     }
-    Ok(report)
+    Ok(())
 }
 
 /// Draws one chart and returns it PNG-encoded.

@@ -1,6 +1,6 @@
-//! What a sweep leaves on disk: `result.json` of each finished run, `error.json` of a failed
-//! one, and `results.csv` (one row per case), with a reader for the CSV (for `--merge` and the
-//! plots).
+//! What a sweep leaves on disk: `sweep-plan.json` (its cases), `result.json` of each finished
+//! run, `error.json` of a failed one, and `results.csv` (one row per case), with a reader for
+//! the CSV (for `--merge` and the plots).
 
 use crate::passing::{FluxStats, PassingResult};
 use anyhow::{bail, Context};
@@ -11,6 +11,16 @@ use std::path::{Path, PathBuf};
 pub const RESULT_FILE: &str = "result.json";
 /// File name of a failed run's record (the run is retried by the next sweep).
 pub const ERROR_FILE: &str = "error.json";
+
+/// File name of the sweep's list of cases, in its output folder.
+pub const PLAN_FILE: &str = "sweep-plan.json";
+
+/// `sweep-plan.json`: the name of every case of the sweep, by index (all of them, also in a
+/// shard's run), so that `--merge` knows the sweep's size and names the cases it lacks.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PlanRecord {
+    pub cases: Vec<String>,
+}
 
 /// `references/<id>/result.json`.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -245,6 +255,28 @@ pub fn parse_records(text: &str) -> anyhow::Result<Vec<Vec<String>>> {
     Ok(records)
 }
 
+/// The records of a CSV body with their line numbers (the header is line 1), each checked to
+/// have as many fields as the header.
+pub(crate) fn numbered_records<'a>(
+    header: &[String],
+    body: &'a [Vec<String>],
+) -> anyhow::Result<Vec<(usize, &'a Vec<String>)>> {
+    body.iter()
+        .enumerate()
+        .map(|(k, rec)| {
+            let row_no = k + 2;
+            if rec.len() != header.len() {
+                bail!(
+                    "record {row_no}: {} fields, but the header has {}",
+                    rec.len(),
+                    header.len()
+                );
+            }
+            Ok((row_no, rec))
+        })
+        .collect()
+}
+
 /// Parsed results.csv: the axis keys (the columns between `name` and `pf`) and the rows.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ResultsTable {
@@ -274,61 +306,11 @@ pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
         .map(|c| col(c))
         .collect::<anyhow::Result<_>>()?;
     let mut rows = Vec::with_capacity(body.len());
-    for (k, rec) in body.iter().enumerate() {
-        let row_no = k + 2;
-        if rec.len() != header.len() {
-            bail!(
-                "record {row_no}: {} fields, but the header has {}",
-                rec.len(),
-                header.len()
-            );
-        }
-        let get = |c: usize| rec[cols[c]].as_str();
-        let num = |c: usize| -> anyhow::Result<f64> {
-            get(c).parse::<f64>().with_context(|| {
-                format!(
-                    "record {row_no}: `{}` is not a number (column `{}`)",
-                    get(c),
-                    RESULT_COLUMNS[c]
-                )
-            })
-        };
-        let opt_num = |c: usize| -> anyhow::Result<Option<f64>> {
-            if get(c).is_empty() {
-                Ok(None)
-            } else {
-                num(c).map(Some)
-            }
-        };
-        let passing = if get(0).is_empty() {
-            None
-        } else {
-            Some(PassingResult {
-                pf: num(0)?,
-                pf_s: num(1)?,
-                pf_f: num(2)?,
-                phi_s_passed: num(3)?,
-                q_s: num(4)?,
-                q_f: num(5)?,
-                q_s0: num(6)?,
-                q_f0: num(7)?,
-                pf_window_std: num(8)?,
-                pf_s_window_std: num(9)?,
-                pf_f_window_std: num(10)?,
-                windows: get(11)
-                    .parse()
-                    .with_context(|| format!("record {row_no}: bad `windows`"))?,
-                jammed: match get(12) {
-                    "" => None,
-                    v => Some(
-                        v.parse()
-                            .with_context(|| format!("record {row_no}: bad `jammed`"))?,
-                    ),
-                },
-                phi_s_reached: num(13)?,
-                pf_hyd: opt_num(14)?,
-                pf_rel: opt_num(15)?,
-            })
+    for (row_no, rec) in numbered_records(header, body)? {
+        let r = Record {
+            fields: rec,
+            cols: &cols,
+            row_no,
         };
         rows.push(ResultRow {
             index: rec[0]
@@ -340,15 +322,88 @@ pub fn parse_csv(text: &str) -> anyhow::Result<ResultsTable> {
                 .cloned()
                 .zip(rec[2..cpf].iter().cloned())
                 .collect(),
-            passing,
-            status: get(16).to_string(),
-            seconds: if get(17).is_empty() { 0.0 } else { num(17)? },
-            reference: get(18).to_string(),
-            hydraulic: get(19).to_string(),
-            message: get(20).to_string(),
+            passing: r.passing()?,
+            status: r.get(16).to_string(),
+            seconds: if r.get(17).is_empty() {
+                0.0
+            } else {
+                r.num(17)?
+            },
+            reference: r.get(18).to_string(),
+            hydraulic: r.get(19).to_string(),
+            message: r.get(20).to_string(),
         });
     }
     Ok(ResultsTable { axis_keys, rows })
+}
+
+/// One record of results.csv, read by [`RESULT_COLUMNS`] index.
+struct Record<'a> {
+    fields: &'a [String],
+    /// The field index of each of [`RESULT_COLUMNS`].
+    cols: &'a [usize],
+    /// The record's line, for messages.
+    row_no: usize,
+}
+
+impl Record<'_> {
+    fn get(&self, c: usize) -> &str {
+        self.fields[self.cols[c]].as_str()
+    }
+
+    fn num(&self, c: usize) -> anyhow::Result<f64> {
+        self.get(c).parse::<f64>().with_context(|| {
+            format!(
+                "record {}: `{}` is not a number (column `{}`)",
+                self.row_no,
+                self.get(c),
+                RESULT_COLUMNS[c]
+            )
+        })
+    }
+
+    fn opt_num(&self, c: usize) -> anyhow::Result<Option<f64>> {
+        if self.get(c).is_empty() {
+            Ok(None)
+        } else {
+            self.num(c).map(Some)
+        }
+    }
+
+    /// The passing factors (none for a failed case: an empty `pf`).
+    fn passing(&self) -> anyhow::Result<Option<PassingResult>> {
+        if self.get(0).is_empty() {
+            return Ok(None);
+        }
+        let row_no = self.row_no;
+        Ok(Some(PassingResult {
+            pf: self.num(0)?,
+            pf_s: self.num(1)?,
+            pf_f: self.num(2)?,
+            phi_s_passed: self.num(3)?,
+            q_s: self.num(4)?,
+            q_f: self.num(5)?,
+            q_s0: self.num(6)?,
+            q_f0: self.num(7)?,
+            pf_window_std: self.num(8)?,
+            pf_s_window_std: self.num(9)?,
+            pf_f_window_std: self.num(10)?,
+            windows: self
+                .get(11)
+                .parse()
+                .with_context(|| format!("record {row_no}: bad `windows`"))?,
+            jammed: match self.get(12) {
+                "" => None,
+                v => Some(
+                    v.parse()
+                        .with_context(|| format!("record {row_no}: bad `jammed`"))?,
+                ),
+            },
+            phi_s_reached: self.num(13)?,
+            pf_hyd: self.opt_num(14)?,
+            pf_rel: self.opt_num(15)?,
+        }))
+    }
 }
 
 /// Reads and parses a results CSV, naming the file in errors.

@@ -3,8 +3,8 @@
 
 use super::plots::{make_plots, PlotReport};
 use super::results::{
-    csv_path, read_json, write_csv, CaseResult, FailedRun, ReferenceResult, ResultRow,
-    ResultsTable, ERROR_FILE, RESULT_FILE,
+    csv_path, read_json, write_csv, CaseResult, FailedRun, PlanRecord, ReferenceResult, ResultRow,
+    ResultsTable, ERROR_FILE, PLAN_FILE, RESULT_FILE,
 };
 use super::spec::{PlannedCase, PlannedReference, Shard, SweepError, SweepPlan, SweepSpec};
 use crate::case::{BackendChoice, Case};
@@ -343,41 +343,19 @@ pub fn run_plan(
     opts: &SweepOptions,
     runner: &dyn CaseRunner,
 ) -> anyhow::Result<SweepReport> {
-    let jobs = opts.jobs.max(1);
     let selected: Vec<&PlannedCase> = plan
         .cases
         .iter()
         .filter(|c| opts.shard.is_none_or(|s| s.contains(c.index)))
         .collect();
-    let needed_of = |f: fn(&PlannedCase) -> usize| {
-        let mut v: Vec<usize> = selected.iter().map(|c| f(c)).collect();
-        v.sort_unstable();
-        v.dedup();
-        v
-    };
-    let needed: Vec<(RefKind, usize)> = needed_of(|c| c.reference)
-        .into_iter()
-        .map(|r| (RefKind::NoRock, r))
-        .chain(
-            needed_of(|c| c.hydraulic)
-                .into_iter()
-                .map(|r| (RefKind::Hydraulic, r)),
-        )
-        .chain(
-            needed_of(|c| c.open)
-                .into_iter()
-                .map(|r| (RefKind::Open, r)),
-        )
-        .collect();
-    let planned = |(kind, r): (RefKind, usize)| match kind {
-        RefKind::NoRock => &plan.references[r],
-        RefKind::Hydraulic => &plan.hydraulic[r],
-        RefKind::Open => &plan.open[r],
-    };
+    let needed = needed_references(&selected);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     // Before anything in the folder is touched: a live sweep there keeps it.
     let _lock = super::lock::acquire(out, opts.shard)?;
-    let base_file = plan.spec.base.as_path();
+    let record = PlanRecord {
+        cases: plan.cases.iter().map(|c| c.name.clone()).collect(),
+    };
+    write_json_atomic(&out.join(PLAN_FILE), &record)?;
 
     let count = |k: RefKind| needed.iter().filter(|n| n.0 == k).count();
     let mut report = SweepReport {
@@ -388,42 +366,8 @@ pub fn run_plan(
         results_csv: csv_path(out, opts.shard),
         ..Default::default()
     };
-
-    // What is done already.
-    let mut ref_flux: BTreeMap<(RefKind, usize), Result<FluxStats, String>> = BTreeMap::new();
-    let mut ref_todo: Vec<(RefKind, usize)> = Vec::new();
-    for &n in &needed {
-        let pr = planned(n);
-        match done_reference(&out.join(n.0.folder()).join(&pr.id), pr) {
-            Some(res) => {
-                ref_flux.insert(n, Ok(res.flux));
-                match n.0 {
-                    RefKind::NoRock => report.references_reused += 1,
-                    RefKind::Hydraulic => report.hydraulic_reused += 1,
-                    RefKind::Open => report.open_reused += 1,
-                }
-            }
-            None => ref_todo.push(n),
-        }
-    }
-    let rows: Mutex<BTreeMap<usize, ResultRow>> = Mutex::new(BTreeMap::new());
-    let mut case_todo: Vec<&PlannedCase> = Vec::new();
-    // Done cases whose passing factors predate their open-channel reference: recomputed below.
-    let mut repass: Vec<(&PlannedCase, CaseResult)> = Vec::new();
-    for c in &selected {
-        match done_case(&case_dir(out, c), c).map(|res| placed(&case_dir(out, c), c, res)) {
-            Some(res) if res.open != plan.open[c.open].id => {
-                repass.push((c, res));
-                report.cases_reused += 1;
-            }
-            Some(res) => {
-                rows.lock().unwrap().insert(c.index, ResultRow::from(&res));
-                report.cases_reused += 1;
-            }
-            None => case_todo.push(c),
-        }
-    }
-
+    let (mut ref_flux, ref_todo) = done_references(out, plan, &needed, &mut report);
+    let done = done_cases(out, plan, &selected, &mut report);
     let progress = Progress::new(
         (needed.len() + selected.len()) as u64,
         (report.references_reused
@@ -432,146 +376,304 @@ pub fn run_plan(
             + report.cases_reused) as u64,
         opts.progress,
     );
-    let axis_keys: Vec<String> = plan.spec.column_keys();
-    let csv_file = report.results_csv.clone();
-    let write_rows = || -> anyhow::Result<()> {
-        let rows: Vec<ResultRow> = rows.lock().unwrap().values().cloned().collect();
-        write_csv(&csv_file, &axis_keys, &rows)
+    let sweep = SweepRun {
+        plan,
+        out,
+        runner,
+        jobs: opts.jobs.max(1),
+        // Without --batch, each run alone in plan order.
+        batch: opts.batch.unwrap_or(plan.spec.batch).max(1),
+        progress: &progress,
+        rows: Mutex::new(done.rows),
+        axis_keys: plan.spec.column_keys(),
+        csv_file: report.results_csv.clone(),
     };
-
-    // Batches: `batch` runs of one batch key at a time; without --batch, each run alone in
-    // plan order.
-    let batch = opts.batch.unwrap_or(plan.spec.batch).max(1);
-    let batches = |tasks: &[usize], key: &dyn Fn(usize) -> String| -> Vec<Vec<usize>> {
-        if batch == 1 {
-            tasks.iter().map(|&t| vec![t]).collect()
-        } else {
-            make_batches(tasks, batch, |&t| key(t))
-        }
-    };
-
-    // References (no-rock and hydraulic).
-    let ref_tasks: Vec<(RefKind, &PlannedReference)> =
-        ref_todo.iter().map(|&n| (n.0, planned(n))).collect();
-    let ref_batches = batches(&(0..ref_tasks.len()).collect::<Vec<_>>(), &|t| {
-        runner.batch_key(&ref_tasks[t].1.case)
-    });
-    let batch_outcomes = run_pool(jobs, &ref_batches, &|b: &Vec<usize>| {
-        let refs: Vec<(RefKind, &PlannedReference)> = b.iter().map(|&t| ref_tasks[t]).collect();
-        let labels: Vec<String> = refs.iter().map(|(kind, r)| kind.label(r)).collect();
-        labels.iter().for_each(|l| progress.start(l));
-        let res = run_reference_batch(out, &refs, base_file, runner);
-        for (l, r) in labels.iter().zip(&res) {
-            progress.finish(l, r.is_ok());
-        }
-        res
-    })?;
-    let mut outcomes: Vec<Option<Result<FluxStats, String>>> =
-        ref_tasks.iter().map(|_| None).collect();
-    for (b, res) in ref_batches.iter().zip(batch_outcomes) {
-        for (&t, r) in b.iter().zip(res) {
-            outcomes[t] = Some(r);
-        }
-    }
-    for kind in [RefKind::NoRock, RefKind::Hydraulic, RefKind::Open] {
-        // Empty unless a killed run left a folder there.
-        let _ = std::fs::remove_dir(out.join(kind.folder()).join(".partial"));
-    }
-    for (&n, outcome) in ref_todo.iter().zip(outcomes) {
-        match n.0 {
-            RefKind::NoRock => report.references_run += 1,
-            RefKind::Hydraulic => report.hydraulic_run += 1,
-            RefKind::Open => report.open_run += 1,
-        }
-        let entry = match outcome.expect("every reference ran") {
-            Ok(flux) => Ok(flux),
-            Err(msg) => {
-                report
-                    .failed_references
-                    .push((n.0.label(planned(n)), msg.clone()));
-                Err(msg)
-            }
-        };
-        ref_flux.insert(n, entry);
-    }
-
-    // Done cases to recompute against the references; one whose references failed runs again
-    // (and fails with them).
-    for (c, res) in repass {
-        match repassed(
-            &case_dir(out, c),
-            c,
-            res,
-            case_references(plan, &ref_flux, c),
-        ) {
-            Some(res) => {
-                rows.lock().unwrap().insert(c.index, ResultRow::from(&res));
-                report.cases_repassed += 1;
-            }
-            None => case_todo.push(c),
-        }
-    }
-
-    // Cases.
-    let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    let case_batches = batches(&(0..case_todo.len()).collect::<Vec<_>>(), &|t| {
-        runner.batch_key(&case_todo[t].case)
-    });
-    let batch_rows = run_pool(jobs, &case_batches, &|b: &Vec<usize>| {
-        let mut rows_out: Vec<ResultRow> = Vec::new();
-        let mut runnable: Vec<CaseTask<'_>> = Vec::new();
-        for &t in b {
-            let c = case_todo[t];
-            match case_references(plan, &ref_flux, c) {
-                Ok((refs, fluxes)) => runnable.push(CaseTask {
-                    case: c,
-                    refs,
-                    fluxes,
-                }),
-                Err((refs, msg)) => {
-                    let row = record_failure(&case_dir(out, c), c, refs, "error", msg, 0.0);
-                    progress.finish(&c.name, false);
-                    rows_out.push(row);
-                }
-            }
-        }
-        runnable.iter().for_each(|t| progress.start(&t.case.name));
-        let ran = run_case_batch(out, &runnable, base_file, runner);
-        for (t, row) in runnable.iter().zip(&ran) {
-            progress.finish(&t.case.name, row.ok());
-        }
-        rows_out.extend(ran);
-        {
-            let mut all = rows.lock().unwrap();
-            for row in &rows_out {
-                all.insert(row.index, row.clone());
-            }
-        }
-        if let Err(e) = write_rows() {
-            csv_error.lock().unwrap().get_or_insert(e);
-        }
-        rows_out
-    })?;
-    let outcomes: Vec<ResultRow> = batch_rows.into_iter().flatten().collect();
+    sweep.run_references(&ref_todo, &mut ref_flux, &mut report)?;
+    let mut case_todo = done.todo;
+    case_todo.extend(sweep.repass_cases(done.repass, &ref_flux, &mut report));
+    let outcomes = sweep.run_cases(&case_todo, &ref_flux)?;
     progress.done();
     report.cases_run = outcomes.len();
     report.failed = outcomes.into_iter().filter(|r| !r.ok()).collect();
     report.failed.sort_by_key(|r| r.index);
-    if let Some(e) = csv_error.into_inner().unwrap() {
-        return Err(e);
-    }
-    write_rows()?;
+    sweep.write_rows()?;
 
     if opts.plots && opts.shard.is_none() {
         let table = ResultsTable {
-            axis_keys,
-            rows: rows.into_inner().unwrap().into_values().collect(),
+            axis_keys: sweep.axis_keys,
+            rows: sweep.rows.into_inner().unwrap().into_values().collect(),
         };
         report.plots = make_plots(&table, &out.join("plots"))?;
         super::summary::write(&table, out)?;
         super::write_findings(&table, out)?;
     }
     Ok(report)
+}
+
+/// The reference runs that `selected` cases need, each once as (kind, index into the plan's
+/// list of that kind): the no-rock ones, then the hydraulic, then the open-channel ones.
+fn needed_references(selected: &[&PlannedCase]) -> Vec<(RefKind, usize)> {
+    let of_kind = |kind: RefKind, index: fn(&PlannedCase) -> usize| {
+        let mut v: Vec<usize> = selected.iter().map(|c| index(c)).collect();
+        v.sort_unstable();
+        v.dedup();
+        v.into_iter().map(move |r| (kind, r))
+    };
+    of_kind(RefKind::NoRock, |c| c.reference)
+        .chain(of_kind(RefKind::Hydraulic, |c| c.hydraulic))
+        .chain(of_kind(RefKind::Open, |c| c.open))
+        .collect()
+}
+
+/// The planned reference of a (kind, index).
+fn planned_reference(plan: &SweepPlan, (kind, r): (RefKind, usize)) -> &PlannedReference {
+    match kind {
+        RefKind::NoRock => &plan.references[r],
+        RefKind::Hydraulic => &plan.hydraulic[r],
+        RefKind::Open => &plan.open[r],
+    }
+}
+
+impl SweepReport {
+    /// Counts a reference of `kind` as reused (its result was there) or as run.
+    fn tally_reference(&mut self, kind: RefKind, reused: bool) {
+        let n = match (kind, reused) {
+            (RefKind::NoRock, true) => &mut self.references_reused,
+            (RefKind::Hydraulic, true) => &mut self.hydraulic_reused,
+            (RefKind::Open, true) => &mut self.open_reused,
+            (RefKind::NoRock, false) => &mut self.references_run,
+            (RefKind::Hydraulic, false) => &mut self.hydraulic_run,
+            (RefKind::Open, false) => &mut self.open_run,
+        };
+        *n += 1;
+    }
+}
+
+/// The references already done in `out` (their fluxes, counted as reused) and those to run.
+fn done_references(
+    out: &Path,
+    plan: &SweepPlan,
+    needed: &[(RefKind, usize)],
+    report: &mut SweepReport,
+) -> (RefFluxes, Vec<(RefKind, usize)>) {
+    let mut ref_flux = RefFluxes::new();
+    let mut todo = Vec::new();
+    for &n in needed {
+        let pr = planned_reference(plan, n);
+        match done_reference(&out.join(n.0.folder()).join(&pr.id), pr) {
+            Some(res) => {
+                ref_flux.insert(n, Ok(res.flux));
+                report.tally_reference(n.0, true);
+            }
+            None => todo.push(n),
+        }
+    }
+    (ref_flux, todo)
+}
+
+/// What a sweep finds of its cases in `out`.
+struct DoneCases<'a> {
+    /// Rows of the done cases, by index.
+    rows: BTreeMap<usize, ResultRow>,
+    /// Cases to run.
+    todo: Vec<&'a PlannedCase>,
+    /// Done cases whose passing factors predate their open-channel reference.
+    repass: Vec<(&'a PlannedCase, CaseResult)>,
+}
+
+/// Sorts `selected` into done cases (counted as reused), cases to run and done cases whose
+/// passing factors are to be recomputed.
+fn done_cases<'a>(
+    out: &Path,
+    plan: &SweepPlan,
+    selected: &[&'a PlannedCase],
+    report: &mut SweepReport,
+) -> DoneCases<'a> {
+    let mut done = DoneCases {
+        rows: BTreeMap::new(),
+        todo: Vec::new(),
+        repass: Vec::new(),
+    };
+    for &c in selected {
+        let dir = case_dir(out, c);
+        match done_case(&dir, c).map(|res| placed(&dir, c, res)) {
+            Some(res) if res.open != plan.open[c.open].id => done.repass.push((c, res)),
+            Some(res) => {
+                done.rows.insert(c.index, ResultRow::from(&res));
+            }
+            None => {
+                done.todo.push(c);
+                continue;
+            }
+        }
+        report.cases_reused += 1;
+    }
+    done
+}
+
+/// A sweep in progress: what its reference and case batches share.
+struct SweepRun<'a> {
+    plan: &'a SweepPlan,
+    out: &'a Path,
+    runner: &'a dyn CaseRunner,
+    jobs: usize,
+    /// Runs of one batch key stepped together (1: each alone).
+    batch: usize,
+    progress: &'a Progress,
+    /// The rows of results.csv so far, by index.
+    rows: Mutex<BTreeMap<usize, ResultRow>>,
+    axis_keys: Vec<String>,
+    csv_file: PathBuf,
+}
+
+impl SweepRun<'_> {
+    /// Rewrites results.csv with the rows so far.
+    fn write_rows(&self) -> anyhow::Result<()> {
+        let rows: Vec<ResultRow> = self.rows.lock().unwrap().values().cloned().collect();
+        write_csv(&self.csv_file, &self.axis_keys, &rows)
+    }
+
+    /// Task indices `0..n` in batches of at most `batch` of one key.
+    fn batches(&self, n: usize, key: &dyn Fn(usize) -> String) -> Vec<Vec<usize>> {
+        let tasks: Vec<usize> = (0..n).collect();
+        if self.batch == 1 {
+            tasks.iter().map(|&t| vec![t]).collect()
+        } else {
+            make_batches(&tasks, self.batch, |&t| key(t))
+        }
+    }
+
+    /// Runs the references `todo` and records each one's flux (or failure message) in
+    /// `ref_flux` and the report.
+    fn run_references(
+        &self,
+        todo: &[(RefKind, usize)],
+        ref_flux: &mut RefFluxes,
+        report: &mut SweepReport,
+    ) -> anyhow::Result<()> {
+        let tasks: Vec<(RefKind, &PlannedReference)> = todo
+            .iter()
+            .map(|&n| (n.0, planned_reference(self.plan, n)))
+            .collect();
+        let batches = self.batches(tasks.len(), &|t| self.runner.batch_key(&tasks[t].1.case));
+        let base_file = self.plan.spec.base.as_path();
+        let batch_outcomes = run_pool(self.jobs, &batches, &|b: &Vec<usize>| {
+            let refs: Vec<(RefKind, &PlannedReference)> = b.iter().map(|&t| tasks[t]).collect();
+            let labels: Vec<String> = refs.iter().map(|(kind, r)| kind.label(r)).collect();
+            labels.iter().for_each(|l| self.progress.start(l));
+            let res = run_reference_batch(self.out, &refs, base_file, self.runner);
+            for (l, r) in labels.iter().zip(&res) {
+                self.progress.finish(l, r.is_ok());
+            }
+            res
+        })?;
+        let mut outcomes: Vec<Option<Result<FluxStats, String>>> =
+            tasks.iter().map(|_| None).collect();
+        for (b, res) in batches.iter().zip(batch_outcomes) {
+            for (&t, r) in b.iter().zip(res) {
+                outcomes[t] = Some(r);
+            }
+        }
+        for kind in [RefKind::NoRock, RefKind::Hydraulic, RefKind::Open] {
+            // Empty unless a killed run left a folder there.
+            let _ = std::fs::remove_dir(self.out.join(kind.folder()).join(".partial"));
+        }
+        for ((&n, (kind, planned)), outcome) in todo.iter().zip(&tasks).zip(outcomes) {
+            report.tally_reference(*kind, false);
+            let outcome = outcome.expect("every reference ran");
+            if let Err(msg) = &outcome {
+                report
+                    .failed_references
+                    .push((kind.label(planned), msg.clone()));
+            }
+            ref_flux.insert(n, outcome);
+        }
+        Ok(())
+    }
+
+    /// Recomputes the passing factors of done cases against the references; returns those
+    /// whose references failed, to run again (and fail with them).
+    fn repass_cases<'c>(
+        &self,
+        repass: Vec<(&'c PlannedCase, CaseResult)>,
+        ref_flux: &RefFluxes,
+        report: &mut SweepReport,
+    ) -> Vec<&'c PlannedCase> {
+        let mut again = Vec::new();
+        for (c, res) in repass {
+            let refs = case_references(self.plan, ref_flux, c);
+            match repassed(&case_dir(self.out, c), c, res, refs) {
+                Some(res) => {
+                    self.rows
+                        .lock()
+                        .unwrap()
+                        .insert(c.index, ResultRow::from(&res));
+                    report.cases_repassed += 1;
+                }
+                None => again.push(c),
+            }
+        }
+        again
+    }
+
+    /// Runs the cases `todo`, rewriting results.csv after each batch; returns their rows.
+    fn run_cases(
+        &self,
+        todo: &[&PlannedCase],
+        ref_flux: &RefFluxes,
+    ) -> anyhow::Result<Vec<ResultRow>> {
+        let csv_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+        let batches = self.batches(todo.len(), &|t| self.runner.batch_key(&todo[t].case));
+        let batch_rows = run_pool(self.jobs, &batches, &|b: &Vec<usize>| {
+            let cases: Vec<&PlannedCase> = b.iter().map(|&t| todo[t]).collect();
+            let rows_out = self.case_batch(&cases, ref_flux);
+            {
+                let mut all = self.rows.lock().unwrap();
+                for row in &rows_out {
+                    all.insert(row.index, row.clone());
+                }
+            }
+            if let Err(e) = self.write_rows() {
+                csv_error.lock().unwrap().get_or_insert(e);
+            }
+            rows_out
+        })?;
+        if let Some(e) = csv_error.into_inner().unwrap() {
+            return Err(e);
+        }
+        Ok(batch_rows.into_iter().flatten().collect())
+    }
+
+    /// One batch of cases: those whose references failed are recorded as failed without
+    /// running, the rest run together.
+    fn case_batch(&self, cases: &[&PlannedCase], ref_flux: &RefFluxes) -> Vec<ResultRow> {
+        let mut rows_out: Vec<ResultRow> = Vec::new();
+        let mut runnable: Vec<CaseTask<'_>> = Vec::new();
+        for &c in cases {
+            match case_references(self.plan, ref_flux, c) {
+                Ok((refs, fluxes)) => runnable.push(CaseTask {
+                    case: c,
+                    refs,
+                    fluxes,
+                }),
+                Err((refs, msg)) => {
+                    let row = record_failure(&case_dir(self.out, c), c, refs, "error", msg, 0.0);
+                    self.progress.finish(&c.name, false);
+                    rows_out.push(row);
+                }
+            }
+        }
+        runnable
+            .iter()
+            .for_each(|t| self.progress.start(&t.case.name));
+        let base_file = self.plan.spec.base.as_path();
+        let ran = run_case_batch(self.out, &runnable, base_file, self.runner);
+        for (t, row) in runnable.iter().zip(&ran) {
+            self.progress.finish(&t.case.name, row.ok());
+        }
+        rows_out.extend(ran);
+        rows_out
+    }
 }
 
 /// Runs `f` on every task with `jobs` worker threads pulling from a shared queue; each worker
@@ -693,18 +795,27 @@ fn passing_finite(p: &PassingResult) -> bool {
     .all(|v| v.is_finite())
 }
 
-/// Empties (or creates) a run folder and writes its `case.toml`; a folder with a checkpoint
-/// of this very case text is kept, for the runner to resume.
+/// Clears (or creates) a run folder and writes its `case.toml`; a folder with a checkpoint
+/// of this very case text is kept, for the runner to resume. Only rockflow's own files go:
+/// the run's outputs ([`crate::output::out_dir::remove_stale`]) and the sweep's `case.toml`,
+/// result.json and error.json; anything a user put there (notes, a sub-folder) stays.
 fn fresh_dir(dir: &Path, text: &str) -> anyhow::Result<()> {
     let same_case = std::fs::read_to_string(dir.join("case.toml")).is_ok_and(|t| t == text);
     if same_case && crate::run::checkpoint::exists(dir) {
         let _ = std::fs::remove_file(dir.join(ERROR_FILE));
         return Ok(());
     }
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
-    }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    crate::output::out_dir::remove_stale(dir)
+        .with_context(|| format!("cannot clear {}", dir.display()))?;
+    for own in ["case.toml", RESULT_FILE, ERROR_FILE] {
+        match std::fs::remove_file(dir.join(own)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("cannot clear {}", dir.display()))
+            }
+            _ => {}
+        }
+    }
     write_atomic(&dir.join("case.toml"), text.as_bytes())?;
     Ok(())
 }

@@ -171,6 +171,67 @@ fn axis_leaves(text: &str, axes: &toml::Table) -> Vec<(Vec<String>, toml::Value)
     leaves
 }
 
+/// `name = n` of a sweep file: 1 when absent, else n in [1, `max`] (`what` says what it
+/// counts); the error is the message.
+fn count_in(n: Option<i64>, name: &str, max: usize, what: &str) -> Result<usize, String> {
+    match n {
+        None => Ok(1),
+        Some(n) if (1..=max as i64).contains(&n) => Ok(n as usize),
+        Some(n) => Err(format!("{name} = {n}: must be in [1, {max}] ({what})")),
+    }
+}
+
+/// The axes of `[axes]` in file order: each a dotted case path (a bare key means
+/// `scene.<key>`) with a non-empty array of distinct values; the error is the message.
+fn parse_axes(text: &str, table: &toml::Table) -> Result<Vec<Axis>, String> {
+    let mut axes: Vec<Axis> = Vec::new();
+    for (components, value) in axis_leaves(text, table) {
+        let key = components.join(".");
+        let path_of = if components.len() == 1 && !key.contains('.') {
+            format!("scene.{key}")
+        } else {
+            key.clone()
+        };
+        if key.contains('=') || path_of.split('.').any(|c| c.trim().is_empty()) {
+            return Err(format!("axes: `{key}` is not a dotted case path"));
+        }
+        if let Some(other) = axes.iter().find(|a| a.path == path_of) {
+            return Err(format!(
+                "axes: `{key}` and `{}` both set `{path_of}`",
+                other.key
+            ));
+        }
+        let toml::Value::Array(items) = value else {
+            return Err(format!(
+                "axes.{key}: expected an array of values, e.g. {key} = [1.5, 2.0]"
+            ));
+        };
+        if items.is_empty() {
+            return Err(format!("axes.{key}: the array is empty"));
+        }
+        let mut values: Vec<AxisValue> = Vec::with_capacity(items.len());
+        for item in items {
+            let v = AxisValue {
+                toml: item.to_string(),
+                label: match &item {
+                    toml::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                },
+            };
+            if values.iter().any(|w| w.toml == v.toml) {
+                return Err(format!("axes.{key}: the value {} is listed twice", v.toml));
+            }
+            values.push(v);
+        }
+        axes.push(Axis {
+            key,
+            path: path_of,
+            values,
+        });
+    }
+    Ok(axes)
+}
+
 impl SweepSpec {
     /// Reads and parses a sweep file (the base case is read but not yet checked).
     pub fn load(path: &Path) -> Result<SweepSpec, SweepError> {
@@ -189,74 +250,21 @@ impl SweepSpec {
         };
         let raw: RawSpec =
             toml::from_str(text).map_err(|e| parse_err(e.to_string().trim_end().to_string()))?;
-        let mut axes: Vec<Axis> = Vec::new();
-        for (components, value) in axis_leaves(text, &raw.axes) {
-            let key = components.join(".");
-            let path_of = if components.len() == 1 && !key.contains('.') {
-                format!("scene.{key}")
-            } else {
-                key.clone()
-            };
-            if key.contains('=') || path_of.split('.').any(|c| c.trim().is_empty()) {
-                return Err(parse_err(format!(
-                    "axes: `{key}` is not a dotted case path"
-                )));
-            }
-            if let Some(other) = axes.iter().find(|a| a.path == path_of) {
-                return Err(parse_err(format!(
-                    "axes: `{key}` and `{}` both set `{path_of}`",
-                    other.key
-                )));
-            }
-            let toml::Value::Array(items) = value else {
-                return Err(parse_err(format!(
-                    "axes.{key}: expected an array of values, e.g. {key} = [1.5, 2.0]"
-                )));
-            };
-            if items.is_empty() {
-                return Err(parse_err(format!("axes.{key}: the array is empty")));
-            }
-            let mut values: Vec<AxisValue> = Vec::with_capacity(items.len());
-            for item in items {
-                let v = AxisValue {
-                    toml: item.to_string(),
-                    label: match &item {
-                        toml::Value::String(s) => s.clone(),
-                        other => other.to_string(),
-                    },
-                };
-                if values.iter().any(|w| w.toml == v.toml) {
-                    return Err(parse_err(format!(
-                        "axes.{key}: the value {} is listed twice",
-                        v.toml
-                    )));
-                }
-                values.push(v);
-            }
-            axes.push(Axis {
-                key,
-                path: path_of,
-                values,
-            });
-        }
-        let replicas = match raw.replicas {
-            None => 1,
-            Some(n) if (1..=MAX_REPLICAS as i64).contains(&n) => n as usize,
-            Some(n) => {
-                return Err(parse_err(format!(
-                    "replicas = {n}: must be in [1, {MAX_REPLICAS}] (runs per point, each with its own seed)"
-                )))
-            }
-        };
-        let batch = match raw.batch {
-            None => 1,
-            Some(n) if (1..=MAX_BATCH as i64).contains(&n) => n as usize,
-            Some(n) => {
-                return Err(parse_err(format!(
-                    "batch = {n}: must be in [1, {MAX_BATCH}] (runs stepped together as one batch)"
-                )))
-            }
-        };
+        let axes = parse_axes(text, &raw.axes).map_err(parse_err)?;
+        let replicas = count_in(
+            raw.replicas,
+            "replicas",
+            MAX_REPLICAS,
+            "runs per point, each with its own seed",
+        )
+        .map_err(parse_err)?;
+        let batch = count_in(
+            raw.batch,
+            "batch",
+            MAX_BATCH,
+            "runs stepped together as one batch",
+        )
+        .map_err(parse_err)?;
         if replicas > 1 && axes.iter().any(|a| a.key == REPLICA_KEY) {
             return Err(parse_err(format!(
                 "axes.{REPLICA_KEY}: the name is taken by the replica column when replicas > 1"
@@ -311,16 +319,44 @@ impl SweepSpec {
         c
     }
 
-    /// Loads the base case with `set` and `extra` overrides.
+    /// Loads the base case with `set` and `extra` overrides. `run.steps` in either is refused
+    /// on a `[flux]` case, as `rockflow run` refuses it.
     fn case_with(&self, extra: &[String]) -> Result<Case, CaseError> {
+        use crate::passing::{refuse_steps_on_flux, steps_override};
         let overrides: Vec<String> = self.set.iter().chain(extra).cloned().collect();
-        Case::from_toml_str(&self.base_text, &self.base, &overrides)
+        let case = crate::scene::case_from_toml(&self.base_text, &self.base, &overrides)?;
+        if let Some(v) = steps_override(&self.set) {
+            refuse_steps_on_flux(&self.file, &case, "set run.steps", v)?;
+        } else if let Some(v) = steps_override(extra) {
+            refuse_steps_on_flux(&self.file, &case, "run.steps", v)?;
+        }
+        Ok(case)
     }
 
     /// Expands the spec into cases and references, checking every case. Errors name the sweep
     /// file and, where one value is at fault, its axis key and value.
     pub fn plan(&self) -> Result<SweepPlan, SweepError> {
-        self.case_with(&[]).map_err(|source| SweepError::Base {
+        self.check_values_alone()?;
+        let mut sets = PlanSets {
+            cases: Vec::with_capacity(self.case_count()),
+            ..Default::default()
+        };
+        for point in 0..self.point_count() {
+            self.plan_point(point, &mut sets)?;
+        }
+        make_names_unique(&mut sets.cases);
+        Ok(SweepPlan {
+            spec: self.clone(),
+            cases: sets.cases,
+            references: sets.references.finish(),
+            hydraulic: sets.hydraulic.finish(),
+            open: sets.open.finish(),
+        })
+    }
+
+    /// The base case, each axis value alone on it, and replicas only where a seed is used.
+    fn check_values_alone(&self) -> Result<(), SweepError> {
+        let base = self.case_with(&[]).map_err(|source| SweepError::Base {
             file: self.file.clone(),
             source: Box::new(source),
         })?;
@@ -335,107 +371,118 @@ impl SweepSpec {
                     })?;
             }
         }
-        if self.replicas > 1 {
-            let base = self.case_with(&[]).map_err(|source| SweepError::Base {
+        if self.replicas > 1 && base.scene.kind == crate::case::SceneKind::None {
+            return Err(SweepError::Parse {
                 file: self.file.clone(),
-                source: Box::new(source),
-            })?;
-            if base.scene.kind == crate::case::SceneKind::None {
-                return Err(SweepError::Parse {
-                    file: self.file.clone(),
-                    message: format!(
-                        "replicas = {}: the replicas differ only in scene.seed, which a case without a generated scene (scene.kind = \"none\") does not use",
-                        self.replicas
-                    ),
-                });
-            }
+                message: format!(
+                    "replicas = {}: the replicas differ only in scene.seed, which a case without a generated scene (scene.kind = \"none\") does not use",
+                    self.replicas
+                ),
+            });
         }
-        let mut cases: Vec<PlannedCase> = Vec::with_capacity(self.case_count());
-        let mut references = ReferenceSet::default();
-        let mut hydraulic = ReferenceSet::default();
-        let mut open = ReferenceSet::default();
-        for point in 0..self.point_count() {
-            let coords = self.coordinates(point);
-            let point_values: Vec<(String, String)> = self
-                .axes
-                .iter()
-                .zip(&coords)
-                .map(|(a, &c)| (a.key.clone(), a.values[c].label.clone()))
-                .collect();
-            let point_overrides: Vec<String> = self
-                .axes
-                .iter()
-                .zip(&coords)
-                .map(|(a, &c)| format!("{}={}", a.path, a.values[c].toml))
-                .collect();
-            let point_error = |source: CaseError| SweepError::Combination {
-                file: self.file.clone(),
-                name: case_name(&point_values),
-                source: Box::new(source),
-            };
-            let point_case = self.case_with(&point_overrides).map_err(point_error)?;
-            // The replicas share replica 0's no-rock reference.
-            let reference = reference_case(&point_case, &self.file).map_err(point_error)?;
-            let seed = point_case.scene.seed;
-            let mut seeds: Vec<u64> = Vec::with_capacity(self.replicas);
-            for r in 0..self.replicas {
-                let index = point * self.replicas + r;
-                let mut values = point_values.clone();
-                let mut overrides = point_overrides.clone();
-                if self.replicas > 1 {
-                    values.push((REPLICA_KEY.into(), r.to_string()));
-                    let s = replica_seed(seed, r);
-                    if seeds.contains(&s) {
-                        return Err(point_error(CaseError::Invalid {
-                            file: self.file.clone(),
-                            field: "replicas".into(),
-                            value: self.replicas.to_string(),
-                            reason: format!("replica {r}'s seed {s} repeats an earlier replica's"),
-                        }));
-                    }
-                    seeds.push(s);
-                    overrides.push(format!("scene.seed={s}"));
-                }
-                let raw_name = case_name(&values);
-                let combination = |source: CaseError| SweepError::Combination {
-                    file: self.file.clone(),
-                    name: raw_name.clone(),
-                    source: Box::new(source),
-                };
-                let case = if r == 0 {
-                    point_case.clone()
-                } else {
-                    self.case_with(&overrides).map_err(combination)?
-                };
-                let text = case_text(&case, &self.file)?;
-                let rf = references.add(reference.clone(), index, &self.file)?;
-                // The open channel is the hydraulic case without its rocks (`open_case`).
-                let hyd_case = hydraulic_case(&case, &self.file).map_err(combination)?;
-                let open_case = reference_case(&hyd_case, &self.file).map_err(combination)?;
-                let h = hydraulic.add(hyd_case, index, &self.file)?;
-                let o = open.add(open_case, index, &self.file)?;
-                cases.push(PlannedCase {
-                    index,
-                    name: raw_name,
-                    values,
-                    hash: full_hash(&text),
-                    case,
-                    text,
-                    reference: rf,
-                    hydraulic: h,
-                    open: o,
-                });
-            }
-        }
-        make_names_unique(&mut cases);
-        Ok(SweepPlan {
-            spec: self.clone(),
-            cases,
-            references: references.finish(),
-            hydraulic: hydraulic.finish(),
-            open: open.finish(),
-        })
+        Ok(())
     }
+
+    /// Plans the replicas of point `point`: its cases and the references they use.
+    fn plan_point(&self, point: usize, sets: &mut PlanSets) -> Result<(), SweepError> {
+        let coords = self.coordinates(point);
+        let point_values: Vec<(String, String)> = self
+            .axes
+            .iter()
+            .zip(&coords)
+            .map(|(a, &c)| (a.key.clone(), a.values[c].label.clone()))
+            .collect();
+        let point_overrides: Vec<String> = self
+            .axes
+            .iter()
+            .zip(&coords)
+            .map(|(a, &c)| format!("{}={}", a.path, a.values[c].toml))
+            .collect();
+        let point_error = |source: CaseError| self.combination(case_name(&point_values), source);
+        let point_case = self.case_with(&point_overrides).map_err(point_error)?;
+        // The replicas share replica 0's no-rock reference.
+        let reference = reference_case(&point_case, &self.file).map_err(point_error)?;
+        let seed = point_case.scene.seed;
+        let mut seeds: Vec<u64> = Vec::with_capacity(self.replicas);
+        for r in 0..self.replicas {
+            let index = point * self.replicas + r;
+            let mut values = point_values.clone();
+            let mut overrides = point_overrides.clone();
+            if self.replicas > 1 {
+                values.push((REPLICA_KEY.into(), r.to_string()));
+                let s = replica_seed(seed, r);
+                if seeds.contains(&s) {
+                    return Err(point_error(CaseError::Invalid {
+                        file: self.file.clone(),
+                        field: "replicas".into(),
+                        value: self.replicas.to_string(),
+                        reason: format!("replica {r}'s seed {s} repeats an earlier replica's"),
+                    }));
+                }
+                seeds.push(s);
+                overrides.push(format!("scene.seed={s}"));
+            }
+            let case = if r == 0 {
+                point_case.clone()
+            } else {
+                self.case_with(&overrides)
+                    .map_err(|e| self.combination(case_name(&values), e))?
+            };
+            self.plan_case(index, values, case, &reference, sets)?;
+        }
+        Ok(())
+    }
+
+    /// Adds case `index` and its references (the no-rock `reference`, the hydraulic one and
+    /// the open channel) to `sets`.
+    fn plan_case(
+        &self,
+        index: usize,
+        values: Vec<(String, String)>,
+        case: Case,
+        reference: &Case,
+        sets: &mut PlanSets,
+    ) -> Result<(), SweepError> {
+        let raw_name = case_name(&values);
+        let combination = |source: CaseError| self.combination(raw_name.clone(), source);
+        let text = case_text(&case, &self.file)?;
+        let rf = sets.references.add(reference.clone(), index, &self.file)?;
+        // The open channel is the hydraulic case without its rocks (`open_case`).
+        let hyd_case = hydraulic_case(&case, &self.file).map_err(combination)?;
+        let open_case = reference_case(&hyd_case, &self.file).map_err(combination)?;
+        let h = sets.hydraulic.add(hyd_case, index, &self.file)?;
+        let o = sets.open.add(open_case, index, &self.file)?;
+        sets.cases.push(PlannedCase {
+            index,
+            name: raw_name,
+            values,
+            hash: full_hash(&text),
+            case,
+            text,
+            reference: rf,
+            hydraulic: h,
+            open: o,
+        });
+        Ok(())
+    }
+
+    /// A case of the sweep that is not valid, named.
+    fn combination(&self, name: String, source: CaseError) -> SweepError {
+        SweepError::Combination {
+            file: self.file.clone(),
+            name,
+            source: Box::new(source),
+        }
+    }
+}
+
+/// What [`SweepSpec::plan`] collects.
+#[derive(Default)]
+struct PlanSets {
+    cases: Vec<PlannedCase>,
+    references: ReferenceSet,
+    hydraulic: ReferenceSet,
+    open: ReferenceSet,
 }
 
 /// Distinct reference runs by canonical case text, in order of first use.

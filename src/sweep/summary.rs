@@ -176,15 +176,7 @@ pub fn parse_csv(text: &str) -> anyhow::Result<(Vec<String>, Vec<SummaryRow>)> {
     }
     let keys: Vec<String> = header[2..runs].to_vec();
     let mut rows = Vec::with_capacity(body.len());
-    for (k, rec) in body.iter().enumerate() {
-        let row_no = k + 2;
-        if rec.len() != header.len() {
-            bail!(
-                "record {row_no}: {} fields, header {}",
-                rec.len(),
-                header.len()
-            );
-        }
+    for (row_no, rec) in super::results::numbered_records(header, body)? {
         let opt = |c: usize| -> anyhow::Result<Option<f64>> {
             let v = &rec[runs + c];
             if v.is_empty() {

@@ -220,30 +220,47 @@ fn row_map(rows: &[ResultRow]) -> Vec<(usize, String, String)> {
 #[test]
 fn product_is_in_file_order_with_the_last_axis_fastest() {
     let (_dir, spec) = setup(
-        "gn = [67, 133]\nar = [1.3, 2.0, 10.0]\n\"run.steps\" = [10, 20]\nfluid.yield_stress = [0.0]\n",
+        "gn = [67, 133]\nar = [1.3, 2.0, 10.0]\n\"run.frames_every\" = [10, 20]\nfluid.yield_stress = [0.0]\n",
     );
     let plan = SweepSpec::load(&spec).unwrap().plan().unwrap();
     let keys: Vec<&str> = plan.spec.axes.iter().map(|a| a.key.as_str()).collect();
-    assert_eq!(keys, ["gn", "ar", "run.steps", "fluid.yield_stress"]);
+    assert_eq!(keys, ["gn", "ar", "run.frames_every", "fluid.yield_stress"]);
     let paths: Vec<&str> = plan.spec.axes.iter().map(|a| a.path.as_str()).collect();
     assert_eq!(
         paths,
-        ["scene.gn", "scene.ar", "run.steps", "fluid.yield_stress"]
+        [
+            "scene.gn",
+            "scene.ar",
+            "run.frames_every",
+            "fluid.yield_stress"
+        ]
     );
     assert_eq!(plan.cases.len(), 12);
     let names: Vec<&str> = plan.cases.iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(names[0], "gn=67_ar=1.3_run.steps=10_fluid.yield_stress=0.0");
-    assert_eq!(names[1], "gn=67_ar=1.3_run.steps=20_fluid.yield_stress=0.0");
-    assert_eq!(names[2], "gn=67_ar=2.0_run.steps=10_fluid.yield_stress=0.0");
+    assert_eq!(
+        names[0],
+        "gn=67_ar=1.3_run.frames_every=10_fluid.yield_stress=0.0"
+    );
+    assert_eq!(
+        names[1],
+        "gn=67_ar=1.3_run.frames_every=20_fluid.yield_stress=0.0"
+    );
+    assert_eq!(
+        names[2],
+        "gn=67_ar=2.0_run.frames_every=10_fluid.yield_stress=0.0"
+    );
     assert_eq!(
         names[11],
-        "gn=133_ar=10.0_run.steps=20_fluid.yield_stress=0.0"
+        "gn=133_ar=10.0_run.frames_every=20_fluid.yield_stress=0.0"
     );
     for (i, c) in plan.cases.iter().enumerate() {
         assert_eq!(c.index, i);
     }
-    let c7 = &plan.cases[7].case; // gn=133 (7 / 6 = 1), ar=1.3 (7 / 2 % 3 = 0), steps=20
-    assert_eq!((c7.scene.gn, c7.scene.ar, c7.run.steps), (133.0, 1.3, 20));
+    let c7 = &plan.cases[7].case; // gn=133 (7 / 6 = 1), ar=1.3 (7 / 2 % 3 = 0), frames every 20
+    assert_eq!(
+        (c7.scene.gn, c7.scene.ar, c7.run.frames_every),
+        (133.0, 1.3, 20)
+    );
     assert_eq!(c7.flux.window, 100, "`set` applies to every case");
     assert_eq!(c7.flux.windows, 2, "the base case is kept");
     // Names are unique and stable under a re-plan.
@@ -562,10 +579,15 @@ fn a_resumed_sweep_reruns_only_what_is_missing() {
         (12, 4, 2, 0)
     );
 
-    // One case lost its result (killed mid-run: a half-written folder).
+    // One case lost its result (killed mid-run: a half-written folder), and its folder holds
+    // a user's notes.
     let victim = out.join("cases/ar=10.0_phi_s=0.46_gn=67");
     std::fs::remove_file(victim.join(RESULT_FILE)).unwrap();
-    std::fs::write(victim.join("half-written.vti"), "junk").unwrap();
+    std::fs::create_dir_all(victim.join("fields")).unwrap();
+    let half_written = victim.join("fields/step_00000100.vti");
+    std::fs::write(&half_written, "junk").unwrap();
+    std::fs::write(victim.join(".rockflow-Ab12cd.tmp"), "junk").unwrap();
+    std::fs::write(victim.join("notes.txt"), "Ar = 10 looked odd").unwrap();
     let runner = FakeRunner::new();
     let report = run_sweep(&spec, &out, &opts(), &runner).unwrap();
     let calls = runner.calls();
@@ -576,8 +598,13 @@ fn a_resumed_sweep_reruns_only_what_is_missing() {
         (1, 11, 0)
     );
     assert!(
-        !victim.join("half-written.vti").exists(),
-        "rerun from an emptied folder"
+        !half_written.exists() && !victim.join(".rockflow-Ab12cd.tmp").exists(),
+        "rerun from a folder cleared of the killed run's outputs"
+    );
+    assert_eq!(
+        std::fs::read_to_string(victim.join("notes.txt")).unwrap(),
+        "Ar = 10 looked odd",
+        "only rockflow's own files are removed"
     );
     assert!(victim.join(RESULT_FILE).is_file());
     let second = read_csv(&out.join("results.csv")).unwrap();
@@ -681,6 +708,73 @@ fn shards_partition_the_cases_and_merge_gives_the_full_table() {
     let partial = merge(&out).unwrap();
     assert_eq!(partial.rows.len(), 8);
     assert_eq!(partial.missing, [1, 4, 7, 10]);
+}
+
+#[test]
+fn merge_names_every_missing_case_also_trailing_ones() {
+    let (dir, spec) = setup(MATRIX_3X2X2);
+    let out = dir.path().join("out");
+    // Shards 1 and 2 of 3: shard 3 (indices 2, 5, 8, 11, the last case among them) never ran.
+    for i in 1..=2 {
+        let o = SweepOptions {
+            shard: Some(format!("{i}/3").parse().unwrap()),
+            jobs: 1,
+            ..Default::default()
+        };
+        run_sweep(&spec, &out, &o, &FakeRunner::new()).unwrap();
+    }
+    let m = merge(&out).unwrap();
+    assert_eq!(m.rows.len(), 8);
+    assert_eq!(m.planned.len(), 12, "the sweep's size comes from its plan");
+    assert_eq!(m.missing, [2, 5, 8, 11]);
+    let named = m.missing_cases();
+    assert_eq!(named[3], "11 ar=10.0_phi_s=0.46_gn=266", "{named:?}");
+
+    // A whole sweep whose last case lost its folder: the last index alone is missing.
+    let (dir, spec) = setup(MATRIX_3X2X2);
+    let out = dir.path().join("out");
+    run_sweep(&spec, &out, &opts(), &FakeRunner::new()).unwrap();
+    std::fs::remove_file(out.join("results.csv")).unwrap();
+    std::fs::remove_dir_all(out.join("cases/ar=10.0_phi_s=0.46_gn=266")).unwrap();
+    let m = merge(&out).unwrap();
+    assert_eq!((m.rows.len(), m.missing.clone()), (11, vec![11]));
+
+    // A row that is not the plan's case at its index is another sweep's.
+    let plan_file = out.join(results::PLAN_FILE);
+    let text = std::fs::read_to_string(&plan_file).unwrap();
+    std::fs::write(&plan_file, text.replace("ar=1.5_phi_s=0.25_gn=67", "other")).unwrap();
+    let e = format!("{:#}", merge(&out).unwrap_err());
+    assert!(e.contains("not one sweep") && e.contains("`other`"), "{e}");
+}
+
+#[test]
+fn run_steps_on_a_flux_base_is_refused_as_run_refuses_it() {
+    // BASE has [flux] windows = 2: its length is warm-up + windows × window, never run.steps.
+    for (set, axes, field) in [
+        ("\"run.steps=50\"", "ar = [2.0]\n", "set run.steps"),
+        ("\"flux.window=100\"", "\"run.steps\" = [50]\n", "run.steps"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), BASE).unwrap();
+        let spec = dir.path().join("sweep.toml");
+        std::fs::write(
+            &spec,
+            format!("base = \"base.toml\"\nset = [{set}]\n\n[axes]\n{axes}"),
+        )
+        .unwrap();
+        let runner = FakeRunner::new();
+        let err = run_sweep(&spec, &dir.path().join("out"), &opts(), &runner).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            err.downcast_ref::<SweepError>().is_some(),
+            "bad input: {msg}"
+        );
+        assert!(
+            msg.contains(&format!("`{field}` = 50")) && msg.contains("flux.windows"),
+            "{msg}"
+        );
+        assert_eq!(runner.calls().len(), 0, "nothing ran");
+    }
 }
 
 #[test]

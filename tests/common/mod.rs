@@ -9,7 +9,7 @@ use std::path::Path;
 
 pub fn case(toml: &str, overrides: &[&str]) -> Case {
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Case::from_toml_str(toml, Path::new("<test>"), &o).expect("valid test case")
+    rockflow::scene::case_from_toml(toml, Path::new("<test>"), &o).expect("valid test case")
 }
 
 pub fn shipped(name: &str, overrides: &[&str]) -> Case {
@@ -17,7 +17,7 @@ pub fn shipped(name: &str, overrides: &[&str]) -> Case {
         .join("cases")
         .join(name);
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Case::load(&path, &o).expect("shipped case loads")
+    rockflow::scene::load_case(&path, &o).expect("shipped case loads")
 }
 
 pub fn solver(case: &Case, backend: BackendChoice) -> (Scene, Box<dyn Solver>) {

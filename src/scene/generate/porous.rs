@@ -102,53 +102,35 @@ pub fn porous(p: &PorousParams) -> Result<GeneratedScene, GenerateError> {
     })
 }
 
+/// The size ranges of a layout (cells): rock diameters, narrow and wide gaps, the row pitch
+/// and the width the rocks and gaps of a row fill.
+struct Sizes {
+    rock: (f64, f64),
+    narrow: (f64, f64),
+    wide: (f64, f64),
+    pitch: f64,
+    width: f64,
+}
+
+/// The rows of rocks of a `w` × `h` rockfill with `narrow` narrow gaps: an even number of rows
+/// of k and k + 1 rocks, the narrow gaps spread over the rows that can take them, the odd rows
+/// staggered against their neighbours.
 fn layout(narrow: usize, w: f64, h: f64, d: f64, rng: &mut Rng) -> Result<Vec<Row>, GenerateError> {
-    let mut n_rows = 2 * (h / (18.0 * d)).floor() as usize;
-    if n_rows == 0 && h >= 14.0 * d {
-        n_rows = 2;
-    }
-    if n_rows == 0 {
-        return Err(GenerateError::bad(
-            "height",
-            h,
-            format!(
-                "two rows of rocks need height ≥ 14·particle_diameter = {}",
-                14.0 * d
-            ),
-        ));
-    }
+    let n_rows = row_count(h, d)?;
     let pitch = h / n_rows as f64;
-    let d_lo = ROCK_DIAMETER.0 * d;
-    let d_hi = (ROCK_DIAMETER.1 * d).min(pitch - ROW_CLEARANCE * d);
-    let (n_lo, n_hi) = (NARROW_AR.0 * d, NARROW_AR.1 * d);
-    let (w_lo, w_hi) = (WIDE_AR.0 * d, WIDE_AR.1 * d);
-    // Rocks per even row: mean rocks and mean wide gaps of an even and an odd row fill the
-    // width best.
-    let mid = |k: usize| k as f64 * 0.5 * (d_lo + d_hi) + (k + 1) as f64 * 0.5 * (w_lo + w_hi);
-    let k = (1..=(w / d_lo).ceil() as usize + 1)
-        .min_by(|&a, &b| {
-            let f = |k: usize| (mid(k) + mid(k + 1) - 2.0 * w).abs();
-            f(a).total_cmp(&f(b))
-        })
-        .unwrap_or(1);
-    let counts: Vec<usize> = (0..n_rows).map(|r| k + r % 2).collect();
-    // Feasible narrow counts per row: the row's least and greatest total must bracket w.
-    let fits = |rocks: usize, n: usize| {
-        let m = rocks + 1;
-        let least = rocks as f64 * d_lo + n as f64 * n_lo + (m - n) as f64 * w_lo;
-        let most = rocks as f64 * d_hi + n as f64 * n_hi + (m - n) as f64 * w_hi;
-        least <= w && w <= most
+    let sizes = Sizes {
+        rock: (
+            ROCK_DIAMETER.0 * d,
+            (ROCK_DIAMETER.1 * d).min(pitch - ROW_CLEARANCE * d),
+        ),
+        narrow: (NARROW_AR.0 * d, NARROW_AR.1 * d),
+        wide: (WIDE_AR.0 * d, WIDE_AR.1 * d),
+        pitch,
+        width: w,
     };
-    let ranges: Vec<(usize, usize)> = counts
-        .iter()
-        .map(|&c| {
-            let ok: Vec<usize> = (0..=c + 1).filter(|&n| fits(c, n)).collect();
-            (
-                ok.first().copied().unwrap_or(usize::MAX),
-                ok.last().copied().unwrap_or(0),
-            )
-        })
-        .collect();
+    let k = rocks_per_row(&sizes);
+    let counts: Vec<usize> = (0..n_rows).map(|r| k + r % 2).collect();
+    let ranges = narrow_ranges(&counts, &sizes);
     if ranges.iter().any(|&(a, b)| a > b) {
         return Err(GenerateError::bad(
             "width",
@@ -168,43 +150,8 @@ fn layout(narrow: usize, w: f64, h: f64, d: f64, rng: &mut Rng) -> Result<Vec<Ro
             ),
         });
     }
-    // Spread the narrow gaps: each one goes to a row chosen in proportion to the narrow gaps
-    // it can still take.
-    let mut per_row: Vec<usize> = ranges.iter().map(|r| r.0).collect();
-    for _ in least..narrow {
-        let spare: usize = per_row.iter().zip(&ranges).map(|(n, r)| r.1 - n).sum();
-        let mut pick = rng.below(spare);
-        for (n, r) in per_row.iter_mut().zip(&ranges) {
-            if pick < r.1 - *n {
-                *n += 1;
-                break;
-            }
-            pick -= r.1 - *n;
-        }
-    }
-    let sample = |rng: &mut Rng, r: usize| {
-        let (c, n) = (counts[r], per_row[r]);
-        let mut slots: Vec<usize> = (0..=c).collect();
-        rng.shuffle(&mut slots);
-        let mut is_narrow = vec![false; c + 1];
-        for &s in &slots[..n] {
-            is_narrow[s] = true;
-        }
-        // Variables: rocks, then gaps, each (value, lo, hi, adjusted first).
-        let mut vars: Vec<(f64, f64, f64, bool)> = (0..c)
-            .map(|_| (rng.range(d_lo, d_hi), d_lo, d_hi, true))
-            .collect();
-        for &nar in &is_narrow {
-            let (lo, hi) = if nar { (n_lo, n_hi) } else { (w_lo, w_hi) };
-            vars.push((rng.range(lo, hi), lo, hi, !nar));
-        }
-        fit_sum(&mut vars, w);
-        Row {
-            y: (r as f64 + 0.5) * pitch,
-            diameters: vars[..c].iter().map(|v| v.0).collect(),
-            gaps: vars[c..].iter().map(|v| v.0).collect(),
-        }
-    };
+    let per_row = spread_narrow(&ranges, narrow - least, rng);
+    let sample = |rng: &mut Rng, r: usize| sample_row(rng, r, counts[r], per_row[r], &sizes);
     let mut rows: Vec<Option<Row>> = (0..n_rows).map(|_| None).collect();
     for r in (0..n_rows).step_by(2) {
         rows[r] = Some(sample(rng, r));
@@ -228,6 +175,104 @@ fn layout(narrow: usize, w: f64, h: f64, d: f64, rng: &mut Rng) -> Result<Vec<Ro
         rows[r] = best;
     }
     Ok(rows.into_iter().flatten().collect())
+}
+
+/// An even number of rows, one pair per 18 particle diameters of height (one pair from 14).
+fn row_count(h: f64, d: f64) -> Result<usize, GenerateError> {
+    let mut n_rows = 2 * (h / (18.0 * d)).floor() as usize;
+    if n_rows == 0 && h >= 14.0 * d {
+        n_rows = 2;
+    }
+    if n_rows == 0 {
+        return Err(GenerateError::bad(
+            "height",
+            h,
+            format!(
+                "two rows of rocks need height ≥ 14·particle_diameter = {}",
+                14.0 * d
+            ),
+        ));
+    }
+    Ok(n_rows)
+}
+
+/// Rocks per even row: mean rocks and mean wide gaps of an even and an odd row fill the
+/// width best.
+fn rocks_per_row(s: &Sizes) -> usize {
+    let (d_lo, d_hi) = s.rock;
+    let (w_lo, w_hi) = s.wide;
+    let mid = |k: usize| k as f64 * 0.5 * (d_lo + d_hi) + (k + 1) as f64 * 0.5 * (w_lo + w_hi);
+    (1..=(s.width / d_lo).ceil() as usize + 1)
+        .min_by(|&a, &b| {
+            let f = |k: usize| (mid(k) + mid(k + 1) - 2.0 * s.width).abs();
+            f(a).total_cmp(&f(b))
+        })
+        .unwrap_or(1)
+}
+
+/// Feasible narrow counts per row, (least, most): the row's least and greatest total must
+/// bracket the width. An empty range comes out as (usize::MAX, 0).
+fn narrow_ranges(counts: &[usize], s: &Sizes) -> Vec<(usize, usize)> {
+    let fits = |rocks: usize, n: usize| {
+        let m = rocks + 1;
+        let least = rocks as f64 * s.rock.0 + n as f64 * s.narrow.0 + (m - n) as f64 * s.wide.0;
+        let most = rocks as f64 * s.rock.1 + n as f64 * s.narrow.1 + (m - n) as f64 * s.wide.1;
+        least <= s.width && s.width <= most
+    };
+    counts
+        .iter()
+        .map(|&c| {
+            let ok: Vec<usize> = (0..=c + 1).filter(|&n| fits(c, n)).collect();
+            (
+                ok.first().copied().unwrap_or(usize::MAX),
+                ok.last().copied().unwrap_or(0),
+            )
+        })
+        .collect()
+}
+
+/// Narrow gaps per row: each row's least, then `extra` more, each to a row chosen in
+/// proportion to the narrow gaps it can still take.
+fn spread_narrow(ranges: &[(usize, usize)], extra: usize, rng: &mut Rng) -> Vec<usize> {
+    let mut per_row: Vec<usize> = ranges.iter().map(|r| r.0).collect();
+    for _ in 0..extra {
+        let spare: usize = per_row.iter().zip(ranges).map(|(n, r)| r.1 - n).sum();
+        let mut pick = rng.below(spare);
+        for (n, r) in per_row.iter_mut().zip(ranges) {
+            if pick < r.1 - *n {
+                *n += 1;
+                break;
+            }
+            pick -= r.1 - *n;
+        }
+    }
+    per_row
+}
+
+/// Row `r` of `c` rocks with `n` narrow gaps at random slots, sizes drawn in their ranges and
+/// fitted to the width.
+fn sample_row(rng: &mut Rng, r: usize, c: usize, n: usize, s: &Sizes) -> Row {
+    let (d_lo, d_hi) = s.rock;
+    let mut slots: Vec<usize> = (0..=c).collect();
+    rng.shuffle(&mut slots);
+    let mut is_narrow = vec![false; c + 1];
+    for &slot in &slots[..n] {
+        is_narrow[slot] = true;
+    }
+    // Variables: rocks, then gaps, each (value, lo, hi, adjusted first).
+    let mut vars: Vec<(f64, f64, f64, bool)> = (0..c)
+        .map(|_| (rng.range(d_lo, d_hi), d_lo, d_hi, true))
+        .collect();
+    for &nar in &is_narrow {
+        let (lo, hi) = if nar { s.narrow } else { s.wide };
+        vars.push((rng.range(lo, hi), lo, hi, !nar));
+    }
+    fit_sum(&mut vars, s.width);
+    Row {
+        y: (r as f64 + 0.5) * s.pitch,
+        diameters: vars[..c].iter().map(|v| v.0).collect(),
+        gaps: vars[c..].iter().map(|v| v.0).collect(),
+    }
 }
 
 impl Row {

@@ -321,15 +321,89 @@ pub fn rockfill(p: &RockfillParams) -> Result<Rockfill, GenerateError> {
     }
     check_params(p)?;
     let (w, h) = (p.width as f64, p.height as f64);
+    let polygonal = matches!(p.shape, RockShape::Polygon { .. });
+    let rocks = place_rocks(p);
+    let reached = rocks.placed / (w * h);
+    if p.rocks && (reached - p.rock_fraction).abs() > ROCK_FRACTION_TOLERANCE {
+        return Err(GenerateError::bad(
+            "rock_fraction",
+            p.rock_fraction,
+            format!(
+                "cannot place rocks to within {ROCK_FRACTION_TOLERANCE} of the target: reached {reached:.4} \
+                 with {} rocks (min_gap = {} d keeps them apart)",
+                rocks.diameters.len(),
+                p.min_gap
+            ),
+        ));
+    }
+    let (particles, phi_s_reached) = pack_between_rocks(p, &rocks.bounds, rocks.placed)?;
+    let max_width = p.max_ar * p.particle_diameter;
+    let throats = if polygonal {
+        // The polygons' own gaps, as the channel meter will find them.
+        let outlines: Vec<Polygon> = rocks
+            .polygons
+            .iter()
+            .filter_map(|pts| Polygon::new(pts.clone()).ok())
+            .collect();
+        find_polygon_throats(&outlines, w, h, true, max_width)
+    } else {
+        find_throats(&rocks.bounds, w, h, true, max_width)
+    };
+    let throat_ar: Vec<f64> = throats
+        .iter()
+        .map(|t| t.width / p.particle_diameter)
+        .collect();
+    let gap_min = throats
+        .iter()
+        .map(|t| t.width)
+        .fold(f64::INFINITY, f64::min);
+    Ok(Rockfill {
+        scene: GeneratedScene {
+            width: p.width,
+            height: p.height,
+            rocks: if polygonal { Vec::new() } else { rocks.bounds },
+            particles,
+            phi_s_reached,
+            gap: if gap_min.is_finite() { gap_min } else { w },
+        },
+        polygons: rocks.polygons,
+        rock_fraction_reached: reached,
+        rock_diameters: rocks.diameters,
+        rock_areas: rocks.areas,
+        throat_ar,
+    })
+}
+
+/// The rocks [`place_rocks`] placed.
+struct PlacedRocks {
+    /// Each rock's circumscribed disc, in placement order.
+    bounds: Vec<Disc>,
+    /// Polygon rocks' outlines (empty for disc rocks).
+    polygons: Vec<Vec<[f64; 2]>>,
+    diameters: Vec<f64>,
+    areas: Vec<f64>,
+    /// Their summed true area.
+    placed: f64,
+}
+
+/// Places rocks of the grading until their area reaches `rock_fraction` of the domain: first
+/// a batch whose summed (disc) area makes the target, largest first; then top-ups, until
+/// [`TOP_UP_FAILURES`] rocks in a row find no place. A rock is kept only when it brings the
+/// area closer to the target.
+fn place_rocks(p: &RockfillParams) -> PlacedRocks {
+    let (w, h) = (p.width as f64, p.height as f64);
     let gap = p.min_gap * p.particle_diameter;
     let target = p.rock_fraction * w * h;
-    let polygonal = matches!(p.shape, RockShape::Polygon { .. });
     let mut rng = Rng::new(p.seed);
     let d_max = p.grading[p.grading.len() - 1][0];
     let mut grid = RockGrid::new(w, h, d_max + gap);
-    let (mut polygons, mut diameters, mut areas) = (Vec::new(), Vec::new(), Vec::new());
-    let mut placed = 0.0;
-    // First the rocks whose summed (disc) area makes the target, largest first; then top-ups.
+    let mut rocks = PlacedRocks {
+        bounds: Vec::new(),
+        polygons: Vec::new(),
+        diameters: Vec::new(),
+        areas: Vec::new(),
+        placed: 0.0,
+    };
     let mut batch = Vec::new();
     let mut drawn = 0.0;
     while p.rocks && drawn < target {
@@ -340,66 +414,79 @@ pub fn rockfill(p: &RockfillParams) -> Result<Rockfill, GenerateError> {
     batch.sort_by(|a, b| b.total_cmp(a));
     let mut queue = batch.into_iter();
     let mut failures = 0;
-    while p.rocks && (target - placed) / (w * h) > 0.0 && failures < TOP_UP_FAILURES {
+    while p.rocks && (target - rocks.placed) / (w * h) > 0.0 && failures < TOP_UP_FAILURES {
         let d = queue
             .next()
             .unwrap_or_else(|| draw_diameter(&p.grading, &mut rng));
-        let r = 0.5 * d;
-        let (y_lo, y_hi) = if polygonal { (r, h - r) } else { (0.0, h) };
-        let mut done = false;
-        for _ in 0..PLACE_TRIES {
-            let x = rng.range(r + gap, w - r - gap);
-            let y = rng.range(y_lo, y_hi);
-            if !grid.clear(x, y, r, gap, true) {
-                continue;
-            }
-            let (shape, area) = match p.shape {
-                RockShape::Disc => (None, PI * r * r),
-                RockShape::Polygon {
-                    vertices,
-                    roughness,
-                } => {
-                    let poly = polygon_rock(x, y, r, vertices, roughness, &mut rng);
-                    let a = polygon_area(&poly);
-                    (Some(poly), a)
-                }
-            };
-            // Only a rock that brings the area closer to the target.
-            if placed + area - target > target - placed {
-                break;
-            }
-            grid.add(Disc { x, y, radius: r });
-            polygons.extend(shape);
-            diameters.push(d);
-            areas.push(area);
-            placed += area;
-            done = true;
-            break;
-        }
+        let done = place_one_rock(p, d, target, &mut grid, &mut rng, &mut rocks);
         failures = if done { 0 } else { failures + 1 };
     }
-    let reached = placed / (w * h);
-    if p.rocks && (reached - p.rock_fraction).abs() > ROCK_FRACTION_TOLERANCE {
-        return Err(GenerateError::bad(
-            "rock_fraction",
-            p.rock_fraction,
-            format!(
-                "cannot place rocks to within {ROCK_FRACTION_TOLERANCE} of the target: reached {reached:.4} \
-                 with {} rocks (min_gap = {} d keeps them apart)",
-                diameters.len(),
-                p.min_gap
-            ),
-        ));
+    rocks.bounds = grid.rocks;
+    rocks
+}
+
+/// Tries [`PLACE_TRIES`] random spots for one rock of diameter `d` clear of the others by
+/// `min_gap` and of the side walls; true when it was placed.
+fn place_one_rock(
+    p: &RockfillParams,
+    d: f64,
+    target: f64,
+    grid: &mut RockGrid,
+    rng: &mut Rng,
+    rocks: &mut PlacedRocks,
+) -> bool {
+    let (w, h) = (p.width as f64, p.height as f64);
+    let gap = p.min_gap * p.particle_diameter;
+    let r = 0.5 * d;
+    let polygonal = matches!(p.shape, RockShape::Polygon { .. });
+    let (y_lo, y_hi) = if polygonal { (r, h - r) } else { (0.0, h) };
+    for _ in 0..PLACE_TRIES {
+        let x = rng.range(r + gap, w - r - gap);
+        let y = rng.range(y_lo, y_hi);
+        if !grid.clear(x, y, r, gap, true) {
+            continue;
+        }
+        let (shape, area) = match p.shape {
+            RockShape::Disc => (None, PI * r * r),
+            RockShape::Polygon {
+                vertices,
+                roughness,
+            } => {
+                let poly = polygon_rock(x, y, r, vertices, roughness, rng);
+                let a = polygon_area(&poly);
+                (Some(poly), a)
+            }
+        };
+        // Only a rock that brings the area closer to the target.
+        if rocks.placed + area - target > target - rocks.placed {
+            return false;
+        }
+        grid.add(Disc { x, y, radius: r });
+        rocks.polygons.extend(shape);
+        rocks.diameters.push(d);
+        rocks.areas.push(area);
+        rocks.placed += area;
+        return true;
     }
-    let bounds = grid.rocks.clone();
+    false
+}
+
+/// Packs the moving discs around the rocks' circumscribed discs `bounds` to φ_s of the true
+/// free area (the domain less the rocks' `placed` area): the discs and the φ_s reached.
+fn pack_between_rocks(
+    p: &RockfillParams,
+    bounds: &[Disc],
+    placed: f64,
+) -> Result<(Vec<Disc>, f64), GenerateError> {
+    let (w, h) = (p.width as f64, p.height as f64);
     // The packing sees the circumscribed circles; φ_s counts the true free area.
     let free_true = w * h - placed;
-    let free_bound = w * h - obstacle_area_inside(w, h, &bounds, true);
+    let free_bound = w * h - obstacle_area_inside(w, h, bounds, true);
     let pack_target = p.phi_s * free_true / free_bound.max(1e-9);
     let (particles, _) = pack_discs(
         w,
         h,
-        &bounds,
+        bounds,
         p.particle_diameter,
         pack_target,
         true,
@@ -421,40 +508,7 @@ pub fn rockfill(p: &RockfillParams) -> Result<Rockfill, GenerateError> {
     })?;
     let disc_area = PI * 0.25 * p.particle_diameter * p.particle_diameter;
     let phi_s_reached = particles.len() as f64 * disc_area / free_true;
-    let max_width = p.max_ar * p.particle_diameter;
-    let throats = if polygonal {
-        // The polygons' own gaps, as the channel meter will find them.
-        let rocks: Vec<Polygon> = polygons
-            .iter()
-            .filter_map(|pts| Polygon::new(pts.clone()).ok())
-            .collect();
-        find_polygon_throats(&rocks, w, h, true, max_width)
-    } else {
-        find_throats(&bounds, w, h, true, max_width)
-    };
-    let throat_ar: Vec<f64> = throats
-        .iter()
-        .map(|t| t.width / p.particle_diameter)
-        .collect();
-    let gap_min = throats
-        .iter()
-        .map(|t| t.width)
-        .fold(f64::INFINITY, f64::min);
-    Ok(Rockfill {
-        scene: GeneratedScene {
-            width: p.width,
-            height: p.height,
-            rocks: if polygonal { Vec::new() } else { bounds },
-            particles,
-            phi_s_reached,
-            gap: if gap_min.is_finite() { gap_min } else { w },
-        },
-        polygons,
-        rock_fraction_reached: reached,
-        rock_diameters: diameters,
-        rock_areas: areas,
-        throat_ar,
-    })
+    Ok((particles, phi_s_reached))
 }
 
 #[cfg(test)]
