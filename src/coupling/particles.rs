@@ -3,7 +3,7 @@
 //! gravity, Eq 8); the discs' new states then set the covered cells of the next fluid step. A
 //! scene with only fixed rocks runs no DEM.
 
-use crate::case::{CaseError, CouplingCase};
+use crate::case::CouplingCase;
 use crate::dem::Dem;
 use crate::fluid::imb::{rasterize, Coverage, DiscState};
 use crate::fluid::Geometry;
@@ -109,39 +109,4 @@ impl ParticleSystem {
     pub fn fixed(&self) -> Vec<bool> {
         self.dem.particles.iter().map(|p| p.fixed).collect()
     }
-}
-
-/// Refuses a scene whose fixed discs, with the obstacles, cover every cell entirely: no fluid
-/// would be left to flow (a cell counts as fluid while its solid fraction ε is below 1).
-pub fn check_fluid_left(scene: &Scene, file: &std::path::Path) -> Result<(), CaseError> {
-    let Some(system) = ParticleSystem::from_scene(scene) else {
-        return Ok(());
-    };
-    let rocks: Vec<DiscState> = system
-        .discs()
-        .into_iter()
-        .zip(system.fixed())
-        .filter_map(|(d, fixed)| fixed.then_some(d))
-        .collect();
-    if rocks.is_empty() {
-        return Ok(());
-    }
-    let g = &scene.geometry;
-    let c = &scene.coupling;
-    let coverage = rasterize(&rocks, g, c.solid_fraction, c.samples);
-    let mut eps = crate::fluid::imb::coverage_fraction(&coverage, g.nx, g.ny);
-    for &(cell, e) in &scene.obstacle_cells {
-        eps[cell as usize] += e;
-    }
-    let fluid_left =
-        (0..g.ny).any(|y| (0..g.nx).any(|x| !g.is_solid(x, y) && eps[x + g.nx * y] < 1.0));
-    if fluid_left {
-        return Ok(());
-    }
-    Err(CaseError::Invalid {
-        file: file.to_path_buf(),
-        field: "particles".into(),
-        value: format!("{} fixed discs", rocks.len()),
-        reason: "the fixed discs and the obstacles cover every cell: no fluid is left".into(),
-    })
 }

@@ -113,7 +113,7 @@ impl Scene {
             rock_polygons,
             rock_field: fixed.field.map(std::sync::Arc::new),
         };
-        crate::coupling::particles::check_fluid_left(&scene, file)?;
+        check_fluid_left(&scene, file)?;
         Ok(scene)
     }
 }
@@ -249,4 +249,44 @@ pub fn area_inside(p: &Particle, domain: &DemDomain) -> f64 {
         y0,
         y1,
     )
+}
+
+/// Refuses a scene whose fixed discs, with the obstacles, cover every cell entirely: no fluid
+/// would be left to flow (a cell counts as fluid while its solid fraction ε is below 1).
+fn check_fluid_left(scene: &Scene, file: &std::path::Path) -> Result<(), CaseError> {
+    use crate::fluid::imb::{rasterize, DiscState};
+    // The fixed discs at rest, with the immersed boundary's radius (as the coupling covers
+    // them).
+    let rocks: Vec<DiscState> = scene
+        .particles
+        .iter()
+        .filter(|p| p.fixed)
+        .map(|p| DiscState {
+            pos: p.pos,
+            vel: [0.0; 2],
+            omega: 0.0,
+            radius: scene.coupling.coverage_radius(p.radius, p.fixed),
+        })
+        .collect();
+    if rocks.is_empty() {
+        return Ok(());
+    }
+    let g = &scene.geometry;
+    let c = &scene.coupling;
+    let coverage = rasterize(&rocks, g, c.solid_fraction, c.samples);
+    let mut eps = crate::fluid::imb::coverage_fraction(&coverage, g.nx, g.ny);
+    for &(cell, e) in &scene.obstacle_cells {
+        eps[cell as usize] += e;
+    }
+    let fluid_left =
+        (0..g.ny).any(|y| (0..g.nx).any(|x| !g.is_solid(x, y) && eps[x + g.nx * y] < 1.0));
+    if fluid_left {
+        return Ok(());
+    }
+    Err(CaseError::Invalid {
+        file: file.to_path_buf(),
+        field: "particles".into(),
+        value: format!("{} fixed discs", rocks.len()),
+        reason: "the fixed discs and the obstacles cover every cell: no fluid is left".into(),
+    })
 }
