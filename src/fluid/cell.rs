@@ -23,11 +23,38 @@
 //! covered-cell kernel ran 3× slower than the scalar code so, 40 % of its time in calls to
 //! `_mm256_mul_ps`).
 
-use super::collision::CollisionParams;
 use crate::lattice::{
     equilibrium_moments, forcing_moments, moment, C, C_AXES, D, M, M_ROW_NORM2, OPPOSITE, Q, W,
 };
 use crate::real::Lane;
+
+/// Which collision operator a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CollisionKind {
+    Mrt,
+    Bgk,
+}
+
+/// Everything the collision needs, in lattice units and the solver's precision (or its lane
+/// type, `avx2::F8`).
+#[derive(Clone, Copy, Debug)]
+pub struct CollisionParams<T> {
+    pub kind: CollisionKind,
+    /// Relaxation rate of the energy moment e.
+    pub s_e: T,
+    /// Relaxation rate of the energy-square moment ε.
+    pub s_eps: T,
+    /// Relaxation rate of the heat-flux moments q.
+    pub s_q: T,
+    /// Shear relaxation rate of the plastic viscosity, 1/(3ν_p + 1/2): the rate of a Newtonian
+    /// fluid (a shear-dependent rheology solves its own per cell).
+    pub s_nu: T,
+    /// Body acceleration on the fluid; the force density is ρ·a.
+    pub accel: [T; D],
+    /// Reference density ρ0 of the population shift.
+    pub rho0: T,
+}
 
 /// acc + c·x for an integer table entry c: no multiply for 0 and ±1 (the branches fold away
 /// after unrolling, since c is a constant of the table).

@@ -8,38 +8,10 @@
 
 use super::cell::{self, cell_moments, stress_inputs};
 use super::rheology::ShearLaw;
-use crate::lattice::{D, Q};
+use crate::lattice::Q;
 use crate::real::Real;
 
-pub use super::cell::{from_moments, to_moments};
-
-/// Which collision operator a run uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CollisionKind {
-    Mrt,
-    Bgk,
-}
-
-/// Everything the collision needs, in lattice units and the solver's precision (or its lane
-/// type, `avx2::F8`).
-#[derive(Clone, Copy, Debug)]
-pub struct CollisionParams<T> {
-    pub kind: CollisionKind,
-    /// Relaxation rate of the energy moment e.
-    pub s_e: T,
-    /// Relaxation rate of the energy-square moment ε.
-    pub s_eps: T,
-    /// Relaxation rate of the heat-flux moments q.
-    pub s_q: T,
-    /// Shear relaxation rate of the plastic viscosity, 1/(3ν_p + 1/2): the rate of a Newtonian
-    /// fluid (a shear-dependent rheology solves its own per cell).
-    pub s_nu: T,
-    /// Body acceleration on the fluid; the force density is ρ·a.
-    pub accel: [T; D],
-    /// Reference density ρ0 of the population shift.
-    pub rho0: T,
-}
+pub use super::cell::{from_moments, to_moments, CollisionKind, CollisionParams};
 
 /// Unshifted equilibrium f_i^eq(ρ, u), for tests and diagnostics.
 pub fn equilibrium<T: Real>(rho: T, ux: T, uy: T) -> [T; Q] {
