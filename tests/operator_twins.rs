@@ -57,6 +57,27 @@ fn run_on_gpu(
     );
     let variant = ShaderVariant::new(&geo, CollisionKind::Mrt, law.kind(), false);
     let source = format!("{}{}{KERNEL}", header(&variant), rheology::wgsl(law.kind()));
+    let out = dispatch(
+        ctx,
+        &source,
+        bytemuck::cast_slice(cells),
+        bytemuck::cast_slice(&coefficients),
+        cells.len() * 8,
+        cells.len(),
+    );
+    bytemuck::pod_collect_to_vec(&out)
+}
+
+/// Runs `source`'s `main` (bindings: 0 the input, 1 the result of `out_bytes`, 2 a uniform)
+/// over `threads` invocations on `ctx` and returns the result's bytes.
+fn dispatch(
+    ctx: &GpuContext,
+    source: &str,
+    input: &[u8],
+    uniform: &[u8],
+    out_bytes: usize,
+    threads: usize,
+) -> Vec<u8> {
     let dev = &ctx.device;
     let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some("twin"),
@@ -70,22 +91,21 @@ fn run_on_gpu(
         compilation_options: Default::default(),
         cache: None,
     });
-    let input = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("cells"),
-        contents: bytemuck::cast_slice(cells),
-        usage: wgpu::BufferUsages::STORAGE,
-    });
-    let bytes = (cells.len() * 8) as u64;
+    let init = |label, contents: &[u8], usage| {
+        dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents,
+            usage,
+        })
+    };
+    let input = init("input", input, wgpu::BufferUsages::STORAGE);
+    let uniform = init("uniform", uniform, wgpu::BufferUsages::UNIFORM);
+    let bytes = out_bytes as u64;
     let output = dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some("result"),
         size: bytes,
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
-    });
-    let uniform = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("coefficients"),
-        contents: bytemuck::cast_slice(&coefficients),
-        usage: wgpu::BufferUsages::UNIFORM,
     });
     let staging = dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some("staging"),
@@ -93,36 +113,31 @@ fn run_on_gpu(
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
+    let entries: Vec<wgpu::BindGroupEntry> = [&input, &output, &uniform]
+        .iter()
+        .enumerate()
+        .map(|(b, buf)| wgpu::BindGroupEntry {
+            binding: b as u32,
+            resource: buf.as_entire_binding(),
+        })
+        .collect();
     let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("twin"),
         layout: &pipe.get_bind_group_layout(0),
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: input.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: output.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: uniform.as_entire_binding(),
-            },
-        ],
+        entries: &entries,
     });
     let mut enc = dev.create_command_encoder(&Default::default());
     {
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_pipeline(&pipe);
         pass.set_bind_group(0, &group, &[]);
-        pass.dispatch_workgroups((cells.len() as u32).div_ceil(64), 1, 1);
+        pass.dispatch_workgroups((threads as u32).div_ceil(64), 1, 1);
     }
     enc.copy_buffer_to_buffer(&output, 0, &staging, 0, bytes);
     ctx.queue.submit([enc.finish()]);
     staging.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
     dev.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
-    let out: Vec<[f32; 2]> = bytemuck::pod_collect_to_vec(&staging.get_mapped_range(..).unwrap());
+    let out: Vec<u8> = staging.get_mapped_range(..).unwrap().to_vec();
     out
 }
 
@@ -345,75 +360,15 @@ fn run_cells_on_gpu(ctx: &GpuContext, cells: &[[f32; 9]], params: &[f32]) -> Vec
         rockflow::gpu::shadergen::LBM_CELL
     );
     let source = rockflow::gpu::unroll::unroll_direction_loops(&source, 9);
-    let dev = &ctx.device;
-    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("cell twin"),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
-    let pipe = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("cell twin"),
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
-    let storage = |label, contents: &[u8], usage| {
-        dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents,
-            usage,
-        })
-    };
-    let input = storage(
-        "cells",
+    let out = dispatch(
+        ctx,
+        &source,
         bytemuck::cast_slice(cells),
-        wgpu::BufferUsages::STORAGE,
-    );
-    let uniform = storage(
-        "params",
         bytemuck::cast_slice(params),
-        wgpu::BufferUsages::UNIFORM,
+        cells.len() * CELL_OUT * 4,
+        cells.len(),
     );
-    let bytes = (cells.len() * CELL_OUT * 4) as u64;
-    let output = dev.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("result"),
-        size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
-    let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("staging"),
-        size: bytes,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let entries: Vec<wgpu::BindGroupEntry> = [&input, &output, &uniform]
-        .iter()
-        .enumerate()
-        .map(|(b, buf)| wgpu::BindGroupEntry {
-            binding: b as u32,
-            resource: buf.as_entire_binding(),
-        })
-        .collect();
-    let group = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("cell twin"),
-        layout: &pipe.get_bind_group_layout(0),
-        entries: &entries,
-    });
-    let mut enc = dev.create_command_encoder(&Default::default());
-    {
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_pipeline(&pipe);
-        pass.set_bind_group(0, &group, &[]);
-        pass.dispatch_workgroups((cells.len() as u32).div_ceil(64), 1, 1);
-    }
-    enc.copy_buffer_to_buffer(&output, 0, &staging, 0, bytes);
-    ctx.queue.submit([enc.finish()]);
-    staging.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
-    dev.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
-    let out: Vec<f32> = bytemuck::pod_collect_to_vec(&staging.get_mapped_range(..).unwrap());
-    out
+    bytemuck::pod_collect_to_vec(&out)
 }
 
 /// Agreement "within f32 round-off" of every per-cell operator with its Rust twin: the same
