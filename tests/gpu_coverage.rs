@@ -11,7 +11,7 @@ use common::*;
 use rockflow::case::{BackendChoice, Precision};
 use rockflow::coupling::{CoupledSolver, FluxProbe, Solver, Transfer};
 use rockflow::fluid::imb::{rasterize, Coverage};
-use rockflow::gpu::batch::GpuCase;
+use rockflow::gpu::batch::GpuBatch;
 use rockflow::gpu::context::GpuContext;
 use rockflow::scene::Scene;
 use std::path::Path;
@@ -160,7 +160,11 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
                 c.coupling.solid_fraction,
                 c.coupling.samples,
             );
-            let dev = gpu.fluid().coverage().unwrap().expect("discs");
+            let dev = gpu
+                .fluid(|b, c| b.coverage(c))
+                .unwrap()
+                .unwrap()
+                .expect("discs");
             let (worst, overfull, seam) = compare(&cpu, &dev);
             let covered: usize = cpu.rows.iter().map(Vec::len).sum();
             eprintln!(
@@ -208,7 +212,11 @@ fn gpu_rasterisation_equals_cpu_rasterisation() {
             c.coupling.solid_fraction,
             c.coupling.samples,
         );
-        let dev = gpu.fluid().coverage().unwrap().expect("discs");
+        let dev = gpu
+            .fluid(|b, c| b.coverage(c))
+            .unwrap()
+            .unwrap()
+            .expect("discs");
         let (worst, _, _) = compare(&cpu, &dev);
         assert!(
             worst <= 1e-7,
@@ -237,7 +245,11 @@ fn gpu_rasterises_the_hydraulic_radius() {
         c.coupling.solid_fraction,
         c.coupling.samples,
     );
-    let dev = gpu.fluid().coverage().unwrap().expect("discs");
+    let dev = gpu
+        .fluid(|b, c| b.coverage(c))
+        .unwrap()
+        .unwrap()
+        .expect("discs");
     let (worst, _, _) = compare(&cpu, &dev);
     // f64 positions and ε on the device: equal to the last bit (measured 0).
     assert!(worst <= 1e-7, "max |Δε| = {worst:e}");
@@ -267,7 +279,7 @@ fn gpu_rasterises_the_hydraulic_radius() {
 fn f32_rasterisation_differs_at_most_by_flipped_samples() {
     let c = case(CASE, &[]);
     let scene = Scene::build(&c, Path::new("<test>")).unwrap();
-    let mut gpu = coupled_gpu_solver(&scene, false);
+    let gpu = coupled_gpu_solver(&scene, false);
     let here = disc_states(&gpu.particle_rows(), &scene);
     let cpu = rasterize(
         &here,
@@ -275,7 +287,11 @@ fn f32_rasterisation_differs_at_most_by_flipped_samples() {
         c.coupling.solid_fraction,
         c.coupling.samples,
     );
-    let dev = gpu.fluid().coverage().unwrap().expect("discs");
+    let dev = gpu
+        .fluid(|b, c| b.coverage(c))
+        .unwrap()
+        .unwrap()
+        .expect("discs");
     let (worst, _, _) = compare(&cpu, &dev);
     eprintln!("f32 positions: max |Δε| = {worst:e}");
     assert!(worst <= 1.0 / 16.0 + 1e-6, "max |Δε| = {worst:e}");
@@ -376,8 +392,8 @@ stiffness_normal = 1.0
     let t0 = s.transfer().run;
     assert_eq!(t0, Transfer::default(), "set-up is counted apart");
     let mut last = t0;
-    let mut step = |s: &mut CoupledSolver<GpuCase<f32>>,
-                    f: &dyn Fn(&mut CoupledSolver<GpuCase<f32>>)| {
+    let mut step = |s: &mut CoupledSolver<GpuBatch<f32>>,
+                    f: &dyn Fn(&mut CoupledSolver<GpuBatch<f32>>)| {
         f(s);
         let now = s.transfer().run;
         let d = delta(now, last);

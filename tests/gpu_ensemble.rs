@@ -644,22 +644,19 @@ fn coupled_ensemble_transfer_counters() {
     // rasterisation (collide–stream, covered cells, force sums), every later one rasterises
     // the moving discs again (two more dispatches: the cover and its sizing).
     use rockflow::coupling::CoupledSolver;
-    use rockflow::gpu::batch::{batch as gpu_batch_of, GpuCase};
+    use rockflow::gpu::batch::{batch as gpu_batch_of, GpuBatch};
     use rockflow::gpu::step::DISPATCHES_PER_STEP;
     for k in [1usize, 3] {
         let ctx = rockflow::gpu::context::GpuContext::new(true, prec).expect("adapter");
-        let cases = gpu_batch_of::<f32>(ctx, &refs[..k]).expect("batch");
-        let mut solvers: Vec<CoupledSolver<GpuCase<f32>>> = cases
-            .into_iter()
-            .zip(&scenes)
-            .map(|(c, s)| CoupledSolver::new(s, c).expect("coupled"))
-            .collect();
+        let batch = gpu_batch_of::<f32>(ctx, &refs[..k]).expect("batch");
+        let mut solvers: Vec<CoupledSolver<GpuBatch<f32>>> =
+            CoupledSolver::batch(&refs[..k], batch).expect("coupled");
         let mut run = |steps: u64| {
             for s in solvers.iter_mut() {
                 s.advance(steps).unwrap();
             }
             assert!(solvers[0].check(0.5).unwrap().is_none());
-            solvers[0].fluid().dispatches()
+            solvers[0].fluid(|b, _| b.dispatches()).unwrap()
         };
         let first = run(1);
         let later = run(4) - first;

@@ -91,7 +91,11 @@ fn gpu_static_cells_equal_the_cpu_cells() {
     for steps in [0u64, 30] {
         gpu.advance(steps).unwrap();
         let cpu = cpu_coverage(&scene, &gpu.particle_rows());
-        let dev = gpu.fluid().coverage().unwrap().expect("covered");
+        let dev = gpu
+            .fluid(|b, c| b.coverage(c))
+            .unwrap()
+            .unwrap()
+            .expect("covered");
         let (mut shared, mut rock) = (0, 0);
         for (y, (a, b)) in cpu.rows.iter().zip(&dev.rows).enumerate() {
             let key = |c: &rockflow::fluid::imb::CoveredCell| (c.x, c.ids, c.eps.map(f32::to_bits));

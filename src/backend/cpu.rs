@@ -1,8 +1,10 @@
-//! The rayon CPU fluid backend: `CpuSolver` with the discs' covered cells rasterised on the
-//! host (src/fluid/imb.rs), forces summed from the covered cells, snapshots in host memory.
+//! The rayon CPU fluid batch of one case: `CpuSolver` with the discs' covered cells
+//! rasterised on the host (src/fluid/imb.rs), forces summed from the covered cells,
+//! snapshots in host memory. A CPU batch of K runs is K of these in one rayon pool
+//! (`simulation::run_batch`).
 
 use crate::coupling::probes::{self, FluxProbe};
-use crate::coupling::{Changed, FluidBackend, State, StateRef, Transfer};
+use crate::coupling::{Changed, FluidBatch, State, StateRef, Transfer};
 use crate::fluid::coverage::IncrementalCoverage;
 use crate::fluid::cpu::CpuSolver;
 use crate::fluid::imb::{total_forces, DiscState};
@@ -47,15 +49,34 @@ impl<T: Real> CpuFluid<T> {
     }
 }
 
-impl<T: Real> FluidBackend for CpuFluid<T> {
-    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
+/// The one case of a CPU batch.
+fn only(case: usize) {
+    debug_assert_eq!(case, 0, "a CPU fluid batch holds one case");
+}
+
+impl<T: Real> FluidBatch for CpuFluid<T> {
+    fn cases(&self) -> usize {
+        1
+    }
+    fn step(
+        &mut self,
+        active: &[usize],
+        steps: u64,
+        forces: &[bool],
+    ) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
+        if active.is_empty() {
+            return Ok(Vec::new());
+        }
+        only(active[0]);
         self.solver.step(steps as usize);
-        Ok(())
+        Ok(vec![if forces[0] {
+            total_forces(&self.solver.coverage, self.n_discs)
+        } else {
+            Vec::new()
+        }])
     }
-    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
-        Ok(total_forces(&self.solver.coverage, self.n_discs))
-    }
-    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+    fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        only(case);
         let s = &mut self.solver;
         s.discs.clear();
         s.discs.extend_from_slice(discs);
@@ -69,23 +90,28 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
         }
         Ok(())
     }
-    fn snapshot(&mut self) -> anyhow::Result<()> {
+    fn snapshot(&mut self, case: usize) -> anyhow::Result<()> {
+        only(case);
         self.snapshot.copy_from_slice(self.solver.state());
         Ok(())
     }
-    fn restore(&mut self) -> anyhow::Result<()> {
+    fn restore(&mut self, case: usize) -> anyhow::Result<()> {
+        only(case);
         self.solver.set_state(&self.snapshot);
         Ok(())
     }
-    fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
+    fn download(&mut self, case: usize) -> anyhow::Result<StateRef<'_>> {
+        only(case);
         Ok(StateRef::of(self.solver.state()))
     }
-    fn upload(&mut self, state: &State) -> anyhow::Result<()> {
+    fn upload(&mut self, case: usize, state: &State) -> anyhow::Result<()> {
+        only(case);
         let f = state.expect::<T>(self.solver.state().len())?;
         self.solver.set_state(f);
         Ok(())
     }
-    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+    fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+        only(case);
         Ok(macroscopic::find_instability_streamed(
             self.solver.state(),
             &self.solver.geometry,
@@ -93,11 +119,13 @@ impl<T: Real> FluidBackend for CpuFluid<T> {
             mach_limit,
         ))
     }
-    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
+    fn set_probes(&mut self, case: usize, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        only(case);
         self.probes = probes.to_vec();
         Ok(())
     }
-    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
+    fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
+        only(case);
         let s = &self.solver;
         Ok(self
             .probes

@@ -1,5 +1,5 @@
 //! The fluid backends and the choice between them. Each implements the narrow
-//! `coupling::FluidBackend` interface; `create_solver` wraps the chosen one in the one
+//! `coupling::FluidBatch` interface; `create_solver` wraps the chosen one in the one
 //! `CoupledSolver`. On a GPU every run is a batch (`gpu::batch`): a single run is a batch of
 //! one case, and `--batch K` puts the scenes of one grid and compiled variant into one.
 
@@ -98,12 +98,9 @@ fn solvers_of<T: crate::real::Real>(
     ctx: crate::gpu::context::GpuContext,
     scenes: &[&Scene],
 ) -> anyhow::Result<Vec<Box<dyn Solver>>> {
-    let cases = crate::gpu::batch::batch::<T>(ctx, scenes)?;
-    scenes
-        .iter()
-        .zip(cases)
-        .map(|(s, f)| -> anyhow::Result<Box<dyn Solver>> {
-            Ok(Box::new(CoupledSolver::new(s, f)?))
-        })
-        .collect()
+    let batch = crate::gpu::batch::batch::<T>(ctx, scenes)?;
+    Ok(CoupledSolver::batch(scenes, batch)?
+        .into_iter()
+        .map(|s| Box::new(s) as Box<dyn Solver>)
+        .collect())
 }

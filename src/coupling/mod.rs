@@ -1,28 +1,27 @@
-//! The coupled step (paper §2), written once over any fluid backend: fluid with the discs'
+//! The coupled step (paper §2), written once over any fluid batch: fluid with the discs'
 //! immersed boundary → hydrodynamic force and torque per disc → DEM substeps (contacts,
-//! gravity, Eq 8) → new disc states → new covered cells for the next fluid step. The
-//! `CoupledSolver` owns the DEM, the disc states the coverage is built from, the snapshot of
-//! the DEM, the time split, the flux probes and the transfer counters; a `FluidBackend` (CPU or
-//! GPU) owns only the lattice. A scene with only fixed rocks covers its cells once and runs no
-//! DEM; a scene without particles has none of this.
+//! gravity, Eq 8) → new disc states → new covered cells for the next fluid step. A
+//! [`FluidBatch`] (the CPU lattice, the GPU batch of K cases) owns only the lattices; the
+//! coupled loop (`lockstep`) owns each case's DEM, the DEM's snapshot, the time split, the
+//! flux probes and the transfer counters, and steps the cases in lock-step. Each case's
+//! [`CoupledSolver`] is its run's view of the batch. A scene with only fixed rocks covers its
+//! cells once and runs no DEM; a scene without particles has none of this.
 
-pub mod fluid_backend;
+pub mod fluid_batch;
+mod lockstep;
 pub mod particles;
 pub mod probes;
 
-pub use fluid_backend::{
-    Changed, FluidBackend, SolverState, State, StateRef, Transfer, TransferCount,
-};
+pub use fluid_batch::{Changed, FluidBatch, SolverState, State, StateRef, Transfer, TransferCount};
 pub use particles::{ParticleRow, ParticleSystem};
 pub use probes::FluxProbe;
 
-use crate::dem::DemState;
 use crate::fluid::imb::{coverage_fraction, DiscState};
 use crate::fluid::macroscopic::{self, BadCell, Macroscopic};
-use crate::fluid::{FluidModel, Geometry};
 use crate::scene::Scene;
+use lockstep::{CaseCoupling, Coupled};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Accumulated time of the parts of a coupled step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -36,16 +35,7 @@ pub struct TimeSplit {
 }
 
 impl TimeSplit {
-    /// Books one coupled step: fluid until `forces_ready`, DEM until `dem_done`, and the
-    /// coverage rebuild from then until now.
-    pub fn record(&mut self, start: Instant, forces_ready: Instant, dem_done: Instant) {
-        self.fluid += forces_ready - start;
-        self.dem += dem_done - forces_ready;
-        self.coverage += dem_done.elapsed();
-    }
-
-    /// Books the parts' durations directly (a coupled ensemble, whose fluid part is the
-    /// whole batch's step).
+    /// Books the parts' durations (in a batch the fluid part is the whole batch's step).
     pub fn add(&mut self, fluid: Duration, dem: Duration, coverage: Duration) {
         self.fluid += fluid;
         self.dem += dem;
@@ -54,21 +44,15 @@ impl TimeSplit {
 }
 
 /// The DEM side of a case's coupled step: its discs and where the coupled step's time went.
-/// Shared ([`SharedDem`]) with a backend that runs the DEM itself: a coupled GPU ensemble
-/// (`gpu::batch`) steps the DEMs of all its cases in lock-step with their lattices.
 pub struct CaseDem {
     pub particles: ParticleSystem,
     pub split: TimeSplit,
 }
 
-/// A case's DEM as the coupled solver and its backend share it.
-pub type SharedDem = Arc<Mutex<CaseDem>>;
-
 impl CaseDem {
     /// The DEM half of one coupled step (paper §2): the fluid step's per-disc forces drive the
     /// DEM substeps; returns the discs' new states when the covered cells must move. The one
-    /// place the coupled step's DEM part is written: [`CoupledSolver`] and the coupled
-    /// ensemble both call it.
+    /// place the coupled step's DEM part is written (the coupled loop calls it per case).
     pub fn after_fluid_step(&mut self, forces: &[[f64; 3]]) -> Option<Vec<DiscState>> {
         self.particles
             .apply_forces(forces)
@@ -121,249 +105,203 @@ pub trait Solver: Send {
     }
 }
 
-/// The coupled solver over fluid backend `B`.
-pub struct CoupledSolver<B: FluidBackend> {
-    fluid: B,
-    geometry: Geometry,
-    model: FluidModel,
-    particles: Option<SharedDem>,
-    /// The backend steps the DEM itself ([`FluidBackend::attach_dem`]).
-    backend_dem: bool,
-    dem_snapshot: DemState,
-    probes: Vec<FluxProbe>,
-    /// The last probe evaluation and the step it was taken at.
-    probe_cache: Option<(u64, Vec<f64>)>,
-    /// Steps advanced (replays included), for the per-step transfer figures.
-    steps: u64,
-    /// The backend's traffic when set-up was done.
-    setup: Transfer,
-    /// The scene has immersed obstacle cells (static covered cells, also without discs).
-    static_cover: bool,
+/// One case's solver: its view of the coupled batch it is stepped in (a single run is a
+/// batch of one). Every call that needs a state first runs the booked steps of every case.
+pub struct CoupledSolver<B: FluidBatch> {
+    shared: Arc<Mutex<Coupled<B>>>,
+    case: usize,
+    cases: usize,
 }
 
-impl<B: FluidBackend> CoupledSolver<B> {
-    /// Couples the scene's discs (if any) to a backend built for the same scene.
+impl<B: FluidBatch> CoupledSolver<B> {
+    /// Couples the scene's discs (if any) to a fluid batch of one built for the same scene.
     pub fn new(scene: &Scene, fluid: B) -> anyhow::Result<Self> {
-        let mut fluid = fluid;
-        let particles = ParticleSystem::from_scene(scene);
-        let dem_snapshot = particles
-            .as_ref()
-            .map_or_else(Default::default, |p| p.dem.save());
-        let particles = particles.map(|particles| {
-            Arc::new(Mutex::new(CaseDem {
-                particles,
-                split: TimeSplit::default(),
-            }))
-        });
-        let backend_dem = particles.as_ref().is_some_and(|d| fluid.attach_dem(d));
-        let mut s = Self {
-            fluid,
-            geometry: scene.geometry.clone(),
-            model: scene.derived.model.clone(),
-            particles,
-            backend_dem,
-            dem_snapshot,
-            probes: Vec::new(),
-            probe_cache: None,
-            steps: 0,
-            setup: Transfer::default(),
-            static_cover: !scene.obstacle_cells.is_empty(),
-        };
-        s.cover(Changed::All)?;
-        s.setup = s.fluid.transfer();
-        Ok(s)
+        Ok(Self::batch(&[scene], fluid)?.remove(0))
     }
 
-    /// The fluid backend (for benchmarks and tests of the backend itself).
-    pub fn fluid(&mut self) -> &mut B {
-        &mut self.fluid
+    /// One solver per case of `fluid`, built for `scenes` in order, stepped in lock-step.
+    pub fn batch(scenes: &[&Scene], fluid: B) -> anyhow::Result<Vec<Self>> {
+        let shared = Arc::new(Mutex::new(Coupled::new(scenes, fluid)?));
+        Ok((0..scenes.len())
+            .map(|case| Self {
+                shared: shared.clone(),
+                case,
+                cases: scenes.len(),
+            })
+            .collect())
     }
 
-    /// The case's DEM, once the backend has run every step booked (None without particles).
-    /// The lock is never held across a call into the backend, which may lock it to step.
-    fn dem(&self) -> Option<MutexGuard<'_, CaseDem>> {
-        self.fluid.settle();
-        self.particles
-            .as_ref()
-            .map(|d| d.lock().expect("a DEM step panicked"))
+    fn lock(&self) -> MutexGuard<'_, Coupled<B>> {
+        self.shared.lock().expect("a case of the batch panicked")
     }
 
-    fn cover(&mut self, changed: Changed) -> anyhow::Result<()> {
-        let discs = self.dem().map(|d| d.particles.discs());
-        if let Some(discs) = discs {
-            self.fluid.cover(&discs, changed)?;
-        } else if self.static_cover && changed == Changed::All {
-            // Immersed obstacles without discs: their static cells only.
-            self.fluid.cover(&[], changed)?;
-        }
-        Ok(())
+    /// The batch with every booked step run, with this case's index, the fluid batch and
+    /// this case's coupling.
+    fn settled(&self) -> anyhow::Result<MutexGuard<'_, Coupled<B>>> {
+        let mut c = self.lock();
+        c.flush()?;
+        Ok(c)
     }
 
-    /// One coupled step: fluid with the current covered cells, the forces to the DEM, the
-    /// DEM substeps, the covered cells moved with the discs.
-    fn coupled_step(&mut self) -> anyhow::Result<()> {
-        let t0 = Instant::now();
-        self.fluid.step(1, true)?;
-        let forces = self.fluid.disc_forces()?;
-        let t1 = Instant::now();
-        let moved = self.dem().expect("coupled").after_fluid_step(&forces);
-        let t2 = Instant::now();
-        if let Some(discs) = moved {
-            self.fluid.cover(&discs, Changed::Moving)?;
-        }
-        self.dem().expect("coupled").split.record(t0, t1, t2);
-        Ok(())
+    /// Calls `f` on the fluid batch and this case's index, once every booked step has run
+    /// (for benchmarks and tests of the backend itself).
+    pub fn fluid<R>(&self, f: impl FnOnce(&mut B, usize) -> R) -> anyhow::Result<R> {
+        let mut c = self.settled()?;
+        Ok(f(&mut c.fluid, self.case))
+    }
+
+    /// This case's coupling and the fluid batch, settled; for the reads that cannot fail
+    /// (a failed batch shows in the next fallible call).
+    fn read<R>(&self, f: impl FnOnce(&CaseCoupling, &B) -> R) -> R {
+        let mut c = self.lock();
+        let _ = c.flush();
+        f(&c.cases[self.case], &c.fluid)
+    }
+
+    /// The output fields or the mass of this case's current state.
+    fn with_state<R>(
+        &mut self,
+        f: impl FnOnce(StateRef<'_>, &CaseCoupling) -> R,
+    ) -> anyhow::Result<R> {
+        let mut c = self.settled()?;
+        let Coupled { fluid, cases, .. } = &mut *c;
+        let state = fluid.download(self.case)?;
+        Ok(f(state, &cases[self.case]))
     }
 }
 
-impl<B: FluidBackend + Send> Solver for CoupledSolver<B> {
+impl<B: FluidBatch> Solver for CoupledSolver<B> {
     fn advance(&mut self, steps: u64) -> anyhow::Result<()> {
-        // Not `dem()`: booking steps must not run those already booked (a fixed property).
-        let moving = self
-            .particles
-            .as_ref()
-            .map(|d| d.lock().expect("DEM").particles.moving);
-        match moving {
-            None => self.fluid.step(steps, false)?,
-            // The backend runs the coupled steps (DEM included) when a state is needed.
-            Some(_) if self.backend_dem => self.fluid.step(steps, true)?,
-            Some(false) => {
-                // Fixed rocks only: the covered cells never change and no DEM runs, so the
-                // steps go as one batch and only the last step's forces (for the outputs) are
-                // needed, exactly as if taken every step.
-                if steps > 0 {
-                    let t0 = Instant::now();
-                    self.fluid.step(steps, true)?;
-                    let forces = self.fluid.disc_forces()?;
-                    let t1 = Instant::now();
-                    let mut d = self.dem().expect("coupled");
-                    d.particles.apply_forces(&forces);
-                    d.split.record(t0, t1, Instant::now());
-                }
-            }
-            Some(true) => {
-                for _ in 0..steps {
-                    self.coupled_step()?;
-                }
-            }
-        }
-        self.steps += steps;
-        Ok(())
+        self.lock().book(self.case, steps)
     }
     fn snapshot(&mut self) -> anyhow::Result<()> {
-        self.fluid.snapshot()?;
-        if let Some(saved) = self.dem().map(|d| d.particles.dem.save()) {
-            self.dem_snapshot = saved;
+        let mut c = self.settled()?;
+        c.fluid.snapshot(self.case)?;
+        let case = &mut c.cases[self.case];
+        if let Some(d) = &case.dem {
+            case.dem_snapshot = d.particles.dem.save();
         }
         Ok(())
     }
     fn restore_snapshot(&mut self) -> anyhow::Result<()> {
-        self.fluid.restore()?;
-        if let Some(mut d) = self.dem() {
-            d.particles.dem.restore(&self.dem_snapshot);
+        let mut c = self.settled()?;
+        c.fluid.restore(self.case)?;
+        let case = &mut c.cases[self.case];
+        if let Some(d) = &mut case.dem {
+            d.particles.dem.restore(&case.dem_snapshot);
         }
-        self.probe_cache = None;
-        self.cover(Changed::All)
+        case.probe_cache = None;
+        c.cover(self.case, Changed::All)
     }
     fn check(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
-        self.fluid.guard(mach_limit)
+        self.settled()?.fluid.guard(self.case, mach_limit)
     }
     fn macroscopic(&mut self) -> anyhow::Result<Macroscopic> {
-        let (geo, model) = (&self.geometry, &self.model);
-        Ok(match self.fluid.download()? {
-            StateRef::F32(f) => macroscopic::macroscopic(f, geo, model),
-            StateRef::F64(f) => macroscopic::macroscopic(f, geo, model),
+        self.with_state(|f, c| match f {
+            StateRef::F32(f) => macroscopic::macroscopic(f, &c.geometry, &c.model),
+            StateRef::F64(f) => macroscopic::macroscopic(f, &c.geometry, &c.model),
         })
     }
     fn total_mass(&mut self) -> anyhow::Result<f64> {
-        let (geo, rho0) = (&self.geometry, self.model.density);
-        Ok(match self.fluid.download()? {
-            StateRef::F32(f) => macroscopic::total_mass(f, geo, rho0),
-            StateRef::F64(f) => macroscopic::total_mass(f, geo, rho0),
+        self.with_state(|f, c| match f {
+            StateRef::F32(f) => macroscopic::total_mass(f, &c.geometry, c.model.density),
+            StateRef::F64(f) => macroscopic::total_mass(f, &c.geometry, c.model.density),
         })
     }
     fn state(&mut self) -> anyhow::Result<State> {
-        Ok(self.fluid.download()?.to_owned())
+        self.with_state(|f, _| f.to_owned())
     }
     fn save_state(&mut self) -> anyhow::Result<SolverState> {
-        let populations = self.fluid.download()?.to_owned();
-        Ok(SolverState {
-            populations,
-            dem: self.dem().map(|d| d.particles.dem.save()),
+        self.with_state(|f, c| SolverState {
+            populations: f.to_owned(),
+            dem: c.dem.as_ref().map(|d| d.particles.dem.save()),
         })
     }
     fn load_state(&mut self, state: &SolverState) -> anyhow::Result<()> {
-        match (self.dem(), &state.dem) {
-            (Some(mut d), Some(dem)) => {
-                let ps = &mut d.particles;
-                if dem.len() != ps.dem.particles.len() {
-                    anyhow::bail!(
-                        "the saved state has {} discs but the scene {}",
-                        dem.len(),
-                        ps.dem.particles.len()
-                    );
+        {
+            let mut c = self.settled()?;
+            match (&mut c.cases[self.case].dem, &state.dem) {
+                (Some(d), Some(dem)) => {
+                    let ps = &mut d.particles;
+                    if dem.len() != ps.dem.particles.len() {
+                        anyhow::bail!(
+                            "the saved state has {} discs but the scene {}",
+                            dem.len(),
+                            ps.dem.particles.len()
+                        );
+                    }
+                    ps.dem.restore(dem);
                 }
-                ps.dem.restore(dem);
+                (None, None) => {}
+                _ => anyhow::bail!("the saved state and the scene differ in having discs"),
             }
-            (None, None) => {}
-            _ => anyhow::bail!("the saved state and the scene differ in having discs"),
+            c.fluid.upload(self.case, &state.populations)?;
+            c.cases[self.case].probe_cache = None;
+            c.cover(self.case, Changed::All)?;
         }
-        self.fluid.upload(&state.populations)?;
-        self.probe_cache = None;
-        self.cover(Changed::All)?;
         self.snapshot()
     }
     fn backend(&self) -> &'static str {
-        self.fluid.name()
+        self.lock().fluid.name()
     }
     fn adapter(&self) -> String {
-        self.fluid.adapter()
+        self.lock().fluid.adapter()
     }
     fn particle_rows(&self) -> Vec<ParticleRow> {
-        self.dem().map_or(Vec::new(), |d| d.particles.rows())
+        self.read(|c, _| c.dem.as_ref().map_or(Vec::new(), |d| d.particles.rows()))
     }
     fn particle_solid_fraction(&self) -> Option<Vec<f32>> {
         // Rasterised here on the host for outputs: the same cells and ε as the backend's.
-        self.dem().map(|d| {
-            let g = &self.geometry;
-            coverage_fraction(&d.particles.coverage(g), g.nx, g.ny)
+        self.read(|c, _| {
+            let g = &c.geometry;
+            c.dem
+                .as_ref()
+                .map(|d| coverage_fraction(&d.particles.coverage(g), g.nx, g.ny))
         })
     }
     fn particle_radii(&self) -> Vec<f64> {
-        self.dem().map_or(Vec::new(), |d| d.particles.radii())
+        self.read(|c, _| c.dem.as_ref().map_or(Vec::new(), |d| d.particles.radii()))
     }
     fn time_split(&self) -> TimeSplit {
-        self.dem().map_or_else(TimeSplit::default, |d| d.split)
+        self.read(|c, _| c.dem.as_ref().map_or_else(TimeSplit::default, |d| d.split))
     }
     fn transfer(&self) -> TransferCount {
-        TransferCount {
-            setup: self.setup,
-            run: self.fluid.transfer() - self.setup,
-            steps: self.steps,
-            batch_cases: self.fluid.batch_cases(),
-        }
+        // The booked steps first, so the counters hold what the steps asked for moved.
+        let cases = self.cases;
+        self.read(|c, fluid| TransferCount {
+            setup: c.setup,
+            run: fluid.transfer() - c.setup,
+            steps: c.steps,
+            batch_cases: (cases > 1).then_some(cases),
+        })
     }
     fn add_probe(&mut self, probe: FluxProbe) -> anyhow::Result<usize> {
-        self.probes.push(probe);
-        self.probe_cache = None;
-        self.fluid.set_probes(&self.probes)?;
-        if self.steps == 0 {
+        let mut c = self.settled()?;
+        let Coupled { fluid, cases, .. } = &mut *c;
+        let case = &mut cases[self.case];
+        case.probes.push(probe);
+        case.probe_cache = None;
+        fluid.set_probes(self.case, &case.probes)?;
+        if case.steps == 0 {
             // Probes registered before the first step are part of the set-up.
-            self.setup = self.fluid.transfer();
+            case.setup = fluid.transfer();
         }
-        Ok(self.probes.len() - 1)
+        Ok(case.probes.len() - 1)
     }
     fn device_memory_bytes(&self) -> Option<u64> {
-        self.fluid.device_memory_bytes()
+        self.lock().fluid.device_memory_bytes()
     }
     fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        if let Some((step, values)) = &self.probe_cache {
-            if *step == self.steps {
+        let mut c = self.settled()?;
+        let Coupled { fluid, cases, .. } = &mut *c;
+        let case = &mut cases[self.case];
+        if let Some((step, values)) = &case.probe_cache {
+            if *step == case.steps {
                 return Ok(values.clone());
             }
         }
-        let values = self.fluid.probe_fluxes()?;
-        self.probe_cache = Some((self.steps, values.clone()));
+        let values = fluid.probe_fluxes(self.case)?;
+        case.probe_cache = Some((case.steps, values.clone()));
         Ok(values)
     }
 }

@@ -4,21 +4,19 @@
 //! discs' rasterisation, collide–stream, the covered cells' collision, the per-disc force
 //! sums, [`super::step::DISPATCHES_PER_STEP`]; without, the collide–stream alone, up to
 //! [`STEPS_PER_SUBMIT`] steps per submission) and, with discs, one copy of all K cases'
-//! per-disc forces; one wait reads them back; the K DEMs run on the CPU, one rayon task per
-//! case ([`crate::coupling::CaseDem::after_fluid_step`]); one queue write uploads all K
-//! cases' moving-disc states, copied into place at the start of the next submission. Every
+//! per-disc forces; one wait reads them back; the K DEMs run on the CPU (the coupled loop,
+//! `coupling::lockstep`); one queue write uploads all K cases' moving-disc states, copied
+//! into place at the start of the next submission. Every
 //! case's guard is one dispatch with one wait reading K flags, and every case's flux probes
 //! one dispatch with one wait ([`BatchProbes`]); snapshots are block copies recorded into
 //! the next submission.
 //!
-//! Each case is a [`GpuCase`], a [`FluidBackend`] that takes its case's DEM
-//! ([`FluidBackend::attach_dem`]), so the run loop, meters, outputs, guard and checkpoints of
-//! every case are those of a single run. Stepping is deferred: `step` books steps, and the
-//! first call needing a state (guard, sample, snapshot, download, the DEM's discs) runs the
-//! booked steps of every case, step by step while any has moving discs, the cases with
-//! nothing booked left out (their control rows do not step). Each case's moving discs are
-//! rasterised exactly when they moved (`stale`, `live`), so a case's numbers do not depend on
-//! its batch-mates (tests/gpu_ensemble.rs).
+//! [`GpuBatch`] is a [`FluidBatch`]: every case's run loop, meters, outputs, guard and
+//! checkpoints are those of a single run, through its `coupling::CoupledSolver`, and the
+//! batch defers its steps (the coupled loop runs every case's booked steps at the first call
+//! needing a state), the cases with nothing booked left out (their control rows do not
+//! step). Each case's moving discs are rasterised exactly when they moved (`stale`, `live`),
+//! so a case's numbers do not depend on its batch-mates (tests/gpu_ensemble.rs).
 //!
 //! Control rows are `[step, phase, live, 0]` with `phase` = the case's half XOR the
 //! batch's step parity, so while the same cases go on stepping the rows stay as written
@@ -31,7 +29,7 @@ use super::probes::BatchProbes;
 use super::step::{variant_of, BatchStep};
 use super::GpuError;
 use crate::coupling::probes::FluxProbe;
-use crate::coupling::{Changed, FluidBackend, SharedDem, State, StateRef, Transfer};
+use crate::coupling::{Changed, FluidBatch, State, StateRef, Transfer};
 use crate::fluid::geometry::Geometry;
 use crate::fluid::imb::{Coverage, DiscState};
 use crate::fluid::macroscopic::{self, BadCell};
@@ -39,8 +37,6 @@ use crate::fluid::FluidModel;
 use crate::lattice::Q;
 use crate::real::Real;
 use crate::scene::Scene;
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Duration, Instant};
 
 /// Steps recorded into one submission at most when no case has moving discs.
 pub const STEPS_PER_SUBMIT: u64 = 256;
@@ -48,19 +44,12 @@ pub const STEPS_PER_SUBMIT: u64 = 256;
 /// A control row: step, phase, live, 0.
 type Row = [u32; 4];
 
-/// The shared state of a batch; each [`GpuCase`] holds it behind one mutex.
-struct Ensemble<T: Real> {
+/// The GPU batch of K cases: one set of device buffers and the per-case bookkeeping.
+pub struct GpuBatch<T: Real> {
     ctx: GpuContext,
     batch: BatchStep<T>,
-    /// Each case's DEM, once its coupled solver has attached it, and whether it has one.
-    dems: Vec<Option<SharedDem>>,
-    has_dem: Vec<bool>,
-    /// Whether each case has moving discs (else no DEM step moves anything and steps go in
-    /// submissions of up to STEPS_PER_SUBMIT).
+    /// Whether each case has moving discs (rasterised again after they move).
     moving: Vec<bool>,
-    /// Coupled steps each case asked for, and steps run.
-    requested: Vec<u64>,
-    stepped: Vec<u64>,
     /// Which half holds each case's state, and the parity of the batch steps run so far.
     half: Vec<u32>,
     parity: u32,
@@ -90,8 +79,6 @@ struct Ensemble<T: Real> {
     models: Vec<FluidModel>,
     /// The whole ensemble's traffic, set-up included.
     transfer: Transfer,
-    /// A failed batch step fails every later call of every case.
-    error: Option<String>,
     /// Counts the changes of any case's state (lattice or discs); the caches hold at one.
     epoch: u64,
     /// Each case's guard limit as last written (NaN: none yet), and the flags of every case's
@@ -105,21 +92,14 @@ struct Ensemble<T: Real> {
     probe_cache: Option<(u64, Vec<f64>)>,
     /// The batched probe kernel, compiled at the first sample.
     probe_pipe: Option<wgpu::ComputePipeline>,
-}
-
-/// One case of a batch: a fluid backend for its own run.
-pub struct GpuCase<T: Real> {
-    shared: Arc<Mutex<Ensemble<T>>>,
-    case: usize,
-    cases: usize,
     /// The last download.
     host_state: Vec<T>,
 }
 
-/// Builds the batch of `scenes` (all of one [`variant_of`]) on `ctx`: one backend per scene,
-/// in order. The cases' initial disc states are uploaded and every case's discs rasterised
+/// Builds the batch of `scenes` (all of one [`variant_of`]) on `ctx`, one case per scene in
+/// order. The cases' initial disc states are uploaded and every case's discs rasterised
 /// (rocks, obstacles and moving discs) in one set-up submission.
-pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<T>>, GpuError> {
+pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<GpuBatch<T>, GpuError> {
     let f64 = T::WGSL == "f64";
     let base = variant_of(scenes[0], f64, 1);
     assert!(
@@ -171,7 +151,7 @@ pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<
             Some(p.map_or_else(Vec::new, |p| p.discs()))
         })
         .collect();
-    let ens = Ensemble::<T> {
+    Ok(GpuBatch::<T> {
         transfer: Transfer {
             upload_bytes: batch.setup_bytes(),
             submits,
@@ -179,12 +159,8 @@ pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<
         },
         ctx,
         batch,
-        dems: vec![None; k],
-        has_dem: scenes.iter().map(|s| !s.particles.is_empty()).collect(),
         live: moving.clone(),
         moving,
-        requested: vec![0; k],
-        stepped: vec![0; k],
         half: vec![0; k],
         parity: 0,
         stale: vec![false; k],
@@ -197,7 +173,6 @@ pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<
         initial,
         geometry: scenes.iter().map(|s| s.geometry.clone()).collect(),
         models: scenes.iter().map(|s| s.derived.model.clone()).collect(),
-        error: None,
         epoch: 0,
         limits: vec![f64::NAN; k],
         guard_cache: None,
@@ -205,56 +180,15 @@ pub fn batch<T: Real>(ctx: GpuContext, scenes: &[&Scene]) -> Result<Vec<GpuCase<
         probe_tables: None,
         probe_cache: None,
         probe_pipe: None,
-    };
-    let shared = Arc::new(Mutex::new(ens));
-    Ok((0..k)
-        .map(|case| GpuCase {
-            shared: shared.clone(),
-            case,
-            cases: k,
-            host_state: Vec::new(),
-        })
-        .collect())
+        host_state: Vec::new(),
+    })
 }
 
-/// What one batch step's DEMs hand back per case: the discs to re-cover (when they moved)
-/// and the DEM's time.
-type DemResult = (usize, Option<Vec<DiscState>>, Duration);
-impl<T: Real> Ensemble<T> {
-    /// Runs the booked steps of every case (step by step while any case has moving discs);
-    /// a failure is kept and fails every later call.
-    fn flush(&mut self) -> anyhow::Result<()> {
-        if let Some(e) = &self.error {
-            anyhow::bail!("the GPU batch failed: {e}");
-        }
-        let r = self.run_booked();
-        if let Err(e) = &r {
-            self.error = Some(format!("{e:#}"));
-        }
-        r
-    }
-
-    fn run_booked(&mut self) -> anyhow::Result<()> {
-        loop {
-            let active: Vec<usize> = (0..self.requested.len())
-                .filter(|&j| self.requested[j] > self.stepped[j])
-                .collect();
-            let Some(least) = active
-                .iter()
-                .map(|&j| self.requested[j] - self.stepped[j])
-                .min()
-            else {
-                break;
-            };
-            // The DEM needs the forces of every step; fixed rocks only need the last one.
-            let n = if active.iter().any(|&j| self.moving[j]) {
-                1
-            } else {
-                least.min(STEPS_PER_SUBMIT)
-            };
-            self.batch_step(&active, n)?;
-        }
-        Ok(())
+impl<T: Real> GpuBatch<T> {
+    /// Dispatches of the batch steps recorded so far (every case's together): grows by
+    /// [`super::step::DISPATCHES_PER_STEP`] per batch step with moving discs, whatever K.
+    pub fn dispatches(&self) -> u64 {
+        self.batch.dispatches()
     }
 
     /// The control rows: `step[c]` steps case c, `live[c]` clears its last rasterisation
@@ -288,10 +222,14 @@ impl<T: Real> Ensemble<T> {
         (needs, live.contains(&true))
     }
 
-    /// `n` coupled steps of the `active` cases: one submission, one read-back of all their
-    /// forces, their DEMs, one upload of their moved discs.
-    fn batch_step(&mut self, active: &[usize], n: u64) -> anyhow::Result<()> {
-        let t0 = Instant::now();
+    /// `n` steps of the `active` cases: one submission, one read-back of the forces of those
+    /// that want them.
+    fn step_cases(
+        &mut self,
+        active: &[usize],
+        n: u64,
+        wants: &[bool],
+    ) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         let k = self.half.len();
         let step: Vec<bool> = (0..k).map(|c| active.contains(&c)).collect();
         let (cover, clear) = self.cover_rows(&step);
@@ -306,7 +244,7 @@ impl<T: Real> Ensemble<T> {
             }
         }
         // Only cases with discs need their forces (their DEMs wait for them).
-        let forces = active.iter().any(|&j| self.has_dem[j]);
+        let forces = wants.contains(&true);
         let bytes = if forces {
             self.batch.record_forces(&mut enc, &self.staging, 0)
         } else {
@@ -322,7 +260,6 @@ impl<T: Real> Ensemble<T> {
             Vec::new()
         };
         for &j in active {
-            self.stepped[j] += n;
             self.half[j] ^= (n & 1) as u32;
             // The step used the moving discs' lists up: the next one rasterises again.
             self.stale[j] = self.moving[j];
@@ -330,55 +267,35 @@ impl<T: Real> Ensemble<T> {
         }
         self.parity ^= (n & 1) as u32;
         self.epoch += 1;
-        let t1 = Instant::now();
-        let moved = self.run_dems(active, &raw)?;
-        let t2 = Instant::now();
-        self.stage_uploads(&moved);
-        let upload = t2.elapsed();
-        for &(j, _, dem) in &moved {
-            let d = self.dems[j].as_ref().expect("attached");
-            let mut d = d.lock().expect("a DEM step panicked");
-            d.split.add(t1 - t0, dem, upload);
-        }
-        Ok(())
-    }
-
-    /// The DEM part of the coupled step of each active case from its forces in `raw`, one
-    /// rayon task per case.
-    fn run_dems(&self, active: &[usize], raw: &[u8]) -> anyhow::Result<Vec<DemResult>> {
-        use rayon::prelude::*;
-        let jobs: Vec<(usize, SharedDem)> = active
+        Ok(active
             .iter()
-            .filter(|&&j| self.has_dem[j])
-            .map(|&j| {
-                let d = self.dems[j].clone();
-                d.map(|d| (j, d))
-                    .ok_or_else(|| anyhow::anyhow!("case {j} of a GPU batch has no DEM attached"))
-            })
-            .collect::<anyhow::Result<_>>()?;
-        Ok(jobs
-            .into_par_iter()
-            .map(|(j, dem)| {
-                let (at, bytes) = self.batch.force_range(j);
-                let floats: Vec<f32> =
-                    bytemuck::pod_collect_to_vec(&raw[at as usize..(at + bytes) as usize]);
-                let forces: Vec<[f64; 3]> = floats
-                    .chunks_exact(3)
-                    .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
-                    .collect();
-                let t = Instant::now();
-                let moved = dem.lock().expect("DEM").after_fluid_step(&forces);
-                (j, moved, t.elapsed())
+            .zip(wants)
+            .map(|(&j, &w)| {
+                if w {
+                    self.forces_of(j, &raw)
+                } else {
+                    Vec::new()
+                }
             })
             .collect())
     }
 
+    /// Case `j`'s per-disc (fx, fy, torque) in the read-back `raw` of all cases' forces.
+    fn forces_of(&self, j: usize, raw: &[u8]) -> Vec<[f64; 3]> {
+        let (at, bytes) = self.batch.force_range(j);
+        let floats: Vec<f32> =
+            bytemuck::pod_collect_to_vec(&raw[at as usize..(at + bytes) as usize]);
+        floats
+            .chunks_exact(3)
+            .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+            .collect()
+    }
+
     /// Writes the moved discs' states of all cases with one queue write; their copies into
     /// place are recorded at the start of the next submission.
-    fn stage_uploads(&mut self, moved: &[DemResult]) {
+    fn stage_uploads(&mut self, moved: &[(usize, Vec<DiscState>)]) {
         let mut all = Vec::new();
-        for (j, discs, _) in moved {
-            let Some(discs) = discs else { continue };
+        for (j, discs) in moved {
             let cover = self.batch.cover().expect("discs moved");
             for (to, raw) in cover.state_records(*j, discs, Changed::Moving) {
                 let bytes = raw.len() as u64;
@@ -409,8 +326,7 @@ impl<T: Real> Ensemble<T> {
     /// The guard flag of `case` with limit `mach_limit`: from the last guard dispatch when no
     /// state changed since and the case's limit is the same, else from a new one over all
     /// cases (one dispatch, one submit, one wait reading back K flags).
-    fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<bool> {
-        self.flush()?;
+    fn guard_flag(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<bool> {
         if let Some((epoch, flags)) = &self.guard_cache {
             if *epoch == self.epoch && self.limits[case] == mach_limit {
                 return Ok(flags[case]);
@@ -444,8 +360,7 @@ impl<T: Real> Ensemble<T> {
     /// The fluxes of `case`'s probes: from the last probe dispatch when no state changed
     /// since, else from a new one over every case's probes, the moving discs that moved
     /// rasterised first (one submit, one wait).
-    fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
-        self.flush()?;
+    fn fluxes_of(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
         let fresh = matches!(&self.probe_cache, Some((e, _)) if *e == self.epoch);
         if !fresh || self.probe_tables.is_none() {
             if self.probe_tables.is_none() {
@@ -512,8 +427,7 @@ impl<T: Real> Ensemble<T> {
     /// Case `case`'s covered cells as the device rasterised them for its discs' current
     /// states, in the CPU's form (for checks against `fluid::imb::rasterize`; booked as a
     /// state download): the pending disc copies and the stale cases' rasterisation first.
-    fn coverage(&mut self, case: usize) -> anyhow::Result<Option<Coverage>> {
-        self.flush()?;
+    pub fn coverage(&mut self, case: usize) -> anyhow::Result<Option<Coverage>> {
         if self.batch.cover().is_none() {
             return Ok(None);
         }
@@ -558,8 +472,7 @@ impl<T: Real> Ensemble<T> {
     }
 
     /// Case `case`'s state (CPU layout); booked as a whole-state download.
-    fn download(&mut self, case: usize) -> anyhow::Result<Vec<T>> {
-        self.flush()?;
+    fn download_case(&mut self, case: usize) -> anyhow::Result<Vec<T>> {
         let f = self.batch.download(&self.ctx, case, self.half[case])?;
         self.transfer.state_bytes += self.batch.state_bytes();
         Ok(f)
@@ -567,8 +480,12 @@ impl<T: Real> Ensemble<T> {
 
     /// Moves case `case`'s covered cells to `discs` (its disc records written now; its moving
     /// discs rasterised before its next step or probe).
-    fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
-        self.flush()?;
+    fn cover_case(
+        &mut self,
+        case: usize,
+        discs: &[DiscState],
+        changed: Changed,
+    ) -> anyhow::Result<()> {
         if changed == Changed::All && self.initial[case].as_deref() == Some(discs) {
             // Written and rasterised at set-up.
             self.initial[case] = None;
@@ -591,138 +508,95 @@ impl<T: Real> Ensemble<T> {
     }
 }
 
-impl<T: Real> GpuCase<T> {
-    fn ens(&self) -> MutexGuard<'_, Ensemble<T>> {
-        self.shared.lock().expect("a GPU batch case panicked")
+impl<T: Real> FluidBatch for GpuBatch<T> {
+    fn cases(&self) -> usize {
+        self.half.len()
     }
-
-    /// Dispatches the ensemble's batch steps recorded so far (every case's together): grows
-    /// by [`super::step::DISPATCHES_PER_STEP`] per batch step with moving discs,
-    /// whatever K.
-    pub fn dispatches(&self) -> u64 {
-        self.ens().batch.dispatches()
+    fn max_steps(&self) -> u64 {
+        STEPS_PER_SUBMIT
     }
-
-    /// The case's covered cells on the device, in the CPU's form (None without covered
-    /// cells).
-    pub fn coverage(&mut self) -> anyhow::Result<Option<Coverage>> {
-        self.ens().coverage(self.case)
+    /// A case's steps are booked and run with the other cases' when a state is needed.
+    fn defers(&self) -> bool {
+        true
     }
-}
-
-impl<T: Real> FluidBackend for GpuCase<T> {
-    /// Books `steps` coupled steps (DEM included), run with the other cases' when a state is
-    /// needed.
-    fn step(&mut self, steps: u64, _forces: bool) -> anyhow::Result<()> {
-        let mut ens = self.ens();
-        anyhow::ensure!(
-            ens.dems[self.case].is_some() || !ens.has_dem[self.case],
-            "a GPU batch case with discs steps only with its DEM attached"
-        );
-        ens.requested[self.case] += steps;
+    fn step(
+        &mut self,
+        active: &[usize],
+        steps: u64,
+        forces: &[bool],
+    ) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
+        self.step_cases(active, steps, forces)
+    }
+    fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
+        self.cover_case(case, discs, changed)
+    }
+    /// One queue write for all cases' moved discs.
+    fn cover_moved(&mut self, moved: &[(usize, Vec<DiscState>)]) -> anyhow::Result<()> {
+        self.stage_uploads(moved);
         Ok(())
     }
-    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>> {
-        anyhow::bail!("a GPU batch case hands its forces to its DEM itself")
-    }
-    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
-        self.ens().cover(self.case, discs, changed)
-    }
-    /// Booked, and copied at the start of the ensemble's next submission.
-    fn snapshot(&mut self) -> anyhow::Result<()> {
-        let mut ens = self.ens();
-        ens.flush()?;
-        if !ens.pending_snapshots.contains(&self.case) {
-            ens.pending_snapshots.push(self.case);
+    /// Booked, and copied at the start of the batch's next submission.
+    fn snapshot(&mut self, case: usize) -> anyhow::Result<()> {
+        if !self.pending_snapshots.contains(&case) {
+            self.pending_snapshots.push(case);
         }
         Ok(())
     }
-    /// The populations only: the coupled solver writes the discs anew (`cover`).
-    fn restore(&mut self) -> anyhow::Result<()> {
-        let mut ens = self.ens();
-        ens.flush()?;
-        ens.commit_pending(Some(self.case));
+    /// The populations only: the coupled loop writes the discs anew (`cover`).
+    fn restore(&mut self, case: usize) -> anyhow::Result<()> {
+        self.commit_pending(Some(case));
         Ok(())
     }
-    fn download(&mut self) -> anyhow::Result<StateRef<'_>> {
-        // Kept in the case: the state outlives the lock.
-        let f = self.ens().download(self.case)?;
-        self.host_state = f;
+    fn download(&mut self, case: usize) -> anyhow::Result<StateRef<'_>> {
+        self.host_state = self.download_case(case)?;
         Ok(StateRef::of(&self.host_state))
     }
-    fn upload(&mut self, state: &State) -> anyhow::Result<()> {
-        let mut ens = self.ens();
-        ens.flush()?;
-        let (nx, ny) = (ens.geometry[self.case].nx, ens.geometry[self.case].ny);
+    fn upload(&mut self, case: usize, state: &State) -> anyhow::Result<()> {
+        let (nx, ny) = (self.geometry[case].nx, self.geometry[case].ny);
         let f = state.expect::<T>(Q * nx * ny)?;
         // A queue write lands before the next submission's copies: those go first.
-        ens.commit_pending(None);
-        ens.epoch += 1;
-        let half = ens.half[self.case];
-        ens.transfer.upload_bytes += ens.batch.upload(&ens.ctx, self.case, half, f);
+        self.commit_pending(None);
+        self.epoch += 1;
+        let half = self.half[case];
+        self.transfer.upload_bytes += self.batch.upload(&self.ctx, case, half, f);
         Ok(())
     }
     /// Every case's guard in one dispatch; the failing cell is then searched in the case's
-    /// downloaded state, as a single run does.
-    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
-        if !self.ens().guard(self.case, mach_limit)? {
+    /// downloaded state, as the CPU does.
+    fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<Option<BadCell>> {
+        if !self.guard_flag(case, mach_limit)? {
             return Ok(None);
         }
-        let (geo, model) = {
-            let ens = self.ens();
-            (
-                ens.geometry[self.case].clone(),
-                ens.models[self.case].clone(),
-            )
-        };
-        let f = self.ens().download(self.case)?;
-        self.host_state = f;
+        self.host_state = self.download_case(case)?;
         // The f64 verdict on the streamed moments, as the outputs write them.
         Ok(macroscopic::find_instability_streamed(
             &self.host_state,
-            &geo,
-            &model,
+            &self.geometry[case],
+            &self.models[case],
             mach_limit,
         ))
     }
-    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()> {
-        let mut ens = self.ens();
-        ens.probes[self.case] = probes.to_vec();
+    fn set_probes(&mut self, case: usize, probes: &[FluxProbe]) -> anyhow::Result<()> {
+        self.probes[case] = probes.to_vec();
         // Built again, for every case, at the next sample.
-        (ens.probe_tables, ens.probe_cache) = (None, None);
+        (self.probe_tables, self.probe_cache) = (None, None);
         Ok(())
     }
     /// Every case's probes in one dispatch; one wait reads back all their fluxes.
-    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>> {
-        self.ens().probe_fluxes(self.case)
+    fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>> {
+        self.fluxes_of(case)
     }
-    /// The whole ensemble's traffic (all K cases): per batch step, not per case.
+    /// The whole batch's traffic (all K cases): per batch step, not per case.
     fn transfer(&self) -> Transfer {
-        // The booked steps first, so the counters hold what the steps asked for moved. A
-        // failure is kept in the batch and returned by the next fallible call.
-        let mut ens = self.ens();
-        let _ = ens.flush();
-        ens.transfer
-    }
-    /// Some(K) for a batch of two or more (a single run's traffic is its own).
-    fn batch_cases(&self) -> Option<usize> {
-        (self.cases > 1).then_some(self.cases)
+        self.transfer
     }
     fn name(&self) -> &'static str {
         "gpu"
     }
     fn adapter(&self) -> String {
-        self.ens().ctx.describe()
+        self.ctx.describe()
     }
     fn device_memory_bytes(&self) -> Option<u64> {
-        self.ens().ctx.allocated_bytes()
-    }
-    fn attach_dem(&mut self, dem: &SharedDem) -> bool {
-        self.ens().dems[self.case] = Some(dem.clone());
-        true
-    }
-    fn settle(&self) {
-        // A failure is kept in the ensemble and returned by the next fallible call.
-        let _ = self.ens().flush();
+        self.ctx.allocated_bytes()
     }
 }

@@ -255,11 +255,11 @@ checkpoint_every = 100
 pub fn coupled_gpu_solver(
     scene: &Scene,
     f64_positions: bool,
-) -> rockflow::coupling::CoupledSolver<rockflow::gpu::batch::GpuCase<f32>> {
+) -> rockflow::coupling::CoupledSolver<rockflow::gpu::batch::GpuBatch<f32>> {
     let mut ctx = rockflow::gpu::context::GpuContext::new(true, Precision::F32).expect("adapter");
     ctx.has_f64 &= f64_positions;
-    let mut gpu = rockflow::gpu::batch::batch::<f32>(ctx, &[scene]).expect("gpu batch");
-    rockflow::coupling::CoupledSolver::new(scene, gpu.remove(0)).expect("coupled")
+    let gpu = rockflow::gpu::batch::batch::<f32>(ctx, &[scene]).expect("gpu batch");
+    rockflow::coupling::CoupledSolver::new(scene, gpu).expect("coupled")
 }
 
 /// The discs' states at `rows` as the coverage sees them (the coupling's covering radius).

@@ -1,8 +1,9 @@
-//! The narrow interface a fluid backend (the rayon CPU path, the wgpu GPU path) offers the
-//! coupled solver: step the lattice with the current covered cells, hand over the per-disc
-//! hydrodynamic forces, move the covered cells to new disc states, keep and restore a
-//! snapshot, download the state, run the stability guard and measure fluxes. Everything above
-//! it (the DEM, the time split, the outputs) is written once, in `CoupledSolver`.
+//! The narrow interface a fluid batch (the rayon CPU lattice, the wgpu GPU batch of K cases)
+//! offers the coupled loop: step some of its cases with their current covered cells and hand
+//! over their per-disc hydrodynamic forces, move a case's covered cells to new disc states,
+//! keep and restore a case's snapshot, download its state, run its stability guard and
+//! measure its fluxes. Everything above it (the DEM, the lock-step of the cases, the time
+//! split, the outputs) is written once, in [`super::CoupledSolver`] and its batch.
 
 use super::probes::FluxProbe;
 use crate::fluid::imb::DiscState;
@@ -101,7 +102,7 @@ impl<'a> StateRef<'a> {
     }
 }
 
-/// Which discs changed since the last `FluidBackend::cover`.
+/// Which discs changed since the last `FluidBatch::cover`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Changed {
     /// Every disc (at the start and after a restore).
@@ -166,33 +167,58 @@ pub struct TransferCount {
     pub batch_cases: Option<usize>,
 }
 
-/// What the coupled solver needs of a fluid backend.
-pub trait FluidBackend {
-    /// Advances `steps` lattice steps with the current covered cells. With `forces`, the
-    /// per-disc hydrodynamic force and torque of the last step are made ready for
-    /// `disc_forces`.
-    fn step(&mut self, steps: u64, forces: bool) -> anyhow::Result<()>;
-    /// Per-disc (fx, fy, torque) from the fluid in the last step, disc order, lattice units.
-    fn disc_forces(&mut self) -> anyhow::Result<Vec<[f64; 3]>>;
-    /// Moves the covered cells to the discs' states `discs` (all discs, in order); `changed`
-    /// says which of them moved since the last call.
-    fn cover(&mut self, discs: &[DiscState], changed: Changed) -> anyhow::Result<()>;
-    /// Keeps a copy of the current state (the last state known good).
-    fn snapshot(&mut self) -> anyhow::Result<()>;
-    /// Returns to the last snapshot (the covered cells are set again by `cover`).
-    fn restore(&mut self) -> anyhow::Result<()>;
-    /// The current state, layout `f[(y·Q + i)·nx + x]`.
-    fn download(&mut self) -> anyhow::Result<StateRef<'_>>;
-    /// Replaces the current state (a checkpoint's populations, same layout as `download`);
-    /// the GPU uploads it into its current buffers. Errors on another precision or size.
-    fn upload(&mut self, state: &State) -> anyhow::Result<()>;
-    /// Stability guard: the first cell with NaN, ρ ≤ 0 or Mach above the limit.
-    fn guard(&mut self, mach_limit: f64) -> anyhow::Result<Option<BadCell>>;
-    /// Registers the flux probes `probe_fluxes` evaluates (replacing earlier ones).
-    fn set_probes(&mut self, probes: &[FluxProbe]) -> anyhow::Result<()>;
-    /// The registered probes' fluxes in the current state, in registration order.
-    fn probe_fluxes(&mut self) -> anyhow::Result<Vec<f64>>;
-    /// Host–device traffic so far (zeros on the CPU).
+/// What the coupled loop needs of a fluid batch: K cases of one grid and compiled variant
+/// (a single run is K = 1), each addressed by its index.
+pub trait FluidBatch: Send {
+    /// The cases K.
+    fn cases(&self) -> usize;
+    /// Steps one [`Self::step`] may take at most when no case has moving discs (a GPU's
+    /// steps per submission).
+    fn max_steps(&self) -> u64 {
+        u64::MAX
+    }
+    /// Whether [`super::Solver::advance`] only books its steps, run with the other cases'
+    /// when a state is needed (a device batch), rather than at once (the CPU).
+    fn defers(&self) -> bool {
+        false
+    }
+    /// Advances the cases in `active` (ascending) by `steps` lattice steps with their current
+    /// covered cells. Returns, per active case with `forces[k]` set, its per-disc
+    /// (fx, fy, torque) of the last step in disc order, lattice units (empty otherwise).
+    fn step(
+        &mut self,
+        active: &[usize],
+        steps: u64,
+        forces: &[bool],
+    ) -> anyhow::Result<Vec<Vec<[f64; 3]>>>;
+    /// Moves case `case`'s covered cells to its discs' states `discs` (all discs, in order);
+    /// `changed` says which of them moved since the last call.
+    fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()>;
+    /// Moves the covered cells of the cases whose moving discs the DEM step just moved (a
+    /// device batch writes them all at once).
+    fn cover_moved(&mut self, moved: &[(usize, Vec<DiscState>)]) -> anyhow::Result<()> {
+        for (case, discs) in moved {
+            self.cover(*case, discs, Changed::Moving)?;
+        }
+        Ok(())
+    }
+    /// Keeps a copy of case `case`'s current state (the last state known good).
+    fn snapshot(&mut self, case: usize) -> anyhow::Result<()>;
+    /// Returns case `case` to its last snapshot (the covered cells are set again by `cover`).
+    fn restore(&mut self, case: usize) -> anyhow::Result<()>;
+    /// Case `case`'s current state, layout `f[(y·Q + i)·nx + x]`.
+    fn download(&mut self, case: usize) -> anyhow::Result<StateRef<'_>>;
+    /// Replaces case `case`'s current state (a checkpoint's populations, the layout of
+    /// `download`). Errors on another precision or size.
+    fn upload(&mut self, case: usize, state: &State) -> anyhow::Result<()>;
+    /// Stability guard of case `case`: its first cell with NaN, ρ ≤ 0 or Mach above the
+    /// limit, on the streamed moments the outputs write.
+    fn guard(&mut self, case: usize, mach_limit: f64) -> anyhow::Result<Option<BadCell>>;
+    /// Registers case `case`'s flux probes (replacing earlier ones).
+    fn set_probes(&mut self, case: usize, probes: &[FluxProbe]) -> anyhow::Result<()>;
+    /// Case `case`'s registered probes' fluxes in its current state, in registration order.
+    fn probe_fluxes(&mut self, case: usize) -> anyhow::Result<Vec<f64>>;
+    /// Host–device traffic of the whole batch so far (zeros on the CPU).
     fn transfer(&self) -> Transfer;
     /// "cpu" or "gpu".
     fn name(&self) -> &'static str;
@@ -202,19 +228,4 @@ pub trait FluidBackend {
     fn device_memory_bytes(&self) -> Option<u64> {
         None
     }
-    /// Some(K) when the backend is one case of K stepped as one, whose `transfer` counts the
-    /// whole batch's traffic.
-    fn batch_cases(&self) -> Option<usize> {
-        None
-    }
-    /// Offers the backend the case's DEM. A backend that takes it (returns true: a coupled GPU
-    /// ensemble case) runs the coupled steps itself, DEM included ([`super::CaseDem`]):
-    /// `step(n, true)` then books n coupled steps, run with the other cases' when a state is
-    /// needed. Others return false and the coupled solver runs the DEM.
-    fn attach_dem(&mut self, _dem: &super::SharedDem) -> bool {
-        false
-    }
-    /// Runs whatever steps are booked, so that the DEM shared by [`Self::attach_dem`] is
-    /// current (a failure is reported by the next fallible call).
-    fn settle(&self) {}
 }
