@@ -704,6 +704,15 @@ impl<'a> CaseRun<'a> {
             self.last_good = done;
         }
         self.sample_meters(solver)?;
+        // `[flux] until = "clog"`: the run ends at a guarded step, with its outputs and summary.
+        if let Some(why) = self.meter.as_ref().and_then(|m| m.ended_by()) {
+            if guard_due && self.opts.progress {
+                crate::errln!("step {done}: flux.until = \"clog\" ends the run ({why})");
+            }
+            if guard_due {
+                self.total = done;
+            }
+        }
         self.write_outputs(solver)?;
         let geo = &self.scene.geometry;
         self.progress
@@ -797,11 +806,14 @@ impl<'a> CaseRun<'a> {
             self.csv.flushed_len()?;
         }
         let has_meters = self.meter.is_some();
+        if let (true, Some(m)) = (finished, &self.meter) {
+            write_passages_csv(&opts.out_dir, m.passages())?;
+        }
         let flux = self.meter.map(|m| m.finish(moving_solid_fraction(scene)));
         let channels = self.channel_meter.map(|c| c.finish());
         if finished {
             if let Some(fx) = &flux {
-                write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup)?;
+                write_fluxes_csv(&opts.out_dir, fx, case.flux.warmup, done)?;
             }
             if let Some(ch) = &channels {
                 write_channels_csv(&opts.out_dir, ch)?;
@@ -953,6 +965,7 @@ fn flux_meter(
         f.window,
         f.windows,
         f.jam_windows,
+        crate::probes::flux::Ending::of(f),
         solver,
         &fixed,
     )
@@ -1030,17 +1043,30 @@ fn write_fluxes_csv(
     out_dir: &std::path::Path,
     flux: &crate::probes::FluxStats,
     warmup: u64,
+    done: u64,
 ) -> anyhow::Result<()> {
     let mut text = String::from("window,first_step,last_step,q_f,q_s,q_total\n");
     for (w, (qf, qs)) in flux.q_f_windows.iter().zip(&flux.q_s_windows).enumerate() {
         let first = warmup + w as u64 * flux.window + 1;
-        text += &format!(
-            "{w},{first},{},{qf:e},{qs:e},{:e}\n",
-            first + flux.window - 1,
-            qf + qs
-        );
+        // The last window of a run that `until = "clog"` ended early ends with the run.
+        let last = (first + flux.window - 1).min(done);
+        text += &format!("{w},{first},{last},{qf:e},{qs:e},{:e}\n", qf + qs);
     }
     crate::output::atomic::write_atomic(&out_dir.join("fluxes.csv"), text.as_bytes())?;
+    Ok(())
+}
+
+/// `passages.csv`: one row per downstream crossing of S by a moving disc centre, warm-up
+/// included (lattice units: the sample step that saw it, the disc, its x then).
+fn write_passages_csv(
+    out_dir: &std::path::Path,
+    passages: &[crate::probes::clogs::Passage],
+) -> anyhow::Result<()> {
+    let mut text = String::from("step,disc,x\n");
+    for p in passages {
+        text += &format!("{},{},{}\n", p.step, p.disc, p.x);
+    }
+    crate::output::atomic::write_atomic(&out_dir.join("passages.csv"), text.as_bytes())?;
     Ok(())
 }
 

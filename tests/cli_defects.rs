@@ -400,6 +400,7 @@ fn results_survive_the_json_round_trip_bit_for_bit() {
             phi_s_reached: v(),
             pf_hyd: Some(v()),
             pf_rel: Some(v()),
+            ..Default::default()
         },
         seconds: 1.0,
     };

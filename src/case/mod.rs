@@ -248,6 +248,24 @@ pub struct FluxCase {
     pub channel_every: u64,
     /// Throats wider than this many moving-disc diameters are not channels.
     pub channel_max_ar: f64,
+    /// `"steps"`: the run lasts its windows; `"clog"`: it ends at the first clog that holds,
+    /// or once `max_passages` discs have passed, or at the end of its windows.
+    pub until: FluxUntil,
+    /// With `until = "clog"`: end the run once this many discs have passed S.
+    pub max_passages: Option<u64>,
+    /// A stop of the passages longer than this many mean passage intervals is a clog.
+    pub clog_intervals: f64,
+}
+
+/// `[flux] until`: what ends a flux run.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum FluxUntil {
+    /// The warm-up and the windows.
+    #[default]
+    Steps,
+    /// The first clog that holds, `max_passages` passages, or the end of the windows.
+    Clog,
 }
 
 impl Default for FluxCase {
@@ -262,6 +280,9 @@ impl Default for FluxCase {
             channels: false,
             channel_every: 100,
             channel_max_ar: 6.0,
+            until: FluxUntil::Steps,
+            max_passages: None,
+            clog_intervals: 10.0,
         }
     }
 }

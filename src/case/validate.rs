@@ -885,6 +885,30 @@ fn validate_flux(case: &Case, file: &Path) -> Result<(), CaseError> {
             "must be finite and > 0",
         ));
     }
+    if !(f.clog_intervals > 1.0 && f.clog_intervals <= 1e6) {
+        return Err(invalid(
+            file,
+            "flux.clog_intervals",
+            f.clog_intervals,
+            "allowed (1, 1e6]: a clog is a stop of the passages longer than this many mean passage intervals",
+        ));
+    }
+    if f.max_passages == Some(0) {
+        return Err(invalid(
+            file,
+            "flux.max_passages",
+            0,
+            "must be ≥ 1 (or left out)",
+        ));
+    }
+    if f.max_passages.is_some() && f.until != super::FluxUntil::Clog {
+        return Err(invalid(
+            file,
+            "flux.max_passages",
+            f.max_passages.unwrap_or(0),
+            "applies only with flux.until = \"clog\"",
+        ));
+    }
     if let Some(y) = f.section {
         let height = case.domain.ny as f64 * case.domain.dx;
         if !(y >= 0.0 && y < height) {

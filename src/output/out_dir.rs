@@ -5,9 +5,9 @@
 //! patterns, directly in `--out` and in its `fields/` and `frames/` folders (when those are
 //! real folders, not links): the atomic writer's temporary files `.rockflow-*.tmp`,
 //! `particles.csv.partial`, `checkpoint.bin`, `summary.json`, `particles.csv`, `fluxes.csv`,
-//! `channels.csv`, `velocity.gif` and `yielded.gif` (`rockflow animate`'s default names),
-//! `fields/final.vti`, `fields/step_<digits>.vti`, `frames/velocity_<digits>.png` and
-//! `frames/yielded_<digits>.png`. It never removes a folder, never descends further, never
+//! `passages.csv`, `channels.csv`, `velocity.gif` and `yielded.gif` (`rockflow animate`'s
+//! default names), `fields/final.vti`, `fields/step_<digits>.vti`,
+//! `frames/velocity_<digits>.png` and `frames/yielded_<digits>.png`. It never removes a folder, never descends further, never
 //! follows a link and never touches anything outside `--out`. A resumed run
 //! ([`remove_temporary`]) removes only the temporary files: the rest is its own earlier part.
 
@@ -74,6 +74,7 @@ pub fn is_own_output(sub: &str, name: &str) -> bool {
                     | "summary.json"
                     | "particles.csv"
                     | "fluxes.csv"
+                    | "passages.csv"
                     | "channels.csv"
                     // `rockflow animate`'s default GIFs, made from the frames removed here.
                     | "velocity.gif"

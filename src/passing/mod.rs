@@ -102,6 +102,8 @@ pub fn passing_factor(
         phi_s_reached: run.phi_s_reached,
         pf_hyd,
         pf_rel: pf_hyd.map(|h| pf / h),
+        passages: run.passages,
+        clogs: run.clogs.clone(),
     }
 }
 

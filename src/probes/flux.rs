@@ -5,6 +5,7 @@
 //! the path (it depends only on the end points), provided a disc moves less than half the
 //! period between two samples.
 
+use super::clogs::{self, ClogRule, Passage};
 use super::FluxStats;
 use crate::backend::Solver;
 use crate::coupling::FluxProbe;
@@ -29,6 +30,35 @@ pub struct FluxMeter {
     fluid_sum: Vec<f64>,
     fluid_samples: Vec<u64>,
     solid_area: Vec<f64>,
+    /// Every downstream passage of a moving disc centre, warm-up included.
+    passages: Vec<Passage>,
+    /// The fluid flux of every sample: (step, Q_f).
+    fluid_trace: Vec<(u64, f64)>,
+    /// The last step sampled.
+    last_step: u64,
+    /// What ends the run besides its windows, and what a clog is.
+    ending: Ending,
+}
+
+/// What ends a flux run besides its windows (`[flux] until`, `max_passages`) and when a stop
+/// of the passages is a clog (`clog_intervals`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ending {
+    pub until_clog: bool,
+    pub max_passages: Option<u64>,
+    pub rule: ClogRule,
+}
+
+impl Ending {
+    pub fn of(f: &crate::case::FluxCase) -> Self {
+        Self {
+            until_clog: f.until == crate::case::FluxUntil::Clog,
+            max_passages: f.max_passages,
+            rule: ClogRule {
+                intervals: f.clog_intervals,
+            },
+        }
+    }
 }
 
 impl FluxMeter {
@@ -44,6 +74,7 @@ impl FluxMeter {
         window: u64,
         windows: u64,
         jam_windows: u64,
+        ending: Ending,
         solver: &mut dyn Solver,
         fixed: &[bool],
     ) -> anyhow::Result<Self> {
@@ -71,6 +102,10 @@ impl FluxMeter {
             fluid_sum: vec![0.0; windows as usize],
             fluid_samples: vec![0; windows as usize],
             solid_area: vec![0.0; windows as usize],
+            passages: Vec::new(),
+            fluid_trace: Vec::new(),
+            last_step: 0,
+            ending,
         })
     }
 
@@ -104,13 +139,49 @@ impl FluxMeter {
             if let Some(w) = window {
                 self.solid_area[w] += crossings * self.areas[k];
             }
+            for _ in 0..crossings.max(0.0) as usize {
+                self.passages.push(Passage {
+                    step,
+                    disc: k,
+                    x: r.pos[0],
+                });
+            }
             self.last_y[k] = Some(now);
         }
+        // Sampled in the warm-up too: a clog that forms there is told a seal or an arch.
+        let q = solver.probe_fluxes()?[self.probe];
         if let Some(w) = window {
-            self.fluid_sum[w] += solver.probe_fluxes()?[self.probe];
+            self.fluid_sum[w] += q;
             self.fluid_samples[w] += 1;
         }
+        self.fluid_trace.push((step, q));
+        self.last_step = step;
         Ok(())
+    }
+
+    /// Every passage so far, warm-up included (`passages.csv`).
+    pub fn passages(&self) -> &[Passage] {
+        &self.passages
+    }
+
+    /// The steps of the passages since the flow started (the first avalanche begins there).
+    fn passage_steps(&self) -> Vec<u64> {
+        self.passages.iter().map(|p| p.step).collect()
+    }
+
+    /// Why the run ends before its windows do, at the step last sampled: `"clog"` (a clog
+    /// holds) or `"max_passages"`; None with `until = "steps"`, in the warm-up (the windows
+    /// then have a step to measure) or while neither holds.
+    pub fn ended_by(&self) -> Option<&'static str> {
+        let e = &self.ending;
+        if !e.until_clog || self.last_step <= self.warmup {
+            return None;
+        }
+        let steps = self.passage_steps();
+        if e.max_passages.is_some_and(|n| steps.len() as u64 >= n) {
+            return Some("max_passages");
+        }
+        clogs::clogged_now(&steps, self.last_step, e.rule).then_some("clog")
     }
 
     /// The statistics of the windows completed so far.
@@ -122,9 +193,14 @@ impl FluxMeter {
             .iter()
             .map(|&w| self.fluid_sum[w] / self.fluid_samples[w] as f64)
             .collect();
+        // A run ended early (`until = "clog"`) divides its last window by the steps it ran.
+        let steps_in = |w: usize| {
+            let from = self.warmup + w as u64 * self.window;
+            self.last_step.saturating_sub(from).clamp(1, self.window) as f64
+        };
         let q_s_windows: Vec<f64> = done
             .iter()
-            .map(|&w| self.solid_area[w] / self.window as f64)
+            .map(|&w| self.solid_area[w] / steps_in(w))
             .collect();
         let mean = |v: &[f64]| {
             if v.is_empty() {
@@ -151,6 +227,14 @@ impl FluxMeter {
             jammed,
             phi_s_reached,
             window: self.window,
+            passages: self.passages.len(),
+            clogs: clogs::find_clogs(
+                &self.passage_steps(),
+                0,
+                self.last_step,
+                &self.fluid_trace,
+                self.ending.rule,
+            ),
         }
     }
 }
@@ -163,6 +247,9 @@ pub struct FluxMeterState {
     fluid_sum: Vec<f64>,
     fluid_samples: Vec<u64>,
     solid_area: Vec<f64>,
+    passages: Vec<Passage>,
+    fluid_trace: Vec<(u64, f64)>,
+    last_step: u64,
 }
 
 impl FluxMeter {
@@ -172,6 +259,9 @@ impl FluxMeter {
             fluid_sum: self.fluid_sum.clone(),
             fluid_samples: self.fluid_samples.clone(),
             solid_area: self.solid_area.clone(),
+            passages: self.passages.clone(),
+            fluid_trace: self.fluid_trace.clone(),
+            last_step: self.last_step,
         }
     }
 
@@ -191,6 +281,9 @@ impl FluxMeter {
         self.fluid_sum.clone_from(&state.fluid_sum);
         self.fluid_samples.clone_from(&state.fluid_samples);
         self.solid_area.clone_from(&state.solid_area);
+        self.passages.clone_from(&state.passages);
+        self.fluid_trace.clone_from(&state.fluid_trace);
+        self.last_step = state.last_step;
         Ok(())
     }
 }

@@ -6,6 +6,7 @@
 //! (`passing::passing_factor`) and the run's summary.json carries it.
 
 pub mod channels;
+pub mod clogs;
 pub mod flux;
 pub mod throat_bins;
 
@@ -29,6 +30,12 @@ pub struct FluxStats {
     pub phi_s_reached: f64,
     /// Steps per window.
     pub window: u64,
+    /// Downstream passages of moving disc centres through S since step 0.
+    #[serde(default)]
+    pub passages: usize,
+    /// The clogs since step 0 ([`clogs::find_clogs`]).
+    #[serde(default)]
+    pub clogs: Vec<clogs::Clog>,
 }
 
 /// `summary.json`'s `passing` object (Eqs 14–15).
@@ -61,4 +68,12 @@ pub struct PassingResult {
     /// for rocks that leave the channel open).
     #[serde(default)]
     pub pf_rel: Option<f64>,
+    /// Downstream passages of moving disc centres through S since step 0 (the rows of
+    /// `passages.csv`).
+    #[serde(default)]
+    pub passages: usize,
+    /// The clogs: stops of the passages longer than `flux.clog_intervals` mean passage
+    /// intervals ([`clogs::Clog`]).
+    #[serde(default)]
+    pub clogs: Vec<clogs::Clog>,
 }

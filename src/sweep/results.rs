@@ -402,6 +402,9 @@ impl Record<'_> {
             phi_s_reached: self.num(13)?,
             pf_hyd: self.opt_num(14)?,
             pf_rel: self.opt_num(15)?,
+            // Not columns of results.csv: each case's summary.json and passages.csv hold them.
+            passages: 0,
+            clogs: Vec::new(),
         }))
     }
 }

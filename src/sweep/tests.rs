@@ -102,6 +102,7 @@ fn fake_flux(case: &Case) -> FluxStats {
         jammed: (s.phi_s > 0.0).then_some(false),
         phi_s_reached: s.phi_s,
         window: 100,
+        ..Default::default()
     }
 }
 
