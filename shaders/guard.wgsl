@@ -28,7 +28,7 @@ fn not_finite(v: real) -> bool {
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let x = gid.x;
     let y = gid.y;
-    let case_id = gid.z;
+    let case_id = case_index(gid.z);
     read_base = (control[case_id].phase * CASES + case_id) * CASE_STRIDE;
     solid_base = case_id * NX * NY;
     let limit = limits[case_id];

@@ -149,10 +149,11 @@ fn write_force(e: u32, force: vec3<f32>) {
 
 @compute @workgroup_size(64, 1, 1)
 fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    if (!enter_case(gid.z)) {
+    let stepping = enter_case(case_index(gid.z));
+    record_base = case_cover[case_id].record_base;
+    if (!stepping) {
         return;
     }
-    record_base = case_cover[case_id].record_base;
     let cell = listed_cell(flat_index(gid, groups));
     // The second test is never true (solids are not covered); it keeps the group-0 layout
     // the same as `main`'s.

@@ -2,7 +2,8 @@
 // cell and workgroup z = case (paper Eq 1, with the viscosity of the scene's rheology, e.g. the
 // Bingham law of Eqs 3–5, solved per cell inside the same kernel); a single run is K = 1.
 // The generated header (src/gpu/shadergen.rs) defines `real`, NX, NY, WG_X, CASES,
-// CASE_STRIDE, MRT, HAS_SOLIDS, the lattice tables, CaseControl, and gather(), store(),
+// CASE_STRIDE, case_index() (the workgroup's case, the constant 0 when K = 1), MRT,
+// HAS_SOLIDS, the lattice tables, CaseControl, and gather(), store(),
 // is_covered() that index through `read_base`/`write_base`/`solid_base`; the per-cell
 // operators are shaders/lbm_cell.wgsl's.
 //
@@ -27,26 +28,27 @@ var<private> solid_base: u32;
 var<private> params: Params;
 var<private> case_id: u32;
 
-// Enters case c for this dispatch (its halves, cells and parameters); whether it steps.
+// Enters case c (`case_index`) for this dispatch (its halves, cells and parameters); whether
+// it steps. Everything is loaded before the caller's first branch: llvmpipe turns a load at a
+// constant index into one scalar load only where every lane is known active (measured, 256²
+// MRT f32: 0.65× of the previous single-run kernel with the step test first, 1.0× so).
 fn enter_case(c: u32) -> bool {
     case_id = c;
     let ctl = control[c];
-    if (ctl.step == 0u) {
-        return false;
-    }
+    params = case_params[c];
     let read_half = flip.x ^ ctl.phase;
     read_base = (read_half * CASES + c) * CASE_STRIDE;
     write_base = ((1u - read_half) * CASES + c) * CASE_STRIDE;
     solid_base = c * NX * NY;
-    params = case_params[c];
-    return true;
+    return ctl.step != 0u;
 }
 
 @compute @workgroup_size(WG_X, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
     let y = gid.y;
-    if (!enter_case(gid.z) || x >= NX || y >= NY) {
+    let stepping = enter_case(case_index(gid.z));
+    if (!stepping || x >= NX || y >= NY) {
         return;
     }
     let cell = x + NX * y;
@@ -88,10 +90,10 @@ var<workgroup> probe_partial: array<real, 64>;
 // Enters case c for a flux probe: the half that holds its state now (flip as the last
 // step's), its cells and parameters.
 fn enter_probe_case(c: u32) {
-    case_id = c;
-    read_base = ((flip.x ^ control[c].phase) * CASES + c) * CASE_STRIDE;
-    solid_base = c * NX * NY;
-    params = case_params[c];
+    case_id = case_index(c);
+    read_base = ((flip.x ^ control[case_id].phase) * CASES + case_id) * CASE_STRIDE;
+    solid_base = case_id * NX * NY;
+    params = case_params[case_id];
 }
 
 // One workgroup per probe; the pieces are summed in a fixed order (strided, then a tree).

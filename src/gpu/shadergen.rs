@@ -121,6 +121,12 @@ pub fn header(v: &ShaderVariant) -> String {
         "const CASES: u32 = {}u;\nconst CASE_STRIDE: u32 = {stride}u;",
         v.cases
     );
+    // The case of a workgroup (its z), the constant 0 for a single run: llvmpipe (Mesa 22.3)
+    // loads a storage value once for all lanes only at an index it can prove constant, so a
+    // single run's control row and parameters are then one load each, not one per lane;
+    // measured, 256² MRT f32 on lavapipe: 0.60× the previous single-run kernel with the case
+    // from workgroup z, 1.0× with this constant.
+    s += "fn case_index(z: u32) -> u32 {\n    if (CASES == 1u) {\n        return 0u;\n    }\n    return z;\n}\n";
     let _ = writeln!(
         s,
         "const MRT: bool = {};",
