@@ -15,21 +15,8 @@
 // moving list, so the clearing pass `clear_main` runs only when a rasterisation was not used by
 // a step).
 
-struct Entry {
-    cell: u32,
-    disc: u32,
-    eps: f32,
-    rx: f32,
-    ry: f32,
-}
-
-struct DiscStatic {
-    // Radius split into f32 hi + lo.
-    r_hi: f32,
-    r_lo: f32,
-    offset: u32,
-    side: u32,
-}
+// Entry and DiscStatic come from shadergen.rs (COVER_TYPES), shared with the covered cells'
+// collision and the force sums.
 
 struct CoverParams {
     // The entries of this pass: [first, first + count).

@@ -12,15 +12,7 @@
 // MAX_SLOTS, DISC_STATE (floats per disc in `disc_state`: x_hi, x_lo, y_hi, y_lo, vx, vy,
 // omega), NO_CELL and NO_PARTICLE come from the generated header.
 
-struct Entry {
-    // x + NX·y, or NO_CELL when the region cell is not covered.
-    cell: u32,
-    disc: u32,
-    eps: f32,
-    // Cell centre minus disc centre (nearest image), lattice units.
-    rx: f32,
-    ry: f32,
-}
+// Entry comes from shadergen.rs (COVER_TYPES), shared with the rasteriser.
 
 @group(1) @binding(0) var<storage, read> entries: array<Entry>;
 // Per entry: fx, fy, torque on its disc from its cell (zero when the cell dropped it).

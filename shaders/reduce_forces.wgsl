@@ -5,12 +5,7 @@
 // and thread c < K empties case c's moving list when it steps. CaseControl comes from the
 // generated header.
 
-struct DiscStatic {
-    r_hi: f32,
-    r_lo: f32,
-    offset: u32,
-    side: u32,
-}
+// DiscStatic comes from shadergen.rs (COVER_TYPES).
 
 @group(0) @binding(0) var<storage, read> entry_force: array<f32>;
 @group(0) @binding(1) var<storage, read> disc_static: array<DiscStatic>;

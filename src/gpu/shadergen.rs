@@ -248,6 +248,7 @@ fn offset_from(v: i32, k: u32, a: u32) -> rreal {
     };
     s += coord;
     s += CASE_TABLES;
+    s += COVER_TYPES;
     s += COVER;
     s
 }
@@ -273,6 +274,27 @@ struct CaseControl {
     // The moving discs are rasterised and no step used them (cleared before the next pass).
     live: u32,
     pad1: u32,
+}
+";
+
+/// The rasteriser's records, declared once for the rasteriser (cover.wgsl), the covered
+/// cells' collision (immersed.wgsl) and the force sums (reduce_forces.wgsl).
+const COVER_TYPES: &str = "struct Entry {
+    // x + NX·y (the case's own cell), or NO_CELL when the region cell is not covered.
+    cell: u32,
+    disc: u32,
+    eps: f32,
+    // Cell centre minus disc centre (nearest image), lattice units.
+    rx: f32,
+    ry: f32,
+}
+struct DiscStatic {
+    // Radius split into f32 hi + lo.
+    r_hi: f32,
+    r_lo: f32,
+    // The disc's region of `entries`: [offset, offset + side²).
+    offset: u32,
+    side: u32,
 }
 ";
 
@@ -470,9 +492,9 @@ fn cell_functions(v: &ShaderVariant) -> String {
 /// 0); the direction loops are unrolled (`super::unroll`).
 pub fn step_source(v: &ShaderVariant) -> String {
     let immersed = if v.discs {
-        IMMERSED
+        format!("{COVER_TYPES}{IMMERSED}")
     } else {
-        "fn covered_fraction(cell: u32) -> f32 {\n    return 0.0;\n}\n"
+        "fn covered_fraction(cell: u32) -> f32 {\n    return 0.0;\n}\n".to_string()
     };
     unroll_direction_loops(
         &format!(
@@ -487,7 +509,7 @@ pub fn step_source(v: &ShaderVariant) -> String {
 
 /// The per-disc force sums of K cases (reduce_forces.wgsl over the global discs).
 pub fn reduce_source() -> String {
-    format!("{CASE_TABLES}{REDUCE_FORCES}")
+    format!("{CASE_TABLES}{COVER_TYPES}{REDUCE_FORCES}")
 }
 
 /// The stability guard of every case of a variant in one dispatch, on the streamed
