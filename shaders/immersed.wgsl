@@ -12,15 +12,7 @@
 // MAX_SLOTS, DISC_STATE (floats per disc in `disc_state`: x_hi, x_lo, y_hi, y_lo, vx, vy,
 // omega), NO_CELL and NO_PARTICLE come from the generated header.
 
-struct Entry {
-    // x + NX·y, or NO_CELL when the region cell is not covered.
-    cell: u32,
-    disc: u32,
-    eps: f32,
-    // Cell centre minus disc centre (nearest image), lattice units.
-    rx: f32,
-    ry: f32,
-}
+// Entry comes from shadergen.rs (COVER_TYPES), shared with the rasteriser.
 
 @group(1) @binding(0) var<storage, read> entries: array<Entry>;
 // Per entry: fx, fy, torque on its disc from its cell (zero when the cell dropped it).
@@ -149,10 +141,11 @@ fn write_force(e: u32, force: vec3<f32>) {
 
 @compute @workgroup_size(64, 1, 1)
 fn covered_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    if (!enter_case(gid.z)) {
+    let stepping = enter_case(case_index(gid.z));
+    record_base = case_cover[case_id].record_base;
+    if (!stepping) {
         return;
     }
-    record_base = case_cover[case_id].record_base;
     let cell = listed_cell(flat_index(gid, groups));
     // The second test is never true (solids are not covered); it keeps the group-0 layout
     // the same as `main`'s.

@@ -121,6 +121,12 @@ pub fn header(v: &ShaderVariant) -> String {
         "const CASES: u32 = {}u;\nconst CASE_STRIDE: u32 = {stride}u;",
         v.cases
     );
+    // The case of a workgroup (its z), the constant 0 for a single run: llvmpipe (Mesa 22.3)
+    // loads a storage value once for all lanes only at an index it can prove constant, so a
+    // single run's control row and parameters are then one load each, not one per lane;
+    // measured, 256² MRT f32 on lavapipe: 0.60× the previous single-run kernel with the case
+    // from workgroup z, 1.0× with this constant.
+    s += "fn case_index(z: u32) -> u32 {\n    if (CASES == 1u) {\n        return 0u;\n    }\n    return z;\n}\n";
     let _ = writeln!(
         s,
         "const MRT: bool = {};",
@@ -242,6 +248,7 @@ fn offset_from(v: i32, k: u32, a: u32) -> rreal {
     };
     s += coord;
     s += CASE_TABLES;
+    s += COVER_TYPES;
     s += COVER;
     s
 }
@@ -267,6 +274,27 @@ struct CaseControl {
     // The moving discs are rasterised and no step used them (cleared before the next pass).
     live: u32,
     pad1: u32,
+}
+";
+
+/// The rasteriser's records, declared once for the rasteriser (cover.wgsl), the covered
+/// cells' collision (immersed.wgsl) and the force sums (reduce_forces.wgsl).
+const COVER_TYPES: &str = "struct Entry {
+    // x + NX·y (the case's own cell), or NO_CELL when the region cell is not covered.
+    cell: u32,
+    disc: u32,
+    eps: f32,
+    // Cell centre minus disc centre (nearest image), lattice units.
+    rx: f32,
+    ry: f32,
+}
+struct DiscStatic {
+    // Radius split into f32 hi + lo.
+    r_hi: f32,
+    r_lo: f32,
+    // The disc's region of `entries`: [offset, offset + side²).
+    offset: u32,
+    side: u32,
 }
 ";
 
@@ -464,9 +492,9 @@ fn cell_functions(v: &ShaderVariant) -> String {
 /// 0); the direction loops are unrolled (`super::unroll`).
 pub fn step_source(v: &ShaderVariant) -> String {
     let immersed = if v.discs {
-        IMMERSED
+        format!("{COVER_TYPES}{IMMERSED}")
     } else {
-        "fn covered_fraction(cell: u32) -> f32 {\n    return 0.0;\n}\n"
+        "fn covered_fraction(cell: u32) -> f32 {\n    return 0.0;\n}\n".to_string()
     };
     unroll_direction_loops(
         &format!(
@@ -481,7 +509,7 @@ pub fn step_source(v: &ShaderVariant) -> String {
 
 /// The per-disc force sums of K cases (reduce_forces.wgsl over the global discs).
 pub fn reduce_source() -> String {
-    format!("{CASE_TABLES}{REDUCE_FORCES}")
+    format!("{CASE_TABLES}{COVER_TYPES}{REDUCE_FORCES}")
 }
 
 /// The stability guard of every case of a variant in one dispatch, on the streamed
