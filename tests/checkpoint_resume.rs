@@ -166,14 +166,7 @@ fn resume_and_compare(what: &str, out: &Path, from: Option<u64>) {
 /// Tangential springs of open contacts that involve a moving disc, in the checkpoint in `out`.
 fn moving_springs(out: &Path) -> usize {
     let case = rockflow::scene::load_case(&case_file(), &[]).unwrap();
-    let ck = rockflow::run::checkpoint::read(out, &case, "cpu", TOTAL).unwrap();
-    let dem = ck.state.solver.dem.expect("discs");
-    dem.springs()
-        .filter(|&(i, p, xi)| {
-            let partner_moves = matches!(p, rockflow::dem::Partner::Disc(j) if !dem.fixed(j));
-            (!dem.fixed(i) || partner_moves) && xi != [0.0; 2]
-        })
-        .count()
+    common::open_springs_of_moving_discs(out, &case, "cpu", TOTAL)
 }
 
 #[test]

@@ -7,7 +7,8 @@
 //! and no non-finite number in any output file (summary.json, particles.csv, fluxes.csv,
 //! channels.csv, fields/*.vti). 500 cases in-process plus 24 through the binary (exit code,
 //! no panic message), on grids of at most 6 000 cells and at most 100 steps (longer [flux]
-//! cases and larger grids are validated but not run).
+//! cases and larger grids are validated but not run). Each fuzz test prints its seed; a
+//! failure is replayed with `ROCKFLOW_FUZZ_SEED=<seed>` (docs/testing.md).
 
 use proptest::prelude::*;
 use rockflow::backend::create_solver;
@@ -344,13 +345,8 @@ fn every_base_case_runs() {
 
 #[test]
 fn mutated_cases_never_panic_and_write_only_finite_numbers() {
-    use proptest::test_runner::{Config, TestRunner};
     use std::cell::RefCell;
-    let mut runner = TestRunner::new(Config {
-        cases: 500,
-        failure_persistence: None,
-        ..Config::default()
-    });
+    let (mut runner, seed) = seeded_runner(500);
     // Cases refused as bad input, completed after stepping, and unstable.
     let counts = RefCell::new([0usize; 4]);
     let result = runner.run(&mutated(), |(base, set)| {
@@ -373,7 +369,7 @@ fn mutated_cases_never_panic_and_write_only_finite_numbers() {
         Ok(())
     });
     if let Err(e) = result {
-        panic!("{e}");
+        panic!("{e}\nreplay with ROCKFLOW_FUZZ_SEED={seed}");
     }
     let [refused, completed, unstable, not_run] = counts.into_inner();
     eprintln!(
@@ -388,17 +384,12 @@ fn mutated_cases_never_panic_and_write_only_finite_numbers() {
     );
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: 24,
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    })]
-
-    /// The binary on the bases without [flux] windows (whose length the fuzzer cannot cap by
-    /// `--steps`); `--steps 30` comes last, so no mutation makes a run long.
-    #[test]
-    fn the_binary_exits_0_2_or_3((base, set) in mutated()) {
+/// The binary on the bases without [flux] windows (whose length the fuzzer cannot cap by
+/// `--steps`); `--steps 30` comes last, so no mutation makes a run long.
+#[test]
+fn the_binary_exits_0_2_or_3() {
+    let (mut runner, seed) = seeded_runner(24);
+    let result = runner.run(&mutated(), |(base, set)| {
         let base = base % 4;
         let dir = tempfile::tempdir().unwrap();
         let case = dir.path().join("case.toml");
@@ -421,9 +412,59 @@ proptest! {
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        prop_assert!(matches!(o.status.code(), Some(0 | 2 | 3)), "{args:?}: {:?}\n{err}", o.status);
+        prop_assert!(
+            matches!(o.status.code(), Some(0 | 2 | 3)),
+            "{args:?}: {:?}\n{err}",
+            o.status
+        );
         prop_assert!(!err.contains("panicked"), "{args:?}:\n{err}");
         let bad = non_finite_output(&dir.path().join("out"));
         prop_assert!(bad.is_none(), "{args:?}: {bad:?}");
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("{e}\nreplay with ROCKFLOW_FUZZ_SEED={seed}");
     }
+}
+
+/// The environment variable that replays a fuzz run: every run prints its seed (and a failure
+/// repeats it in its message); `ROCKFLOW_FUZZ_SEED=<that number>` generates the same cases in
+/// the same order, hence the same failure and the same shrinking.
+const SEED_VAR: &str = "ROCKFLOW_FUZZ_SEED";
+
+/// The fuzz seed: `ROCKFLOW_FUZZ_SEED` where set, else a fresh one (std's per-process random
+/// hasher keys); printed to the real stderr, so it shows also when libtest captures output.
+fn fuzz_seed() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let seed = match std::env::var(SEED_VAR) {
+        Ok(v) => v
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("{SEED_VAR}={v:?} is not an unsigned 64-bit integer")),
+        Err(_) => std::collections::hash_map::RandomState::new()
+            .build_hasher()
+            .finish(),
+    };
+    let test = std::thread::current().name().unwrap_or("fuzz").to_string();
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr().lock(),
+        "{test}: fuzz seed {seed} (replay with {SEED_VAR}={seed})"
+    );
+    seed
+}
+
+/// A proptest runner of `cases` cases drawn from the ChaCha generator seeded by [`fuzz_seed`]
+/// (proptest's own `PROPTEST_RNG_SEED` is overridden).
+fn seeded_runner(cases: u32) -> (proptest::test_runner::TestRunner, u64) {
+    use proptest::test_runner::{Config, RngAlgorithm, RngSeed, TestRunner};
+    let seed = fuzz_seed();
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        rng_algorithm: RngAlgorithm::ChaCha,
+        rng_seed: RngSeed::Fixed(seed),
+        ..Config::default()
+    };
+    (TestRunner::new(config), seed)
 }

@@ -507,12 +507,18 @@ fn device_memory_estimate_matches_the_allocator() {
             ctx.device_local_bytes.is_some_and(|b| b > 0),
             "a Vulkan adapter reports its device-local heap"
         );
+        let backend = ctx.info.backend;
         let dev = ctx.device.clone();
         let _gpu = rockflow::gpu::batch::batch::<f32>(ctx, &[&scene]).expect("gpu batch");
-        let Some(report) = dev.generate_allocator_report() else {
-            eprintln!("{label}: the allocator gives no report; estimate {estimate} B");
-            continue;
-        };
+        // wgpu's Vulkan and DX12 devices sub-allocate through gpu-allocator and always report
+        // (wgpu-hal `generate_allocator_report`); the comparison is this test's point, so an
+        // adapter without a report fails it rather than passing it unchecked.
+        let report = dev.generate_allocator_report().unwrap_or_else(|| {
+            panic!(
+                "{label}: the {backend:?} allocator gives no report, so the estimate \
+                 ({estimate} B) cannot be checked; run on Vulkan (lavapipe) or DX12"
+            )
+        });
         // The solver's own buffers; wgpu's internal ones are its zero-initialisation buffer
         // (in the estimate as WGPU_INTERNAL_BYTES) and the set-up uploads' staging (freed).
         let allocated: u64 = report

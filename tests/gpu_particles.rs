@@ -182,12 +182,29 @@ fn resume_on_the_gpu_is_bitwise() {
     let (code, err) = run(&whole, &[]);
     assert_eq!(code, Some(0), "{err}");
     let out = dir.path().join("resumed");
-    let (code, err) = run(&out, &["--interrupt-at", "431"]);
+    // Stopped where a moving disc holds a rock contact, so the checkpoint carries an open
+    // tangential spring that the resumed DEM must go on from (dropped springs change the
+    // contact forces at once and the outputs after it). On the CPU such a contact is open
+    // from about step 690 on (tests/checkpoint_resume.rs); on lavapipe the checkpoint of step
+    // KILL_STEP holds 2 of them (measured).
+    const KILL_STEP: u64 = 760;
+    let (code, err) = run(&out, &["--interrupt-at", &KILL_STEP.to_string()]);
     assert_eq!(code, Some(130), "{err}");
+    let parsed = rockflow::scene::load_case(&case, &[]).unwrap();
+    let springs = open_springs_of_moving_discs(&out, &parsed, "gpu", 800);
+    eprintln!("open springs of moving discs at step {KILL_STEP}: {springs}");
+    assert!(
+        springs > 0,
+        "no open contact of a moving disc in the checkpoint of step {KILL_STEP}"
+    );
     let (code, err) = run(&out, &["--resume"]);
     assert_eq!(code, Some(0), "{err}");
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
-    assert!(summary.contains("\"backend\": \"gpu\"") && summary.contains("\"resumed_from\": 431"));
+    assert!(
+        summary.contains("\"backend\": \"gpu\"")
+            && summary.contains(&format!("\"resumed_from\": {KILL_STEP}")),
+        "{summary}"
+    );
     for f in [
         "particles.csv",
         "fluxes.csv",

@@ -74,15 +74,37 @@ fn immersed_square_polygon_equals_the_immersed_rectangle() {
     assert_eq!(sa.geometry.solid_fraction, sb.geometry.solid_fraction);
     // Rows 5 and 18, 4 cells each, ε = ½; the slabs' interiors stay bounce-back solids.
     assert_eq!(sa.obstacle_cells.len(), 4 * 4, "rows 4, 5, 18, 19");
+    const EPS_AGREEMENT: f64 = 1e-6;
+    let mut d_eps = 0.0f64;
     for (a, b) in sa.obstacle_cells.iter().zip(&sb.obstacle_cells) {
         assert_eq!(a.0, b.0);
-        assert!((a.1 - b.1).abs() < 1e-6, "cell {}: {} vs {}", a.0, a.1, b.1);
+        let diff = (a.1 as f64 - b.1 as f64).abs();
+        assert!(diff < EPS_AGREEMENT, "cell {}: {} vs {}", a.0, a.1, b.1);
+        d_eps = d_eps.max(diff);
     }
     let (ua, ub) = (ux_profile(&ma, 4, 24), ux_profile(&mb, 4, 24));
-    // Same ε to 1e-6 ⇒ the same flow to about 1e-6 relative (measured MEASURE_SQ).
-    let d = rel_l2(&ub, &ua);
-    eprintln!("square polygon vs rectangle: {d:e}");
-    assert!(d < 1e-5, "profiles differ by {d}");
+    // Same ε to 1e-6 ⇒ the same flow to first order in the difference: an ε row that differs
+    // by δ moves its wall by δ cells, and the profile u ∝ (y − y0)(y1 − y) over the open rows
+    // 6–17 changes by (‖∂u/∂y0‖ + ‖∂u/∂y1‖)/‖u‖ · δ = 0.458 δ in relative L2 (both walls
+    // moved, the worst case), so the bound is 0.458 × 1e-6. Measured (CPU, f32, 2000 steps):
+    // 0 exactly, with the largest ε difference 0: the polygon's clipped areas equal the
+    // rectangle's bit for bit and the solver is deterministic.
+    let (y0, y1) = (5.5, 18.5);
+    let centres: Vec<f64> = (6..18).map(|y| y as f64 + 0.5).collect();
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let profile: Vec<f64> = centres.iter().map(|y| (y - y0) * (y1 - y)).collect();
+    let d_wall0: Vec<f64> = centres.iter().map(|y| y1 - y).collect();
+    let d_wall1: Vec<f64> = centres.iter().map(|y| y - y0).collect();
+    let sensitivity = (norm(&d_wall0) + norm(&d_wall1)) / norm(&profile);
+    let d = rel_l2(&ub[6..18], &ua[6..18]);
+    eprintln!(
+        "square polygon vs rectangle: profiles {d:e}, largest ε difference {d_eps:e}, \
+         wall sensitivity {sensitivity:.3}"
+    );
+    assert!(
+        d <= sensitivity * EPS_AGREEMENT,
+        "profiles differ by {d:e} > {sensitivity:.3} × {EPS_AGREEMENT:e}"
+    );
 }
 
 #[test]

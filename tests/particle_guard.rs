@@ -6,6 +6,8 @@
 //! disc falling until it outruns the Mach limit, and two discs driven through each other by a
 //! contact far too soft.
 
+mod common;
+
 use rockflow::backend::create_solver;
 use rockflow::case::BackendChoice;
 use rockflow::scene::Scene;
@@ -122,9 +124,10 @@ fn discs_driven_through_each_other_are_named() {
 #[test]
 fn the_guard_and_its_replay_work_on_the_gpu_backend() {
     // The guard reads the solver's disc rows, so it is the same on both backends; the replay
-    // restores the GPU's populations and the DEM state. lavapipe where no GPU exists.
-    if rockflow::gpu::context::best_adapter(true).is_none() {
-        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+    // restores the GPU's populations and the DEM state. lavapipe where no GPU exists; without
+    // any adapter the shared rule applies: a failure under CI or ROCKFLOW_REQUIRE_GPU=1, a
+    // `SKIPPED` line elsewhere.
+    if !common::gpu_available() {
         return;
     }
     let (s, dir) = run_on(&collision(1e-6), BackendChoice::Gpu);

@@ -295,3 +295,23 @@ pub fn files(dir: &Path) -> Vec<std::path::PathBuf> {
     out.sort();
     out
 }
+
+/// The open contacts' tangential springs ξ ≠ 0 that involve a moving disc (a moving disc with
+/// any partner, or a rock with a moving disc), in the checkpoint of a `case` run of
+/// `total_steps` on `backend` in `out`: what a resume must restore for the contacts to go on
+/// as if never stopped.
+pub fn open_springs_of_moving_discs(
+    out: &Path,
+    case: &Case,
+    backend: &str,
+    total_steps: u64,
+) -> usize {
+    let ck = rockflow::run::checkpoint::read(out, case, backend, total_steps).unwrap();
+    let dem = ck.state.solver.dem.expect("discs");
+    dem.springs()
+        .filter(|&(i, p, xi)| {
+            let partner_moves = matches!(p, rockflow::dem::Partner::Disc(j) if !dem.fixed(j));
+            (!dem.fixed(i) || partner_moves) && xi != [0.0; 2]
+        })
+        .count()
+}
