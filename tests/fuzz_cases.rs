@@ -10,6 +10,9 @@
 //! cases and larger grids are validated but not run). Each fuzz test prints its seed; a
 //! failure is replayed with `ROCKFLOW_FUZZ_SEED=<seed>` (docs/testing.md).
 
+mod common;
+use common::non_finite_output;
+
 use proptest::prelude::*;
 use rockflow::backend::create_solver;
 use rockflow::case::{BackendChoice, CaseError};
@@ -278,59 +281,6 @@ fn outcome(text: &str, set: &[String], out: &Path) -> Result<i32, String> {
             Status::Interrupted => 130,
         }),
         Err(e) => Err(format!("{e:#}")),
-    }
-}
-
-/// The first non-finite number in the run's output files, if any.
-fn non_finite_output(out: &Path) -> Option<String> {
-    if let Ok(text) = std::fs::read_to_string(out.join("summary.json")) {
-        // serde_json writes NaN and ±inf as null; every optional field is skipped when absent.
-        let v: serde_json::Value = serde_json::from_str(&text).expect("summary.json parses");
-        if let Some(p) = find_null(&v, "summary") {
-            return Some(p);
-        }
-    }
-    for csv in ["particles.csv", "fluxes.csv", "channels.csv"] {
-        let Ok(text) = std::fs::read_to_string(out.join(csv)) else {
-            continue;
-        };
-        for line in text.lines().skip(1) {
-            for field in line.split(',') {
-                if let Ok(x) = field.parse::<f64>() {
-                    if !x.is_finite() {
-                        return Some(format!("{csv}: {line}"));
-                    }
-                } else if ["nan", "inf", "NaN"].iter().any(|w| field.contains(w)) {
-                    return Some(format!("{csv}: {line}"));
-                }
-            }
-        }
-    }
-    let fields = out.join("fields");
-    for e in std::fs::read_dir(&fields).into_iter().flatten().flatten() {
-        let f = rockflow::output::vti::read_vti(&e.path()).expect("a written .vti reads back");
-        for a in &f.arrays {
-            if let Some(x) = a.data.iter().find(|x| !x.is_finite()) {
-                return Some(format!("{}: {} has {x}", e.path().display(), a.name));
-            }
-        }
-    }
-    None
-}
-
-fn find_null(v: &serde_json::Value, at: &str) -> Option<String> {
-    match v {
-        // `jammed` is a boolean that is null by design without moving discs (nothing can jam).
-        serde_json::Value::Null if at.ends_with(".jammed") => None,
-        serde_json::Value::Null => Some(at.to_string()),
-        serde_json::Value::Array(a) => a
-            .iter()
-            .enumerate()
-            .find_map(|(k, x)| find_null(x, &format!("{at}[{k}]"))),
-        serde_json::Value::Object(o) => o
-            .iter()
-            .find_map(|(k, x)| find_null(x, &format!("{at}.{k}"))),
-        _ => None,
     }
 }
 

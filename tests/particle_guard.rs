@@ -8,30 +8,13 @@
 
 mod common;
 
-use rockflow::backend::create_solver;
 use rockflow::case::BackendChoice;
-use rockflow::scene::Scene;
-use rockflow::simulation::{self, RunOptions, Status, Summary};
+use rockflow::simulation::{Status, Summary};
 use std::path::Path;
 
 /// Runs `toml` on the CPU into a temporary folder.
 fn run(toml: &str) -> (Summary, tempfile::TempDir) {
-    run_on(toml, BackendChoice::Cpu)
-}
-
-fn run_on(toml: &str, backend: BackendChoice) -> (Summary, tempfile::TempDir) {
-    let case =
-        rockflow::scene::case_from_toml(toml, Path::new("<guard>"), &[]).expect("valid case");
-    let scene = Scene::build(&case, Path::new("<guard>")).expect("scene");
-    let mut solver = create_solver(&scene, backend, case.run.precision).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let opts = RunOptions {
-        out_dir: dir.path().to_path_buf(),
-        progress: false,
-        ..Default::default()
-    };
-    let s = simulation::run(&case, &scene, solver.as_mut(), &opts).expect("the run itself works");
-    (s, dir)
+    common::run_in_folder(toml, BackendChoice::Cpu)
 }
 
 /// particles.csv rows as numbers; asserts every value is finite.
@@ -130,7 +113,7 @@ fn the_guard_and_its_replay_work_on_the_gpu_backend() {
     if !common::gpu_available() {
         return;
     }
-    let (s, dir) = run_on(&collision(1e-6), BackendChoice::Gpu);
+    let (s, dir) = common::run_in_folder(&collision(1e-6), BackendChoice::Gpu);
     let step = assert_unstable(&s, dir.path(), 0, "overlaps disc 1");
     assert!((71..76).contains(&step), "step {step}");
 }
