@@ -6,30 +6,15 @@
 //! disc falling until it outruns the Mach limit, and two discs driven through each other by a
 //! contact far too soft.
 
-use rockflow::backend::create_solver;
+mod common;
+
 use rockflow::case::BackendChoice;
-use rockflow::scene::Scene;
-use rockflow::simulation::{self, RunOptions, Status, Summary};
+use rockflow::simulation::{Status, Summary};
 use std::path::Path;
 
 /// Runs `toml` on the CPU into a temporary folder.
 fn run(toml: &str) -> (Summary, tempfile::TempDir) {
-    run_on(toml, BackendChoice::Cpu)
-}
-
-fn run_on(toml: &str, backend: BackendChoice) -> (Summary, tempfile::TempDir) {
-    let case =
-        rockflow::scene::case_from_toml(toml, Path::new("<guard>"), &[]).expect("valid case");
-    let scene = Scene::build(&case, Path::new("<guard>")).expect("scene");
-    let mut solver = create_solver(&scene, backend, case.run.precision).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let opts = RunOptions {
-        out_dir: dir.path().to_path_buf(),
-        progress: false,
-        ..Default::default()
-    };
-    let s = simulation::run(&case, &scene, solver.as_mut(), &opts).expect("the run itself works");
-    (s, dir)
+    common::run_in_folder(toml, BackendChoice::Cpu)
 }
 
 /// particles.csv rows as numbers; asserts every value is finite.
@@ -122,12 +107,13 @@ fn discs_driven_through_each_other_are_named() {
 #[test]
 fn the_guard_and_its_replay_work_on_the_gpu_backend() {
     // The guard reads the solver's disc rows, so it is the same on both backends; the replay
-    // restores the GPU's populations and the DEM state. lavapipe where no GPU exists.
-    if rockflow::gpu::context::best_adapter(true).is_none() {
-        eprintln!("SKIPPED: no wgpu adapter at all (install mesa-vulkan-drivers for lavapipe)");
+    // restores the GPU's populations and the DEM state. lavapipe where no GPU exists; without
+    // any adapter the shared rule applies: a failure under CI or ROCKFLOW_REQUIRE_GPU=1, a
+    // `SKIPPED` line elsewhere.
+    if !common::gpu_available() {
         return;
     }
-    let (s, dir) = run_on(&collision(1e-6), BackendChoice::Gpu);
+    let (s, dir) = common::run_in_folder(&collision(1e-6), BackendChoice::Gpu);
     let step = assert_unstable(&s, dir.path(), 0, "overlaps disc 1");
     assert!((71..76).contains(&step), "step {step}");
 }
