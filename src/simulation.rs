@@ -250,7 +250,8 @@ impl ParticleCsv {
         Ok(f.get_mut().stream_position().map_err(err)?)
     }
 
-    fn finish(mut self) -> anyhow::Result<()> {
+    /// Renames the finished file into place (a second call does nothing).
+    fn finish(&mut self) -> anyhow::Result<()> {
         if let Some(mut f) = self.file.take() {
             use std::io::Write;
             f.flush().map_err(|e| OutputError::io(&self.partial, e))?;
@@ -369,13 +370,44 @@ pub const BATCH_ROUND_STEPS: u64 = 500;
 /// same code steps it, and no step reads another case's state.
 pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> {
     use rayon::prelude::*;
-    struct Slot<'a> {
-        solver: &'a mut dyn Solver,
-        run: Option<CaseRun<'a>>,
-        result: Option<anyhow::Result<Summary>>,
-    }
     let parallel = cases.iter().all(|c| c.solver.backend() == "cpu");
-    let start = |c: BatchCase<'a>| {
+    let mut slots: Vec<Slot<'_>> = if parallel {
+        cases.into_par_iter().map(Slot::start).collect()
+    } else {
+        cases.into_iter().map(Slot::start).collect()
+    };
+    let any_active = |slots: &[Slot<'_>]| {
+        slots
+            .iter()
+            .any(|s| s.run.as_ref().is_some_and(|r| r.active()))
+    };
+    while any_active(&slots) {
+        if parallel {
+            slots.par_iter_mut().for_each(Slot::round);
+        } else {
+            device_round(&mut slots);
+        }
+    }
+    if parallel {
+        slots.par_iter_mut().for_each(Slot::finish);
+    } else {
+        slots.iter_mut().for_each(Slot::finish);
+    }
+    slots
+        .into_iter()
+        .map(|s| s.result.expect("every case finished or failed"))
+        .collect()
+}
+
+/// One case of [`run_batch`]: its solver, its run while it goes on, its result once it ends.
+struct Slot<'a> {
+    solver: &'a mut dyn Solver,
+    run: Option<CaseRun<'a>>,
+    result: Option<anyhow::Result<Summary>>,
+}
+
+impl<'a> Slot<'a> {
+    fn start(c: BatchCase<'a>) -> Self {
         let BatchCase {
             case,
             scene,
@@ -391,82 +423,63 @@ pub fn run_batch<'a>(cases: Vec<BatchCase<'a>>) -> Vec<anyhow::Result<Summary>> 
             run,
             result,
         }
-    };
-    let mut slots: Vec<Slot<'_>> = if parallel {
-        cases.into_par_iter().map(start).collect()
-    } else {
-        cases.into_iter().map(start).collect()
-    };
-    // One round of one case: segments until it has advanced BATCH_ROUND_STEPS or stopped, so
-    // that a thread keeps one case's lattice in its cache for a while rather than switching
-    // case every flux sample. An error ends that case alone.
-    let segment = |s: &mut Slot<'_>| {
-        let Some(run) = &mut s.run else { return };
+    }
+
+    /// Ends the case with an error; the others go on.
+    fn fail(&mut self, e: anyhow::Error) {
+        (self.run, self.result) = (None, Some(Err(e)));
+    }
+
+    /// One round of one case: segments until it has advanced BATCH_ROUND_STEPS or stopped, so
+    /// that a thread keeps one case's lattice in its cache for a while rather than switching
+    /// case every flux sample. An error ends that case alone.
+    fn round(&mut self) {
+        let Some(run) = &mut self.run else { return };
         let from = run.done;
         while run.active() && run.done - from < BATCH_ROUND_STEPS {
-            if let Err(e) = run.segment(&mut *s.solver) {
-                s.run = None;
-                s.result = Some(Err(e));
+            if let Err(e) = run.segment(&mut *self.solver) {
+                self.fail(e);
                 return;
             }
         }
-    };
-    // One round on a device: every active case books its segment's steps, then each does
-    // what is due at its segment's end; the first of them to need a state runs the booked
-    // steps of all (a GPU ensemble: one dispatch per step for the K cases).
-    let device_round = |slots: &mut [Slot<'_>]| {
-        let mut begun = Vec::with_capacity(slots.len());
-        for s in slots.iter_mut() {
-            let b = match &mut s.run {
-                Some(run) if run.active() => run.begin_segment(&mut *s.solver),
-                _ => {
-                    begun.push(None);
-                    continue;
-                }
-            };
-            match b {
-                Ok(b) => begun.push(Some(b)),
-                Err(e) => {
-                    (s.run, s.result) = (None, Some(Err(e)));
-                    begun.push(None);
-                }
-            }
+    }
+
+    fn finish(&mut self) {
+        if let Some(run) = self.run.take() {
+            self.result = Some(run.finish(&mut *self.solver));
         }
-        for (s, b) in slots.iter_mut().zip(begun) {
-            let (Some(run), Some(b)) = (&mut s.run, b) else {
+    }
+}
+
+/// One round on a device: every active case books its segment's steps, then each does what is
+/// due at its segment's end; the first of them to need a state runs the booked steps of all
+/// (a GPU ensemble: one dispatch per step for the K cases).
+fn device_round(slots: &mut [Slot<'_>]) {
+    let mut begun = Vec::with_capacity(slots.len());
+    for s in slots.iter_mut() {
+        let b = match &mut s.run {
+            Some(run) if run.active() => run.begin_segment(&mut *s.solver),
+            _ => {
+                begun.push(None);
                 continue;
-            };
-            if let Err(e) = run.end_segment(&mut *s.solver, b) {
-                (s.run, s.result) = (None, Some(Err(e)));
+            }
+        };
+        match b {
+            Ok(b) => begun.push(Some(b)),
+            Err(e) => {
+                s.fail(e);
+                begun.push(None);
             }
         }
-    };
-    let any_active = |slots: &[Slot<'_>]| {
-        slots
-            .iter()
-            .any(|s| s.run.as_ref().is_some_and(|r| r.active()))
-    };
-    while any_active(&slots) {
-        if parallel {
-            slots.par_iter_mut().for_each(segment);
-        } else {
-            device_round(&mut slots);
+    }
+    for (s, b) in slots.iter_mut().zip(begun) {
+        let (Some(run), Some(b)) = (&mut s.run, b) else {
+            continue;
+        };
+        if let Err(e) = run.end_segment(&mut *s.solver, b) {
+            s.fail(e);
         }
     }
-    let finish = |s: &mut Slot<'_>| {
-        if let Some(run) = s.run.take() {
-            s.result = Some(run.finish(&mut *s.solver));
-        }
-    };
-    if parallel {
-        slots.par_iter_mut().for_each(finish);
-    } else {
-        slots.iter_mut().for_each(finish);
-    }
-    slots
-        .into_iter()
-        .map(|s| s.result.expect("every case finished or failed"))
-        .collect()
 }
 
 /// A run in progress, resumable segment by segment: set up by [`CaseRun::start`], stepped by
@@ -498,6 +511,68 @@ pub struct CaseRun<'a> {
     last_good: u64,
 }
 
+/// The flux meter of a `[flux]` run and, with `flux.channels`, its channel meter.
+#[allow(clippy::type_complexity)]
+fn meters(
+    case: &Case,
+    scene: &Scene,
+    solver: &mut dyn Solver,
+) -> anyhow::Result<(
+    Option<crate::probes::flux::FluxMeter>,
+    Option<crate::probes::channels::ChannelMeter>,
+)> {
+    let meter = flux_meter(case, scene, solver)?;
+    let channels = if meter.is_some() && case.flux.channels {
+        channel_meter(case, scene, solver)?
+    } else {
+        None
+    };
+    Ok((meter, channels))
+}
+
+/// The field and frame writer of a run into `opts.out_dir`.
+fn field_writer(case: &Case, scene: &Scene, opts: &RunOptions) -> FieldWriter {
+    let geo = &scene.geometry;
+    FieldWriter {
+        out_dir: opts.out_dir.clone(),
+        nx: geo.nx,
+        ny: geo.ny,
+        units: scene.derived.units,
+        precision: match case.run.precision {
+            crate::case::Precision::F32 => OutPrecision::F32,
+            crate::case::Precision::F64 => OutPrecision::F64,
+        },
+        solid_fraction: geo.solid_fraction.clone(),
+        has_yield_stress: scene.derived.model.rheology.yield_stress() > 0.0,
+        discs: Vec::new(),
+        full_size_frames: case.run.frames_full_size,
+    }
+}
+
+/// The step-0 outputs of a fresh run: the particles' first rows, and the fields and frames if
+/// due at step 0. Returns the particle CSV.
+fn initial_outputs(
+    case: &Case,
+    scene: &Scene,
+    solver: &mut dyn Solver,
+    writer: &mut FieldWriter,
+    opts: &RunOptions,
+) -> anyhow::Result<ParticleCsv> {
+    let r = &case.run;
+    let mut csv = ParticleCsv::new(&opts.out_dir, !scene.particles.is_empty())?;
+    csv.write(0, &solver.particle_rows(), &scene.derived.units)?;
+    if due(r.fields_every, 0) || due(r.frames_every, 0) {
+        let m = with_particles(solver.macroscopic()?, solver, writer, &scene.geometry);
+        if due(r.fields_every, 0) {
+            writer.write_fields(&format!("step_{:08}", 0), &m)?;
+        }
+        if due(r.frames_every, 0) {
+            writer.write_frames(0, &m)?;
+        }
+    }
+    Ok(csv)
+}
+
 fn due(every: u64, step: u64) -> bool {
     every > 0 && step.is_multiple_of(every)
 }
@@ -512,8 +587,6 @@ impl<'a> CaseRun<'a> {
         opts: &RunOptions,
     ) -> anyhow::Result<Self> {
         let start = Instant::now();
-        let geo = &scene.geometry;
-        let d = &scene.derived;
         // Checked before anything in --out is touched: a refused checkpoint changes nothing.
         let resumed = opts
             .resume
@@ -529,29 +602,10 @@ impl<'a> CaseRun<'a> {
             crate::output::out_dir::remove_stale(&opts.out_dir)?;
         }
         let discs = DiscGuard::new(scene);
-        let mut writer = FieldWriter {
-            out_dir: opts.out_dir.clone(),
-            nx: geo.nx,
-            ny: geo.ny,
-            units: d.units,
-            precision: match case.run.precision {
-                crate::case::Precision::F32 => OutPrecision::F32,
-                crate::case::Precision::F64 => OutPrecision::F64,
-            },
-            solid_fraction: geo.solid_fraction.clone(),
-            has_yield_stress: d.model.rheology.yield_stress() > 0.0,
-            discs: Vec::new(),
-            full_size_frames: case.run.frames_full_size,
-        };
-        let r = &case.run;
+        let mut writer = field_writer(case, scene, opts);
         let has_particles = !scene.particles.is_empty();
-        let mut meter = flux_meter(case, scene, solver)?;
+        let (mut meter, mut channel_meter) = meters(case, scene, solver)?;
         let total = meter.as_ref().map_or(case.run.steps, |m| m.total_steps());
-        let mut channel_meter = if meter.is_some() && case.flux.channels {
-            channel_meter(case, scene, solver)?
-        } else {
-            None
-        };
         let sample_every = if meter.is_some() {
             case.flux.sample_every
         } else {
@@ -573,17 +627,7 @@ impl<'a> CaseRun<'a> {
                 (csv, ck.header.step, st.mass0, step_time, st.wall_seconds)
             }
             None => {
-                let mut csv = ParticleCsv::new(&opts.out_dir, has_particles)?;
-                csv.write(0, &solver.particle_rows(), &d.units)?;
-                if due(r.fields_every, 0) || due(r.frames_every, 0) {
-                    let m = with_particles(solver.macroscopic()?, solver, &mut writer, geo);
-                    if due(r.fields_every, 0) {
-                        writer.write_fields(&format!("step_{:08}", 0), &m)?;
-                    }
-                    if due(r.frames_every, 0) {
-                        writer.write_frames(0, &m)?;
-                    }
-                }
+                let csv = initial_outputs(case, scene, solver, &mut writer, opts)?;
                 (csv, 0, solver.total_mass()?, Duration::ZERO, 0.0)
             }
         };
@@ -774,6 +818,31 @@ impl<'a> CaseRun<'a> {
         Ok(())
     }
 
+    /// The last particle rows, the final fields and frames of a finished run; an interrupted
+    /// run leaves its outputs for the resumed one to complete.
+    fn write_final_outputs(
+        &mut self,
+        solver: &dyn Solver,
+        m: &crate::fluid::macroscopic::Macroscopic,
+        finished: bool,
+    ) -> anyhow::Result<()> {
+        let (r, done) = (&self.case.run, self.done);
+        if finished {
+            if done > 0 && !due(r.particles_every, done) {
+                self.csv
+                    .write(done, &solver.particle_rows(), &self.scene.derived.units)?;
+            }
+            self.csv.finish()?;
+            self.writer.write_fields("final", m)?;
+            if !due(r.frames_every, done) || done == 0 {
+                self.writer.write_frames(done, m)?;
+            }
+        } else {
+            self.csv.flushed_len()?;
+        }
+        Ok(())
+    }
+
     /// The final outputs (of a finished run) and summary.json.
     pub fn finish(mut self, solver: &mut dyn Solver) -> anyhow::Result<Summary> {
         let (case, scene, opts) = (self.case, self.scene, self.opts.clone());
@@ -783,19 +852,7 @@ impl<'a> CaseRun<'a> {
         let finished = self.interrupted.is_none();
         // After an instability the solver holds the last good state (see locate_instability).
         let m = with_particles(solver.macroscopic()?, solver, &mut self.writer, geo);
-        // An interrupted run leaves its outputs for the resumed one to complete.
-        if finished {
-            if done > 0 && !due(r.particles_every, done) {
-                self.csv.write(done, &solver.particle_rows(), &d.units)?;
-            }
-            self.csv.finish()?;
-            self.writer.write_fields("final", &m)?;
-            if !due(r.frames_every, done) || done == 0 {
-                self.writer.write_frames(done, &m)?;
-            }
-        } else {
-            self.csv.flushed_len()?;
-        }
+        self.write_final_outputs(solver, &m, finished)?;
         let has_meters = self.meter.is_some();
         let flux = self.meter.map(|m| m.finish(moving_solid_fraction(scene)));
         let channels = self.channel_meter.map(|c| c.finish());

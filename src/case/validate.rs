@@ -199,9 +199,57 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         UnitSystem::Lattice => Units::lattice(),
         UnitSystem::Si => Units::si(d.dx, d.dt, f.density),
     };
+    let (model, max_apparent_viscosity) = fluid_model(case, &units);
+    let tau = model.tau_plastic();
+    let s_nu_max = 1.0 / tau;
+    let s_nu_min = 1.0 / (3.0 * max_apparent_viscosity + 0.5);
+    let max_speed_estimate = max_speed_estimate(case, &model, &units);
+    let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
+    // Rocks (obstacles or fixed discs) narrow the channel the wall-to-wall Poiseuille bound
+    // assumes: the bound then only holds as an upper bound (porous_n4: bound Mach 3.6, run
+    // Ma ≈ 0.02), so it is reported as one and does not warn. A forced periodic flow past
+    // rocks is held by them and does not accelerate without bound.
+    let has_rocks = !case.obstacles.is_empty() || case.particles.iter().any(|p| p.fixed);
+    let mut warnings = Vec::new();
+    if !has_rocks {
+        warnings.extend(mach_warning(max_mach_estimate));
+    }
+    if s_nu_max > WARN_SHEAR_RATE_RELAXATION {
+        warnings.push(format!(
+            "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
+        ));
+    }
+    if case.run.collision == CollisionKind::Bgk && model.is_non_newtonian() && s_nu_min < 0.2 {
+        warnings.push(format!(
+            "BGK relaxes every moment at the unyielded τ = {:.1}: its error grows with τ \
+             (Bingham Poiseuille: 35× the MRT error at τ = 25); prefer collision = \"mrt\"",
+            1.0 / s_nu_min
+        ));
+    }
+    warnings.extend(unused_keys(case));
+    warnings.extend(scene_gap_warning(case));
+    warnings.extend(unresolved_discs(case, &units));
+    DerivedParameters {
+        units,
+        model,
+        tau,
+        s_nu_max,
+        s_nu_min,
+        max_apparent_viscosity,
+        max_speed_estimate,
+        max_mach_estimate,
+        max_mach_limit: case.run.max_mach,
+        speed_is_upper_bound: has_rocks,
+        warnings,
+    }
+}
+
+/// The lattice fluid model of a case and its largest apparent viscosity.
+fn fluid_model(case: &Case, units: &Units) -> (FluidModel, f64) {
+    let f = &case.fluid;
     let density = units.density(f.density);
     let (plastic_viscosity, rheology, max_apparent_viscosity) =
-        rheology_of(f, &units, density, shear_rate_limit(case.run.max_mach));
+        rheology_of(f, units, density, shear_rate_limit(case.run.max_mach));
     let model = FluidModel {
         collision: case.run.collision,
         density,
@@ -215,11 +263,14 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         s_eps: f.s_eps,
         s_q: f.s_q,
     };
-    let tau = model.tau_plastic();
-    let s_nu_max = 1.0 / tau;
-    let s_nu_min = 1.0 / (3.0 * max_apparent_viscosity + 0.5);
-    let mut warnings = Vec::new();
+    (model, max_apparent_viscosity)
+}
 
+/// The largest lattice speed to expect: the initial speed, or the forced flow's plane
+/// Poiseuille centreline speed if larger; None when a force along a periodic direction has no
+/// walls across it (the flow accelerates without bound).
+fn max_speed_estimate(case: &Case, model: &FluidModel, units: &Units) -> Option<f64> {
+    let (d, b) = (&case.domain, &case.boundary);
     let initial_speed = match case.initial.kind {
         InitialKind::Uniform => {
             units.velocity(case.initial.velocity[0].hypot(case.initial.velocity[1]))
@@ -236,7 +287,6 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
         }
         _ => a * h * h / (8.0 * model.plastic_viscosity),
     };
-    let b = &case.boundary;
     let mut forced = Some(0.0f64);
     for (axis, a) in model.body_force.iter().enumerate() {
         if *a == 0.0 {
@@ -254,46 +304,30 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             _ => None,
         };
     }
-    let max_speed_estimate = forced.map(|u| u.max(initial_speed));
-    let max_mach_estimate = max_speed_estimate.map(|u| u / (1.0f64 / 3.0).sqrt());
-    // Rocks (obstacles or fixed discs) narrow the channel the wall-to-wall Poiseuille bound
-    // assumes: the bound then only holds as an upper bound (porous_n4: bound Mach 3.6, run
-    // Ma ≈ 0.02), so it is reported as one and does not warn. A forced periodic flow past
-    // rocks is held by them and does not accelerate without bound.
-    let has_rocks = !case.obstacles.is_empty() || case.particles.iter().any(|p| p.fixed);
-    if has_rocks {
-        // Reported by `report` as an upper bound.
-    } else if let Some(ma) = max_mach_estimate {
-        if ma > 0.3 {
-            warnings.push(format!(
-                "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
-            ));
-        } else if ma > 0.1 {
-            warnings.push(format!(
-                "estimated Mach {ma:.3} > 0.1: compressibility error ~Ma² = {:.1e}",
-                ma * ma
-            ));
-        }
-    } else {
-        warnings.push(
+    forced.map(|u| u.max(initial_speed))
+}
+
+/// The compressibility warning of an estimated Mach number (None: unbounded acceleration).
+fn mach_warning(max_mach_estimate: Option<f64>) -> Option<String> {
+    match max_mach_estimate {
+        Some(ma) if ma > 0.3 => Some(format!(
+            "estimated Mach {ma:.3} > 0.3: compressibility errors will be large; lower the body force or dt"
+        )),
+        Some(ma) if ma > 0.1 => Some(format!(
+            "estimated Mach {ma:.3} > 0.1: compressibility error ~Ma² = {:.1e}",
+            ma * ma
+        )),
+        Some(_) => None,
+        None => Some(
             "the body force acts along a periodic direction with no walls across it: the flow accelerates without bound"
                 .into(),
-        );
+        ),
     }
-    if s_nu_max > WARN_SHEAR_RATE_RELAXATION {
-        warnings.push(format!(
-            "τ = {tau:.4} is close to 1/2 (s_ν = {s_nu_max:.3}): expect poor stability"
-        ));
-    }
-    if case.run.collision == CollisionKind::Bgk && model.is_non_newtonian() && s_nu_min < 0.2 {
-        warnings.push(format!(
-            "BGK relaxes every moment at the unyielded τ = {:.1}: its error grows with τ \
-             (Bingham Poiseuille: 35× the MRT error at τ = 25); prefer collision = \"mrt\"",
-            1.0 / s_nu_min
-        ));
-    }
-    warnings.extend(unused_keys(case));
-    warnings.extend(scene_gap_warning(case));
+}
+
+/// Discs below ~2 cells of radius, which the coupling does not resolve.
+fn unresolved_discs(case: &Case, units: &Units) -> Vec<String> {
+    let mut warnings = Vec::new();
     for (k, p) in case.particles.iter().enumerate() {
         let r = units.length(p.radius);
         if r < 2.0 {
@@ -303,19 +337,7 @@ pub fn derived_parameters(case: &Case) -> DerivedParameters {
             ));
         }
     }
-    DerivedParameters {
-        units,
-        model,
-        tau,
-        s_nu_max,
-        s_nu_min,
-        max_apparent_viscosity,
-        max_speed_estimate,
-        max_mach_estimate,
-        max_mach_limit: case.run.max_mach,
-        speed_is_upper_bound: has_rocks,
-        warnings,
-    }
+    warnings
 }
 
 fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
@@ -355,6 +377,25 @@ fn finite(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
 
 /// Checks every field against its allowed range; the first violation is returned.
 pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
+    validate_grid(case, file)?;
+    validate_fluid(case, file)?;
+    validate_run(&case.run, file)?;
+    validate_initial(case, file)?;
+    let derived = derived_parameters(case);
+    validate_least_viscosity(case, file, &derived)?;
+    validate_largest_viscosity(case, file, &derived)?;
+    validate_body_force(case, file, &derived)?;
+    validate_plastic_relaxation(case, file, &derived)?;
+    validate_initial_speed(case, file, &derived)?;
+    validate_obstacles(case, file, &derived.units)?;
+    validate_coupling(case, file)?;
+    validate_particles(case, file, &derived)?;
+    validate_flux(case, file)?;
+    Ok(())
+}
+
+/// `[domain]`: the grid's size (cells, memory) and the cell size and time step.
+fn validate_grid(case: &Case, file: &Path) -> Result<(), CaseError> {
     let d = &case.domain;
     if d.nx == 0 {
         return Err(invalid(file, "domain.nx", d.nx, "must be ≥ 1"));
@@ -399,9 +440,15 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             "must be 1 in lattice units (set domain.units = \"si\" to give physical dx, dt)",
         ));
     }
+    Ok(())
+}
+
+/// `[fluid]`'s scalars: the density in its unit system's range, the rheology, a finite body
+/// force and the MRT rates of the non-hydrodynamic moments in (0, 2).
+fn validate_fluid(case: &Case, file: &Path) -> Result<(), CaseError> {
     let f = &case.fluid;
     positive(file, "fluid.density", f.density)?;
-    match d.units {
+    match case.domain.units {
         UnitSystem::Lattice => in_range(
             file,
             "fluid.density",
@@ -428,7 +475,11 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             ));
         }
     }
-    let r = &case.run;
+    Ok(())
+}
+
+/// `[run]`: step counts below 2^53, a guard interval, the Mach limit in (0, 2].
+fn validate_run(r: &super::Run, file: &Path) -> Result<(), CaseError> {
     if r.steps > MAX_STEPS {
         return Err(invalid(
             file,
@@ -456,6 +507,11 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             "must lie in (0, 2]",
         ));
     }
+    Ok(())
+}
+
+/// `[initial]`: finite values; the Taylor–Green vortex only on a doubly periodic domain.
+fn validate_initial(case: &Case, file: &Path) -> Result<(), CaseError> {
     let i = &case.initial;
     finite(file, "initial.velocity[0]", i.velocity[0])?;
     finite(file, "initial.velocity[1]", i.velocity[1])?;
@@ -470,125 +526,168 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
             "the Taylor–Green vortex needs boundary.x = boundary.y = \"periodic\"",
         ));
     }
+    Ok(())
+}
 
-    let derived = derived_parameters(case);
-    let u = &derived.units;
-    if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION
-        && f.rheology_kind() == RheologyKind::HerschelBulkley
+/// Herschel–Bulkley: the least apparent viscosity up to the shear-rate limit must keep s_ν
+/// below [`MAX_SHEAR_RATE_RELAXATION`]; blamed on the cap when the cap sets it.
+fn validate_least_viscosity(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let f = &case.fluid;
+    if derived.s_nu_max < MAX_SHEAR_RATE_RELAXATION
+        || f.rheology_kind() != RheologyKind::HerschelBulkley
     {
-        // A cap at or below the law's least viscosity sets it everywhere: only the cap helps.
-        let capped = f
-            .max_viscosity
-            .filter(|&v| u.kinematic_viscosity(v) <= derived.model.plastic_viscosity);
-        let (field, value, remedy) = match capped {
-            Some(v) => (
-                "fluid.max_viscosity",
-                v,
-                "raise fluid.max_viscosity (it caps the law below its least viscosity)",
-            ),
-            None => (
-                "fluid.consistency",
-                f.consistency.unwrap_or(0.0),
-                "raise the consistency or the yield stress",
-            ),
-        };
-        return Err(invalid(
-            file,
-            field,
-            value,
-            format!(
-                "the apparent viscosity falls to ν = {:.4e} (lattice) for shear rates up to {:.3} \
-                 per step (run.max_mach · c_s per cell), giving s_ν = {:.4} ≥ {MAX_SHEAR_RATE_RELAXATION}: \
-                 too close to τ = 1/2 to run stably; {remedy}, or refine dx or enlarge dt",
-                derived.model.plastic_viscosity,
-                shear_rate_limit(case.run.max_mach),
-                derived.s_nu_max
-            ),
-        ));
+        return Ok(());
     }
-    let m = &derived.model;
-    let generated = if case.scene.kind != super::SceneKind::None {
+    // A cap at or below the law's least viscosity sets it everywhere: only the cap helps.
+    let capped = f
+        .max_viscosity
+        .filter(|&v| derived.units.kinematic_viscosity(v) <= derived.model.plastic_viscosity);
+    let (field, value, remedy) = match capped {
+        Some(v) => (
+            "fluid.max_viscosity",
+            v,
+            "raise fluid.max_viscosity (it caps the law below its least viscosity)",
+        ),
+        None => (
+            "fluid.consistency",
+            f.consistency.unwrap_or(0.0),
+            "raise the consistency or the yield stress",
+        ),
+    };
+    Err(invalid(
+        file,
+        field,
+        value,
+        format!(
+            "the apparent viscosity falls to ν = {:.4e} (lattice) for shear rates up to {:.3} \
+             per step (run.max_mach · c_s per cell), giving s_ν = {:.4} ≥ {MAX_SHEAR_RATE_RELAXATION}: \
+             too close to τ = 1/2 to run stably; {remedy}, or refine dx or enlarge dt",
+            derived.model.plastic_viscosity,
+            shear_rate_limit(case.run.max_mach),
+            derived.s_nu_max
+        ),
+    ))
+}
+
+/// Where a generated scene's fluid keys came from, appended to their messages.
+fn generated_note(case: &Case) -> &'static str {
+    if case.scene.kind != super::SceneKind::None {
         " (set by the [scene] from its plastic_viscosity, yield_stress, regularization and gn)"
     } else {
         ""
-    };
-    let nu_app = derived.max_apparent_viscosity;
-    if nu_app.is_nan() || nu_app > MAX_LATTICE_VISCOSITY {
-        let (field, value, law) = match f.rheology_kind() {
-            RheologyKind::HerschelBulkley => match f.max_viscosity {
-                Some(v) => ("fluid.max_viscosity", v, "the capped law's largest"),
-                None => (
-                    "fluid.consistency",
-                    f.consistency.unwrap_or(0.0),
-                    "the law's largest",
-                ),
-            },
-            _ if m.plastic_viscosity > MAX_LATTICE_VISCOSITY => {
-                ("fluid.viscosity", f.plastic_viscosity(), "ν_p + τ0·m/ρ")
-            }
-            _ => ("fluid.yield_stress", f.yield_stress, "ν_p + τ0·m/ρ"),
-        };
-        return Err(invalid(
-            file,
-            field,
-            value,
-            format!(
-                "gives a lattice apparent viscosity of {nu_app:.3e} ({law}): allowed at most {MAX_LATTICE_VISCOSITY:e}{generated}"
-            ),
-        ));
     }
-    // One step of the body force must not carry the fluid past the Mach limit: the output
-    // velocity u = (j + a/2)/ρ is supersonic from step 0 otherwise (scene.gn = 1e308 wrote a
-    // velocity beyond f32).
+}
+
+/// The largest apparent viscosity (lattice) at most [`MAX_LATTICE_VISCOSITY`], blamed on the
+/// key that sets it.
+fn validate_largest_viscosity(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let f = &case.fluid;
+    let nu_app = derived.max_apparent_viscosity;
+    if !(nu_app.is_nan() || nu_app > MAX_LATTICE_VISCOSITY) {
+        return Ok(());
+    }
+    let (field, value, law) = match f.rheology_kind() {
+        RheologyKind::HerschelBulkley => match f.max_viscosity {
+            Some(v) => ("fluid.max_viscosity", v, "the capped law's largest"),
+            None => (
+                "fluid.consistency",
+                f.consistency.unwrap_or(0.0),
+                "the law's largest",
+            ),
+        },
+        _ if derived.model.plastic_viscosity > MAX_LATTICE_VISCOSITY => {
+            ("fluid.viscosity", f.plastic_viscosity(), "ν_p + τ0·m/ρ")
+        }
+        _ => ("fluid.yield_stress", f.yield_stress, "ν_p + τ0·m/ρ"),
+    };
+    Err(invalid(
+        file,
+        field,
+        value,
+        format!(
+            "gives a lattice apparent viscosity of {nu_app:.3e} ({law}): allowed at most {MAX_LATTICE_VISCOSITY:e}{}",
+            generated_note(case)
+        ),
+    ))
+}
+
+/// One step of the body force must not carry the fluid past the Mach limit: the output
+/// velocity u = (j + a/2)/ρ is supersonic from step 0 otherwise (scene.gn = 1e308 wrote a
+/// velocity beyond f32).
+fn validate_body_force(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    let u = &derived.units;
     let a_max = case.run.max_mach * CS;
-    for (k, a) in m.body_force.iter().enumerate() {
+    for (k, a) in derived.model.body_force.iter().enumerate() {
         if a.abs() > a_max {
             return Err(invalid(
                 file,
                 format!("fluid.body_force[{k}]"),
-                f.body_force[k],
+                case.fluid.body_force[k],
                 format!(
-                    "accelerates the fluid past the Mach limit within one step: allowed |a| ≤ run.max_mach · c_s = {:.4e} {}{generated}",
+                    "accelerates the fluid past the Mach limit within one step: allowed |a| ≤ run.max_mach · c_s = {:.4e} {}{}",
                     u.to_case_acceleration(a_max),
-                    u.unit_name("acceleration")
+                    u.unit_name("acceleration"),
+                    generated_note(case)
                 ),
             ));
         }
     }
-    if derived.s_nu_max >= MAX_SHEAR_RATE_RELAXATION {
-        let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
-        return Err(invalid(
-            file,
-            "fluid.viscosity",
-            f.plastic_viscosity(),
-            format!(
-                "gives τ = {:.5} (s_ν = {:.4}), too close to 1/2 to run stably; need ν ≥ {:.4e} {} \
-                 (lattice ν ≥ {nu_min_lattice:.4e}): raise the viscosity, refine dx or enlarge dt",
-                derived.tau,
-                derived.s_nu_max,
-                u.to_case_kinematic_viscosity(nu_min_lattice),
-                u.unit_name("viscosity")
-            ),
-        ));
+    Ok(())
+}
+
+/// The plastic viscosity's τ far enough from 1/2: s_ν below [`MAX_SHEAR_RATE_RELAXATION`].
+fn validate_plastic_relaxation(
+    case: &Case,
+    file: &Path,
+    derived: &DerivedParameters,
+) -> Result<(), CaseError> {
+    if derived.s_nu_max < MAX_SHEAR_RATE_RELAXATION {
+        return Ok(());
     }
-    validate_initial_speed(case, file, &derived)?;
+    let u = &derived.units;
+    let nu_min_lattice = (1.0 / MAX_SHEAR_RATE_RELAXATION - 0.5) / 3.0;
+    Err(invalid(
+        file,
+        "fluid.viscosity",
+        case.fluid.plastic_viscosity(),
+        format!(
+            "gives τ = {:.5} (s_ν = {:.4}), too close to 1/2 to run stably; need ν ≥ {:.4e} {} \
+             (lattice ν ≥ {nu_min_lattice:.4e}): raise the viscosity, refine dx or enlarge dt",
+            derived.tau,
+            derived.s_nu_max,
+            u.to_case_kinematic_viscosity(nu_min_lattice),
+            u.unit_name("viscosity")
+        ),
+    ))
+}
+
+/// `[[obstacles]]`: each inside the domain (case lengths), with positive sizes, a simple
+/// polygon, a readable image.
+fn validate_obstacles(case: &Case, file: &Path, u: &Units) -> Result<(), CaseError> {
+    let d = &case.domain;
     let (lx, ly) = (u.to_case_length(d.nx as f64), u.to_case_length(d.ny as f64));
-    let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
     for (k, ob) in case.obstacles.iter().enumerate() {
         let field = |name: &str| format!("obstacles[{k}].{name}");
-        let range = |len: f64| {
-            format!(
-                "outside the domain: allowed [0, {len}] {}",
-                u.unit_name("length")
-            )
-        };
+        let range = |len: f64| outside_domain(len, u);
         match *ob {
             Obstacle::Circle { x, y, radius } => {
                 positive(file, &field("radius"), radius)?;
-                if !inside(x, 0.0, lx) {
+                if !inside(x, lx) {
                     return Err(invalid(file, field("x"), x, range(lx)));
                 }
-                if !inside(y, 0.0, ly) {
+                if !inside(y, ly) {
                     return Err(invalid(file, field("y"), y, range(ly)));
                 }
             }
@@ -599,86 +698,113 @@ pub fn validate(case: &Case, file: &Path) -> Result<(), CaseError> {
                     ("y0", y0, ly),
                     ("y1", y1, ly),
                 ] {
-                    if !inside(v, 0.0, len) {
+                    if !inside(v, len) {
                         return Err(invalid(file, field(name), v, range(len)));
                     }
                 }
-                if x1 <= x0 {
-                    return Err(invalid(
-                        file,
-                        field("x1"),
-                        x1,
-                        format!("must be > x0 = {x0}"),
-                    ));
-                }
-                if y1 <= y0 {
-                    return Err(invalid(
-                        file,
-                        field("y1"),
-                        y1,
-                        format!("must be > y0 = {y0}"),
-                    ));
-                }
-            }
-            Obstacle::Polygon { ref points } => {
-                for (p, pt) in points.iter().enumerate() {
-                    if !inside(pt[0], 0.0, lx) || !inside(pt[1], 0.0, ly) {
+                for (name, lo, hi, lo_name) in [("x1", x0, x1, "x0"), ("y1", y0, y1, "y0")] {
+                    if hi <= lo {
                         return Err(invalid(
                             file,
-                            field(&format!("points[{p}]")),
-                            format!("[{}, {}]", pt[0], pt[1]),
-                            format!(
-                                "outside the domain: allowed [0, {lx}] × [0, {ly}] {}",
-                                u.unit_name("length")
-                            ),
+                            field(name),
+                            hi,
+                            format!("must be > {lo_name} = {lo}"),
                         ));
                     }
                 }
-                if let Err(reason) = polygon_problem(points) {
-                    return Err(invalid(
-                        file,
-                        field("points"),
-                        format!("{} points", points.len()),
-                        reason,
-                    ));
-                }
             }
-            Obstacle::Image {
-                file: ref image,
-                x0,
-                y0,
-                pixel_size,
-                threshold,
-                solid,
-            } => {
-                positive(file, &field("pixel_size"), pixel_size)?;
-                if !inside(x0, 0.0, lx) {
-                    return Err(invalid(file, field("x0"), x0, range(lx)));
-                }
-                if !inside(y0, 0.0, ly) {
-                    return Err(invalid(file, field("y0"), y0, range(ly)));
-                }
-                if !(0.0..=1.0).contains(&threshold) {
-                    return Err(invalid(
-                        file,
-                        field("threshold"),
-                        threshold,
-                        "a luminance: must lie in [0, 1] (0 black, 1 white)",
-                    ));
-                }
-                let path = crate::scene::image_mask::resolve(file, image);
-                if let Err(e) = crate::scene::image_mask::ImageMask::load(
-                    &path, solid, threshold, [0.0; 2], 1.0,
-                ) {
-                    return Err(invalid(file, field("file"), format!("{image:?}"), e));
-                }
+            Obstacle::Polygon { ref points } => {
+                validate_polygon_obstacle(file, k, points, u, (lx, ly))?
             }
+            Obstacle::Image { .. } => validate_image_obstacle(file, k, ob, u, (lx, ly))?,
         }
     }
-    validate_coupling(case, file)?;
-    validate_particles(case, file, &derived)?;
-    validate_flux(case, file)?;
     Ok(())
+}
+
+/// Whether a case coordinate lies in [0, len].
+fn inside(x: f64, len: f64) -> bool {
+    x.is_finite() && x >= 0.0 && x <= len
+}
+
+fn outside_domain(len: f64, u: &Units) -> String {
+    format!(
+        "outside the domain: allowed [0, {len}] {}",
+        u.unit_name("length")
+    )
+}
+
+/// A polygon obstacle: every point inside the domain, the points a simple polygon.
+fn validate_polygon_obstacle(
+    file: &Path,
+    k: usize,
+    points: &[[f64; 2]],
+    u: &Units,
+    (lx, ly): (f64, f64),
+) -> Result<(), CaseError> {
+    for (p, pt) in points.iter().enumerate() {
+        if !inside(pt[0], lx) || !inside(pt[1], ly) {
+            return Err(invalid(
+                file,
+                format!("obstacles[{k}].points[{p}]"),
+                format!("[{}, {}]", pt[0], pt[1]),
+                format!(
+                    "outside the domain: allowed [0, {lx}] × [0, {ly}] {}",
+                    u.unit_name("length")
+                ),
+            ));
+        }
+    }
+    polygon_problem(points).map_err(|reason| {
+        invalid(
+            file,
+            format!("obstacles[{k}].points"),
+            format!("{} points", points.len()),
+            reason,
+        )
+    })
+}
+
+/// An image obstacle: its corner inside the domain, a positive pixel size, a luminance
+/// threshold in [0, 1] and a file that loads.
+fn validate_image_obstacle(
+    file: &Path,
+    k: usize,
+    ob: &Obstacle,
+    u: &Units,
+    (lx, ly): (f64, f64),
+) -> Result<(), CaseError> {
+    let Obstacle::Image {
+        file: ref image,
+        x0,
+        y0,
+        pixel_size,
+        threshold,
+        solid,
+    } = *ob
+    else {
+        return Ok(());
+    };
+    let field = |name: &str| format!("obstacles[{k}].{name}");
+    positive(file, &field("pixel_size"), pixel_size)?;
+    if !inside(x0, lx) {
+        return Err(invalid(file, field("x0"), x0, outside_domain(lx, u)));
+    }
+    if !inside(y0, ly) {
+        return Err(invalid(file, field("y0"), y0, outside_domain(ly, u)));
+    }
+    if !(0.0..=1.0).contains(&threshold) {
+        return Err(invalid(
+            file,
+            field("threshold"),
+            threshold,
+            "a luminance: must lie in [0, 1] (0 black, 1 white)",
+        ));
+    }
+    let path = crate::scene::image_mask::resolve(file, image);
+    crate::scene::image_mask::ImageMask::load(&path, solid, threshold, [0.0; 2], 1.0)
+        .map(|_| ())
+        .map_err(|e| invalid(file, field("file"), format!("{image:?}"), e))
 }
 
 /// `[fluid]`'s rheology keys: which the model uses, each in its range.
@@ -1016,77 +1142,106 @@ fn validate_particles(
     derived: &DerivedParameters,
 ) -> Result<(), CaseError> {
     let u = &derived.units;
-    let d = &case.domain;
-    let b = &case.boundary;
-    let (lx, ly) = (d.nx as f64, d.ny as f64);
-    let len = u.unit_name("length");
     if case.scene.kind != super::SceneKind::None {
         // The generated aggregates: blamed on the key that set them.
         let density = case.scene.particle_density;
         light_disc_supported(file, "scene.particle_density", density, case.fluid.density)?;
     }
-    let mut discs = Vec::with_capacity(case.particles.len());
-    for (k, p) in case.particles.iter().enumerate() {
-        let field = |name: &str| format!("particles[{k}].{name}");
-        positive(file, &field("radius"), p.radius)?;
-        if !p.fixed {
-            positive(file, &field("density"), p.density)?;
-            light_disc_supported(file, &field("density"), p.density, case.fluid.density)?;
-        }
-        for (name, v) in [("vx", p.vx), ("vy", p.vy), ("omega", p.omega)] {
-            finite(file, &field(name), v)?;
-        }
-        let (x, y, r) = (u.length(p.x), u.length(p.y), u.length(p.radius));
-        for (name, c, l, wall, value) in [
-            ("x", x, lx, b.x == BoundaryKind::Wall, p.x),
-            ("y", y, ly, b.y == BoundaryKind::Wall, p.y),
-        ] {
-            if !(c.is_finite() && (0.0..=l).contains(&c)) {
-                return Err(invalid(
-                    file,
-                    field(name),
-                    value,
-                    format!(
-                        "outside the domain: allowed [0, {}] {len}",
-                        u.to_case_length(l)
-                    ),
-                ));
-            }
-            // A moving disc may touch its wall exactly (round-off allowed); a fixed rock may
-            // reach into it (a rock embedded in the wall, e.g. scene.rock_layout =
-            // "centred_on_walls"), its centre inside the domain.
-            let slack = 1e-9 * l;
-            if wall && !p.fixed && 2.0 * r > l + slack {
-                return Err(invalid(
-                    file,
-                    field("radius"),
-                    p.radius,
-                    format!(
-                        "the disc is wider than the domain between its walls ({} {len}): allowed at most {} {len}",
-                        u.to_case_length(l),
-                        u.to_case_length(0.5 * l)
-                    ),
-                ));
-            }
-            if wall && !p.fixed && (c - r < -slack || c + r > l + slack) {
-                return Err(invalid(
-                    file,
-                    field(name),
-                    value,
-                    format!(
-                        "the disc (radius {}) crosses a wall: allowed [{}, {}] {len}",
-                        p.radius,
-                        p.radius,
-                        u.to_case_length(l - r)
-                    ),
-                ));
-            }
-        }
-        discs.push((x, y, r));
+    let discs = case
+        .particles
+        .iter()
+        .enumerate()
+        .map(|(k, p)| validate_disc(case, file, u, k, p))
+        .collect::<Result<Vec<_>, _>>()?;
+    check_overlaps(case, file, u, &discs)?;
+    if case.particles.is_empty() {
+        return Ok(());
     }
-    // Overlaps at start, with the minimum image on periodic axes (a cell list would be faster;
-    // this runs once).
-    let (x_axis, y_axis) = (Axis::new(lx, b.x), Axis::new(ly, b.y));
+    check_periodic_sides(case, file, &discs)?;
+    validate_dem(&case.dem, file)
+}
+
+/// One disc: a positive radius, a supported density (moving discs), finite velocities, its
+/// centre inside the domain and a moving disc clear of the walls. Returns its centre and
+/// radius in cells.
+fn validate_disc(
+    case: &Case,
+    file: &Path,
+    u: &Units,
+    k: usize,
+    p: &super::ParticleCase,
+) -> Result<(f64, f64, f64), CaseError> {
+    let (d, b) = (&case.domain, &case.boundary);
+    let (lx, ly) = (d.nx as f64, d.ny as f64);
+    let len = u.unit_name("length");
+    let field = |name: &str| format!("particles[{k}].{name}");
+    positive(file, &field("radius"), p.radius)?;
+    if !p.fixed {
+        positive(file, &field("density"), p.density)?;
+        light_disc_supported(file, &field("density"), p.density, case.fluid.density)?;
+    }
+    for (name, v) in [("vx", p.vx), ("vy", p.vy), ("omega", p.omega)] {
+        finite(file, &field(name), v)?;
+    }
+    let (x, y, r) = (u.length(p.x), u.length(p.y), u.length(p.radius));
+    for (name, c, l, wall, value) in [
+        ("x", x, lx, b.x == BoundaryKind::Wall, p.x),
+        ("y", y, ly, b.y == BoundaryKind::Wall, p.y),
+    ] {
+        if !(c.is_finite() && (0.0..=l).contains(&c)) {
+            return Err(invalid(
+                file,
+                field(name),
+                value,
+                format!(
+                    "outside the domain: allowed [0, {}] {len}",
+                    u.to_case_length(l)
+                ),
+            ));
+        }
+        // A moving disc may touch its wall exactly (round-off allowed); a fixed rock may
+        // reach into it (a rock embedded in the wall, e.g. scene.rock_layout =
+        // "centred_on_walls"), its centre inside the domain.
+        let slack = 1e-9 * l;
+        if wall && !p.fixed && 2.0 * r > l + slack {
+            return Err(invalid(
+                file,
+                field("radius"),
+                p.radius,
+                format!(
+                    "the disc is wider than the domain between its walls ({} {len}): allowed at most {} {len}",
+                    u.to_case_length(l),
+                    u.to_case_length(0.5 * l)
+                ),
+            ));
+        }
+        if wall && !p.fixed && (c - r < -slack || c + r > l + slack) {
+            return Err(invalid(
+                file,
+                field(name),
+                value,
+                format!(
+                    "the disc (radius {}) crosses a wall: allowed [{}, {}] {len}",
+                    p.radius,
+                    p.radius,
+                    u.to_case_length(l - r)
+                ),
+            ));
+        }
+    }
+    Ok((x, y, r))
+}
+
+/// Overlaps at start, with the minimum image on periodic axes (a cell list would be faster;
+/// this runs once); two fixed rocks may overlap.
+fn check_overlaps(
+    case: &Case,
+    file: &Path,
+    u: &Units,
+    discs: &[(f64, f64, f64)],
+) -> Result<(), CaseError> {
+    let (d, b) = (&case.domain, &case.boundary);
+    let (x_axis, y_axis) = (Axis::new(d.nx as f64, b.x), Axis::new(d.ny as f64, b.y));
     for i in 0..discs.len() {
         for j in i + 1..discs.len() {
             let dx = x_axis.min_image(discs[j].0 - discs[i].0);
@@ -1098,26 +1253,33 @@ fn validate_particles(
                     format!("particles[{j}]"),
                     format!("({}, {})", case.particles[j].x, case.particles[j].y),
                     format!(
-                        "overlaps particles[{i}] by {:.3} {len} at start",
-                        u.to_case_length(-gap)
+                        "overlaps particles[{i}] by {:.3} {} at start",
+                        u.to_case_length(-gap),
+                        u.unit_name("length")
                     ),
                 ));
             }
         }
     }
-    if case.particles.is_empty() {
-        return Ok(());
-    }
-    // The minimum image must be unique: a periodic side longer than twice the largest contact
-    // distance (2 R_max).
+    Ok(())
+}
+
+/// The minimum image must be unique: a periodic side longer than twice the largest contact
+/// distance (2 R_max).
+fn check_periodic_sides(
+    case: &Case,
+    file: &Path,
+    discs: &[(f64, f64, f64)],
+) -> Result<(), CaseError> {
+    let (d, b) = (&case.domain, &case.boundary);
     let (k_max, r_max) =
         discs.iter().enumerate().fold(
             (0, 0.0f64),
             |acc, (k, d)| if d.2 > acc.1 { (k, d.2) } else { acc },
         );
     for (axis, l, periodic) in [
-        ("domain.nx", lx, b.x == BoundaryKind::Periodic),
-        ("domain.ny", ly, b.y == BoundaryKind::Periodic),
+        ("domain.nx", d.nx as f64, b.x == BoundaryKind::Periodic),
+        ("domain.ny", d.ny as f64, b.y == BoundaryKind::Periodic),
     ] {
         if periodic && l <= 4.0 * r_max {
             return Err(invalid(
@@ -1131,7 +1293,12 @@ fn validate_particles(
             ));
         }
     }
-    let dem = &case.dem;
+    Ok(())
+}
+
+/// `[dem]`: substeps in [1, 1000], stiffnesses ≥ 0 (normal > 0), damping ratios in [0, 1),
+/// friction ≥ 0, a finite gravity.
+fn validate_dem(dem: &super::DemCase, file: &Path) -> Result<(), CaseError> {
     if dem.substeps == 0 || dem.substeps > 1000 {
         return Err(invalid(
             file,
