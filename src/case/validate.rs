@@ -1078,35 +1078,10 @@ fn unused_keys(case: &Case) -> Vec<String> {
 /// crossing another (the closing edge is points n−1–0).
 fn polygon_problem(points: &[[f64; 2]]) -> Result<(), String> {
     use crate::scene::polygon::{Polygon, PolygonError};
-    let n = points.len();
-    if n >= 3 && points.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
-        if points[n - 1] == points[0] {
-            return Err(format!(
-                "point {} repeats point 0: list each vertex once (the closing edge is implied)",
-                n - 1
-            ));
-        }
-        if let Some(k) = (0..n - 1).find(|&k| points[k] == points[k + 1]) {
-            return Err(format!(
-                "points {k} and {} coincide: list each vertex once",
-                k + 1
-            ));
-        }
-        let (o, a) = (points[0], points[1]);
-        let collinear = points
-            .iter()
-            .all(|p| (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) == 0.0);
-        if collinear {
-            return Err("the points lie on one line: they enclose no area".into());
-        }
-    }
     match Polygon::new(points.to_vec()) {
         Ok(_) => Ok(()),
+        // The value already says how many points there are.
         Err(PolygonError::TooFew(_)) => Err("a polygon needs at least 3 points".into()),
-        Err(PolygonError::SelfIntersection { edge, other }) => Err(format!(
-            "edge {edge} (points {edge}–{}) intersects edge {other}: the polygon must be simple",
-            (edge + 1) % n
-        )),
         Err(e) => Err(e.to_string()),
     }
 }

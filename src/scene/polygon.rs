@@ -14,9 +14,20 @@ pub enum PolygonError {
     TooFew(usize),
     /// A vertex is not finite.
     NotFinite(usize),
-    /// Edge `edge` (from vertex edge to edge + 1) crosses or touches edge `other`.
-    SelfIntersection { edge: usize, other: usize },
+    /// The last vertex repeats the first (a closed ring; the closing edge is implied).
+    ClosedRing { last: usize },
+    /// Vertices `k` and `k + 1` coincide.
+    Repeated(usize),
     /// All vertices on one line.
+    Collinear,
+    /// Edge `edge` (from vertex `edge` to `(edge + 1) % points`) crosses or touches edge
+    /// `other`, of a polygon of `points` vertices.
+    SelfIntersection {
+        edge: usize,
+        other: usize,
+        points: usize,
+    },
+    /// The vertices enclose no area.
     ZeroArea,
 }
 
@@ -25,10 +36,24 @@ impl std::fmt::Display for PolygonError {
         match self {
             PolygonError::TooFew(n) => write!(f, "{n} points: a polygon needs at least 3"),
             PolygonError::NotFinite(k) => write!(f, "point {k} is not finite"),
-            PolygonError::SelfIntersection { edge, other } => write!(
+            PolygonError::ClosedRing { last } => write!(
+                f,
+                "point {last} repeats point 0: list each vertex once (the closing edge is implied)"
+            ),
+            PolygonError::Repeated(k) => write!(
+                f,
+                "points {k} and {} coincide: list each vertex once",
+                k + 1
+            ),
+            PolygonError::Collinear => write!(f, "the points lie on one line: they enclose no area"),
+            PolygonError::SelfIntersection {
+                edge,
+                other,
+                points,
+            } => write!(
                 f,
                 "edge {edge} (points {edge}–{}) intersects edge {other}: the polygon must be simple",
-                edge + 1
+                (edge + 1) % points
             ),
             PolygonError::ZeroArea => write!(f, "the points enclose no area"),
         }
@@ -72,6 +97,19 @@ impl Polygon {
         {
             return Err(PolygonError::NotFinite(k));
         }
+        // Named before the intersection test, which would report each as edges touching.
+        if points[n - 1] == points[0] {
+            return Err(PolygonError::ClosedRing { last: n - 1 });
+        }
+        if let Some(k) = (0..n - 1).find(|&k| points[k] == points[k + 1]) {
+            return Err(PolygonError::Repeated(k));
+        }
+        if points
+            .iter()
+            .all(|&p| cross(points[0], points[1], p) == 0.0)
+        {
+            return Err(PolygonError::Collinear);
+        }
         let e = |k: usize| (points[k], points[(k + 1) % n]);
         for i in 0..n {
             let (a1, a2) = e(i);
@@ -90,10 +128,18 @@ impl Polygon {
                             + (other_a[1] - shared[1]) * (other_b[1] - shared[1])
                             > 0.0;
                     if folds || a1 == a2 {
-                        return Err(PolygonError::SelfIntersection { edge: i, other: j });
+                        return Err(PolygonError::SelfIntersection {
+                            edge: i,
+                            other: j,
+                            points: n,
+                        });
                     }
                 } else if segments_touch(a1, a2, b1, b2) {
-                    return Err(PolygonError::SelfIntersection { edge: j, other: i });
+                    return Err(PolygonError::SelfIntersection {
+                        edge: j,
+                        other: i,
+                        points: n,
+                    });
                 }
             }
         }
@@ -245,12 +291,31 @@ mod tests {
         );
         // A bow tie: edge 2 (points 2–3) crosses edge 0.
         let e = Polygon::new(vec![[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]]).unwrap_err();
-        assert_eq!(e, PolygonError::SelfIntersection { edge: 2, other: 0 });
-        // Collinear points: the closing edge runs back over edge 0.
-        assert!(matches!(
+        assert_eq!(
+            e,
+            PolygonError::SelfIntersection {
+                edge: 2,
+                other: 0,
+                points: 4
+            }
+        );
+        // The closing edge of a bow tie is named from its last point back to point 0.
+        let e = Polygon::new(vec![[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [2.0, 2.0]]).unwrap_err();
+        assert!(e.to_string().contains("edge 3 (points 3–0)"), "{e}");
+        // Collinear points, a closed ring and a repeated point are named as what they are,
+        // not as the edges touching that they also make.
+        assert_eq!(
             Polygon::new(vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]),
-            Err(PolygonError::SelfIntersection { .. })
-        ));
+            Err(PolygonError::Collinear)
+        );
+        assert_eq!(
+            Polygon::new(vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 0.0]]),
+            Err(PolygonError::ClosedRing { last: 3 })
+        );
+        assert_eq!(
+            Polygon::new(vec![[0.0, 0.0], [2.0, 0.0], [2.0, 0.0], [0.0, 2.0]]),
+            Err(PolygonError::Repeated(1))
+        );
     }
 
     #[test]

@@ -295,19 +295,47 @@ fn check_params(p: &RockfillParams) -> Result<(), GenerateError> {
             ));
         }
     }
+    check_largest_rock_fits(p)
+}
+
+/// The largest rock must fit the domain: across it with a wall gap of min_gap·d each side,
+/// and along it. Named after the size that is short: the height, the width, or (when the rock
+/// alone fits across) min_gap.
+fn check_largest_rock_fits(p: &RockfillParams) -> Result<(), GenerateError> {
     let d_max = p.grading[p.grading.len() - 1][0];
     let gap = p.min_gap * p.particle_diameter;
-    if d_max + 2.0 * gap >= p.width as f64 || d_max >= p.height as f64 {
+    let smaller = "or smaller rocks (scene.grading's last d, or scene.rock_d_max)";
+    if d_max >= p.height as f64 {
         return Err(GenerateError::bad(
-            "grading",
-            d_max,
+            "height",
+            p.height,
+            format!("the largest rock (d = {d_max}) does not fit: allowed > {d_max}, {smaller}"),
+        ));
+    }
+    if d_max + 2.0 * gap < p.width as f64 {
+        return Ok(());
+    }
+    if d_max >= p.width as f64 {
+        return Err(GenerateError::bad(
+            "width",
+            p.width,
             format!(
-                "the largest rock (d = {d_max}) plus the wall gaps (2 × {gap}) does not fit the {} × {} domain",
-                p.width, p.height
+                "the largest rock (d = {d_max}) plus the wall gaps (2 × min_gap·particle_diameter = 2 × {gap}) \
+                 does not fit: allowed > {}, {smaller}",
+                d_max + 2.0 * gap
             ),
         ));
     }
-    Ok(())
+    Err(GenerateError::bad(
+        "min_gap",
+        p.min_gap,
+        format!(
+            "the wall gaps (2 × min_gap·particle_diameter = 2 × {gap}) leave no room across the width {} \
+             for the largest rock (d = {d_max}): allowed < {}",
+            p.width,
+            0.5 * (p.width as f64 - d_max) / p.particle_diameter
+        ),
+    ))
 }
 
 /// Generates the rockfill; see the module docs.
