@@ -84,8 +84,8 @@ fn mass_is_conserved_over_a_long_periodic_run() {
     let umax = s.macroscopic().unwrap().max_speed();
     eprintln!("mass drift after 50000 steps: {drift:.2e}, max |u| {umax:.3e}");
     assert!(umax > 1e-4, "the flow must move");
-    // f32 round-off of the shifted populations: measured 9.6e-9 (CPU; README 8.6e-9 on an
-    // earlier build); bound 3x.
+    // f32 round-off of the shifted populations: measured 9.6e-9 (CPU; docs/validation.md:
+    // 9.55e-9); bound 3x.
     assert!(drift < 3e-8, "relative mass drift {drift:.3e}");
 }
 

@@ -29,7 +29,7 @@ fn discs_never_kiss_at_the_largest_bingham_number() {
         "Bn 1.78 after 1 s: gap change {change:.2e}, velocities {v0:.4e} and {v1:.4e} m/s, \
          speed mismatch {mismatch:.2e}"
     );
-    // Measured 2.2e-4 (2.4e-4 in an earlier run, README); bound ≈ 3×.
+    // Measured 2.2e-4 (2.4e-4 in an earlier run; docs/validation.md: 2.23e-4); bound ≈ 3×.
     assert!(change < 7e-4, "separation changed by {change:.3e}");
     // Same speed: measured |v0 − v1| / mean 1.0e-2; bound 3×.
     assert!(mismatch < 3e-2, "speeds {v0:.4e} and {v1:.4e} m/s differ");

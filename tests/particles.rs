@@ -22,7 +22,7 @@ fn faxen_drag_coefficient(k: f64) -> f64 {
 /// A disc of density 2 settling in a closed box 8R × 40R from 0.75 of its height, with
 /// g ∝ 1/R² (the same terminal velocity at every R: Re = 0.08, 0.12, 0.16 at R = 4, 6, 8)
 /// and 25 000 (R/6)² steps, long enough to reach the terminal velocity. R = 6 is the
-/// 48 × 240 box of the README.
+/// 48 × 240 box of docs/validation.md and docs/light-discs.md.
 struct Settled {
     /// Settling speed (cells/step).
     speed: f64,

@@ -230,7 +230,8 @@ fn bingham_poiseuille_accuracy_per_operator_and_precision() {
     for precision in ["f32", "f64"] {
         let ratio = err("bgk", precision) / err("mrt", precision);
         eprintln!("{precision}: BGK/MRT error ratio {ratio:.1}");
-        // Measured 35.3 (f32), 35.6 (f64), CPU (README: "about 35x"); band 3x either side.
+        // Measured 35.3 (f32), 35.6 (f64), CPU (docs/performance.md, "Speed against
+        // accuracy": "about 35×"); band 3x either side.
         assert!(
             (12.0..105.0).contains(&ratio),
             "{precision}: BGK/MRT error ratio {ratio:.1}"

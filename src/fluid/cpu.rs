@@ -158,7 +158,7 @@ fn collide_span<T: Real, R: ShearLaw<T>>(
 
 /// The fused kernel on an f32 Bingham MRT span; returns how many leading cells it collided
 /// (0: not this law, precision or operator, or not x86-64). Only called inside the AVX2 + FMA
-/// row. Measured in README ("Rheology cost", session 7).
+/// row. Measured in docs/performance.md ("Rheology cost").
 #[inline(always)]
 fn fused_span<T: Real, R: ShearLaw<T>>(
     input: &[&[T]; Q],
@@ -378,7 +378,7 @@ fn covered_cells<T: Real, R: ShearLaw<T>>(
 
 /// [`covered_cells`] 8 cells at a time in AVX2 lanes (`avx2`, the same generic operator), for
 /// f32 inside the AVX2 + FMA row; false (nothing done) in f64 or off x86-64. Measured in
-/// README ("Coupled step", session 7).
+/// docs/performance.md ("The coupled step").
 #[inline(always)]
 fn covered_cells_lanes<T: Real, R: ShearLaw<T>>(
     streamed: &CoveredInput<T>,
