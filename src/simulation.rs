@@ -146,14 +146,25 @@ struct ParticleCsv {
 }
 
 impl ParticleCsv {
+    /// A fresh file with its header row (`enabled`: the case has particles).
     fn new(out_dir: &std::path::Path, enabled: bool) -> anyhow::Result<Self> {
+        Self::open(out_dir, enabled, |partial| {
+            let mut f = std::io::BufWriter::new(std::fs::File::create(partial)?);
+            use std::io::Write;
+            writeln!(f, "step,time,id,x,y,vx,vy,omega,fx,fy,torque")?;
+            Ok(f)
+        })
+    }
+
+    /// The `.partial` file opened by `make` when `enabled` (its errors reported against it).
+    fn open(
+        out_dir: &std::path::Path,
+        enabled: bool,
+        make: impl FnOnce(&std::path::Path) -> std::io::Result<std::io::BufWriter<std::fs::File>>,
+    ) -> anyhow::Result<Self> {
         let partial = out_dir.join("particles.csv.partial");
         let file = if enabled {
-            let err = |e| OutputError::io(&partial, e);
-            let mut f = std::io::BufWriter::new(std::fs::File::create(&partial).map_err(err)?);
-            use std::io::Write;
-            writeln!(f, "step,time,id,x,y,vx,vy,omega,fx,fy,torque").map_err(err)?;
-            Some(f)
+            Some(make(&partial).map_err(|e| OutputError::io(&partial, e))?)
         } else {
             None
         };
@@ -213,29 +224,17 @@ impl ParticleCsv {
     /// Continues the `.partial` file of an interrupted run, cut to the `bytes` its checkpoint
     /// counted (rows written after the checkpoint are dropped: the resumed run writes them).
     fn resume(out_dir: &std::path::Path, enabled: bool, bytes: u64) -> anyhow::Result<Self> {
-        let partial = out_dir.join("particles.csv.partial");
-        let file = if enabled {
-            let err = |e| OutputError::io(&partial, e);
-            let done = out_dir.join("particles.csv");
+        let done = out_dir.join("particles.csv");
+        Self::open(out_dir, enabled, |partial| {
             if !partial.exists() && done.is_file() {
                 // A kept checkpoint of a finished run: its rows were renamed into place.
-                std::fs::rename(&done, &partial).map_err(err)?;
+                std::fs::rename(&done, partial)?;
             }
-            let mut f = std::fs::OpenOptions::new()
-                .write(true)
-                .open(&partial)
-                .map_err(err)?;
-            f.set_len(bytes).map_err(err)?;
+            let mut f = std::fs::OpenOptions::new().write(true).open(partial)?;
+            f.set_len(bytes)?;
             use std::io::Seek;
-            f.seek(std::io::SeekFrom::End(0)).map_err(err)?;
-            Some(std::io::BufWriter::new(f))
-        } else {
-            None
-        };
-        Ok(Self {
-            file,
-            partial,
-            final_path: out_dir.join("particles.csv"),
+            f.seek(std::io::SeekFrom::End(0))?;
+            Ok(std::io::BufWriter::new(f))
         })
     }
 

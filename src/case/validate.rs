@@ -348,6 +348,14 @@ fn positive(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
     }
 }
 
+fn non_negative(file: &Path, field: &str, v: f64) -> Result<(), CaseError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(file, field, v, "must be finite and ≥ 0"))
+    }
+}
+
 fn in_range(
     file: &Path,
     field: &str,
@@ -811,14 +819,7 @@ fn validate_image_obstacle(
 fn validate_rheology(f: &Fluid, file: &Path) -> Result<(), CaseError> {
     let kind = f.rheology_kind();
     let model = format!("model = \"{}\"", kind.name());
-    if !(f.yield_stress.is_finite() && f.yield_stress >= 0.0) {
-        return Err(invalid(
-            file,
-            "fluid.yield_stress",
-            f.yield_stress,
-            "must be finite and ≥ 0",
-        ));
-    }
+    non_negative(file, "fluid.yield_stress", f.yield_stress)?;
     if let Some(m) = f.regularization {
         positive(file, "fluid.regularization", m)?;
     }
@@ -1283,14 +1284,7 @@ fn validate_dem(dem: &super::DemCase, file: &Path) -> Result<(), CaseError> {
         ));
     }
     positive(file, "dem.stiffness_normal", dem.stiffness_normal)?;
-    if !(dem.stiffness_tangential.is_finite() && dem.stiffness_tangential >= 0.0) {
-        return Err(invalid(
-            file,
-            "dem.stiffness_tangential",
-            dem.stiffness_tangential,
-            "must be finite and ≥ 0",
-        ));
-    }
+    non_negative(file, "dem.stiffness_tangential", dem.stiffness_tangential)?;
     for (name, z) in [
         ("dem.damping_normal", dem.damping_normal),
         ("dem.damping_tangential", dem.damping_tangential),
@@ -1304,14 +1298,7 @@ fn validate_dem(dem: &super::DemCase, file: &Path) -> Result<(), CaseError> {
             ));
         }
     }
-    if !(dem.friction.is_finite() && dem.friction >= 0.0) {
-        return Err(invalid(
-            file,
-            "dem.friction",
-            dem.friction,
-            "must be finite and ≥ 0",
-        ));
-    }
+    non_negative(file, "dem.friction", dem.friction)?;
     finite(file, "dem.gravity[0]", dem.gravity[0])?;
     finite(file, "dem.gravity[1]", dem.gravity[1])?;
     Ok(())
