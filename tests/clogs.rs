@@ -16,33 +16,6 @@ use rockflow::passing;
 use rockflow::simulation::RunOptions;
 use std::path::Path;
 
-const TINY: &str = r#"
-[scene]
-kind = "single_channel"
-ar = 6.0
-phi_s = 0.25
-gn = 266
-particle_diameter = 6
-width = 48
-height = 60
-seed = 3
-[dem]
-substeps = 4
-stiffness_normal = 2.0
-stiffness_tangential = 1.0
-friction = 0.5
-[flux]
-section = 15.0
-warmup = 1500
-window = 1500
-windows = 3
-jam_windows = 2
-sample_every = 10
-[run]
-check_every = 100
-particles_every = 0
-"#;
-
 struct Ran {
     summary: rockflow::simulation::Summary,
     stats: passing::FluxStats,
@@ -52,7 +25,7 @@ struct Ran {
 
 fn run(sets: &[&str]) -> Ran {
     let dir = tempfile::tempdir().unwrap();
-    let c = case(TINY, sets);
+    let c = case(TINY_CHANNEL, sets);
     let (summary, stats) = passing::run_flux(
         &c,
         Path::new("<test>"),
@@ -85,7 +58,7 @@ fn run(sets: &[&str]) -> Ran {
     }
 }
 
-/// The disc area πR² of TINY's moving discs (d = 6 cells).
+/// The disc area πR² of TINY_CHANNEL's moving discs (d = 6 cells).
 const AREA: f64 = std::f64::consts::PI * 9.0;
 
 #[test]

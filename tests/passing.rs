@@ -18,33 +18,6 @@ use rockflow::passing::{self, FluxStats};
 use rockflow::simulation::RunOptions;
 use std::path::Path;
 
-const TINY: &str = r#"
-[scene]
-kind = "single_channel"
-ar = 6.0
-phi_s = 0.25
-gn = 266
-particle_diameter = 6
-width = 48
-height = 60
-seed = 3
-[dem]
-substeps = 4
-stiffness_normal = 2.0
-stiffness_tangential = 1.0
-friction = 0.5
-[flux]
-section = 15.0
-warmup = 1500
-window = 1500
-windows = 3
-jam_windows = 2
-sample_every = 10
-[run]
-check_every = 100
-particles_every = 0
-"#;
-
 fn run(c: &rockflow::case::Case) -> (rockflow::simulation::Summary, FluxStats) {
     let dir = tempfile::tempdir().unwrap();
     passing::run_flux(
@@ -89,7 +62,7 @@ fn empty_channel_flux_is_plane_poiseuille() {
     // slowest mode decays as exp(−π²νt/W²), e^−14 by then; 16k and 32k steps give the same
     // flux to all digits).
     let base = case(
-        TINY,
+        TINY_CHANNEL,
         &[
             "scene.rocks=false",
             "scene.phi_s=0.0",
@@ -138,7 +111,7 @@ fn empty_channel_flux_is_plane_poiseuille() {
 fn sweep_of_a_wide_and_a_narrow_gap() {
     use rockflow::sweep::{run_sweep, SimulationRunner, SweepOptions};
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY_CHANNEL).unwrap();
     let spec = dir.path().join("sweep.toml");
     std::fs::write(&spec, "base = \"tiny.toml\"\n[axes]\nar = [6.0, 1.3]\n").unwrap();
     let out = dir.path().join("out");
@@ -226,7 +199,7 @@ fn sweep_of_a_wide_and_a_narrow_gap() {
 fn two_replica_sweep_end_to_end() {
     use rockflow::sweep::{run_sweep, SimulationRunner, SweepOptions};
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY_CHANNEL).unwrap();
     let spec = dir.path().join("sweep.toml");
     std::fs::write(
         &spec,
@@ -322,7 +295,7 @@ fn passing_of(
 fn hydraulic_reference_of_the_same_rocks() {
     let f = Path::new("<test>");
     let short = ["flux.warmup=500", "flux.window=500", "flux.windows=2"];
-    let c = case(TINY, &[&["scene.ar=1.5"][..], &short].concat());
+    let c = case(TINY_CHANNEL, &[&["scene.ar=1.5"][..], &short].concat());
     let no_rock = run(&passing::reference_case(&c, f).unwrap()).1;
     let hyd_case = passing::hydraulic_case(&c, f).unwrap();
     assert!(hyd_case.particles.iter().all(|p| p.fixed) && hyd_case.particles.len() == 2);
@@ -339,7 +312,7 @@ fn hydraulic_reference_of_the_same_rocks() {
 
     // The fluid-only scene against its own references.
     let fluid_only = case(
-        TINY,
+        TINY_CHANNEL,
         &[&["scene.ar=1.5", "scene.phi_s=0.0"][..], &short].concat(),
     );
     assert_eq!(passing::hydraulic_case(&fluid_only, f).unwrap(), hyd_case);
@@ -347,7 +320,7 @@ fn hydraulic_reference_of_the_same_rocks() {
     // The hydraulic radius shrinks only moving discs: a case at r_h = 0.8 shares both
     // fluid-only references with r_h = 1 (its no-rock reference, with moving discs, does not).
     let slim = case(
-        TINY,
+        TINY_CHANNEL,
         &[
             &["scene.ar=1.5", "coupling.hydraulic_radius=0.8"][..],
             &short,

@@ -222,64 +222,6 @@ impl<T: Real> GpuBatch<T> {
         (needs, live.contains(&true))
     }
 
-    /// `n` steps of the `active` cases: one submission, one read-back of the forces of those
-    /// that want them.
-    fn step_cases(
-        &mut self,
-        active: &[usize],
-        n: u64,
-        wants: &[bool],
-    ) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
-        let k = self.half.len();
-        let step: Vec<bool> = (0..k).map(|c| active.contains(&c)).collect();
-        let (cover, clear) = self.cover_rows(&step);
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        self.record_pending(&mut enc);
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            for t in 0..n {
-                let flip = (self.parity as u64 + t) as usize;
-                self.batch
-                    .record_step(&mut pass, flip, cover && t == 0, clear);
-            }
-        }
-        // Only cases with discs need their forces (their DEMs wait for them).
-        let forces = wants.contains(&true);
-        let bytes = if forces {
-            self.batch.record_forces(&mut enc, &self.staging, 0)
-        } else {
-            0
-        };
-        self.ctx.queue.submit([enc.finish()]);
-        self.transfer.submits += 1;
-        let raw = if forces {
-            self.transfer.syncs += 1;
-            self.transfer.readback_bytes += bytes;
-            map_read(&self.ctx.device, &self.staging)?
-        } else {
-            Vec::new()
-        };
-        for &j in active {
-            self.half[j] ^= (n & 1) as u32;
-            // The step used the moving discs' lists up: the next one rasterises again.
-            self.stale[j] = self.moving[j];
-            self.live[j] = false;
-        }
-        self.parity ^= (n & 1) as u32;
-        self.epoch += 1;
-        Ok(active
-            .iter()
-            .zip(wants)
-            .map(|(&j, &w)| {
-                if w {
-                    self.forces_of(j, &raw)
-                } else {
-                    Vec::new()
-                }
-            })
-            .collect())
-    }
-
     /// Case `j`'s per-disc (fx, fy, torque) in the read-back `raw` of all cases' forces.
     fn forces_of(&self, j: usize, raw: &[u8]) -> Vec<[f64; 3]> {
         let (at, bytes) = self.batch.force_range(j);
@@ -519,14 +461,64 @@ impl<T: Real> FluidBatch for GpuBatch<T> {
     fn defers(&self) -> bool {
         true
     }
+    /// `n` steps of the `active` cases: one submission, one read-back of the forces of those
+    /// that want them.
     fn step(
         &mut self,
         active: &[usize],
-        steps: u64,
-        forces: &[bool],
+        n: u64,
+        wants: &[bool],
     ) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
-        self.step_cases(active, steps, forces)
+        let k = self.half.len();
+        let step: Vec<bool> = (0..k).map(|c| active.contains(&c)).collect();
+        let (cover, clear) = self.cover_rows(&step);
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record_pending(&mut enc);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for t in 0..n {
+                let flip = (self.parity as u64 + t) as usize;
+                self.batch
+                    .record_step(&mut pass, flip, cover && t == 0, clear);
+            }
+        }
+        // Only cases with discs need their forces (their DEMs wait for them).
+        let forces = wants.contains(&true);
+        let bytes = if forces {
+            self.batch.record_forces(&mut enc, &self.staging, 0)
+        } else {
+            0
+        };
+        self.ctx.queue.submit([enc.finish()]);
+        self.transfer.submits += 1;
+        let raw = if forces {
+            self.transfer.syncs += 1;
+            self.transfer.readback_bytes += bytes;
+            map_read(&self.ctx.device, &self.staging)?
+        } else {
+            Vec::new()
+        };
+        for &j in active {
+            self.half[j] ^= (n & 1) as u32;
+            // The step used the moving discs' lists up: the next one rasterises again.
+            self.stale[j] = self.moving[j];
+            self.live[j] = false;
+        }
+        self.parity ^= (n & 1) as u32;
+        self.epoch += 1;
+        Ok(active
+            .iter()
+            .zip(wants)
+            .map(|(&j, &w)| {
+                if w {
+                    self.forces_of(j, &raw)
+                } else {
+                    Vec::new()
+                }
+            })
+            .collect())
     }
+
     fn cover(&mut self, case: usize, discs: &[DiscState], changed: Changed) -> anyhow::Result<()> {
         self.cover_case(case, discs, changed)
     }

@@ -388,3 +388,32 @@ pub fn run_in_folder(
         .expect("the run itself works");
     (s, dir)
 }
+
+/// The tiny single channel of the passing and clog tests (48 × 60, d = 6, φ_s = 0.25, Ar 6):
+/// 1 500 warm-up steps and 3 windows of 1 500.
+pub const TINY_CHANNEL: &str = r#"
+[scene]
+kind = "single_channel"
+ar = 6.0
+phi_s = 0.25
+gn = 266
+particle_diameter = 6
+width = 48
+height = 60
+seed = 3
+[dem]
+substeps = 4
+stiffness_normal = 2.0
+stiffness_tangential = 1.0
+friction = 0.5
+[flux]
+section = 15.0
+warmup = 1500
+window = 1500
+windows = 3
+jam_windows = 2
+sample_every = 10
+[run]
+check_every = 100
+particles_every = 0
+"#;
